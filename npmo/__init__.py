@@ -1,0 +1,3 @@
+"""npmo: non-prehensile multi-object rearrangement runtime."""
+
+__version__ = "0.1.0"

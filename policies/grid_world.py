@@ -1,0 +1,225 @@
+"""The grid world of grid-world.md: states, the five path primitives, legality, rewards, episodes.
+
+:class:`GridWorld` holds what never changes during an episode (footprint tables, targets, the A*
+workspace); :class:`GridState` holds what does (the occupancy grid, poses, history) as a few
+small arrays, so search copies a state in microseconds. ``GridWorld.step`` mutates a state in
+place and returns a :class:`StepResult`; copy first to branch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import numpy as np
+
+from . import kernels
+from .footprint import MOVES, FootprintTable, stack_tables
+from .problem import T_MAX, Action, Problem
+
+WALL = 1
+OBJECT_BASE = 2  # object i is stored as i + 2
+
+
+class Primitive(IntEnum):
+    UP = 0
+    DOWN = 1
+    LEFT = 2
+    RIGHT = 3
+    ASTAR = 4
+
+
+NUM_PRIMITIVES = 5
+
+REWARD_MOVE = -1
+REWARD_LEAVE = -4
+REWARD_SUCCESS = 50
+REWARD_REPEAT = -2
+REWARD_FIRST_ARRIVAL = 4
+REWARD_LATER_ARRIVAL = 2
+
+
+class EpisodeOver(RuntimeError):
+    """A move was asked of a state whose episode has ended."""
+
+
+@dataclass
+class GridState:
+    """The mutable part of an episode. ``seen`` holds every layout (poses as bytes) visited."""
+
+    grid: np.ndarray  # (M, M) int8
+    poses: np.ndarray  # (N, 3) int64
+    arrived_before: np.ndarray  # (N,) bool: object has arrived at its target in this episode
+    seen: set[bytes]
+    steps: int = 0
+    total_reward: int = 0
+    path_length: int = 0  # cells travelled (poses along all paths, minus one each)
+    success: bool = False
+    done: bool = False
+    last_action: Action | None = None
+    _astar_cache: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
+
+    def copy(self) -> "GridState":
+        return GridState(
+            self.grid.copy(), self.poses.copy(), self.arrived_before.copy(), set(self.seen),
+            self.steps, self.total_reward, self.path_length, self.success, self.done,
+            self.last_action, dict(self._astar_cache),
+        )
+
+    def layout_key(self) -> bytes:
+        return self.poses.tobytes()
+
+
+@dataclass(frozen=True)
+class StepResult:
+    legal: bool
+    reward: int = 0
+    done: bool = False
+    success: bool = False
+    path: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
+
+    @property
+    def path_length(self) -> int:
+        """Moves along the path: cells slid, or A* poses minus one."""
+        return max(0, len(self.path) - 1)
+
+
+class GridWorld:
+    """The static side of one problem, and the rules that move a :class:`GridState`."""
+
+    def __init__(self, problem: Problem, t_max: int = T_MAX):
+        self.problem = problem
+        self.t_max = t_max
+        self.n = problem.num_objects
+        self.m = problem.grid_size
+        self.tables = [FootprintTable.build(s) for s in problem.shapes]
+        self.offsets, self.counts, self.gained, self.gained_counts = stack_tables(self.tables)
+        self.targets = problem.target_array()
+        self.margin = max(t.reach for t in self.tables) + 1
+        self.wall_grid = np.zeros((self.m, self.m), dtype=np.int8)
+        for x, y in problem.walls:
+            self.wall_grid[x, y] = WALL
+        self._workspace = kernels.AStarWorkspace(self.m, self.margin)
+
+    # -- states -----------------------------------------------------------------------------
+    def state_from_poses(self, poses) -> GridState:
+        """A fresh episode state at the given poses (the first layout counts as seen)."""
+        poses = np.asarray(poses, dtype=np.int64).reshape(self.n, 3).copy()
+        grid = self.wall_grid.copy()
+        for i in range(self.n):
+            kernels.write_footprint(grid, self.offsets[i], self.counts[i], poses[i, 0], poses[i, 1], poses[i, 2], i + OBJECT_BASE)
+        # Starting at a target is not an arrival: the first arrival bonus is still to be earned.
+        return GridState(grid, poses, np.zeros(self.n, dtype=bool), {poses.tobytes()})
+
+    def initial_state(self) -> GridState:
+        return self.state_from_poses(self.problem.initial_array())
+
+    def at_target(self, state: GridState) -> np.ndarray:
+        return np.all(state.poses == self.targets, axis=1)
+
+    # -- primitives -------------------------------------------------------------------------
+    def astar_path(self, state: GridState, obj: int) -> np.ndarray:
+        """The A* primitive's path for ``obj`` (empty when illegal); cached until the next move."""
+        cached = state._astar_cache.get(obj)
+        if cached is not None:
+            return cached
+        pose = state.poses[obj]
+        target = self.targets[obj]
+        if np.array_equal(pose, target):
+            path = np.zeros((0, 3), dtype=np.int64)
+        else:
+            path = self._workspace.search(
+                state.grid, self.offsets[obj], self.counts[obj], self.gained[obj], self.gained_counts[obj],
+                pose, target, obj + OBJECT_BASE,
+            )
+        state._astar_cache[obj] = path
+        return path
+
+    def slide_path(self, state: GridState, obj: int, direction: int) -> np.ndarray:
+        x, y, r = (int(v) for v in state.poses[obj])
+        steps = kernels.slide_distance(state.grid, self.gained[obj], self.gained_counts[obj], x, y, r, direction, obj + OBJECT_BASE)
+        if steps == 0:
+            return np.zeros((0, 3), dtype=np.int64)
+        dx, dy, _ = MOVES[direction]
+        k = np.arange(steps + 1, dtype=np.int64)
+        return np.stack([x + dx * k, y + dy * k, np.full(steps + 1, r, dtype=np.int64)], axis=1)
+
+    def path(self, state: GridState, obj: int, primitive: int) -> np.ndarray:
+        """Poses the primitive would move ``obj`` through, start to end; empty when illegal."""
+        if primitive == Primitive.ASTAR:
+            return self.astar_path(state, obj)
+        return self.slide_path(state, obj, primitive)
+
+    def legal_mask(self, state: GridState) -> np.ndarray:
+        """(N, 5) bool: which (object, primitive) actions are legal in ``state``."""
+        mask = np.zeros((self.n, 5), dtype=bool)
+        if state.done:
+            return mask
+        grid = state.grid
+        for i in range(self.n):
+            x, y, r = state.poses[i]
+            for d in range(4):
+                mask[i, d] = kernels.can_slide(grid, self.gained[i], self.gained_counts[i], x, y, r, d, i + OBJECT_BASE)
+            mask[i, 4] = len(self.astar_path(state, i)) > 0
+        return mask
+
+    def step(self, state: GridState, obj: int, primitive: int) -> StepResult:
+        """Apply (obj, primitive) to ``state`` in place. An illegal action changes nothing."""
+        if state.done:
+            raise EpisodeOver("the episode has ended; start a new state")
+        if not (0 <= obj < self.n and 0 <= primitive < NUM_PRIMITIVES):
+            return StepResult(legal=False)
+        path = self.path(state, obj, primitive)
+        if len(path) == 0:
+            return StepResult(legal=False)
+        return self._apply(state, obj, path, (obj, primitive))
+
+    def _apply(self, state: GridState, obj: int, path: np.ndarray, action: Action) -> StepResult:
+        start = state.poses[obj].copy()
+        end = path[-1]
+        grid = state.grid
+        val = obj + OBJECT_BASE
+        kernels.write_footprint(grid, self.offsets[obj], self.counts[obj], start[0], start[1], start[2], 0)
+        kernels.write_footprint(grid, self.offsets[obj], self.counts[obj], end[0], end[1], end[2], val)
+        state.poses[obj] = end
+        state._astar_cache.clear()
+        target = self.targets[obj]
+        was_home = bool(np.array_equal(start, target))
+        is_home = bool(np.array_equal(end, target))
+        reward = REWARD_MOVE
+        if was_home and not is_home:
+            reward += REWARD_LEAVE
+        success = is_home and bool(np.all(state.poses == self.targets))
+        key = state.poses.tobytes()
+        if success:
+            reward += REWARD_SUCCESS
+        elif key in state.seen:
+            reward += REWARD_REPEAT
+        elif is_home and not was_home:
+            reward += REWARD_LATER_ARRIVAL if state.arrived_before[obj] else REWARD_FIRST_ARRIVAL
+        if is_home:
+            state.arrived_before[obj] = True
+        state.seen.add(key)
+        state.steps += 1
+        state.total_reward += reward
+        state.path_length += len(path) - 1
+        state.last_action = action
+        state.success = success
+        state.done = success or state.steps >= self.t_max
+        return StepResult(legal=True, reward=reward, done=state.done, success=success, path=path)
+
+    # -- analysis ---------------------------------------------------------------------------
+    def infeasible_objects(self) -> list[int]:
+        """Objects that cannot reach their target even with every other object removed."""
+        blocked = []
+        for i in range(self.n):
+            start, target = self.problem.initial_array()[i], self.targets[i]
+            if np.array_equal(start, target):
+                continue
+            path = self._workspace.search(
+                self.wall_grid, self.offsets[i], self.counts[i], self.gained[i], self.gained_counts[i],
+                start, target, OBJECT_BASE + i,
+            )
+            if len(path) == 0:
+                blocked.append(i)
+        return blocked

@@ -1,0 +1,1 @@
+"""npmo.sim_backend"""
