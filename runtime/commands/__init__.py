@@ -1,0 +1,1 @@
+"""Subcommands of the npmo command line, one module each."""

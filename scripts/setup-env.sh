@@ -1,0 +1,33 @@
+# Sourced by the README's commands: creates or updates the virtual environment and sets the
+# environment variables npmo needs. Idempotent; reinstalls only when pyproject.toml changed.
+set -euo pipefail
+NPMO_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+export NPMO_ROOT
+PY="${NPMO_PYTHON:-python3.11}"
+command -v "$PY" >/dev/null 2>&1 || PY=python3
+if ! "$PY" -c 'import sys; assert sys.version_info[:2] == (3, 11)' 2>/dev/null; then
+  echo "npmo needs Python 3.11 (found $("$PY" --version 2>&1)); set NPMO_PYTHON to a 3.11 interpreter" >&2
+  exit 2
+fi
+if ! "$PY" -c 'import venv, ensurepip' 2>/dev/null; then
+  echo "installing python3-venv (Debian)" >&2
+  apt-get update -qq && apt-get install -y -qq python3-venv >/dev/null
+fi
+VENV="$NPMO_ROOT/.venv"
+STAMP="$VENV/.npmo-installed"
+WANT="$(cat "$NPMO_ROOT/pyproject.toml" | sha256sum | cut -d' ' -f1)"
+if [ ! -x "$VENV/bin/python" ]; then
+  "$PY" -m venv "$VENV"
+fi
+if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$WANT" ]; then
+  echo "npmo: installing Python dependencies into .venv (first run takes a minute)" >&2
+  "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
+  "$VENV/bin/python" -m pip install -q -e "$NPMO_ROOT[test]" 2>&1 | grep -v "^WARNING: Location" >&2 || true
+  "$VENV/bin/python" -c 'import npmo.policies, numba, yaml, gymnasium' || { echo "npmo: dependency install failed" >&2; exit 1; }
+  echo "$WANT" > "$STAMP"
+fi
+export PATH="$VENV/bin:$PATH"
+# Compiled kernels are cached beside the sources; planners use one CPU thread by design.
+export NUMBA_NUM_THREADS="${NUMBA_NUM_THREADS:-1}"
+export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
+export MPLBACKEND="${MPLBACKEND:-Agg}"
