@@ -75,7 +75,10 @@ class FootprintTable:
 
     @classmethod
     def build(cls, shape) -> "FootprintTable":
-        per_bin = [footprint_offsets_reference(shape, r) for r in range(ROTATION_BINS)]
+        return cls.from_offsets([footprint_offsets_reference(shape, r) for r in range(ROTATION_BINS)])
+
+    @classmethod
+    def from_offsets(cls, per_bin: list[list[Cell]]) -> "FootprintTable":
         max_k = max(1, max(len(o) for o in per_bin))
         offsets = np.zeros((ROTATION_BINS, max_k, 2), dtype=np.int64)
         counts = np.zeros(ROTATION_BINS, dtype=np.int64)

@@ -14,7 +14,7 @@ from enum import IntEnum
 import numpy as np
 
 from . import kernels
-from .footprint import MOVES, FootprintTable, stack_tables
+from .footprint import FootprintTable, stack_tables
 from .problem import T_MAX, Action, Problem
 
 WALL = 1
@@ -57,13 +57,15 @@ class GridState:
     success: bool = False
     done: bool = False
     last_action: Action | None = None
+    # Derived from grid and poses, dropped by every move: A* paths and the legality mask.
     _astar_cache: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
+    _mask_cache: np.ndarray | None = field(default=None, repr=False)
 
     def copy(self) -> "GridState":
         return GridState(
             self.grid.copy(), self.poses.copy(), self.arrived_before.copy(), set(self.seen),
             self.steps, self.total_reward, self.path_length, self.success, self.done,
-            self.last_action, dict(self._astar_cache),
+            self.last_action, dict(self._astar_cache), self._mask_cache,
         )
 
     def layout_key(self) -> bytes:
@@ -94,12 +96,23 @@ class GridWorld:
         self.m = problem.grid_size
         self.tables = [FootprintTable.build(s) for s in problem.shapes]
         self.offsets, self.counts, self.gained, self.gained_counts = stack_tables(self.tables)
+        self._stacked = (self.offsets, self.counts, self.gained, self.gained_counts)
         self.targets = problem.target_array()
         self.margin = max(t.reach for t in self.tables) + 1
         self.wall_grid = np.zeros((self.m, self.m), dtype=np.int8)
         for x, y in problem.walls:
             self.wall_grid[x, y] = WALL
         self._workspace = kernels.AStarWorkspace(self.m, self.margin)
+        # Objects that cannot reach their target past the walls alone never can: A* is illegal
+        # for them without a search (this is also the instance's feasibility check).
+        self.never_reachable = np.zeros(self.n, dtype=bool)
+        for i in range(self.n):
+            start = self.problem.initial_array()[i]
+            if not np.array_equal(start, self.targets[i]):
+                self.never_reachable[i] = not self._workspace.reachable(
+                    self.wall_grid, self.offsets[i], self.counts[i], self.gained[i], self.gained_counts[i],
+                    start, self.targets[i], OBJECT_BASE + i,
+                )
 
     # -- states -----------------------------------------------------------------------------
     def state_from_poses(self, poses) -> GridState:
@@ -125,7 +138,15 @@ class GridWorld:
             return cached
         pose = state.poses[obj]
         target = self.targets[obj]
-        if np.array_equal(pose, target):
+        mask = state._mask_cache
+        if mask is not None:
+            legal = bool(mask[obj, 4])
+        else:  # the bidirectional reachability test settles unreachable targets far faster than A*
+            legal = not (np.array_equal(pose, target) or self.never_reachable[obj]) and self._workspace.reachable(
+                state.grid, self.offsets[obj], self.counts[obj], self.gained[obj], self.gained_counts[obj],
+                pose, target, obj + OBJECT_BASE,
+            )
+        if not legal:
             path = np.zeros((0, 3), dtype=np.int64)
         else:
             path = self._workspace.search(
@@ -136,13 +157,9 @@ class GridWorld:
         return path
 
     def slide_path(self, state: GridState, obj: int, direction: int) -> np.ndarray:
-        x, y, r = (int(v) for v in state.poses[obj])
-        steps = kernels.slide_distance(state.grid, self.gained[obj], self.gained_counts[obj], x, y, r, direction, obj + OBJECT_BASE)
-        if steps == 0:
-            return np.zeros((0, 3), dtype=np.int64)
-        dx, dy, _ = MOVES[direction]
-        k = np.arange(steps + 1, dtype=np.int64)
-        return np.stack([x + dx * k, y + dy * k, np.full(steps + 1, r, dtype=np.int64)], axis=1)
+        x, y, r = state.poses[obj]
+        path = kernels.slide_path(state.grid, self.gained[obj], self.gained_counts[obj], x, y, r, direction, obj + OBJECT_BASE)
+        return path if len(path) > 1 else path[:0]
 
     def path(self, state: GridState, obj: int, primitive: int) -> np.ndarray:
         """Poses the primitive would move ``obj`` through, start to end; empty when illegal."""
@@ -152,16 +169,15 @@ class GridWorld:
 
     def legal_mask(self, state: GridState) -> np.ndarray:
         """(N, 5) bool: which (object, primitive) actions are legal in ``state``."""
+        if state._mask_cache is not None:
+            return state._mask_cache.copy()
         mask = np.zeros((self.n, 5), dtype=bool)
         if state.done:
             return mask
-        grid = state.grid
-        for i in range(self.n):
-            x, y, r = state.poses[i]
-            for d in range(4):
-                mask[i, d] = kernels.can_slide(grid, self.gained[i], self.gained_counts[i], x, y, r, d, i + OBJECT_BASE)
-            mask[i, 4] = len(self.astar_path(state, i)) > 0
-        return mask
+        self._workspace.legal_mask(state.grid, state.poses, self.targets, self._stacked,
+                                   self.never_reachable, mask)
+        state._mask_cache = mask
+        return mask.copy()
 
     def step(self, state: GridState, obj: int, primitive: int) -> StepResult:
         """Apply (obj, primitive) to ``state`` in place. An illegal action changes nothing."""
@@ -183,6 +199,7 @@ class GridWorld:
         kernels.write_footprint(grid, self.offsets[obj], self.counts[obj], end[0], end[1], end[2], val)
         state.poses[obj] = end
         state._astar_cache.clear()
+        state._mask_cache = None
         target = self.targets[obj]
         was_home = bool(np.array_equal(start, target))
         is_home = bool(np.array_equal(end, target))
@@ -211,15 +228,4 @@ class GridWorld:
     # -- analysis ---------------------------------------------------------------------------
     def infeasible_objects(self) -> list[int]:
         """Objects that cannot reach their target even with every other object removed."""
-        blocked = []
-        for i in range(self.n):
-            start, target = self.problem.initial_array()[i], self.targets[i]
-            if np.array_equal(start, target):
-                continue
-            path = self._workspace.search(
-                self.wall_grid, self.offsets[i], self.counts[i], self.gained[i], self.gained_counts[i],
-                start, target, OBJECT_BASE + i,
-            )
-            if len(path) == 0:
-                blocked.append(i)
-        return blocked
+        return [int(i) for i in np.flatnonzero(self.never_reachable)]

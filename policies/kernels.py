@@ -161,6 +161,138 @@ def astar(grid, offsets, counts, gained, gained_counts, start, goal, self_val, m
     return path
 
 
+@njit(cache=True, inline="always")
+def _push_neighbours(grid, gained, gained_counts, node, margin, width, gx, gy, gr, self_val,
+                     mine, theirs, stamp, stack, n_stack, n_moves):
+    """Greedy-DFS step: push the unvisited free neighbours of ``node``, best (lowest h) on top.
+
+    Returns (new stack size, met) where met is True when a neighbour was visited by the other side.
+    """
+    m = grid.shape[0]
+    r = node % ROTATION_BINS
+    cell = node // ROTATION_BINS
+    x = cell // width - margin
+    y = cell % width - margin
+    cand = np.empty(6, dtype=np.int64)
+    cand_h = np.empty(6, dtype=np.int64)
+    k = 0
+    for mv in range(n_moves):
+        nx = x + MOVE_DELTAS[mv, 0]
+        ny = y + MOVE_DELTAS[mv, 1]
+        nr = (r + MOVE_DELTAS[mv, 2]) % ROTATION_BINS
+        if nx < -margin or ny < -margin or nx >= m + margin or ny >= m + margin:
+            continue
+        nidx = ((nx + margin) * width + (ny + margin)) * ROTATION_BINS + nr
+        if mine[nidx] == stamp:
+            continue
+        if not _cells_free(grid, gained[r, mv], gained_counts[r, mv], x, y, self_val):
+            continue
+        if theirs[nidx] == stamp:
+            return n_stack, True
+        mine[nidx] = stamp
+        h = _heuristic(nx, ny, nr, gx, gy, gr)
+        j = k  # insertion sort, highest h first so the lowest ends on top of the stack
+        while j > 0 and cand_h[j - 1] < h:
+            cand[j] = cand[j - 1]
+            cand_h[j] = cand_h[j - 1]
+            j -= 1
+        cand[j] = nidx
+        cand_h[j] = h
+        k += 1
+    for j in range(k):
+        stack[n_stack] = cand[j]
+        n_stack += 1
+    return n_stack, False
+
+
+@njit(cache=True)
+def reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_val, margin,
+              fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, stamp, n_moves=6):
+    """True when some collision-free pose path joins ``start`` and ``goal``.
+
+    ``n_moves`` 4 restricts the moves to translations (the rotation bin stays that of start).
+
+    Two greedy depth-first searches, one from each end toward the other, take turns; the answer
+    is known as soon as they meet (reachable) or either runs out of poses (not reachable). So a
+    target boxed in by other objects, or an object boxed in itself, is settled in a few steps,
+    and a path through open space is found almost straight.
+    """
+    m = grid.shape[0]
+    width = m + 2 * margin
+    sx, sy, sr = start[0], start[1], start[2]
+    gx, gy, gr = goal[0], goal[1], goal[2]
+    if not _cells_free(grid, offsets[gr], counts[gr], gx, gy, self_val):
+        return False
+    s_idx = ((sx + margin) * width + (sy + margin)) * ROTATION_BINS + sr
+    g_idx = ((gx + margin) * width + (gy + margin)) * ROTATION_BINS + gr
+    if s_idx == g_idx:
+        return True
+    fwd_stamp[s_idx] = stamp
+    bwd_stamp[g_idx] = stamp
+    fwd_stack[0] = s_idx
+    bwd_stack[0] = g_idx
+    n_f = 1
+    n_b = 1
+    while n_f > 0 and n_b > 0:
+        n_f -= 1
+        n_f, met = _push_neighbours(grid, gained, gained_counts, fwd_stack[n_f], margin, width, gx, gy, gr,
+                                    self_val, fwd_stamp, bwd_stamp, stamp, fwd_stack, n_f, n_moves)
+        if met:
+            return True
+        n_b -= 1
+        n_b, met = _push_neighbours(grid, gained, gained_counts, bwd_stack[n_b], margin, width, sx, sy, sr,
+                                    self_val, bwd_stamp, fwd_stamp, stamp, bwd_stack, n_b, n_moves)
+        if met:
+            return True
+    return False
+
+
+@njit(cache=True)
+def legal_mask_kernel(grid, poses, targets, offsets, counts, gained, gained_counts, margin, never_reachable,
+                      fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, stamp, out):
+    """Fill ``out`` (N, 5) with the legality of every action; returns the last stamp used.
+
+    A* legality is reachability. At equal rotation bins a translation-only search (a 2-D space)
+    goes first, since a path found there is a path; only what it leaves open is searched over all
+    24 rotation bins (the slow case: proving that no path exists in a large region).
+    """
+    n = poses.shape[0]
+    for i in range(n):
+        x, y, r = poses[i, 0], poses[i, 1], poses[i, 2]
+        val = i + 2
+        for d in range(4):
+            out[i, d] = _cells_free(grid, gained[i, r, d], gained_counts[i, r, d], x, y, val)
+        at_target = x == targets[i, 0] and y == targets[i, 1] and r == targets[i, 2]
+        if at_target or never_reachable[i]:
+            out[i, 4] = False
+            continue
+        ok = False
+        if r == targets[i, 2]:
+            stamp += 1
+            ok = reachable(grid, offsets[i], counts[i], gained[i], gained_counts[i], poses[i], targets[i], val,
+                           margin, fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, stamp, 4)
+        if not ok:
+            stamp += 1
+            ok = reachable(grid, offsets[i], counts[i], gained[i], gained_counts[i], poses[i], targets[i], val,
+                           margin, fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, stamp, 6)
+        out[i, 4] = ok
+    return stamp
+
+
+@njit(cache=True)
+def slide_path(grid, gained, gained_counts, x, y, r, direction, self_val):
+    """Poses of a slide from a free pose, start included; (1, 3) when it cannot move."""
+    steps = slide_distance(grid, gained, gained_counts, x, y, r, direction, self_val)
+    dx = MOVE_DELTAS[direction, 0]
+    dy = MOVE_DELTAS[direction, 1]
+    path = np.empty((steps + 1, 3), dtype=np.int64)
+    for k in range(steps + 1):
+        path[k, 0] = x + dx * k
+        path[k, 1] = y + dy * k
+        path[k, 2] = r
+    return path
+
+
 class AStarWorkspace:
     """Reusable scratch arrays for :func:`astar` on one grid size and margin (not thread-safe)."""
 
@@ -176,12 +308,28 @@ class AStarWorkspace:
         self.stack_next = np.zeros(2 * nodes, dtype=np.int64)
         self.stamp = 0
 
-    def search(self, grid, offsets, counts, gained, gained_counts, start, goal, self_val) -> np.ndarray:
-        self.stamp += 1
-        if self.stamp >= 2**31 - 1:
+    def _next_stamp(self, reserve: int = 1) -> int:
+        if self.stamp + reserve >= 2**31 - 1:
             self.seen_stamp[:] = 0
             self.closed_stamp[:] = 0
-            self.stamp = 1
+            self.stamp = 0
+        self.stamp += 1
+        return self.stamp
+
+    def reachable(self, grid, offsets, counts, gained, gained_counts, start, goal, self_val) -> bool:
+        stamp = self._next_stamp()
+        return reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_val, self.margin,
+                         self.seen_stamp, self.closed_stamp, self.stack_now, self.stack_next, stamp)
+
+    def legal_mask(self, grid, poses, targets, tables, never_reachable, out) -> None:
+        """``tables``: (offsets, counts, gained, gained_counts) stacked per object."""
+        stamp = self._next_stamp(reserve=2 * len(poses) + 1)
+        self.stamp = legal_mask_kernel(grid, poses, targets, *tables, self.margin,
+                                       never_reachable, self.seen_stamp, self.closed_stamp, self.stack_now,
+                                       self.stack_next, stamp, out)
+
+    def search(self, grid, offsets, counts, gained, gained_counts, start, goal, self_val) -> np.ndarray:
+        self._next_stamp()
         return astar(grid, offsets, counts, gained, gained_counts, start, goal, self_val, self.margin,
                      self.g_cost, self.seen_stamp, self.closed_stamp, self.parent,
                      self.stack_now, self.stack_next, self.stamp)
