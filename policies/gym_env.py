@@ -38,15 +38,14 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .grid_world import NUM_PRIMITIVES, OBJECT_BASE, WALL, EpisodeOver, GridState, GridWorld
+from .grid_world import NUM_PRIMITIVES, EpisodeOver, GridState, GridWorld
 from .observation import MAX_OBJECTS, MaskEncoder, TooManyObjectsError, action_mask_flat, num_channels
 from .problem import DEFAULT_GRID_SIZE, T_MAX, Problem
+from .text_view import grid_text
 
 ProblemSource = Sequence[Problem] | Callable[[np.random.Generator], Problem] | Problem
 
 # Render symbols: objects upper case then digits; target cells of objects (where free) lower case.
-_OBJECT_SYMBOLS = "ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789"
-_TARGET_SYMBOLS = "abcdefghijklmnopqrstuvwxyz"
 
 
 class RearrangementEnv(gym.Env):
@@ -215,26 +214,10 @@ class RearrangementEnv(gym.Env):
         return self.render_text()
 
     def render_text(self) -> str:
-        """The grid as text: '#' wall, 'A'.. objects (object i is the i-th symbol), '.' free; with
-        ``render_targets`` free target cells of objects not at target show the lower-case letter."""
+        """The grid as text (see :func:`npmo.policies.text_view.grid_text`)."""
         if self.state is None:
             raise RuntimeError("call reset() before render()")
-        grid = self.state.grid
-        chars = np.full(grid.shape, ".", dtype="<U1")
-        chars[grid == WALL] = "#"
-        if self.render_targets:
-            home = self.world.at_target(self.state)
-            for i in range(self.world.n):
-                if home[i]:
-                    continue
-                x, y, r = (int(v) for v in self.world.targets[i])
-                offs = self.world.offsets[i, r, : self.world.counts[i, r]]
-                xs, ys = x + offs[:, 0], y + offs[:, 1]
-                free = grid[xs, ys] == 0
-                chars[xs[free], ys[free]] = _TARGET_SYMBOLS[i] if i < len(_TARGET_SYMBOLS) else "+"
-        for i in range(self.world.n):
-            chars[grid == i + OBJECT_BASE] = _OBJECT_SYMBOLS[i] if i < len(_OBJECT_SYMBOLS) else "*"
-        return "\n".join("".join(row) for row in chars) + "\n"
+        return grid_text(self.world, self.state, show_targets=self.render_targets)
 
     # -- helpers ----------------------------------------------------------------------------
     def _stuck(self) -> bool:

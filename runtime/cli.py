@@ -13,16 +13,14 @@ import importlib
 import sys
 
 from npmo.policies.problem import ProblemError
+from npmo.runtime.commands._common import UsageError
 
 COMMAND_MODULES = (
     "plan",
     "generate",
+    "stats",
     "bench",
 )
-
-
-class UsageError(Exception):
-    """A mistake in what the user asked for; printed as one line, exit code 2."""
 
 
 # Errors whose message is meant for the user as it stands.

@@ -1,0 +1,58 @@
+"""The planner interface: ``reset(world, seed)`` once per episode, then ``act(state)`` per decision.
+
+A planner sees the grid world (rules and static tables) and the current state, and returns one
+action ``(object, primitive)``, or ``None`` when it will not push: the instance is provably
+infeasible (see ``GridWorld.infeasible_objects``) or nothing is legal. Planners never mutate the
+state they are given; they copy it to look ahead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from ..grid_world import GridState, GridWorld
+from ..problem import Action
+
+
+@dataclass(frozen=True)
+class Budget:
+    """Limits per decision; a planner stops looking ahead at whichever comes first."""
+
+    seconds: float | None = None
+    nodes: int | None = None
+
+
+class Planner(Protocol):
+    name: str
+
+    def reset(self, world: GridWorld, seed: int | None = None) -> None: ...
+
+    def act(self, state: GridState) -> Action | None: ...
+
+
+class RandomPlanner:
+    """Uniformly random legal action."""
+
+    name = "random"
+
+    def __init__(self, budget: Budget = Budget()):
+        self.budget = budget
+        self.world: GridWorld | None = None
+        self.rng = np.random.default_rng()
+
+    def reset(self, world: GridWorld, seed: int | None = None) -> None:
+        self.world = world
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, state: GridState) -> Action | None:
+        assert self.world is not None, "call reset(world) first"
+        if self.world.infeasible_objects():
+            return None
+        legal = np.argwhere(self.world.legal_mask(state))
+        if len(legal) == 0:
+            return None
+        obj, prim = legal[self.rng.integers(len(legal))]
+        return int(obj), int(prim)

@@ -1,0 +1,132 @@
+"""Greedy baselines: ``greedy`` and ``greedy-k`` (k randomized greedy runs simulated ahead).
+
+Greedy: A* for the first off-target object that has a path, else a random legal slide of an
+off-target object (else any legal action). Randomized greedy visits the objects in a random
+order instead of index order. ``greedy-k`` simulates k randomized greedy episodes from the
+current state, keeps the best (success, then fewest moves, then reward) and follows it; when the
+state it is given is not the one its plan predicted (closed loop: the push slipped), it plans
+again from what it was given.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..grid_world import GridState, GridWorld, Primitive
+from ..problem import Action
+from .base import Budget
+
+
+def greedy_action(world: GridWorld, state: GridState, rng: np.random.Generator | None) -> Action | None:
+    """One greedy decision; ``rng`` None means index order and the first legal slide."""
+    at_target = world.at_target(state)
+    off = [i for i in range(world.n) if not at_target[i]]
+    if rng is not None:
+        rng.shuffle(off)
+    for i in off:
+        if len(world.astar_path(state, i)) > 0:
+            return i, int(Primitive.ASTAR)
+    mask = world.legal_mask(state)
+    slides = [(i, d) for i in off for d in range(4) if mask[i, d]]
+    if not slides:
+        slides = [(int(i), int(p)) for i, p in np.argwhere(mask)]
+    if not slides:
+        return None
+    if rng is None:
+        return slides[0]
+    return slides[int(rng.integers(len(slides)))]
+
+
+def rollout(world: GridWorld, state: GridState, rng: np.random.Generator | None) -> tuple[list[Action], GridState]:
+    """Play greedy decisions on a copy of ``state`` until the episode ends or nothing is legal."""
+    sim = state.copy()
+    actions: list[Action] = []
+    while not sim.done:
+        action = greedy_action(world, sim, rng)
+        if action is None:
+            break
+        world.step(sim, *action)
+        actions.append(action)
+    return actions, sim
+
+
+def _score(final: GridState) -> tuple[int, int, int]:
+    return (int(final.success), -final.steps, final.total_reward)
+
+
+class GreedyPlanner:
+    name = "greedy"
+
+    def __init__(self, budget: Budget = Budget()):
+        self.budget = budget
+        self.world: GridWorld | None = None
+
+    def reset(self, world: GridWorld, seed: int | None = None) -> None:
+        self.world = world
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, state: GridState) -> Action | None:
+        assert self.world is not None, "call reset(world) first"
+        if self.world.infeasible_objects():
+            return None
+        return greedy_action(self.world, state, self.rng)
+
+
+class GreedyKPlanner:
+    """Best of k randomized greedy episodes simulated ahead (k = 10 by default)."""
+
+    name = "greedy-k"
+
+    def __init__(self, k: int = 10, budget: Budget = Budget()):
+        if k < 1:
+            raise ValueError("greedy-k needs k >= 1")
+        self.k = k
+        self.budget = budget
+        self.world: GridWorld | None = None
+        self._plan: list[Action] = []
+        self._expected: list[bytes] = []  # layout key before each planned action
+
+    def reset(self, world: GridWorld, seed: int | None = None) -> None:
+        self.world = world
+        self.rng = np.random.default_rng(seed)
+        self._plan, self._expected = [], []
+
+    def act(self, state: GridState) -> Action | None:
+        world = self.world
+        assert world is not None, "call reset(world) first"
+        if world.infeasible_objects():
+            return None
+        key = state.layout_key()
+        if self._plan and self._expected[0] == key:
+            self._expected.pop(0)
+            return self._plan.pop(0)
+        self._replan(state)
+        if not self._plan:
+            return None
+        self._expected.pop(0)
+        return self._plan.pop(0)
+
+    def _replan(self, state: GridState) -> None:
+        world = self.world
+        deadline = None if self.budget.seconds is None else time.perf_counter() + self.budget.seconds
+        best: tuple | None = None
+        best_actions: list[Action] = []
+        moves = 0
+        for run in range(self.k):
+            actions, final = rollout(world, state, None if run == 0 else self.rng)  # run 0: plain greedy
+            moves += len(actions)
+            if best is None or _score(final) > best:
+                best, best_actions = _score(final), actions
+            if deadline is not None and time.perf_counter() > deadline:
+                break
+            if self.budget.nodes is not None and moves >= self.budget.nodes:
+                break
+        # Record the layout expected before each planned action, to notice a deviation later.
+        sim = state.copy()
+        expected = []
+        for action in best_actions:
+            expected.append(sim.layout_key())
+            world.step(sim, *action)
+        self._plan, self._expected = list(best_actions), expected

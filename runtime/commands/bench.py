@@ -1,0 +1,82 @@
+"""``npmo bench <what>``: the benchmarks (grid-world speed, planners)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+from ._common import UsageError, add_planner_options, planner_factory, positive_int, progress_bar
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="benchmarks: grid-world speed, planners",
+                       description="Benchmarks. Timings belong here, not in tests.")
+    what = p.add_subparsers(dest="what", metavar="WHAT")
+    what.required = True
+
+    g = what.add_parser("grid", help="grid-world speed on generated instances",
+                        description="Legality mask, one slide, one A* and a state copy, medians along random rollouts.")
+    g.add_argument("--objects", type=positive_int, default=20, help="objects per instance (default 20)")
+    g.add_argument("--instances", type=positive_int, default=20, help="generated instances (default 20)")
+    g.add_argument("--states", type=positive_int, default=5, help="states per instance along a random rollout (default 5)")
+    g.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    g.add_argument("--json", metavar="OUT", help="write the figures as JSON")
+    g.set_defaults(func=run_grid)
+
+    pl = what.add_parser("planner", help="a planner on instance files, as the paper's Table II",
+                         description="Run a planner on every instance; print Table II figures, LB gap and decision times.")
+    add_planner_options(pl)
+    pl.add_argument("--instances", nargs="+", required=True, metavar="FILE", help="instance files (.pkl or .yaml)")
+    pl.add_argument("--seed", type=int, default=0, help="planner seed (default 0)")
+    pl.add_argument("--json", metavar="OUT", required=True, help="per-instance results and summary as JSON (never overwritten)")
+    pl.add_argument("--plot", metavar="OUT.png", help="plot SR and steps per object count beside the paper")
+    pl.set_defaults(func=run_planner)
+
+
+def _refuse_existing(path: str | None) -> None:
+    if path and os.path.exists(path):
+        raise UsageError(f"{path} exists; choose another output file (nothing is overwritten)")
+
+
+def run_grid(args: argparse.Namespace) -> int:
+    from npmo.policies.grid_bench import format_grid_bench, run_grid_bench
+
+    _refuse_existing(args.json)
+    with progress_bar(args.instances, "grid bench") as bar:
+        result = run_grid_bench(args.objects, args.instances, args.states, args.seed, progress=lambda k: bar.update(1))
+    print(format_grid_bench(result))
+    if args.json:
+        with open(args.json, "x") as f:
+            json.dump(result, f, indent=2)
+    return 0
+
+
+def run_planner(args: argparse.Namespace) -> int:
+    from npmo.policies import benchmark
+    from npmo.policies.instance_files import read_instances
+
+    _refuse_existing(args.json)
+    _refuse_existing(args.plot)
+    make = planner_factory(args)
+    instances = [(f, i, p) for f in args.instances for i, p in enumerate(read_instances(f))]
+    with progress_bar(len(instances), f"bench {args.planner}") as bar:
+        def progress(record) -> None:
+            bar.set_postfix_str(f"{record.objects} obj {'solved' if record.solved else ('infeasible' if not record.feasible else 'failed')}")
+            bar.update(1)
+
+        records = benchmark.run_benchmark(instances, make, seed=args.seed, progress=progress)
+    summary = benchmark.summarize(records)
+    print(benchmark.format_table(summary, args.planner))
+    infeasible = [r for r in records if not r.feasible]
+    if infeasible:
+        print("proven infeasible (not pushed on): " + "; ".join(
+            f"{os.path.basename(r.file)}#{r.index} objects {r.infeasible_objects}" for r in infeasible))
+    meta = {"files": args.instances, "k": args.k, "budget_seconds": args.budget_seconds, "load_average": list(os.getloadavg())}
+    with open(args.json, "x") as f:
+        json.dump(benchmark.to_json(records, summary, args.planner, args.seed, meta), f, indent=1)
+    if args.plot:
+        benchmark.plot(summary, args.planner, args.plot)
+        print(f"plot: {args.plot}")
+    print(f"json: {args.json}")
+    return 0
