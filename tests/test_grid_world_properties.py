@@ -717,3 +717,40 @@ def test_many_objects_keep_their_own_cell_values(n):
     assert sorted(zip(xs.tolist(), ys.tolist())) == [(60, 9), (60, 10)], "object's cells hold the wrong value"
     res = world.step(state, last, Primitive.ASTAR)
     assert res.legal and res.path_length == 1 and res.reward == 49
+
+
+# --- states at other poses ----------------------------------------------------------------------
+
+def test_state_from_poses_astar_uses_the_given_poses():
+    """A* legality depends on the state's poses, not on the problem's initial poses.
+
+    Object 0 starts sealed in a walled corner (so the instance is infeasible), but a state built at
+    another pose, in the open next to the target, has a 2-move A* path (BFS agrees).
+    """
+    walls = [(x, y) for x in range(0, 4) for y in range(0, 4) if not (x < 3 and y < 3)]
+    p = Problem(shapes=[[(0, 0)]], initial=[(1, 1, 0)], target=[(7, 7, 0)], walls=walls, grid_size=10)
+    world = GridWorld(p)
+    assert world.infeasible_objects() == [0]
+    state = world.state_from_poses([(7, 5, 0)])
+    assert bool(world.legal_mask(state)[0, 4]), "legal_mask says A* is illegal"
+    res = check_astar(world, state, 0)
+    assert res.legal and res.path_length == 2
+
+
+@settings(max_examples=examples(40), **SETTINGS)
+@given(problems(), st.randoms(use_true_random=False))
+def test_state_from_other_poses_matches_reference(problem, rng):
+    """state_from_poses at a random overlap-free layout: A* and the mask still follow the spec."""
+    m = problem.grid_size
+    taken = set(problem.walls)
+    poses = [_place(rng, m, s, taken, rotate=True) for s in problem.shapes]
+    assume(all(q is not None for q in poses))
+    world = GridWorld(problem)
+    state = world.state_from_poses(poses)
+    assert_consistent(world, state)
+    for obj in range(world.n):
+        check_astar(world, state, obj)
+    mask = world.legal_mask(state)
+    for i in range(world.n):
+        for a in range(5):
+            assert world.step(state.copy(), i, a).legal == bool(mask[i, a]), f"mask[{i},{a}]"
