@@ -136,7 +136,9 @@ def run_benchmark(
 
 
 def _fmt(v, spec: str, scale: float = 1.0) -> str:
-    return "-" if v is None else format(v * scale, spec)
+    if v is None:
+        return "-"
+    return format(v, spec) if spec.endswith("d") else format(v * scale, spec)
 
 
 def format_table(summary: dict, planner_name: str) -> str:

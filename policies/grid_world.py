@@ -57,6 +57,8 @@ class GridState:
     success: bool = False
     done: bool = False
     last_action: Action | None = None
+    # Objects whose target is walled off from where the episode started (read-only, shared by copies).
+    walls_blocked: np.ndarray | None = None
     # Derived from grid and poses, dropped by every move: A* paths and the legality mask.
     _astar_cache: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
     _mask_cache: np.ndarray | None = field(default=None, repr=False)
@@ -65,7 +67,7 @@ class GridState:
         return GridState(
             self.grid.copy(), self.poses.copy(), self.arrived_before.copy(), set(self.seen),
             self.steps, self.total_reward, self.path_length, self.success, self.done,
-            self.last_action, dict(self._astar_cache), self._mask_cache,
+            self.last_action, self.walls_blocked, dict(self._astar_cache), self._mask_cache,
         )
 
     def layout_key(self) -> bytes:
@@ -103,16 +105,21 @@ class GridWorld:
         for x, y in problem.walls:
             self.wall_grid[x, y] = WALL
         self._workspace = kernels.AStarWorkspace(self.m, self.margin)
-        # Objects that cannot reach their target past the walls alone never can: A* is illegal
-        # for them without a search (this is also the instance's feasibility check).
-        self.never_reachable = np.zeros(self.n, dtype=bool)
+        self._initial_walls_blocked = self._walls_blocked(self.problem.initial_array())
+
+    def _walls_blocked(self, poses: np.ndarray) -> np.ndarray:
+        """Objects that cannot reach their target from ``poses`` past the walls alone: they never
+        can by legal moves either (which keep an object in its walls-only region), so A* is
+        illegal for them without a search."""
+        blocked = np.zeros(self.n, dtype=bool)
         for i in range(self.n):
-            start = self.problem.initial_array()[i]
-            if not np.array_equal(start, self.targets[i]):
-                self.never_reachable[i] = not self._workspace.reachable(
+            if not np.array_equal(poses[i], self.targets[i]):
+                blocked[i] = not self._workspace.reachable(
                     self.wall_grid, self.offsets[i], self.counts[i], self.gained[i], self.gained_counts[i],
-                    start, self.targets[i], OBJECT_BASE + i,
+                    poses[i], self.targets[i], OBJECT_BASE + i,
                 )
+        blocked.setflags(write=False)
+        return blocked
 
     # -- states -----------------------------------------------------------------------------
     def state_from_poses(self, poses) -> GridState:
@@ -121,8 +128,10 @@ class GridWorld:
         grid = self.wall_grid.copy()
         for i in range(self.n):
             kernels.write_footprint(grid, self.offsets[i], self.counts[i], poses[i, 0], poses[i, 1], poses[i, 2], i + OBJECT_BASE)
+        initial = np.array_equal(poses, self.problem.initial_array())
+        blocked = self._initial_walls_blocked if initial else self._walls_blocked(poses)
         # Starting at a target is not an arrival: the first arrival bonus is still to be earned.
-        return GridState(grid, poses, np.zeros(self.n, dtype=bool), {poses.tobytes()})
+        return GridState(grid, poses, np.zeros(self.n, dtype=bool), {poses.tobytes()}, walls_blocked=blocked)
 
     def initial_state(self) -> GridState:
         return self.state_from_poses(self.problem.initial_array())
@@ -142,7 +151,7 @@ class GridWorld:
         if mask is not None:
             legal = bool(mask[obj, 4])
         else:  # the bidirectional reachability test settles unreachable targets far faster than A*
-            legal = not (np.array_equal(pose, target) or self.never_reachable[obj]) and self._workspace.reachable(
+            legal = not (np.array_equal(pose, target) or state.walls_blocked[obj]) and self._workspace.reachable(
                 state.grid, self.offsets[obj], self.counts[obj], self.gained[obj], self.gained_counts[obj],
                 pose, target, obj + OBJECT_BASE,
             )
@@ -153,6 +162,7 @@ class GridWorld:
                 state.grid, self.offsets[obj], self.counts[obj], self.gained[obj], self.gained_counts[obj],
                 pose, target, obj + OBJECT_BASE,
             )
+        path.setflags(write=False)  # shared by the cache and by copies of the state
         state._astar_cache[obj] = path
         return path
 
@@ -175,7 +185,7 @@ class GridWorld:
         if state.done:
             return mask
         self._workspace.legal_mask(state.grid, state.poses, self.targets, self._stacked,
-                                   self.never_reachable, mask)
+                                   state.walls_blocked, mask)
         state._mask_cache = mask
         return mask.copy()
 
@@ -228,4 +238,4 @@ class GridWorld:
     # -- analysis ---------------------------------------------------------------------------
     def infeasible_objects(self) -> list[int]:
         """Objects that cannot reach their target even with every other object removed."""
-        return [int(i) for i in np.flatnonzero(self.never_reachable)]
+        return [int(i) for i in np.flatnonzero(self._initial_walls_blocked)]

@@ -16,6 +16,7 @@ from .footprint import ROTATION_BINS, Cell, footprint_cells
 DEFAULT_GRID_SIZE = 64
 DEFAULT_CELL_SIZE_M = 0.0045  # a 64-cell grid of 4.5 mm cells fits the UR3's vertical-tool reach
 T_MAX = 50  # legal moves per episode (the paper's cap)
+MAX_OBJECTS = 125  # the occupancy grid is int8 and stores object i as i + 2
 
 
 class ProblemError(ValueError):
@@ -76,6 +77,8 @@ class Problem:
             raise ProblemError(f"cell size must be a positive number of metres, got {self.cell_size!r}")
         if n == 0:
             raise ProblemError("no objects")
+        if n > MAX_OBJECTS:
+            raise ProblemError(f"{n} objects; at most {MAX_OBJECTS} are supported")
         if len(self.initial) != n or len(self.target) != n:
             raise ProblemError(f"{n} shapes but {len(self.initial)} initial and {len(self.target)} target poses")
         names = tuple(self.names) if self.names else tuple(f"object {i}" for i in range(n))

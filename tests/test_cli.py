@@ -1,0 +1,62 @@
+import json
+import pickle
+
+import pytest
+
+from npmo.runtime.cli import build_parser, main
+
+
+def test_every_subcommand_has_help(capsys):
+    parser = build_parser()
+    for argv in (["--help"], ["plan", "--help"], ["generate", "--help"], ["stats", "--help"],
+                 ["bench", "--help"], ["bench", "grid", "--help"], ["bench", "planner", "--help"]):
+        with pytest.raises(SystemExit) as exc:
+            parser.parse_args(argv)
+        assert exc.value.code == 0
+        assert "usage:" in capsys.readouterr().out
+
+
+def test_plan_prints_before_and_after(capsys):
+    assert main(["plan", "--objects", "5", "--seed", "2", "--planner", "greedy"]) == 0
+    out = capsys.readouterr().out
+    assert "before" in out and "after" in out and "solved in" in out
+
+
+def test_generate_writes_and_never_overwrites(tmp_path, capsys):
+    out = tmp_path / "g.pkl"
+    assert main(["generate", "--objects", "5", "--count", "2", "--seed", "1", "-o", str(out), "--no-stats"]) == 0
+    data = out.read_bytes()
+    assert len(pickle.loads(data)) == 2
+    assert main(["generate", "--objects", "5", "--count", "3", "--seed", "1", "-o", str(out), "--no-stats"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(out) in err[0]
+    assert out.read_bytes() == data
+
+
+def test_bad_instance_file_is_one_line_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("objects:\n  - name: a\n    rect: [2, 2]\n    initial: [1.5, 3, 0]\n    target: [10, 10, 0]\n")
+    assert main(["plan", "--instances", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.yaml" in err[0] and "Traceback" not in err[0]
+
+
+def test_bench_planner_json_replays(tmp_path, capsys):
+    inst = tmp_path / "i.pkl"
+    assert main(["generate", "--objects", "5", "--count", "3", "--seed", "4", "-o", str(inst), "--no-stats"]) == 0
+    out = tmp_path / "r.json"
+    assert main(["bench", "planner", "--planner", "greedy", "--instances", str(inst), "--json", str(out)]) == 0
+    report = json.loads(out.read_text())
+    from npmo.policies.benchmark import replay_actions
+    from npmo.policies.instance_files import read_instances
+
+    problems = read_instances(str(inst))
+    for row in report["instances"]:
+        for key in ("file", "index", "objects", "solved", "steps", "reward", "path_length", "lower_bound",
+                    "decision_seconds", "actions"):
+            assert key in row
+        if row["feasible"]:
+            p = problems[row["index"]]
+            assert replay_actions(p, row["actions"]) == (row["solved"], row["steps"], row["reward"], row["path_length"])
+    assert "5" in report["summary"] and "all" in report["summary"]
+    assert "SR, not infeasible" in capsys.readouterr().out
