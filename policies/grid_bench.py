@@ -1,7 +1,9 @@
 """Grid-world speed: legality mask, one slide, one A*, a state copy, on generated instances.
 
-Measured along random legal rollouts (the states search visits, not only initial layouts), each
-operation on fresh caches; the figures are medians over all objects, primitives and states.
+Measured along random legal rollouts (the states search visits, not only initial layouts); the
+figures are medians over all objects, primitives and states. The legality mask is timed twice:
+cold (nothing known about the state) and after a move (the reachability certificates the move
+left valid are reused, as in tree search, where every child is one move from a known parent).
 """
 
 from __future__ import annotations
@@ -13,13 +15,24 @@ from typing import Callable
 import numpy as np
 
 from .generator import generate_problems
-from .grid_world import GridState, GridWorld
+from .grid_world import Certificates, GridState, GridWorld
 
-TARGETS_US = {"legal_mask": 500.0, "slide": 20.0, "astar": 1000.0, "copy": 20.0}
+TARGETS_US = {"legal_mask": 500.0, "legal_mask_after_move": 500.0, "slide": 20.0, "slide_step": 20.0,
+              "astar": 1000.0, "copy": 20.0}
 TARGET_COPY_BYTES = 20_000
 
 
 def _fresh(state: GridState) -> GridState:
+    """A copy with nothing derived: no cached paths, mask or reachability certificates."""
+    s = state.copy()
+    s._astar_cache.clear()
+    s._mask_cache = None
+    s.certificates = Certificates(len(s.poses), s.certificates.bits.shape[1])
+    return s
+
+
+def _inherited(state: GridState) -> GridState:
+    """A copy keeping the certificates its parent's moves left valid (what search sees)."""
     s = state.copy()
     s._astar_cache.clear()
     s._mask_cache = None
@@ -27,18 +40,20 @@ def _fresh(state: GridState) -> GridState:
 
 
 def state_bytes(state: GridState) -> int:
-    """Bytes a copied state holds: arrays plus the seen-layout set (keys and set table)."""
+    """Bytes a copy owns once it has moved and computed its mask: its arrays, the seen-layout
+    set's table (the keys are immutable and shared) and its own certificate arrays."""
     import sys
 
     return (
-        state.grid.nbytes + state.poses.nbytes + state.arrived_before.nbytes
-        + sys.getsizeof(state.seen) + sum(sys.getsizeof(k) for k in state.seen)
+        state.grid.nbytes + state.poses.nbytes + state.arrived_before.nbytes + sys.getsizeof(state.seen)
+        + state.certificates.kind.nbytes + state.certificates.bits.nbytes
     )
 
 
 def run_grid_bench(objects: int = 20, instances: int = 10, states_per_instance: int = 5, seed: int = 0,
                    progress: Callable[[int], None] | None = None) -> dict:
-    times: dict[str, list[float]] = {"legal_mask": [], "slide": [], "slide_step": [], "astar": [], "copy": []}
+    times: dict[str, list[float]] = {"legal_mask": [], "legal_mask_after_move": [], "slide": [], "slide_step": [],
+                                     "astar": [], "copy": []}
     sizes = []
     rng = np.random.default_rng(seed)
     problems = generate_problems(objects, instances, seed)
@@ -55,6 +70,11 @@ def run_grid_bench(objects: int = 20, instances: int = 10, states_per_instance: 
             t0 = time.perf_counter()
             mask = world.legal_mask(s)
             times["legal_mask"].append(time.perf_counter() - t0)
+            if state.steps > 0:  # the state was reached by a move from one whose mask was known
+                s = _inherited(state)
+                t0 = time.perf_counter()
+                world.legal_mask(s)
+                times["legal_mask_after_move"].append(time.perf_counter() - t0)
             for i in range(world.n):
                 for d in range(4):
                     s = _fresh(state)
@@ -74,6 +94,7 @@ def run_grid_bench(objects: int = 20, instances: int = 10, states_per_instance: 
                 c = state.copy()
                 times["copy"].append(time.perf_counter() - t0)
             sizes.append(state_bytes(c))
+            world.legal_mask(state)  # the walk's own state carries its certificates to the next one
             legal = np.argwhere(mask)
             if len(legal) == 0 or state.done:
                 break
@@ -100,7 +121,8 @@ def format_grid_bench(result: dict) -> str:
     lines = [f"grid world, {result['objects']} objects, {result['instances']} generated instances (seed {result['seed']}),"
              f" load average {result['load_average'][0]:.2f} on {result['cpus']} CPUs",
              f"{'operation':28s}{'median':>12s}{'p95':>12s}{'max':>12s}{'target':>12s}{'samples':>9s}"]
-    labels = {"legal_mask": "legality mask (5N actions)", "slide": "one slide (path)", "slide_step": "one slide (full step)",
+    labels = {"legal_mask": "legality mask, cold", "legal_mask_after_move": "legality mask after a move",
+              "slide": "one slide (path)", "slide_step": "one slide (full step)",
               "astar": "one A* (path)", "copy": "copy a state"}
     for key, label in labels.items():
         if key not in result:

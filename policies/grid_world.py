@@ -43,22 +43,51 @@ class EpisodeOver(RuntimeError):
     """A move was asked of a state whose episode has ended."""
 
 
+class Certificates:
+    """Per object, why its A* legality holds (see ``kernels.reachable``), shared copy-on-write.
+
+    ``kind[i]`` is unknown, reachable or unreachable; ``bits[i]`` the cells it relies on. A move
+    drops only the certificates it may have broken, so a search tree's child recomputes the
+    reachability of a few objects, not of all.
+    """
+
+    __slots__ = ("kind", "bits", "_shared")
+
+    def __init__(self, n: int, words: int):
+        self.kind = np.zeros(n, dtype=np.int8)
+        self.bits = np.zeros((n, words), dtype=np.uint64)
+        self._shared = False
+
+    def share(self) -> "Certificates":
+        twin = Certificates.__new__(Certificates)
+        twin.kind, twin.bits = self.kind, self.bits
+        twin._shared = self._shared = True
+        return twin
+
+    def writable(self) -> "Certificates":
+        if self._shared:
+            self.kind, self.bits = self.kind.copy(), self.bits.copy()
+            self._shared = False
+        return self
+
+
 @dataclass
 class GridState:
-    """The mutable part of an episode. ``seen`` holds every layout (poses as bytes) visited."""
+    """The mutable part of an episode. ``seen`` holds every layout visited (``layout_key``)."""
 
     grid: np.ndarray  # (M, M) int8
     poses: np.ndarray  # (N, 3) int64
     arrived_before: np.ndarray  # (N,) bool: object has arrived at its target in this episode
     seen: set[bytes]
+    certificates: Certificates
+    # Objects whose target is walled off from where the episode started (read-only, shared by copies).
+    walls_blocked: np.ndarray
     steps: int = 0
     total_reward: int = 0
     path_length: int = 0  # cells travelled (poses along all paths, minus one each)
     success: bool = False
     done: bool = False
     last_action: Action | None = None
-    # Objects whose target is walled off from where the episode started (read-only, shared by copies).
-    walls_blocked: np.ndarray | None = None
     # Derived from grid and poses, dropped by every move: A* paths and the legality mask.
     _astar_cache: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
     _mask_cache: np.ndarray | None = field(default=None, repr=False)
@@ -66,12 +95,13 @@ class GridState:
     def copy(self) -> "GridState":
         return GridState(
             self.grid.copy(), self.poses.copy(), self.arrived_before.copy(), set(self.seen),
-            self.steps, self.total_reward, self.path_length, self.success, self.done,
-            self.last_action, self.walls_blocked, dict(self._astar_cache), self._mask_cache,
+            self.certificates.share(), self.walls_blocked, self.steps, self.total_reward, self.path_length,
+            self.success, self.done, self.last_action, dict(self._astar_cache), self._mask_cache,
         )
 
     def layout_key(self) -> bytes:
-        return self.poses.tobytes()
+        """The poses as compact bytes (int16 holds every pose of a grid up to 16k cells)."""
+        return self.poses.astype(np.int16).tobytes()
 
 
 @dataclass(frozen=True)
@@ -131,7 +161,8 @@ class GridWorld:
         initial = np.array_equal(poses, self.problem.initial_array())
         blocked = self._initial_walls_blocked if initial else self._walls_blocked(poses)
         # Starting at a target is not an arrival: the first arrival bonus is still to be earned.
-        return GridState(grid, poses, np.zeros(self.n, dtype=bool), {poses.tobytes()}, walls_blocked=blocked)
+        return GridState(grid, poses, np.zeros(self.n, dtype=bool), {poses.astype(np.int16).tobytes()},
+                         Certificates(self.n, self._workspace.certificate_words), blocked)
 
     def initial_state(self) -> GridState:
         return self.state_from_poses(self.problem.initial_array())
@@ -147,14 +178,7 @@ class GridWorld:
             return cached
         pose = state.poses[obj]
         target = self.targets[obj]
-        mask = state._mask_cache
-        if mask is not None:
-            legal = bool(mask[obj, 4])
-        else:  # the bidirectional reachability test settles unreachable targets far faster than A*
-            legal = not (np.array_equal(pose, target) or state.walls_blocked[obj]) and self._workspace.reachable(
-                state.grid, self.offsets[obj], self.counts[obj], self.gained[obj], self.gained_counts[obj],
-                pose, target, obj + OBJECT_BASE,
-            )
+        legal = self.astar_legal(state, obj)
         if not legal:
             path = np.zeros((0, 3), dtype=np.int64)
         else:
@@ -165,6 +189,22 @@ class GridWorld:
         path.setflags(write=False)  # shared by the cache and by copies of the state
         state._astar_cache[obj] = path
         return path
+
+    def astar_legal(self, state: GridState, obj: int) -> bool:
+        """Whether the A* primitive is legal for ``obj`` (a path to its target exists)."""
+        if state._mask_cache is not None:
+            return bool(state._mask_cache[obj, 4])
+        pose, target = state.poses[obj], self.targets[obj]
+        if state.walls_blocked[obj] or np.array_equal(pose, target):
+            return False
+        certs = state.certificates
+        if certs.kind[obj] != kernels.CERT_UNKNOWN:
+            return bool(certs.kind[obj] == kernels.CERT_REACHABLE)
+        certs = certs.writable()
+        ok = self._workspace.reachable(state.grid, self.offsets[obj], self.counts[obj], self.gained[obj],
+                                       self.gained_counts[obj], pose, target, obj + OBJECT_BASE, certs.bits[obj])
+        certs.kind[obj] = kernels.CERT_REACHABLE if ok else kernels.CERT_UNREACHABLE
+        return ok
 
     def slide_path(self, state: GridState, obj: int, direction: int) -> np.ndarray:
         x, y, r = state.poses[obj]
@@ -184,8 +224,9 @@ class GridWorld:
         mask = np.zeros((self.n, 5), dtype=bool)
         if state.done:
             return mask
+        certs = state.certificates.writable()
         self._workspace.legal_mask(state.grid, state.poses, self.targets, self._stacked,
-                                   state.walls_blocked, mask)
+                                   state.walls_blocked, certs.kind, certs.bits, mask)
         state._mask_cache = mask
         return mask.copy()
 
@@ -210,6 +251,8 @@ class GridWorld:
         state.poses[obj] = end
         state._astar_cache.clear()
         state._mask_cache = None
+        certs = state.certificates.writable()
+        kernels.invalidate_certificates(certs.kind, certs.bits, self.offsets[obj], self.counts[obj], start, end, obj, self.m)
         target = self.targets[obj]
         was_home = bool(np.array_equal(start, target))
         is_home = bool(np.array_equal(end, target))
@@ -217,7 +260,7 @@ class GridWorld:
         if was_home and not is_home:
             reward += REWARD_LEAVE
         success = is_home and bool(np.all(state.poses == self.targets))
-        key = state.poses.tobytes()
+        key = state.layout_key()
         if success:
             reward += REWARD_SUCCESS
         elif key in state.seen:

@@ -63,12 +63,6 @@ def slide_distance(grid, gained, gained_counts, x, y, r, direction, self_val):
     return steps
 
 
-@njit(cache=True)
-def can_slide(grid, gained, gained_counts, x, y, r, direction, self_val):
-    """True when a slide would travel at least one cell (the slide primitive is legal)."""
-    return _cells_free(grid, gained[r, direction], gained_counts[r, direction], x, y, self_val)
-
-
 @njit(cache=True, inline="always")
 def _heuristic(x, y, r, gx, gy, gr):
     dr = abs(r - gr)
@@ -162,11 +156,34 @@ def astar(grid, offsets, counts, gained, gained_counts, start, goal, self_val, m
 
 
 @njit(cache=True, inline="always")
+def _first_blocked(grid, offsets, count, x, y, self_val):
+    """-1 when every cell is free; -2 when a cell is off the grid (a reason that never changes);
+    else the index ``cx * M + cy`` of the first occupied cell."""
+    m = grid.shape[0]
+    for k in range(count):
+        cx = x + offsets[k, 0]
+        cy = y + offsets[k, 1]
+        if cx < 0 or cy < 0 or cx >= m or cy >= m:
+            return -2
+        v = grid[cx, cy]
+        if v != 0 and v != self_val:
+            return cx * m + cy
+    return -1
+
+
+@njit(cache=True, inline="always")
+def _set_bit(bits, index):
+    bits[index >> 6] |= np.uint64(1) << np.uint64(index & 63)
+
+
+@njit(cache=True, inline="always")
 def _push_neighbours(grid, gained, gained_counts, node, margin, width, gx, gy, gr, self_val,
-                     mine, theirs, stamp, stack, n_stack, n_moves):
+                     mine, theirs, stamp, stack, n_stack, n_moves, parent, blocked_bits):
     """Greedy-DFS step: push the unvisited free neighbours of ``node``, best (lowest h) on top.
 
-    Returns (new stack size, met) where met is True when a neighbour was visited by the other side.
+    Records each pushed pose's parent, and in ``blocked_bits`` the first occupied cell of every
+    move that failed. Returns (new stack size, met) where met is the neighbour the other side has
+    visited, or -1.
     """
     m = grid.shape[0]
     r = node % ROTATION_BINS
@@ -185,11 +202,15 @@ def _push_neighbours(grid, gained, gained_counts, node, margin, width, gx, gy, g
         nidx = ((nx + margin) * width + (ny + margin)) * ROTATION_BINS + nr
         if mine[nidx] == stamp:
             continue
-        if not _cells_free(grid, gained[r, mv], gained_counts[r, mv], x, y, self_val):
+        hit = _first_blocked(grid, gained[r, mv], gained_counts[r, mv], x, y, self_val)
+        if hit != -1:
+            if hit >= 0:
+                _set_bit(blocked_bits, hit)
             continue
         if theirs[nidx] == stamp:
-            return n_stack, True
+            return n_stack, nidx
         mine[nidx] = stamp
+        parent[nidx] = node
         h = _heuristic(nx, ny, nr, gx, gy, gr)
         j = k  # insertion sort, highest h first so the lowest ends on top of the stack
         while j > 0 and cand_h[j - 1] < h:
@@ -202,59 +223,101 @@ def _push_neighbours(grid, gained, gained_counts, node, margin, width, gx, gy, g
     for j in range(k):
         stack[n_stack] = cand[j]
         n_stack += 1
-    return n_stack, False
+    return n_stack, -1
+
+
+@njit(cache=True, inline="always")
+def _mark_chain(node, parent, offsets, counts, margin, width, m, bits):
+    """Mark the footprint cells of every pose from ``node`` back along ``parent`` to the root."""
+    while node >= 0:
+        r = node % ROTATION_BINS
+        cell = node // ROTATION_BINS
+        x = cell // width - margin
+        y = cell % width - margin
+        for k in range(counts[r]):
+            _set_bit(bits, (x + offsets[r, k, 0]) * m + (y + offsets[r, k, 1]))
+        node = parent[node]
 
 
 @njit(cache=True)
 def reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_val, margin,
-              fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, stamp, n_moves=6):
-    """True when some collision-free pose path joins ``start`` and ``goal``.
-
-    ``n_moves`` 4 restricts the moves to translations (the rotation bin stays that of start).
+              fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, fwd_parent, bwd_parent, stamp, n_moves, certificate):
+    """True when some collision-free pose path joins ``start`` and ``goal`` (start != goal).
 
     Two greedy depth-first searches, one from each end toward the other, take turns; the answer
     is known as soon as they meet (reachable) or either runs out of poses (not reachable). So a
     target boxed in by other objects, or an object boxed in itself, is settled in a few steps,
-    and a path through open space is found almost straight.
+    and a path through open space is found almost straight. ``n_moves`` 4 allows translations
+    only (a path found so is still a path).
+
+    ``certificate`` (a bitset over grid cells) receives why the answer holds: when reachable, the
+    cells swept by a witness path (the answer stands while none of them gets occupied); when not,
+    the first occupied cell of every move the exhausted side could not make (the answer stands
+    while none of them gets vacated). See ``invalidate_certificates``.
     """
     m = grid.shape[0]
     width = m + 2 * margin
+    certificate[:] = 0
     sx, sy, sr = start[0], start[1], start[2]
     gx, gy, gr = goal[0], goal[1], goal[2]
-    if not _cells_free(grid, offsets[gr], counts[gr], gx, gy, self_val):
+    hit = _first_blocked(grid, offsets[gr], counts[gr], gx, gy, self_val)
+    if hit != -1:
+        if hit >= 0:
+            _set_bit(certificate, hit)
         return False
     s_idx = ((sx + margin) * width + (sy + margin)) * ROTATION_BINS + sr
     g_idx = ((gx + margin) * width + (gy + margin)) * ROTATION_BINS + gr
-    if s_idx == g_idx:
-        return True
+    words = certificate.shape[0]
+    fwd_blocked = np.zeros(words, dtype=np.uint64)
+    bwd_blocked = np.zeros(words, dtype=np.uint64)
     fwd_stamp[s_idx] = stamp
     bwd_stamp[g_idx] = stamp
+    fwd_parent[s_idx] = -1
+    bwd_parent[g_idx] = -1
     fwd_stack[0] = s_idx
     bwd_stack[0] = g_idx
     n_f = 1
     n_b = 1
-    while n_f > 0 and n_b > 0:
+    while True:
+        if n_f == 0:
+            certificate[:] = fwd_blocked
+            return False
         n_f -= 1
-        n_f, met = _push_neighbours(grid, gained, gained_counts, fwd_stack[n_f], margin, width, gx, gy, gr,
-                                    self_val, fwd_stamp, bwd_stamp, stamp, fwd_stack, n_f, n_moves)
-        if met:
+        node = fwd_stack[n_f]
+        n_f, met = _push_neighbours(grid, gained, gained_counts, node, margin, width, gx, gy, gr, self_val,
+                                    fwd_stamp, bwd_stamp, stamp, fwd_stack, n_f, n_moves, fwd_parent, fwd_blocked)
+        if met >= 0:
+            _mark_chain(node, fwd_parent, offsets, counts, margin, width, m, certificate)
+            _mark_chain(met, bwd_parent, offsets, counts, margin, width, m, certificate)
             return True
+        if n_b == 0:
+            certificate[:] = bwd_blocked
+            return False
         n_b -= 1
-        n_b, met = _push_neighbours(grid, gained, gained_counts, bwd_stack[n_b], margin, width, sx, sy, sr,
-                                    self_val, bwd_stamp, fwd_stamp, stamp, bwd_stack, n_b, n_moves)
-        if met:
+        node = bwd_stack[n_b]
+        n_b, met = _push_neighbours(grid, gained, gained_counts, node, margin, width, sx, sy, sr, self_val,
+                                    bwd_stamp, fwd_stamp, stamp, bwd_stack, n_b, n_moves, bwd_parent, bwd_blocked)
+        if met >= 0:
+            _mark_chain(met, fwd_parent, offsets, counts, margin, width, m, certificate)
+            _mark_chain(node, bwd_parent, offsets, counts, margin, width, m, certificate)
             return True
-    return False
+
+
+CERT_UNKNOWN = 0
+CERT_REACHABLE = 1
+CERT_UNREACHABLE = 2
 
 
 @njit(cache=True)
-def legal_mask_kernel(grid, poses, targets, offsets, counts, gained, gained_counts, margin, never_reachable,
-                      fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, stamp, out):
+def legal_mask_kernel(grid, poses, targets, offsets, counts, gained, gained_counts, margin, walls_blocked,
+                      cert_kind, cert_bits, fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, fwd_parent, bwd_parent,
+                      stamp, out):
     """Fill ``out`` (N, 5) with the legality of every action; returns the last stamp used.
 
-    A* legality is reachability. At equal rotation bins a translation-only search (a 2-D space)
-    goes first, since a path found there is a path; only what it leaves open is searched over all
-    24 rotation bins (the slow case: proving that no path exists in a large region).
+    A* legality is reachability. Objects whose certificate (see ``reachable``) still holds are
+    answered from it; for the rest, at equal rotation bins a translation-only search (a 2-D
+    space) goes first, since a path found there is a path; only what it leaves open is searched
+    over all 24 rotation bins (the slow case: proving that no path exists in a large region).
     """
     n = poses.shape[0]
     for i in range(n):
@@ -263,20 +326,57 @@ def legal_mask_kernel(grid, poses, targets, offsets, counts, gained, gained_coun
         for d in range(4):
             out[i, d] = _cells_free(grid, gained[i, r, d], gained_counts[i, r, d], x, y, val)
         at_target = x == targets[i, 0] and y == targets[i, 1] and r == targets[i, 2]
-        if at_target or never_reachable[i]:
+        if at_target or walls_blocked[i]:
             out[i, 4] = False
+            continue
+        if cert_kind[i] != CERT_UNKNOWN:
+            out[i, 4] = cert_kind[i] == CERT_REACHABLE
             continue
         ok = False
         if r == targets[i, 2]:
             stamp += 1
             ok = reachable(grid, offsets[i], counts[i], gained[i], gained_counts[i], poses[i], targets[i], val,
-                           margin, fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, stamp, 4)
+                           margin, fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, fwd_parent, bwd_parent, stamp, 4,
+                           cert_bits[i])
         if not ok:
             stamp += 1
             ok = reachable(grid, offsets[i], counts[i], gained[i], gained_counts[i], poses[i], targets[i], val,
-                           margin, fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, stamp, 6)
+                           margin, fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, fwd_parent, bwd_parent, stamp, 6,
+                           cert_bits[i])
+        cert_kind[i] = CERT_REACHABLE if ok else CERT_UNREACHABLE
         out[i, 4] = ok
     return stamp
+
+
+@njit(cache=True)
+def invalidate_certificates(cert_kind, cert_bits, offsets, counts, old_pose, new_pose, moved, m):
+    """After object ``moved`` went from ``old_pose`` to ``new_pose``, drop the certificates the
+    move may have broken: a witness path over a newly occupied cell, or a proof of no path that
+    relied on a cell now vacated. The moved object's own certificate always goes."""
+    words = cert_bits.shape[1]
+    old = np.zeros(words, dtype=np.uint64)
+    new = np.zeros(words, dtype=np.uint64)
+    r0 = old_pose[2]
+    r1 = new_pose[2]
+    for k in range(counts[r0]):
+        _set_bit(old, (old_pose[0] + offsets[r0, k, 0]) * m + (old_pose[1] + offsets[r0, k, 1]))
+    for k in range(counts[r1]):
+        _set_bit(new, (new_pose[0] + offsets[r1, k, 0]) * m + (new_pose[1] + offsets[r1, k, 1]))
+    for i in range(cert_kind.shape[0]):
+        if i == moved:
+            cert_kind[i] = CERT_UNKNOWN
+            continue
+        kind = cert_kind[i]
+        if kind == CERT_UNKNOWN:
+            continue
+        for w in range(words):
+            if kind == CERT_REACHABLE:
+                changed = new[w] & ~old[w]  # newly occupied
+            else:
+                changed = old[w] & ~new[w]  # vacated
+            if cert_bits[i, w] & changed:
+                cert_kind[i] = CERT_UNKNOWN
+                break
 
 
 @njit(cache=True)
@@ -303,6 +403,9 @@ class AStarWorkspace:
         self.seen_stamp = np.zeros(nodes, dtype=np.int32)
         self.closed_stamp = np.zeros(nodes, dtype=np.int32)
         self.parent = np.zeros(nodes, dtype=np.int64)
+        self.parent_back = np.zeros(nodes, dtype=np.int64)
+        self.grid_size = grid_size
+        self.certificate_words = (grid_size * grid_size + 63) // 64
         # Each node enters the open stacks at most twice (first seen at f + 2, improved to f).
         self.stack_now = np.zeros(2 * nodes, dtype=np.int64)
         self.stack_next = np.zeros(2 * nodes, dtype=np.int64)
@@ -316,17 +419,21 @@ class AStarWorkspace:
         self.stamp += 1
         return self.stamp
 
-    def reachable(self, grid, offsets, counts, gained, gained_counts, start, goal, self_val) -> bool:
+    def reachable(self, grid, offsets, counts, gained, gained_counts, start, goal, self_val,
+                  certificate: np.ndarray | None = None) -> bool:
         stamp = self._next_stamp()
+        if certificate is None:
+            certificate = np.zeros(self.certificate_words, dtype=np.uint64)
         return reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_val, self.margin,
-                         self.seen_stamp, self.closed_stamp, self.stack_now, self.stack_next, stamp)
+                         self.seen_stamp, self.closed_stamp, self.stack_now, self.stack_next, self.parent,
+                         self.parent_back, stamp, 6, certificate)
 
-    def legal_mask(self, grid, poses, targets, tables, never_reachable, out) -> None:
+    def legal_mask(self, grid, poses, targets, tables, walls_blocked, cert_kind, cert_bits, out) -> None:
         """``tables``: (offsets, counts, gained, gained_counts) stacked per object."""
         stamp = self._next_stamp(reserve=2 * len(poses) + 1)
-        self.stamp = legal_mask_kernel(grid, poses, targets, *tables, self.margin,
-                                       never_reachable, self.seen_stamp, self.closed_stamp, self.stack_now,
-                                       self.stack_next, stamp, out)
+        self.stamp = legal_mask_kernel(grid, poses, targets, *tables, self.margin, walls_blocked, cert_kind,
+                                       cert_bits, self.seen_stamp, self.closed_stamp, self.stack_now,
+                                       self.stack_next, self.parent, self.parent_back, stamp, out)
 
     def search(self, grid, offsets, counts, gained, gained_counts, start, goal, self_val) -> np.ndarray:
         self._next_stamp()
