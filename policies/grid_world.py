@@ -242,24 +242,15 @@ class GridWorld:
         return self._apply(state, obj, path, (obj, primitive))
 
     def _apply(self, state: GridState, obj: int, path: np.ndarray, action: Action) -> StepResult:
-        start = state.poses[obj].copy()
-        end = path[-1]
-        grid = state.grid
-        val = obj + OBJECT_BASE
-        kernels.write_footprint(grid, self.offsets[obj], self.counts[obj], start[0], start[1], start[2], 0)
-        kernels.write_footprint(grid, self.offsets[obj], self.counts[obj], end[0], end[1], end[2], val)
-        state.poses[obj] = end
         state._astar_cache.clear()
         state._mask_cache = None
         certs = state.certificates.writable()
-        kernels.invalidate_certificates(certs.kind, certs.bits, self.offsets[obj], self.counts[obj], start, end, obj, self.m)
-        target = self.targets[obj]
-        was_home = bool(np.array_equal(start, target))
-        is_home = bool(np.array_equal(end, target))
+        was_home, is_home, success = kernels.apply_move(
+            state.grid, state.poses, self.targets, self.offsets, self.counts, certs.kind, certs.bits, obj, path[-1]
+        )
         reward = REWARD_MOVE
         if was_home and not is_home:
             reward += REWARD_LEAVE
-        success = is_home and bool(np.all(state.poses == self.targets))
         key = state.layout_key()
         if success:
             reward += REWARD_SUCCESS

@@ -303,6 +303,117 @@ def reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_va
             return True
 
 
+@njit(cache=True, inline="always")
+def _fitting_rotation(grid, offsets, counts, gained, gained_counts, px, py, pr, mv, self_val, blocked_bits):
+    """A rotation bin in which the object fits at the cell one move ``mv`` from (px, py), or -1.
+
+    It fits at (px, py) in bin ``pr``, so that bin is tried first by the cells the move gains
+    (the common case in open space); then every bin in full. When none fits, the first occupied
+    cell of each full check goes into ``blocked_bits`` (a failed gained-cell check is settled by
+    the full check of the same bin, so it needs no record).
+    """
+    if _first_blocked(grid, gained[pr, mv], gained_counts[pr, mv], px, py, self_val) == -1:
+        return pr
+    x = px + MOVE_DELTAS[mv, 0]
+    y = py + MOVE_DELTAS[mv, 1]
+    for r in range(ROTATION_BINS):
+        if r == pr:
+            continue
+        hit = _first_blocked(grid, offsets[r], counts[r], x, y, self_val)
+        if hit == -1:
+            return r
+        if hit >= 0:
+            _set_bit(blocked_bits, hit)
+    hit = _first_blocked(grid, offsets[pr], counts[pr], x, y, self_val)
+    if hit >= 0:
+        _set_bit(blocked_bits, hit)
+    return -1
+
+
+@njit(cache=True)
+def projected_reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_val, margin, fwd_stamp,
+                        bwd_stamp, fwd_stack, bwd_stack, fit, stamp, certificate):
+    """False only when no path can exist: a relaxation of the pose graph onto grid cells.
+
+    A cell is open when the object fits there in *some* rotation bin; every pose path projects to
+    a 4-connected path of open cells. So when the open cells around the start (or the target)
+    run out before the two floods meet, the target is unreachable, and ``certificate`` gets the
+    occupied cells that closed the exhausted side's cells. True means "maybe": search in full.
+    This settles cheaply the common slow case of the full search: a large region sealed off.
+    """
+    m = grid.shape[0]
+    width = m + 2 * margin
+    words = certificate.shape[0]
+    fwd_blocked = np.zeros(words, dtype=np.uint64)
+    bwd_blocked = np.zeros(words, dtype=np.uint64)
+    certificate[:] = 0
+    hit = _first_blocked(grid, offsets[goal[2]], counts[goal[2]], goal[0], goal[1], self_val)
+    if hit != -1:  # both end poses must be free (the start is, being where the object stands)
+        if hit >= 0:
+            _set_bit(certificate, hit)
+        return False
+    s_cell = (start[0] + margin) * width + (start[1] + margin)
+    g_cell = (goal[0] + margin) * width + (goal[1] + margin)
+    if s_cell == g_cell:
+        return True
+    fwd_stamp[s_cell * ROTATION_BINS] = stamp
+    bwd_stamp[g_cell * ROTATION_BINS] = stamp
+    fit[s_cell * ROTATION_BINS] = start[2]  # a rotation bin that fits at each visited cell
+    fit[g_cell * ROTATION_BINS] = goal[2]
+    fwd_stack[0] = s_cell
+    bwd_stack[0] = g_cell
+    n_f = 1
+    n_b = 1
+    side = 0
+    while True:
+        if side == 0:
+            if n_f == 0:
+                certificate[:] = fwd_blocked
+                return False
+            n_f -= 1
+            cell = fwd_stack[n_f]
+        else:
+            if n_b == 0:
+                certificate[:] = bwd_blocked
+                return False
+            n_b -= 1
+            cell = bwd_stack[n_b]
+        x = cell // width - margin
+        y = cell % width - margin
+        pr = fit[cell * ROTATION_BINS]
+        for mv in range(4):
+            nx = x + MOVE_DELTAS[mv, 0]
+            ny = y + MOVE_DELTAS[mv, 1]
+            if nx < -margin or ny < -margin or nx >= m + margin or ny >= m + margin:
+                continue
+            ncell = (nx + margin) * width + (ny + margin)
+            key = ncell * ROTATION_BINS
+            if side == 0:
+                if fwd_stamp[key] == stamp:
+                    continue
+                r = _fitting_rotation(grid, offsets, counts, gained, gained_counts, x, y, pr, mv, self_val, fwd_blocked)
+                if r < 0:
+                    continue
+                if bwd_stamp[key] == stamp:
+                    return True
+                fwd_stamp[key] = stamp
+                fwd_stack[n_f] = ncell
+                n_f += 1
+            else:
+                if bwd_stamp[key] == stamp:
+                    continue
+                r = _fitting_rotation(grid, offsets, counts, gained, gained_counts, x, y, pr, mv, self_val, bwd_blocked)
+                if r < 0:
+                    continue
+                if fwd_stamp[key] == stamp:
+                    return True
+                bwd_stamp[key] = stamp
+                bwd_stack[n_b] = ncell
+                n_b += 1
+            fit[key] = r
+        side = 1 - side
+
+
 CERT_UNKNOWN = 0
 CERT_REACHABLE = 1
 CERT_UNREACHABLE = 2
@@ -315,9 +426,10 @@ def legal_mask_kernel(grid, poses, targets, offsets, counts, gained, gained_coun
     """Fill ``out`` (N, 5) with the legality of every action; returns the last stamp used.
 
     A* legality is reachability. Objects whose certificate (see ``reachable``) still holds are
-    answered from it; for the rest, at equal rotation bins a translation-only search (a 2-D
-    space) goes first, since a path found there is a path; only what it leaves open is searched
-    over all 24 rotation bins (the slow case: proving that no path exists in a large region).
+    answered from it; for the rest, cheap 2-D searches go first: at equal rotation bins a
+    translation-only search (a path found there is a path), then the projection onto cells
+    (``projected_reachable``: no path there, no path at all). Only what both leave open is
+    searched over all 24 rotation bins.
     """
     n = poses.shape[0]
     for i in range(n):
@@ -333,16 +445,30 @@ def legal_mask_kernel(grid, poses, targets, offsets, counts, gained, gained_coun
             out[i, 4] = cert_kind[i] == CERT_REACHABLE
             continue
         ok = False
-        if r == targets[i, 2]:
+        tr = targets[i, 2]
+        hit = _first_blocked(grid, offsets[i, tr], counts[i, tr], targets[i, 0], targets[i, 1], val)
+        if hit != -1:  # the target pose is occupied: no path, for as long as that cell stays so
+            cert_bits[i, :] = 0
+            if hit >= 0:
+                _set_bit(cert_bits[i], hit)
+            cert_kind[i] = CERT_UNREACHABLE
+            out[i, 4] = False
+            continue
+        if r == tr:
             stamp += 1
             ok = reachable(grid, offsets[i], counts[i], gained[i], gained_counts[i], poses[i], targets[i], val,
                            margin, fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, fwd_parent, bwd_parent, stamp, 4,
                            cert_bits[i])
         if not ok:
             stamp += 1
-            ok = reachable(grid, offsets[i], counts[i], gained[i], gained_counts[i], poses[i], targets[i], val,
-                           margin, fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, fwd_parent, bwd_parent, stamp, 6,
-                           cert_bits[i])
+            maybe = projected_reachable(grid, offsets[i], counts[i], gained[i], gained_counts[i], poses[i], targets[i],
+                                        val, margin, fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, fwd_parent, stamp,
+                                        cert_bits[i])
+            if maybe:
+                stamp += 1
+                ok = reachable(grid, offsets[i], counts[i], gained[i], gained_counts[i], poses[i], targets[i], val,
+                               margin, fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, fwd_parent, bwd_parent, stamp,
+                               6, cert_bits[i])
         cert_kind[i] = CERT_REACHABLE if ok else CERT_UNREACHABLE
         out[i, 4] = ok
     return stamp
@@ -377,6 +503,32 @@ def invalidate_certificates(cert_kind, cert_bits, offsets, counts, old_pose, new
             if cert_bits[i, w] & changed:
                 cert_kind[i] = CERT_UNKNOWN
                 break
+
+
+@njit(cache=True)
+def apply_move(grid, poses, targets, offsets, counts, cert_kind, cert_bits, obj, end):
+    """Move object ``obj`` to pose ``end`` in grid and poses, drop the certificates the move may
+    break; returns (was at target, is at target, every object at target)."""
+    start = poses[obj].copy()
+    r0 = start[2]
+    r1 = end[2]
+    for k in range(counts[obj, r0]):
+        grid[start[0] + offsets[obj, r0, k, 0], start[1] + offsets[obj, r0, k, 1]] = 0
+    for k in range(counts[obj, r1]):
+        grid[end[0] + offsets[obj, r1, k, 0], end[1] + offsets[obj, r1, k, 1]] = obj + 2
+    poses[obj, 0] = end[0]
+    poses[obj, 1] = end[1]
+    poses[obj, 2] = end[2]
+    invalidate_certificates(cert_kind, cert_bits, offsets[obj], counts[obj], start, end, obj, grid.shape[0])
+    was_home = start[0] == targets[obj, 0] and start[1] == targets[obj, 1] and start[2] == targets[obj, 2]
+    is_home = end[0] == targets[obj, 0] and end[1] == targets[obj, 1] and end[2] == targets[obj, 2]
+    all_home = is_home
+    if is_home:
+        for i in range(poses.shape[0]):
+            if poses[i, 0] != targets[i, 0] or poses[i, 1] != targets[i, 1] or poses[i, 2] != targets[i, 2]:
+                all_home = False
+                break
+    return was_home, is_home, all_home
 
 
 @njit(cache=True)
@@ -430,7 +582,7 @@ class AStarWorkspace:
 
     def legal_mask(self, grid, poses, targets, tables, walls_blocked, cert_kind, cert_bits, out) -> None:
         """``tables``: (offsets, counts, gained, gained_counts) stacked per object."""
-        stamp = self._next_stamp(reserve=2 * len(poses) + 1)
+        stamp = self._next_stamp(reserve=3 * len(poses) + 1)
         self.stamp = legal_mask_kernel(grid, poses, targets, *tables, self.margin, walls_blocked, cert_kind,
                                        cert_bits, self.seen_stamp, self.closed_stamp, self.stack_now,
                                        self.stack_next, self.parent, self.parent_back, stamp, out)
