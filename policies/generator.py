@@ -3,7 +3,7 @@
 Shapes are mostly rectangles with sides 1..30 (one in ten is a rectangle with a corner or edge
 notch cut out); their size falls with the object count, as in the published sets where large
 objects do not fit once crowded. Walls are one random walk (turning with p = 0.05 per cell,
-stopping with p = 0.005 per cell after 100 cells, at most 800, ending at the grid's edge or where it would cross itself). Initial and target layouts are
+stopping with p = 0.005 per cell after 100 cells, at most 800, ending at the grid's edge or where it would touch itself). Initial and target layouts are
 placed independently, each without overlaps and off the walls, all rotations 0, no object at
 its target. Nothing here looks at the benchmark's instances: the size scale is fitted to the
 published *mean areas* only (see ``_SIDE_SCALE``).
@@ -57,8 +57,15 @@ def random_shape(rng: np.random.Generator, scale: float) -> tuple[tuple[int, int
     return tuple(sorted(cells))
 
 
+def _touches_walk(cells: set[tuple[int, int]], x: int, y: int, px: int, py: int) -> bool:
+    """Would cell (x, y), stepped to from (px, py), meet the walk elsewhere (and close a loop)?"""
+    if (x, y) in cells:
+        return True
+    return any((x + ex, y + ey) in cells for ex, ey in ((-1, 0), (1, 0), (0, -1), (0, 1)) if (x + ex, y + ey) != (px, py))
+
+
 def random_walk_walls(rng: np.random.Generator, cfg: GeneratorConfig) -> set[tuple[int, int]]:
-    """One random walk of wall cells. A walk ends when it would leave the grid or cross itself;
+    """One random walk of wall cells. A walk ends when it would leave the grid or touch itself;
     walks that end so before ``wall_min_cells`` are drawn again. (A walk that touches the edge
     twice or closes a loop seals a region; letting every walk do so made about half of the
     instances infeasible, against about one in six in the published sets.)"""
@@ -73,9 +80,10 @@ def random_walk_walls(rng: np.random.Generator, cfg: GeneratorConfig) -> set[tup
             if rng.random() < cfg.wall_turn_p:
                 d = int(rng.choice([2, 3])) if d < 2 else int(rng.choice([0, 1]))
             dx, dy = directions[d]
-            if not (0 <= x + dx < m and 0 <= y + dy < m) or (x + dx, y + dy) in cells:
+            nx, ny = x + dx, y + dy
+            if not (0 <= nx < m and 0 <= ny < m) or _touches_walk(cells, nx, ny, x, y):
                 break
-            x, y = x + dx, y + dy
+            x, y = nx, ny
             cells.add((x, y))
             steps += 1
             if steps >= cfg.wall_min_cells and rng.random() < cfg.wall_stop_p:
