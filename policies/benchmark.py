@@ -113,6 +113,8 @@ def summarize(records: list[EpisodeRecord]) -> dict:
             "steps_over_lb_solved": float(np.mean([r.steps / r.lower_bound for r in solved if r.lower_bound])) if solved else None,
             "decision_ms_median": float(np.median(times) * 1e3) if times else None,
             "decision_ms_p95": float(np.percentile(times, 95) * 1e3) if times else None,
+            "decision_ms_max": float(np.max(times) * 1e3) if times else None,
+            "planning_s_per_episode": float(np.mean([sum(r.decision_seconds) for r in feasible])) if feasible else None,
         }
     return out
 
@@ -163,6 +165,8 @@ def format_table(summary: dict, planner_name: str) -> str:
     line("path length (solved)", "path_length", ".0f")
     line("decision ms, median", "decision_ms_median", ".2f")
     line("decision ms, p95", "decision_ms_p95", ".2f")
+    line("decision ms, max", "decision_ms_max", ".1f")
+    line("planning s / episode", "planning_s_per_episode", ".2f")
     paper = "".join(
         f"{(str(int(PAPER_ROW[int(c)]['sr'] * 100)) + '% / ' + format(PAPER_ROW[int(c)]['steps'], '.1f')) if int(c) in PAPER_ROW else '-':>11s}"
         for c in cols
