@@ -33,10 +33,11 @@ class Planner(Protocol):
     def act(self, state: GridState) -> Action | None: ...
 
 
-class RandomPlanner:
-    """Uniformly random legal action."""
+class SeededPlanner:
+    """What every planner here shares: a budget, the world it was reset on, a seeded generator,
+    and the refusal to push on a provably infeasible instance."""
 
-    name = "random"
+    name = "planner"
 
     def __init__(self, budget: Budget = Budget()):
         self.budget = budget
@@ -47,11 +48,23 @@ class RandomPlanner:
         self.world = world
         self.rng = np.random.default_rng(seed)
 
+    def _world_to_push_in(self) -> GridWorld | None:
+        """The world, or None when the instance is provably infeasible (then nothing is pushed)."""
+        if self.world is None:
+            raise RuntimeError(f"{self.name}: call reset(world) before act(state)")
+        return None if self.world.infeasible_objects() else self.world
+
+
+class RandomPlanner(SeededPlanner):
+    """Uniformly random legal action."""
+
+    name = "random"
+
     def act(self, state: GridState) -> Action | None:
-        assert self.world is not None, "call reset(world) first"
-        if self.world.infeasible_objects():
+        world = self._world_to_push_in()
+        if world is None:
             return None
-        legal = np.argwhere(self.world.legal_mask(state))
+        legal = np.argwhere(world.legal_mask(state))
         if len(legal) == 0:
             return None
         obj, prim = legal[self.rng.integers(len(legal))]

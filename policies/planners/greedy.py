@@ -16,7 +16,7 @@ import numpy as np
 
 from ..grid_world import GridState, GridWorld, Primitive
 from ..problem import Action
-from .base import Budget
+from .base import Budget, SeededPlanner
 
 
 def greedy_action(world: GridWorld, state: GridState, rng: np.random.Generator | None) -> Action | None:
@@ -56,25 +56,15 @@ def _score(final: GridState) -> tuple[int, int, int]:
     return (int(final.success), -final.steps, final.total_reward)
 
 
-class GreedyPlanner:
+class GreedyPlanner(SeededPlanner):
     name = "greedy"
 
-    def __init__(self, budget: Budget = Budget()):
-        self.budget = budget
-        self.world: GridWorld | None = None
-
-    def reset(self, world: GridWorld, seed: int | None = None) -> None:
-        self.world = world
-        self.rng = np.random.default_rng(seed)
-
     def act(self, state: GridState) -> Action | None:
-        assert self.world is not None, "call reset(world) first"
-        if self.world.infeasible_objects():
-            return None
-        return greedy_action(self.world, state, self.rng)
+        world = self._world_to_push_in()
+        return None if world is None else greedy_action(world, state, self.rng)
 
 
-class GreedyKPlanner:
+class GreedyKPlanner(SeededPlanner):
     """Best of k randomized greedy episodes simulated ahead (k = 10 by default)."""
 
     name = "greedy-k"
@@ -82,21 +72,17 @@ class GreedyKPlanner:
     def __init__(self, k: int = 10, budget: Budget = Budget()):
         if k < 1:
             raise ValueError("greedy-k needs k >= 1")
+        super().__init__(budget)
         self.k = k
-        self.budget = budget
-        self.world: GridWorld | None = None
         self._plan: list[Action] = []
         self._expected: list[bytes] = []  # layout key before each planned action
 
     def reset(self, world: GridWorld, seed: int | None = None) -> None:
-        self.world = world
-        self.rng = np.random.default_rng(seed)
+        super().reset(world, seed)
         self._plan, self._expected = [], []
 
     def act(self, state: GridState) -> Action | None:
-        world = self.world
-        assert world is not None, "call reset(world) first"
-        if world.infeasible_objects():
+        if self._world_to_push_in() is None:
             return None
         key = state.layout_key()
         if self._plan and self._expected[0] == key:
