@@ -1,0 +1,35 @@
+"""The press-slip tool on the UR3's flange (``tool0``): one description for IK and simulation.
+
+The tool is a rigid rod along tool0's z axis ending in a round, high-friction pad. Pressing the
+pad a millimetre or two into an object's top makes the object follow the pad as it slides (the
+paper's press-slip end effector). The IK tool frame ``T_tool0_pad`` sits on the pad's face,
+z along the rod (pointing down when the tool is vertical).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ToolSpec:
+    rod_length: float = 0.12  # m, flange to pad face
+    rod_radius: float = 0.008
+    pad_radius: float = 0.006
+    pad_thickness: float = 0.004
+    # The pad's friction: sliding, torsional, rolling (torsional >= ~0.02 lets it turn objects).
+    pad_friction: tuple[float, float, float] = (1.0, 0.02, 0.0001)
+
+    def T_tool0_pad(self) -> np.ndarray:
+        t = np.eye(4)
+        t[2, 3] = self.rod_length
+        return t
+
+
+def tool_down_rotation(yaw: float = 0.0) -> np.ndarray:
+    """Rotation of a tool frame whose z points down (base -z), turned ``yaw`` about base z."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    # x = (c, s, 0), y = (s, -c, 0), z = (0, 0, -1): a proper rotation with z down.
+    return np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
