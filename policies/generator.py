@@ -7,6 +7,11 @@ stopping with p = 0.005 per cell after 100 cells, at most 800, ending at the gri
 placed independently, each without overlaps and off the walls, all rotations 0, no object at
 its target. Nothing here looks at the benchmark's instances: the size scale is fitted to the
 published *mean areas* only (see ``_SIDE_SCALE``).
+
+This wall model walls off some target (for a point or for a large object) in about a third of
+the instances, against about one in six in the published sets; so an instance proven infeasible
+is kept with probability ``infeasible_keep_p`` (0.35) and otherwise drawn again, which brings the
+rate near the published one. Set it to 1 for the raw wall model.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ class GeneratorConfig:
     wall_stop_p: float = 0.005
     wall_min_cells: int = 100
     wall_max_cells: int = 800
+    infeasible_keep_p: float = 0.35
 
 
 def side_scale(num_objects: int) -> float:
@@ -110,7 +116,18 @@ def _place(rng, offsets, blocked: np.ndarray, m: int):
 
 
 def generate_problem(num_objects: int, rng: np.random.Generator, cfg: GeneratorConfig = GeneratorConfig()) -> Problem:
-    """One instance with ``num_objects`` objects."""
+    """One instance with ``num_objects`` objects (see the module's note on infeasible ones)."""
+    from .grid_world import GridWorld  # the feasibility check; a late import keeps this module light
+
+    while True:
+        problem = _draw_problem(num_objects, rng, cfg)
+        if cfg.infeasible_keep_p >= 1.0 or not GridWorld(problem).infeasible_objects():
+            return problem
+        if rng.random() < cfg.infeasible_keep_p:
+            return problem
+
+
+def _draw_problem(num_objects: int, rng: np.random.Generator, cfg: GeneratorConfig) -> Problem:
     m = cfg.grid_size
     walls = random_walk_walls(rng, cfg) if cfg.walls else set()
     wall_mask = np.zeros((m, m), dtype=bool)
