@@ -1,0 +1,463 @@
+"""The simulated workcell as a MuJoCo model: table, UR3, press-slip tool, wrist camera, objects, walls.
+
+``build_scene(layout, workspace, tool, config)`` turns a :class:`~npmo.policies.problem.Problem`
+(and the poses to place its objects at, by default its initial poses) into an ``MjModel`` and a
+:class:`SceneIndex` of the ids that backends need. Frames: the world frame is the robot base frame
+(REP 103; z = 0 on the table top, the UR3's ``base_link`` at the origin standing on it).
+
+What is in the model (numbers from the prototype in ``sim-notes.md``; all in :class:`SceneConfig`):
+
+- the UR3 from :mod:`npmo.sim_backend.ur3_mjcf`, ``gravcomp`` on its bodies, armature on its
+  joints, one position actuator per joint (kp per joint, ``dampratio`` 1, the UR3 torque limits as
+  ``forcerange``), base_link/shoulder_link collisions excluded (the welded base's hull overlaps);
+- the press-slip tool on ``tool0``: a rod geom and a pad geom (pad friction, condim 4, priority 1,
+  the press solref/solimp) and a site ``pad`` on the pad face, frame = ``ToolSpec.T_tool0_pad``;
+- a camera ``wrist_camera`` on ``tool0``. ``SceneConfig.T_tool0_camera`` is the *optical* frame
+  (x right, y down, z along the view, the pinhole convention of the depth frames); MuJoCo's camera
+  looks along its -z with y up, i.e. the optical frame turned pi about x. Intrinsics in SceneIndex;
+- each object ``obj_<i>`` as a free body of boxes covering its cells (cells merged into
+  rectangles: one box for a full rectangle), its origin at the body centre of
+  ``object_pose_in_base(workspace, shape, pose, height / 2)``;
+- walls as fixed boxes ``wall_<k>`` on the table (wall cells merged into rectangles);
+- options: timestep, implicitfast, elliptic cone, noslip iterations, impratio; an offscreen
+  buffer of the camera's size; ``znear``; a keyframe ``home`` (arm at ``config.home_q``, objects
+  where they were placed, ctrl = home).
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from npmo.calibration.tool import ToolSpec
+from npmo.calibration.workspace import Workspace, object_pose_in_base
+from npmo.policies.problem import Problem
+
+from .ur3_mjcf import UR3_ARM_BODIES, UR3_JOINTS, UR3_TORQUE_LIMITS, ur3_mjcf
+
+Vec3 = tuple[float, float, float]
+
+
+def _default_camera_mount() -> np.ndarray:
+    t = np.eye(4)
+    t[0, 3] = 0.06  # 6 cm beside the pad axis (tool0 x), at the flange, looking along tool0 z
+    return t
+
+
+def _default_home_q() -> tuple[float, ...]:
+    # Tool exactly vertical (z down), tool0 at (0.37, 0.06, 0.42) m so the default camera sits
+    # 0.42 m above the default grid's centre (0.37, 0, 0) and sees the whole grid.
+    a, b, c = -0.14365, -1.137216, 0.48816
+    return (a, b, c, -math.pi / 2 - b - c, -math.pi / 2, a)
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Everything of the simulated workcell that is not the layout, the workspace or the tool."""
+
+    # objects
+    object_height: float = 0.03  # m
+    object_mass: float = 0.1  # kg per object (spread over its boxes by volume)
+    object_friction: Vec3 = (0.3, 0.005, 0.0001)  # sliding, torsional, rolling
+    object_rgba: tuple[float, float, float, float] = (0.85, 0.45, 0.15, 1.0)
+    # table (top at z = 0) and walls
+    table_friction: Vec3 = (0.3, 0.005, 0.0001)
+    table_size: tuple[float, float] = (1.2, 1.2)  # m, x and y
+    table_centre_xy: tuple[float, float] = (0.25, 0.0)
+    table_thickness: float = 0.04
+    wall_height: float = 0.05
+    wall_friction: Vec3 = (0.3, 0.005, 0.0001)
+    # contacts of the pressed pad and the objects (and the pad's priority over them)
+    condim: int = 4
+    press_solref: tuple[float, float] = (0.01, 1.0)
+    press_solimp: tuple[float, float, float, float, float] = (0.95, 0.99, 0.001, 0.5, 2.0)
+    pad_priority: int = 1
+    tool_mass: float = 0.05  # kg, rod and pad together
+    # wrist camera: T_tool0_camera is the optical frame (x right, y down, z forward)
+    T_tool0_camera: np.ndarray = field(default_factory=_default_camera_mount)
+    camera_width: int = 640
+    camera_height: int = 480
+    camera_fovy_deg: float = 54.0
+    znear: float = 0.01  # MuJoCo's map/znear: a fraction of the model's extent
+    # arm
+    kp: tuple[float, ...] = (3000.0, 3000.0, 2000.0, 1000.0, 1000.0, 1000.0)  # Nm/rad
+    dampratio: float = 1.0
+    torque_limits: tuple[float, ...] = UR3_TORQUE_LIMITS  # Nm, actuator forcerange
+    armature: float = 0.1
+    gravcomp: bool = True
+    home_q: tuple[float, ...] = field(default_factory=_default_home_q)
+    # physics options
+    timestep: float = 0.002
+    integrator: str = "implicitfast"
+    cone: str = "elliptic"
+    noslip_iterations: int = 5
+    impratio: float = 1.0
+    # MuJoCo's island sleeping: objects at rest stop being simulated until something awake touches
+    # them. Off by default (the prototype's recipe); with 20 resting objects it is ~25x faster.
+    sleep: bool = False
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.T_tool0_camera, dtype=float)
+        if t.shape != (4, 4) or not np.allclose(t[:3, :3] @ t[:3, :3].T, np.eye(3), atol=1e-6):
+            raise ValueError("T_tool0_camera must be a 4 x 4 rigid transform")
+        object.__setattr__(self, "T_tool0_camera", t)
+        for name in ("kp", "torque_limits", "home_q"):
+            if len(getattr(self, name)) != len(UR3_JOINTS):
+                raise ValueError(f"{name} needs one value per arm joint ({len(UR3_JOINTS)})")
+        if not (self.object_height > 0 and self.object_mass > 0 and self.wall_height > 0):
+            raise ValueError("object height, object mass and wall height must be positive")
+        if self.camera_width < 1 or self.camera_height < 1 or not 0 < self.camera_fovy_deg < 180:
+            raise ValueError("camera size must be positive and fovy within (0, 180) degrees")
+
+
+@dataclass(frozen=True)
+class SceneLayout:
+    """A problem and the grid poses its objects are placed at (``None``: its initial poses)."""
+
+    problem: Problem
+    poses: tuple[tuple[int, int, int], ...] | None = None
+
+    def placed_poses(self) -> tuple[tuple[int, int, int], ...]:
+        poses = self.problem.initial if self.poses is None else tuple(tuple(int(v) for v in p) for p in self.poses)
+        if len(poses) != self.problem.num_objects:
+            raise ValueError(f"{len(poses)} poses for {self.problem.num_objects} objects")
+        return poses
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """Pinhole intrinsics in pixels, pixel centres at integer coordinates (OpenCV convention)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    @classmethod
+    def from_fovy(cls, width: int, height: int, fovy_deg: float) -> "CameraIntrinsics":
+        # MuJoCo (OpenGL): fovy spans the image height, square pixels, principal point at the
+        # image centre, which is pixel coordinate (n - 1) / 2 with pixel centres at integers.
+        f = 0.5 * height / math.tan(math.radians(fovy_deg) / 2)
+        return cls(width, height, f, f, (width - 1) / 2.0, (height - 1) / 2.0)
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class SceneIndex:
+    """Names and ids of what backends touch in a built scene."""
+
+    arm_joint_names: tuple[str, ...]
+    actuator_ids: np.ndarray  # (6,) actuator ids, base to flange
+    arm_qpos_adr: np.ndarray  # (6,)
+    arm_dof_adr: np.ndarray  # (6,)
+    object_names: tuple[str, ...]  # obj_<i>
+    object_body_ids: np.ndarray  # (n,)
+    object_qpos_adr: np.ndarray  # (n,) start of each free joint's 7 qpos (x y z qw qx qy qz)
+    object_dof_adr: np.ndarray  # (n,) start of each free joint's 6 dofs
+    object_geom_ids: tuple[np.ndarray, ...]  # the boxes of each object
+    wall_geom_ids: np.ndarray
+    table_geom_id: int
+    pad_geom_id: int
+    rod_geom_id: int
+    pad_site_id: int
+    camera_id: int
+    camera_name: str
+    tool0_body_id: int
+    home_key_id: int
+    home_q: np.ndarray  # (6,)
+    intrinsics: CameraIntrinsics
+    T_tool0_camera: np.ndarray  # optical frame on tool0
+
+    @property
+    def fx(self) -> float:
+        return self.intrinsics.fx
+
+    @property
+    def fy(self) -> float:
+        return self.intrinsics.fy
+
+    @property
+    def cx(self) -> float:
+        return self.intrinsics.cx
+
+    @property
+    def cy(self) -> float:
+        return self.intrinsics.cy
+
+    def arm_q(self, data: mujoco.MjData) -> np.ndarray:
+        return data.qpos[self.arm_qpos_adr].copy()
+
+    def object_pose(self, data: mujoco.MjData, i: int) -> np.ndarray:
+        """``T_base_obj`` of object i (its body frame; needs a forward pass since the last step)."""
+        b = self.object_body_ids[i]
+        t = np.eye(4)
+        t[:3, :3] = data.xmat[b].reshape(3, 3)
+        t[:3, 3] = data.xpos[b]
+        return t
+
+    def T_base_tool0(self, data: mujoco.MjData) -> np.ndarray:
+        t = np.eye(4)
+        t[:3, :3] = data.xmat[self.tool0_body_id].reshape(3, 3)
+        t[:3, 3] = data.xpos[self.tool0_body_id]
+        return t
+
+    def T_base_camera(self, data: mujoco.MjData) -> np.ndarray:
+        """The camera's optical frame (x right, y down, z forward) in the base frame."""
+        return self.T_base_tool0(data) @ self.T_tool0_camera
+
+    def reset_home(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Arm at home holding it, objects where the scene placed them, at rest."""
+        mujoco.mj_resetDataKeyframe(model, data, self.home_key_id)
+        mujoco.mj_forward(model, data)
+
+
+# -- geometry helpers ---------------------------------------------------------------------------
+def merge_cells(cells) -> list[tuple[int, int, int, int]]:
+    """Cover a set of cells with disjoint rectangles: ``(a0, b0, a1, b1)`` inclusive.
+
+    Each row's runs of consecutive cells, then runs spanning the same columns on consecutive rows
+    merged into one rectangle; a full rectangle gives one box.
+    """
+    cell_set = {(int(a), int(b)) for a, b in cells}
+    runs: dict[int, list[tuple[int, int]]] = {}
+    for a in sorted({a for a, _ in cell_set}):
+        bs = sorted(b for aa, b in cell_set if aa == a)
+        start = prev = bs[0]
+        for b in bs[1:]:
+            if b != prev + 1:
+                runs.setdefault(a, []).append((start, prev))
+                start = b
+            prev = b
+        runs.setdefault(a, []).append((start, prev))
+    rects: list[tuple[int, int, int, int]] = []
+    open_rects: dict[tuple[int, int], list[int]] = {}  # (b0, b1) -> [a0, a1]
+    for a in sorted(runs):
+        current = set(runs[a])
+        for key in list(open_rects):
+            if key not in current or open_rects[key][1] != a - 1:
+                a0, a1 = open_rects.pop(key)
+                rects.append((a0, key[0], a1, key[1]))
+        for key in runs[a]:
+            if key in open_rects:
+                open_rects[key][1] = a
+            else:
+                open_rects[key] = [a, a]
+    for key, (a0, a1) in open_rects.items():
+        rects.append((a0, key[0], a1, key[1]))
+    return sorted(rects)
+
+
+def _quat(rot: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(rot, dtype=float).reshape(9))
+    return q
+
+
+def _fmt(values) -> str:
+    return " ".join(f"{float(v):.12g}" for v in np.ravel(values))
+
+
+def _sub(parent: ET.Element, tag: str, **attrs) -> ET.Element:
+    return ET.SubElement(parent, tag, {k: (v if isinstance(v, str) else _fmt(v)) for k, v in attrs.items()})
+
+
+# -- the model ----------------------------------------------------------------------------------
+def _as_layout(layout) -> SceneLayout:
+    if isinstance(layout, SceneLayout):
+        return layout
+    if isinstance(layout, Problem):
+        return SceneLayout(layout)
+    raise TypeError(f"expected a Problem or a SceneLayout, got {type(layout).__name__}")
+
+
+def scene_xml(
+    layout: Problem | SceneLayout,
+    workspace: Workspace | None = None,
+    tool: ToolSpec | None = None,
+    config: SceneConfig | None = None,
+) -> str:
+    """The scene's MJCF (meshes by absolute ``meshdir``); :func:`build_scene` compiles it."""
+    layout = _as_layout(layout)
+    problem = layout.problem
+    workspace = workspace or Workspace(cell_size=problem.cell_size, grid_size=problem.grid_size)
+    tool = tool or ToolSpec()
+    cfg = config or SceneConfig()
+    if not math.isclose(workspace.cell_size, problem.cell_size, rel_tol=1e-9) or workspace.grid_size != problem.grid_size:
+        raise ValueError(
+            f"the workspace's grid ({workspace.grid_size} cells of {workspace.cell_size} m) is not the problem's"
+            f" ({problem.grid_size} cells of {problem.cell_size} m)"
+        )
+    poses = layout.placed_poses()
+
+    root = ET.fromstring(ur3_mjcf())
+    root.set("model", "npmo_workcell")
+    worldbody = root.find("worldbody")
+    bodies = {b.get("name"): b for b in root.iter("body")}
+
+    option = _sub(
+        root, "option", timestep=cfg.timestep, integrator=cfg.integrator, cone=cfg.cone,
+        noslip_iterations=str(int(cfg.noslip_iterations)), impratio=cfg.impratio,
+    )
+    if cfg.sleep:
+        _sub(option, "flag", sleep="enable")
+    visual = ET.SubElement(root, "visual")
+    _sub(visual, "global", offwidth=str(cfg.camera_width), offheight=str(cfg.camera_height))
+    _sub(visual, "map", znear=cfg.znear)
+
+    # arm: gravity compensation, armature, the base/shoulder hull overlap excluded
+    for name in UR3_ARM_BODIES:
+        if cfg.gravcomp:
+            bodies[name].set("gravcomp", "1")
+    joints = {j.get("name"): j for j in root.iter("joint")}
+    for name in UR3_JOINTS:
+        joints[name].set("armature", _fmt([cfg.armature]))
+    contact = ET.SubElement(root, "contact")
+    _sub(contact, "exclude", body1="base_link", body2="shoulder_link")
+
+    # table: top at z = 0
+    tx, ty = cfg.table_size
+    _sub(
+        worldbody, "geom", name="table", type="box", size=(tx / 2, ty / 2, cfg.table_thickness / 2),
+        pos=(cfg.table_centre_xy[0], cfg.table_centre_xy[1], -cfg.table_thickness / 2),
+        friction=cfg.table_friction, condim=str(cfg.condim), rgba=(0.55, 0.5, 0.45, 1),
+    )
+    _sub(worldbody, "light", name="top_light", pos=(0.3, 0, 1.5), dir=(0, 0, -1), directional="true", castshadow="false")
+
+    # press-slip tool on tool0: rod from the flange, pad whose face is at rod_length
+    tool0 = bodies["tool0"]
+    for inertial in tool0.findall("inertial"):
+        tool0.remove(inertial)  # the URDF's massless frame: the tool's geoms give its inertia
+    rod_len = tool.rod_length - tool.pad_thickness
+    rod_vol = math.pi * tool.rod_radius**2 * rod_len
+    pad_vol = math.pi * tool.pad_radius**2 * tool.pad_thickness
+    _sub(
+        tool0, "geom", name="tool_rod", type="cylinder", size=(tool.rod_radius, rod_len / 2), pos=(0, 0, rod_len / 2),
+        mass=cfg.tool_mass * rod_vol / (rod_vol + pad_vol), rgba=(0.7, 0.7, 0.75, 1),
+    )
+    _sub(
+        tool0, "geom", name="tool_pad", type="cylinder", size=(tool.pad_radius, tool.pad_thickness / 2),
+        pos=(0, 0, tool.rod_length - tool.pad_thickness / 2), mass=cfg.tool_mass * pad_vol / (rod_vol + pad_vol),
+        friction=tool.pad_friction, condim=str(cfg.condim), priority=str(cfg.pad_priority),
+        solref=cfg.press_solref, solimp=cfg.press_solimp, rgba=(0.1, 0.1, 0.1, 1),
+    )
+    t_pad = tool.T_tool0_pad()
+    _sub(tool0, "site", name="pad", pos=t_pad[:3, 3], quat=_quat(t_pad[:3, :3]), size=(0.002,))
+    t_cam = cfg.T_tool0_camera
+    r_mj = t_cam[:3, :3] @ np.diag([1.0, -1.0, -1.0])  # optical -> MuJoCo camera (looks along -z, y up)
+    _sub(
+        tool0, "camera", name="wrist_camera", pos=t_cam[:3, 3], quat=_quat(r_mj), fovy=cfg.camera_fovy_deg,
+        resolution=f"{cfg.camera_width} {cfg.camera_height}",
+    )
+
+    # objects: free bodies of boxes, origin at the body centre, bottom on the table
+    c, h = workspace.cell_size, cfg.object_height
+    key_qpos = [np.asarray(cfg.home_q, dtype=float)]
+    for i, (shape, pose) in enumerate(zip(problem.shapes, poses)):
+        a_vals = [a for a, _ in shape]
+        b_vals = [b for _, b in shape]
+        ca = (min(a_vals) + max(a_vals)) / 2.0
+        cb = (min(b_vals) + max(b_vals)) / 2.0
+        t = object_pose_in_base(workspace, shape, pose, h / 2)
+        q = _quat(t[:3, :3])
+        body = _sub(worldbody, "body", name=f"obj_{i}", pos=t[:3, 3], quat=q)
+        _sub(body, "freejoint", name=f"obj_{i}_free")
+        n_cells = len(shape)
+        for k, (a0, b0, a1, b1) in enumerate(merge_cells(shape)):
+            # cell (a, b)'s centre lies at ((a - ca) c, (b - cb) c) in the body frame
+            centre = (((a0 + a1) / 2 - ca) * c, ((b0 + b1) / 2 - cb) * c, 0.0)
+            half = ((a1 - a0 + 1) * c / 2, (b1 - b0 + 1) * c / 2, h / 2)
+            cells = (a1 - a0 + 1) * (b1 - b0 + 1)
+            _sub(
+                body, "geom", name=f"obj_{i}_box{k}", type="box", size=half, pos=centre,
+                mass=cfg.object_mass * cells / n_cells, friction=cfg.object_friction, condim=str(cfg.condim),
+                solref=cfg.press_solref, solimp=cfg.press_solimp, rgba=cfg.object_rgba,
+            )
+        key_qpos += [t[:3, 3], q]
+
+    # walls: fixed boxes on the table, in the grid's orientation
+    r_grid = workspace.T_base_grid[:3, :3]
+    q_grid = _quat(r_grid)
+    for k, (i0, j0, i1, j1) in enumerate(merge_cells(problem.walls) if problem.walls else []):
+        centre = workspace.grid_to_base(np.array([(i0 + i1 + 1) / 2 * c, (j0 + j1 + 1) / 2 * c, cfg.wall_height / 2]))
+        half = ((i1 - i0 + 1) * c / 2, (j1 - j0 + 1) * c / 2, cfg.wall_height / 2)
+        _sub(
+            worldbody, "geom", name=f"wall_{k}", type="box", size=half, pos=centre, quat=q_grid,
+            friction=cfg.wall_friction, condim=str(cfg.condim), rgba=(0.3, 0.3, 0.35, 1),
+        )
+
+    # position actuators on the arm joints
+    actuator = ET.SubElement(root, "actuator")
+    for name, kp, limit in zip(UR3_JOINTS, cfg.kp, cfg.torque_limits):
+        lo, hi = (float(v) for v in joints[name].get("range").split())
+        _sub(
+            actuator, "position", name=name, joint=name, kp=kp, dampratio=cfg.dampratio,
+            ctrlrange=(lo, hi), forcerange=(-limit, limit), forcelimited="true",
+        )
+
+    keyframe = ET.SubElement(root, "keyframe")
+    _sub(keyframe, "key", name="home", qpos=np.concatenate(key_qpos), ctrl=np.asarray(cfg.home_q, dtype=float))
+    return ET.tostring(root, encoding="unicode")
+
+
+def build_scene(
+    layout: Problem | SceneLayout,
+    workspace: Workspace | None = None,
+    tool: ToolSpec | None = None,
+    config: SceneConfig | None = None,
+) -> tuple[mujoco.MjModel, SceneIndex]:
+    """Compile the workcell for ``layout`` (a Problem at its initial poses, or a SceneLayout).
+
+    ``workspace`` defaults to the default grid placement with the problem's cell and grid size;
+    ``tool`` to ``ToolSpec()``; ``config`` to ``SceneConfig()``.
+    """
+    layout = _as_layout(layout)
+    cfg = config or SceneConfig()
+    model = mujoco.MjModel.from_xml_string(scene_xml(layout, workspace, tool, cfg))
+    n = layout.problem.num_objects
+
+    def ids(kind, names) -> np.ndarray:
+        return np.array([mujoco.mj_name2id(model, kind, nm) for nm in names], dtype=np.int64)
+
+    jnt = ids(mujoco.mjtObj.mjOBJ_JOINT, UR3_JOINTS)
+    obj_names = tuple(f"obj_{i}" for i in range(n))
+    obj_bodies = ids(mujoco.mjtObj.mjOBJ_BODY, obj_names)
+    free = ids(mujoco.mjtObj.mjOBJ_JOINT, [f"obj_{i}_free" for i in range(n)])
+    geom_body = model.geom_bodyid
+    object_geoms = tuple(np.flatnonzero(geom_body == b).astype(np.int64) for b in obj_bodies)
+    walls = np.array(
+        [g for g in range(model.ngeom) if (mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or "").startswith("wall_")],
+        dtype=np.int64,
+    )
+    index = SceneIndex(
+        arm_joint_names=UR3_JOINTS,
+        actuator_ids=ids(mujoco.mjtObj.mjOBJ_ACTUATOR, UR3_JOINTS),
+        arm_qpos_adr=model.jnt_qposadr[jnt].astype(np.int64),
+        arm_dof_adr=model.jnt_dofadr[jnt].astype(np.int64),
+        object_names=obj_names,
+        object_body_ids=obj_bodies,
+        object_qpos_adr=model.jnt_qposadr[free].astype(np.int64),
+        object_dof_adr=model.jnt_dofadr[free].astype(np.int64),
+        object_geom_ids=object_geoms,
+        wall_geom_ids=walls,
+        table_geom_id=model.geom("table").id,
+        pad_geom_id=model.geom("tool_pad").id,
+        rod_geom_id=model.geom("tool_rod").id,
+        pad_site_id=model.site("pad").id,
+        camera_id=model.camera("wrist_camera").id,
+        camera_name="wrist_camera",
+        tool0_body_id=model.body("tool0").id,
+        home_key_id=model.key("home").id,
+        home_q=np.asarray(cfg.home_q, dtype=float),
+        intrinsics=CameraIntrinsics.from_fovy(cfg.camera_width, cfg.camera_height, cfg.camera_fovy_deg),
+        T_tool0_camera=cfg.T_tool0_camera.copy(),
+    )
+    return model, index
