@@ -3,7 +3,7 @@
 ``build_scene(layout, workspace, tool, config)`` turns a :class:`~npmo.policies.problem.Problem`
 (and the poses to place its objects at, by default its initial poses) into an ``MjModel`` and a
 :class:`SceneIndex` of the ids that backends need. Frames: the world frame is the robot base frame
-(REP 103; z = 0 on the table top, the UR3's ``base_link`` at the origin standing on it).
+(REP 103; z = 0 on the table top): the URDF's ``base`` frame, i.e. ``base_link`` turned pi about z.
 
 What is in the model (numbers from the prototype in ``sim-notes.md``; all in :class:`SceneConfig`):
 
@@ -35,6 +35,7 @@ import numpy as np
 
 from npmo.calibration.tool import ToolSpec
 from npmo.calibration.workspace import Workspace, object_pose_in_base
+from npmo.drivers.types import CameraIntrinsics
 from npmo.policies.problem import Problem
 
 from .ur3_mjcf import UR3_ARM_BODIES, UR3_JOINTS, UR3_TORQUE_LIMITS, ur3_mjcf
@@ -49,10 +50,10 @@ def _default_camera_mount() -> np.ndarray:
 
 
 def _default_home_q() -> tuple[float, ...]:
-    # Tool exactly vertical (z down), tool0 at (0.37, 0.06, 0.42) m so the default camera sits
-    # 0.42 m above the default grid's centre (0.37, 0, 0) and sees the whole grid.
-    a, b, c = -0.14365, -1.137216, 0.48816
-    return (a, b, c, -math.pi / 2 - b - c, -math.pi / 2, a)
+    # Tool vertical (z down, yaw 0), pad at (0.31, 0, 0.30) m in the base frame: the default camera
+    # (6 cm along tool0 x) sits 0.42 m above the default grid's centre (0.37, 0, 0) and sees all of
+    # it. Solved once with calibration.robot_model.ToolDownIK (errors below 1e-6 m).
+    return (2.77073, -1.492024, 0.965822, -1.044594, -1.570796, -1.941659)
 
 
 @dataclass(frozen=True)
@@ -98,7 +99,7 @@ class SceneConfig:
     impratio: float = 1.0
     # MuJoCo's island sleeping: objects at rest stop being simulated until something awake touches
     # them. Off by default (the prototype's recipe); with 20 resting objects it is ~25x faster.
-    sleep: bool = False
+    sleep: bool = True
 
     def __post_init__(self) -> None:
         t = np.asarray(self.T_tool0_camera, dtype=float)
@@ -126,29 +127,6 @@ class SceneLayout:
         if len(poses) != self.problem.num_objects:
             raise ValueError(f"{len(poses)} poses for {self.problem.num_objects} objects")
         return poses
-
-
-@dataclass(frozen=True)
-class CameraIntrinsics:
-    """Pinhole intrinsics in pixels, pixel centres at integer coordinates (OpenCV convention)."""
-
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-
-    @classmethod
-    def from_fovy(cls, width: int, height: int, fovy_deg: float) -> "CameraIntrinsics":
-        # MuJoCo (OpenGL): fovy spans the image height, square pixels, principal point at the
-        # image centre, which is pixel coordinate (n - 1) / 2 with pixel centres at integers.
-        f = 0.5 * height / math.tan(math.radians(fovy_deg) / 2)
-        return cls(width, height, f, f, (width - 1) / 2.0, (height - 1) / 2.0)
-
-    @property
-    def K(self) -> np.ndarray:
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
 
 @dataclass(frozen=True)
@@ -302,6 +280,9 @@ def scene_xml(
     root.set("model", "npmo_workcell")
     worldbody = root.find("worldbody")
     bodies = {b.get("name"): b for b in root.iter("body")}
+    # The world frame is the robot's ``base`` frame (the one the UR controller reports poses in),
+    # which is the URDF's base_link turned half a turn about z.
+    bodies["base_link"].set("quat", "0 0 0 1")
 
     option = _sub(
         root, "option", timestep=cfg.timestep, integrator=cfg.integrator, cone=cfg.cone,
@@ -457,7 +438,7 @@ def build_scene(
         tool0_body_id=model.body("tool0").id,
         home_key_id=model.key("home").id,
         home_q=np.asarray(cfg.home_q, dtype=float),
-        intrinsics=CameraIntrinsics.from_fovy(cfg.camera_width, cfg.camera_height, cfg.camera_fovy_deg),
+        intrinsics=CameraIntrinsics.from_fov(cfg.camera_width, cfg.camera_height, cfg.camera_fovy_deg),
         T_tool0_camera=cfg.T_tool0_camera.copy(),
     )
     return model, index

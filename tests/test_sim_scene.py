@@ -12,12 +12,13 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+from npmo.calibration.robot_model import UR3Kinematics  # noqa: E402
 from npmo.calibration.tool import ToolSpec  # noqa: E402
+from npmo.drivers.types import CameraIntrinsics  # noqa: E402
 from npmo.calibration.workspace import Workspace, object_pose_in_base  # noqa: E402
 from npmo.policies.problem import Problem  # noqa: E402
 from npmo.sim_backend import ur3_mjcf  # noqa: E402
 from npmo.sim_backend.scene import (  # noqa: E402
-    CameraIntrinsics,
     SceneConfig,
     SceneLayout,
     build_scene,
@@ -97,11 +98,14 @@ def test_bare_ur3_mjcf_tool0_matches_pinocchio():
         np.testing.assert_allclose(data.xmat[body].reshape(3, 3), t_pin[:3, :3], atol=1e-9)
 
 
-def test_scene_tool0_matches_pinocchio(scene):
+def test_scene_tool0_matches_the_robot_model(scene):
+    """The scene's world is the robot's base frame, as calibration's kinematics (and the UR
+    controller) use it: base_link turned pi about z."""
     model, index = scene
     data = mujoco.MjData(model)
     qs = _configs()
-    for q, t_pin in zip(qs, _pinocchio_tool0(qs)):
+    kin = UR3Kinematics()
+    for q, t_pin in zip(qs, [kin.fk(q) for q in qs]):
         data.qpos[index.arm_qpos_adr] = q
         mujoco.mj_kinematics(model, data)
         np.testing.assert_allclose(index.T_base_tool0(data), t_pin, atol=1e-9)
@@ -244,7 +248,7 @@ def test_arm_holds_configurations(scene):
 
 # -- the wrist camera --------------------------------------------------------------------------
 def test_intrinsics():
-    k = CameraIntrinsics.from_fovy(640, 480, 54.0)
+    k = CameraIntrinsics.from_fov(640, 480, 54.0)
     assert k.fx == pytest.approx(240 / math.tan(math.radians(27)))
     assert (k.cx, k.cy) == (319.5, 239.5)
     _, index = build_scene(_fixture_problem(), config=SceneConfig(camera_width=320, camera_height=240))
