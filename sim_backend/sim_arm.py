@@ -1,0 +1,261 @@
+"""The simulated UR3 behind the :class:`~npmo.drivers.Arm` interface.
+
+``move_path`` does what the real controller does with a Cartesian path: the path is checked
+first (safety limits, then IK along the whole path: an unreachable pose is a rejection, not a
+motion), then it is interpolated at 500 Hz under its speed and acceleration, IK is solved each
+tick (warm-started), the joint position actuators get the reference with velocity feed-forward,
+and physics steps. A contact force at the pad or a joint torque over its limit, or the TCP
+leaving the workspace box, is a protective stop: the arm holds where it is and refuses to move
+until ``clear_protective_stop()`` (the operator's unlock on a real UR).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from npmo.calibration.robot_model import T_BASE_LINK_BASE, ToolDownIK, default_limits, pose_errors, ur3_urdf_path
+from npmo.drivers.errors import NotConnectedError, PathRejected
+from npmo.drivers.interfaces import Arm
+from npmo.drivers.limits import SafetyLimits, check_waypoints
+from npmo.drivers.types import ArmMode, ArmState, MoveOutcome, MoveResult, SafetyFlags, Waypoint
+
+from .trajectory import CartesianTrajectory
+from .workcell import SimWorkcell
+
+
+class TrackingIK:
+    """Per-tick IK for streaming: damped least squares on the pad frame's Jacobian (pinocchio),
+    warm from the last tick's solution. The whole path was solved beforehand with placo's
+    ToolDownIK every centimetre, so each tick only corrects a sub-millimetre step."""
+
+    def __init__(self, tool, damping: float = 1e-3):
+        import pinocchio as pin
+
+        self._pin = pin
+        self.model = pin.buildModelFromUrdf(str(ur3_urdf_path()))
+        tool0 = self.model.getFrameId("tool0")
+        frame = self.model.frames[tool0]
+        self.pad = self.model.addFrame(pin.Frame("pad", frame.parentJoint, tool0,
+                                                 frame.placement * pin.SE3(tool.T_tool0_pad()), pin.FrameType.OP_FRAME))
+        self.data = self.model.createData()
+        self.damping = damping
+        limits = default_limits()
+        self.lo = np.asarray(limits.position_lower)
+        self.hi = np.asarray(limits.position_upper)
+
+    def solve(self, T_base_target: np.ndarray, q: np.ndarray, iterations: int = 2) -> np.ndarray:
+        pin, model, data = self._pin, self.model, self.data
+        target = T_BASE_LINK_BASE @ T_base_target  # pinocchio's world is base_link
+        damp = self.damping**2 * np.eye(6)
+        for _ in range(iterations):
+            pin.computeJointJacobians(model, data, q)
+            pin.updateFramePlacement(model, data, self.pad)
+            pad = data.oMf[self.pad]
+            e_pos = target[:3, 3] - pad.translation
+            r_err = target[:3, :3] @ pad.rotation.T
+            e_rot = 0.5 * np.array([r_err[2, 1] - r_err[1, 2], r_err[0, 2] - r_err[2, 0], r_err[1, 0] - r_err[0, 1]])
+            jac = pin.getFrameJacobian(model, data, self.pad, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            dq = jac.T @ np.linalg.solve(jac @ jac.T + damp, np.concatenate([e_pos, e_rot]))
+            q = np.clip(q + dq, self.lo, self.hi)
+        return q
+
+
+@dataclass(frozen=True)
+class SimArmConfig:
+    realtime: bool = False  # pace physics to the wall clock (demos); else as fast as possible (tests)
+    max_angular_speed: float = 0.8  # rad/s of the pad about its axis
+    ik_iterations_per_tick: int = 2
+    path_check_step_m: float = 0.01  # IK is checked at least this densely along the path
+    settle_s: float = 0.3  # at most this long after the last waypoint for the arm to come to rest
+    reach_tolerance_m: float = 0.0015
+    torque_limits: tuple[float, ...] = (56.0, 56.0, 28.0, 12.0, 12.0, 12.0)
+
+
+class SimArm(Arm):
+    def __init__(self, workcell: SimWorkcell, limits: SafetyLimits = SafetyLimits(), config: SimArmConfig = SimArmConfig()):
+        self.cell = workcell
+        self.limits = limits
+        self.config = config
+        self._connected = False
+        self._stop = threading.Event()
+        self._moving = False
+        self._protective_stop = False
+        self._fault = False
+        self._ik = ToolDownIK(workcell.tool)
+        self._tracking_ik = TrackingIK(workcell.tool)
+        model = workcell.model
+        ids = workcell.index.actuator_ids
+        self._kp = model.actuator_gainprm[ids, 0].copy()
+        self._kv = -model.actuator_biasprm[ids, 2].copy()
+
+    # -- connection -----------------------------------------------------------------------
+    def connect(self) -> None:
+        self._connected = True
+
+    def close(self) -> None:
+        if self._connected:
+            self.stop()
+        self._connected = False
+
+    @property
+    def is_connected(self) -> bool:
+        return self._connected
+
+    def _require(self) -> None:
+        if not self._connected:
+            raise NotConnectedError("the simulated arm is not connected; call connect() first")
+
+    # -- state ----------------------------------------------------------------------------
+    def _pad_pose(self) -> np.ndarray:
+        d, i = self.cell.data, self.cell.index
+        t = np.eye(4)
+        t[:3, :3] = d.site_xmat[i.pad_site_id].reshape(3, 3)
+        t[:3, 3] = d.site_xpos[i.pad_site_id]
+        return t
+
+    def _pad_force(self) -> np.ndarray:
+        """Total contact force on the pad (N, base frame)."""
+        m, d = self.cell.model, self.cell.data
+        pad = self.cell.index.pad_geom_id
+        total = np.zeros(3)
+        f6 = np.zeros(6)
+        for k in range(d.ncon):
+            c = d.contact[k]
+            if c.geom1 != pad and c.geom2 != pad:
+                continue
+            mujoco.mj_contactForce(m, d, k, f6)
+            frame = c.frame.reshape(3, 3)  # rows: normal, tangent 1, tangent 2
+            total += frame.T @ f6[:3] * (1.0 if c.geom2 == pad else -1.0)
+        return total
+
+    def state(self) -> ArmState:
+        self._require()
+        with self.cell.lock:
+            d, i = self.cell.data, self.cell.index
+            mode = ArmMode.MOVING if self._moving else (ArmMode.STOPPED if (self._protective_stop or self._fault) else ArmMode.IDLE)
+            return ArmState(
+                T_base_tcp=self._pad_pose(), q=d.qpos[i.arm_qpos_adr].copy(), qd=d.qvel[i.arm_dof_adr].copy(),
+                mode=mode, safety=SafetyFlags(protective_stop=self._protective_stop, fault=self._fault),
+                timestamp=float(d.time), tcp_force=self._pad_force(),
+            )
+
+    def clear_protective_stop(self) -> None:
+        """The operator's unlock after a protective stop (the arm holds where it stopped)."""
+        self._protective_stop = False
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    # -- motion ---------------------------------------------------------------------------
+    def _check_reachable(self, trajectory: CartesianTrajectory, q_start: np.ndarray) -> None:
+        """IK along the whole path before moving; raises PathRejected at the first failure."""
+        step_t = max(1e-3, self.config.path_check_step_m / max(self.limits.max_tcp_speed, 1e-6))
+        times = np.arange(0.0, trajectory.duration + step_t, step_t)
+        q = q_start
+        for t in times:
+            target, done = trajectory.sample(min(t, trajectory.duration))
+            result = self._ik.solve(target, q, max_iterations=60, tolerance=1e-4, orientation_tolerance=2e-3)
+            if not result.converged:
+                p = np.round(target[:3, 3], 4).tolist()
+                raise PathRejected(f"waypoint {done}: pose at {p} m is not "
+                                   f"reachable with the tool (IK error {result.position_error_m * 1000:.1f} mm)")
+            q = result.q
+
+    def _safety_trip(self) -> str | None:
+        d, i = self.cell.data, self.cell.index
+        force = np.linalg.norm(self._pad_force())
+        if force > self.limits.max_contact_force:
+            return f"contact force {force:.0f} N at the pad exceeds {self.limits.max_contact_force:.0f} N"
+        torque = np.abs(d.actuator_force[i.actuator_ids])
+        cap = self.limits.max_joint_torque_fraction * np.asarray(self.config.torque_limits)
+        over = np.flatnonzero(torque > cap)
+        if over.size:
+            j = int(over[0])
+            return f"joint {j} torque {torque[j]:.1f} Nm exceeds {cap[j]:.1f} Nm"
+        p = d.site_xpos[i.pad_site_id]
+        if not self.limits.inside_box(p):
+            return f"TCP at {np.round(p, 4).tolist()} m left the workspace box"
+        return None
+
+    def _hold(self) -> None:
+        d, i = self.cell.data, self.cell.index
+        d.ctrl[i.actuator_ids] = d.qpos[i.arm_qpos_adr]
+
+    def move_path(self, waypoints: list[Waypoint]) -> MoveResult:
+        self._require()
+        t_wall = time.perf_counter()
+        if self._protective_stop or self._fault:
+            return MoveResult(MoveOutcome.PROTECTIVE_STOP if self._protective_stop else MoveOutcome.FAULT,
+                              "a protective stop is active: clear it before moving", 0.0, 0, self.state())
+        with self.cell.lock:
+            mujoco.mj_forward(self.cell.model, self.cell.data)
+            start = self._pad_pose()
+            q = self.cell.index.arm_q(self.cell.data)
+        check_waypoints(list(waypoints), self.limits, start_position=start[:3, 3])
+        trajectory = CartesianTrajectory(start, list(waypoints), self.config.max_angular_speed)
+        self._check_reachable(trajectory, q)
+        self._stop.clear()
+        self._moving = True
+        try:
+            return self._run(trajectory, q, len(waypoints), t_wall)
+        finally:
+            self._moving = False
+
+    def _run(self, trajectory: CartesianTrajectory, q_ref: np.ndarray, n_waypoints: int, t_wall: float) -> MoveResult:
+        m, d, i = self.cell.model, self.cell.data, self.cell.index
+        dt = m.opt.timestep
+        t0_sim = d.time
+        errors_sq: list[float] = []
+        done = 0
+        tick = 0
+        settle_ticks = int(self.config.settle_s / dt)
+        n_ticks = int(np.ceil(trajectory.duration / dt))
+        qd_ref = np.zeros(6)
+        while True:
+            t = (tick + 1) * dt
+            target, done = trajectory.sample(min(t, trajectory.duration))
+            if tick < n_ticks:
+                q_next = self._tracking_ik.solve(target, q_ref, self.config.ik_iterations_per_tick)
+                qd_ref = (q_next - q_ref) / dt
+                q_ref = q_next
+            else:
+                qd_ref = np.zeros(6)
+            with self.cell.lock:
+                d.ctrl[i.actuator_ids] = q_ref + (self._kv / self._kp) * qd_ref
+                mujoco.mj_step(m, d)
+                measured = d.site_xpos[i.pad_site_id].copy()
+                trip = self._safety_trip()
+                if trip is not None:
+                    self._protective_stop = True
+                    self._hold()
+                    return self._result(MoveOutcome.PROTECTIVE_STOP, trip, t_wall, done, errors_sq)
+                if self._stop.is_set():
+                    self._hold()
+                    self._stop.clear()
+                    return self._result(MoveOutcome.STOPPED, "stop() was called", t_wall, done, errors_sq)
+            if tick < n_ticks:
+                errors_sq.append(float(np.sum((measured - target[:3, 3]) ** 2)))
+            tick += 1
+            if self.config.realtime:
+                lag = (d.time - t0_sim) - (time.perf_counter() - t_wall)
+                if lag > 0:
+                    time.sleep(lag)
+            if tick >= n_ticks:
+                final_err, _ = pose_errors(self._pad_pose(), target)
+                if (final_err < self.config.reach_tolerance_m and np.max(np.abs(d.qvel[i.arm_dof_adr])) < 0.02) \
+                        or tick >= n_ticks + settle_ticks:
+                    if final_err < self.config.reach_tolerance_m:
+                        return self._result(MoveOutcome.REACHED, "path completed", t_wall, n_waypoints, errors_sq)
+                    self._fault = True
+                    self._hold()
+                    return self._result(MoveOutcome.FAULT, f"the pad ended {final_err * 1000:.1f} mm from the last "
+                                        "waypoint", t_wall, done, errors_sq)
+
+    def _result(self, outcome: MoveOutcome, reason: str, t_wall: float, done: int, errors_sq: list[float]) -> MoveResult:
+        rms = float(np.sqrt(np.mean(errors_sq))) if errors_sq else None
+        return MoveResult(outcome, reason, time.perf_counter() - t_wall, done, self.state(), rms)

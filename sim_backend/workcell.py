@@ -1,0 +1,89 @@
+"""The simulated workcell: one MuJoCo model and state that the arm and camera backends share.
+
+``SimWorkcell.build(problem, poses)`` compiles the scene and puts the arm at home. The arm
+(:class:`~npmo.sim_backend.sim_arm.SimArm`) steps its physics; the camera
+(:class:`~npmo.sim_backend.sim_camera.SimDepthCamera`) renders it; ``ground_truth()`` reads the
+objects' grid layout back from the simulation, for tests and for measuring perception.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from npmo.calibration.tool import ToolSpec
+from npmo.calibration.workspace import Workspace, nearest_grid_pose
+from npmo.policies.problem import Problem
+
+from .scene import SceneConfig, SceneIndex, SceneLayout, build_scene
+
+
+@dataclass(frozen=True)
+class ObjectTruth:
+    pose: tuple[int, int, int]  # nearest grid pose (cell, rotation bin)
+    position_error_m: float  # body centre to that pose's centre
+    yaw_error_rad: float
+    tilt_rad: float  # angle of the body's z axis from vertical
+    on_table: bool  # upright, resting on the table inside the grid
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    objects: tuple[ObjectTruth, ...]
+
+    @property
+    def poses(self) -> list[tuple[int, int, int]]:
+        return [o.pose for o in self.objects]
+
+
+class SimWorkcell:
+    def __init__(self, model: mujoco.MjModel, index: SceneIndex, problem: Problem, workspace: Workspace,
+                 tool: ToolSpec, config: SceneConfig):
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self.index = index
+        self.problem = problem
+        self.workspace = workspace
+        self.tool = tool
+        self.config = config
+        self.lock = threading.RLock()  # physics steps and renders never interleave
+        index.reset_home(model, self.data)
+
+    @classmethod
+    def build(cls, problem: Problem, poses=None, workspace: Workspace | None = None, tool: ToolSpec | None = None,
+              config: SceneConfig | None = None) -> "SimWorkcell":
+        workspace = workspace or Workspace(cell_size=problem.cell_size, grid_size=problem.grid_size)
+        tool = tool or ToolSpec()
+        config = config or SceneConfig()
+        model, index = build_scene(SceneLayout(problem, poses), workspace, tool, config)
+        return cls(model, index, problem, workspace, tool, config)
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def settle(self, seconds: float = 0.3) -> None:
+        """Step physics with the arm holding still (objects come to rest)."""
+        with self.lock:
+            self.data.ctrl[self.index.actuator_ids] = self.index.arm_q(self.data)
+            for _ in range(int(round(seconds / self.model.opt.timestep))):
+                mujoco.mj_step(self.model, self.data)
+
+    def ground_truth(self) -> GroundTruth:
+        """Every object's nearest grid pose and how far it is from it, read from the simulation."""
+        with self.lock:
+            mujoco.mj_kinematics(self.model, self.data)
+            out = []
+            side = self.workspace.side_m
+            for i, shape in enumerate(self.problem.shapes):
+                t = self.index.object_pose(self.data, i)
+                pose, pos_err, yaw_err = nearest_grid_pose(self.workspace, shape, t)
+                tilt = math.acos(max(-1.0, min(1.0, float(t[2, 2]))))
+                g = self.workspace.base_to_grid(t[:3, 3])
+                on_table = tilt < math.radians(10) and 0 <= g[0] <= side and 0 <= g[1] <= side and g[2] < self.config.object_height
+                out.append(ObjectTruth(pose, pos_err, yaw_err, tilt, bool(on_table)))
+            return GroundTruth(tuple(out))

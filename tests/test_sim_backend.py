@@ -1,0 +1,155 @@
+"""The simulated arm and camera: pushes that really move objects, protective stops, depth, contracts."""
+
+from __future__ import annotations
+
+import math
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from arm_contract import run_arm_contract  # noqa: E402
+from npmo.calibration.robot_model import pad_target  # noqa: E402
+from npmo.calibration.workspace import object_pose_in_base  # noqa: E402
+from npmo.drivers import MoveOutcome, PathRejected, Waypoint  # noqa: E402
+from npmo.policies.problem import Problem  # noqa: E402
+from npmo.sim_backend.depth_noise import DepthNoise  # noqa: E402
+from npmo.sim_backend.sim_arm import SimArm  # noqa: E402
+from npmo.sim_backend.sim_camera import SimDepthCamera  # noqa: E402
+from npmo.sim_backend.workcell import SimWorkcell  # noqa: E402
+
+BOX = tuple((a, b) for a in range(8) for b in range(8))  # 36 mm square
+PRESS_DEPTH = 0.002
+LIFT = 0.05
+
+
+def _cell(shapes, initial, walls=()):
+    problem = Problem(shapes=shapes, initial=initial, target=initial, walls=walls)
+    return SimWorkcell.build(problem)
+
+
+def _press_path(cell, centre, moves, yaw0=0.0):
+    """Approach above ``centre``, press, then slide/turn through ``moves`` [(dx, dy, yaw)], lift."""
+    h = cell.config.object_height
+    press = h - PRESS_DEPTH
+    c = np.asarray(centre, dtype=float)
+    path = [Waypoint(pad_target(c + (0, 0, h + LIFT), yaw0), 0.1, 0.5),
+            Waypoint(pad_target(c + (0, 0, press), yaw0), 0.03, 0.3)]
+    for dx, dy, yaw in moves:
+        path.append(Waypoint(pad_target(c + (dx, dy, press), yaw), 0.05, 0.3))
+    last = path[-1].T_base_tcp[:3, 3]
+    path.append(Waypoint(pad_target((last[0], last[1], h + LIFT), moves[-1][2] if moves else yaw0), 0.05, 0.3))
+    return path
+
+
+def _object_xy_yaw(cell, i):
+    t = cell.index.object_pose(cell.data, i)
+    return t[:2, 3].copy(), math.atan2(t[1, 0], t[0, 0])
+
+
+def test_press_and_slide_10cm_ends_within_2mm_and_2deg():
+    cell = _cell([BOX], [(20, 20, 0)])
+    arm = SimArm(cell)
+    with arm:
+        start, yaw0 = _object_xy_yaw(cell, 0)
+        centre = object_pose_in_base(cell.workspace, BOX, (20, 20, 0))[:3, 3]
+        result = arm.move_path(_press_path(cell, centre, [(0.10, 0.0, 0.0)]))
+        assert result.outcome is MoveOutcome.REACHED, result.reason
+        cell.settle(0.2)
+        end, yaw1 = _object_xy_yaw(cell, 0)
+    assert np.linalg.norm(end - (start + (0.10, 0.0))) < 0.002
+    assert abs(math.degrees(yaw1 - yaw0)) < 2.0
+
+
+def test_l_shaped_path_and_a_quarter_turn():
+    cell = _cell([BOX], [(20, 20, 0)])
+    with SimArm(cell) as arm:
+        start, yaw0 = _object_xy_yaw(cell, 0)
+        centre = object_pose_in_base(cell.workspace, BOX, (20, 20, 0))[:3, 3]
+        moves = [(0.06, 0.0, 0.0), (0.06, 0.05, 0.0), (0.06, 0.05, math.pi / 2)]
+        result = arm.move_path(_press_path(cell, centre, moves))
+        assert result.outcome is MoveOutcome.REACHED, result.reason
+        cell.settle(0.2)
+        end, yaw1 = _object_xy_yaw(cell, 0)
+    assert np.linalg.norm(end - (start + (0.06, 0.05))) < 0.002
+    turned = math.degrees((yaw1 - yaw0 + math.pi) % (2 * math.pi) - math.pi)
+    assert abs(turned - 90.0) < 2.0
+    truth = cell.ground_truth().objects[0]
+    assert truth.on_table and truth.pose[2] == 6  # a quarter turn is 6 rotation bins
+
+
+def test_push_into_a_wall_at_speed_is_a_protective_stop_not_a_tunnel():
+    walls = [(30, j) for j in range(10, 40)]  # a wall row across the push
+    cell = _cell([BOX], [(20, 20, 0)], walls)
+    with SimArm(cell) as arm:
+        centre = object_pose_in_base(cell.workspace, BOX, (20, 20, 0))[:3, 3]
+        path = _press_path(cell, centre, [(0.10, 0.0, 0.0)])
+        for k in range(2, len(path)):
+            path[k] = Waypoint(path[k].T_base_tcp, 0.2, 1.0)
+        result = arm.move_path(path)
+        assert result.outcome is MoveOutcome.PROTECTIVE_STOP, result.reason
+        assert arm.state().safety.protective_stop
+        # the arm refuses to move until the stop is cleared
+        again = arm.move_path(path[:1])
+        assert again.outcome is MoveOutcome.PROTECTIVE_STOP
+        arm.clear_protective_stop()
+        assert arm.state().safety.ok
+    wall_x = cell.workspace.grid_to_base(np.array([30 * cell.workspace.cell_size, 0, 0]))[0]
+    t = cell.index.object_pose(cell.data, 0)
+    half = 4 * cell.workspace.cell_size
+    assert t[0, 3] + half <= wall_x + 0.001, "the object went into or through the wall"
+
+
+def test_unreachable_or_unsafe_paths_are_rejected_before_motion():
+    cell = _cell([BOX], [(20, 20, 0)])
+    with SimArm(cell) as arm:
+        q0 = arm.state().q
+        low = pad_target((0.37, 0.0, -0.02))  # below the table: outside the workspace box
+        with pytest.raises(PathRejected, match="workspace box"):
+            arm.move_path([Waypoint(low)])
+        tilted = pad_target((0.37, 0.0, 0.1))
+        tilted[:3, :3] = np.eye(3)  # tool pointing up: IK cannot reach it
+        with pytest.raises(PathRejected, match="not reachable"):
+            arm.move_path([Waypoint(tilted)])
+        assert np.allclose(arm.state().q, q0, atol=1e-6)
+
+
+def test_depth_pixel_over_a_box_top_matches_the_analytic_depth():
+    cell = _cell([BOX], [(32, 32, 0)])
+    cam = SimDepthCamera(cell, noise=DepthNoise(enabled=False))
+    with cam:
+        frame = cam.read()
+    k = frame.intrinsics
+    top = object_pose_in_base(cell.workspace, BOX, (32, 32, 0))[:3, 3] + (0, 0, cell.config.object_height)
+    t_cam_base = np.linalg.inv(frame.T_base_camera)
+    p = t_cam_base[:3, :3] @ top + t_cam_base[:3, 3]
+    u, v = k.fx * p[0] / p[2] + k.cx, k.fy * p[1] / p[2] + k.cy
+    assert 0 <= u < k.width and 0 <= v < k.height
+    assert frame.depth.dtype == np.float32 and frame.depth.shape == (k.height, k.width)
+    assert abs(frame.depth[int(round(v)), int(round(u))] - p[2]) < 0.001
+
+
+def test_noise_is_seeded_and_switchable():
+    cell = _cell([BOX], [(32, 32, 0)])
+    frames = []
+    for seed in (1, 1, 2):
+        with SimDepthCamera(cell, seed=seed) as cam:
+            frames.append(cam.read().depth)
+    assert np.array_equal(frames[0], frames[1]) and not np.array_equal(frames[0], frames[2])
+    with SimDepthCamera(cell, noise=DepthNoise(enabled=False)) as cam:
+        clean = cam.read().depth
+    valid = (frames[0] > 0) & (clean > 0)
+    assert 0.0003 < np.std(frames[0][valid] - clean[valid]) < 0.003
+    assert (frames[0] == 0).mean() > (clean == 0).mean()  # edge and random dropouts
+
+
+def test_sim_arm_passes_the_arm_contract():
+    cell = _cell([BOX], [(10, 10, 0)])
+
+    def reachable_path(state):
+        p = state.T_base_tcp[:3, 3]
+        return [Waypoint(pad_target(p + (0.03, 0.0, 0.0)), 0.05, 0.5), Waypoint(pad_target(p + (0.03, 0.03, 0.0)), 0.05, 0.5)]
+
+    run_arm_contract(lambda: SimArm(cell), reachable_path)
