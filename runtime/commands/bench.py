@@ -24,6 +24,13 @@ def register(sub) -> None:
     g.add_argument("--json", metavar="OUT", help="write the figures as JSON")
     g.set_defaults(func=run_grid)
 
+    sm = what.add_parser("sim", help="the MuJoCo workcell: physics rate, depth fps, build time, tracking",
+                         description="Physics real-time factor, depth render rate, scene build time and path tracking.")
+    sm.add_argument("--objects", type=positive_int, default=20, help="objects in the scene (default 20)")
+    sm.add_argument("--seed", type=int, default=0, help="seed of the generated layout (default 0)")
+    sm.add_argument("--json", metavar="OUT", help="write the figures as JSON (never overwritten)")
+    sm.set_defaults(func=run_sim)
+
     pl = what.add_parser("planner", help="a planner on instance files, as the paper's Table II",
                          description="Run a planner on every instance; print Table II figures, LB gap and decision times.")
     add_planner_options(pl)
@@ -46,6 +53,19 @@ def run_grid(args: argparse.Namespace) -> int:
     with progress_bar(args.instances, "grid bench") as bar:
         result = run_grid_bench(args.objects, args.instances, args.states, args.seed, progress=lambda k: bar.update(1))
     print(format_grid_bench(result))
+    if args.json:
+        with open(args.json, "x") as f:
+            json.dump(result, f, indent=2)
+    return 0
+
+
+def run_sim(args: argparse.Namespace) -> int:
+    from npmo.sim_backend.sim_bench import format_sim_bench, run_sim_bench
+
+    _refuse_existing(args.json)
+    print("npmo bench sim: building the scene and measuring (about half a minute) ...", flush=True)
+    result = run_sim_bench(args.objects, args.seed)
+    print(format_sim_bench(result))
     if args.json:
         with open(args.json, "x") as f:
             json.dump(result, f, indent=2)
