@@ -373,6 +373,12 @@ def load_checkpoint(path: str | Path, *, with_extra: bool = False):
     return net, payload["meta"]
 
 
+def export_checkpoint(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> None:
+    """Copy ``src``'s weights, architecture and meta to ``dst`` without the training state (optimizer)."""
+    net, meta = load_checkpoint(src)
+    save_checkpoint(dst, net, meta, overwrite=overwrite)
+
+
 def count_parameters(net: nn.Module) -> int:
     return sum(p.numel() for p in net.parameters())
 

@@ -1,0 +1,272 @@
+"""PPO from the imitation weights (the paper's second stage), CleanRL style: one file, top to bottom.
+
+Per iteration:
+1. the workers (processes, default 2) get the current weights and each plays its share of
+   episodes on generated instances (training seeds, never the evaluation ones) with the network's
+   masked policy (illegal actions at -inf, so never sampled), on the grid world's rewards;
+   an episode ends on success, at T_max = 50 moves, or when nothing is legal (terminal: value 0);
+   provably infeasible instances are skipped;
+2. GAE (gamma 0.99, lambda 0.95) per episode from the values the network gave while playing;
+   advantages normalised over the iteration's batch;
+3. ``update_epochs`` passes over minibatches of whole episodes: the LSTM is recomputed over each
+   stored episode from its first step with the current weights (the recurrent state is never
+   stored), then the clipped surrogate (epsilon 0.2), the value loss (coefficient 0.5, on values
+   divided by the net's ``value_scale``), the entropy bonus (0.001) of the masked distribution,
+   Adam at lr 2e-4, gradient clipping;
+4. the curve (mean episode return, success rate, losses, KL, clip fraction) and a checkpoint.
+
+Instance ``j`` of iteration ``i`` has ``n = objects[j % len(objects)]`` objects and is instance
+``k = i * episodes + j`` of ``generate_problems(n, ., seed)``; the sampling of worker ``w`` in
+iteration ``i`` is seeded by ``(seed, i, w)``. Resuming restores weights, Adam, the iteration
+counter and the curves.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..generator import generate_problem
+from ..grid_world import GridWorld
+from ..network import NetConfig, PolicyValueNet, load_checkpoint, masked_log_softmax, save_checkpoint
+from ..observation import action_mask_flat
+from .curves import plot_curves
+from .dataset import PPO_SEED_BASE, Episode, EpisodeRecorder, check_training_seed, collate, pack_batches, pad_time
+
+
+@dataclass
+class PPOConfig:
+    iterations: int = 100
+    episodes: int = 8  # episodes per iteration, over all workers
+    workers: int = 2  # rollout processes (1: in this process)
+    objects: tuple[int, ...] = (5, 10, 15, 20)
+    seed: int = PPO_SEED_BASE
+    lr: float = 2e-4  # paper
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip: float = 0.2  # paper's epsilon
+    value_coef: float = 0.5  # paper's c1
+    entropy_coef: float = 0.001  # paper's c2
+    update_epochs: int = 4
+    minibatch_frames: int = 128  # whole episodes per minibatch, at least this many decisions
+    max_grad_norm: float = 0.5
+    norm_adv: bool = True
+    threads: int = 2  # torch threads of the update (the workers use 1 each)
+
+
+# -- rollouts (run in the workers) -------------------------------------------------------------
+_NET: PolicyValueNet | None = None
+
+
+def _worker_init(config: dict) -> None:
+    global _NET
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    torch.set_num_threads(1)
+    _NET = PolicyValueNet(NetConfig(**config)).eval()
+
+
+def play_episode(net: PolicyValueNet, world: GridWorld, gen: torch.Generator) -> tuple[Episode, np.ndarray, np.ndarray]:
+    """One episode with the sampled masked policy: the episode, the log-probabilities and the values."""
+    slots = net.config.slots
+    state = world.initial_state()
+    rec = EpisodeRecorder(world, slots)
+    targets = torch.from_numpy(rec.targets).unsqueeze(0)
+    hidden, prev = net.initial_hidden(1), -1
+    logps, values = [], []
+    with torch.no_grad():
+        while not state.done:
+            legal = action_mask_flat(world, state, slots)
+            if not legal.any():
+                break  # stuck: nothing can ever change
+            rec.frame(state, legal, prev)
+            fin = torch.from_numpy(rec.finished[-1].astype(np.float32)).unsqueeze(0)
+            logits, value, hidden = net.forward_grids(torch.from_numpy(state.grid).unsqueeze(0), targets, fin,
+                                                      torch.tensor([prev]), torch.from_numpy(legal).unsqueeze(0), hidden)
+            probs = torch.softmax(logits[0], -1)
+            action = int(torch.multinomial(probs, 1, generator=gen))
+            result = world.step(state, action // 5, action % 5)
+            assert result.legal, "a masked policy sampled an illegal action"
+            logps.append(float(torch.log(probs[action])))
+            values.append(float(value[0]))
+            rec.outcome(action, float(result.reward))
+            prev = action
+    return rec.episode(state.success), np.array(logps, dtype=np.float32), np.array(values, dtype=np.float32)
+
+
+def collect(job: tuple) -> list[dict]:
+    """Worker job ``(state_dict, instance ids, objects, seed, iteration, worker)`` -> episode records."""
+    state_dict, ids, objects, seed, iteration, worker = job
+    net = _NET
+    net.load_state_dict(state_dict)
+    gen = torch.Generator().manual_seed(int(np.random.default_rng([seed, iteration, worker]).integers(2**62)))
+    out = []
+    for j, k in ids:
+        n = objects[j % len(objects)]
+        # skip provably infeasible instances: try the next instance ids of this slot
+        for attempt in range(20):
+            problem = generate_problem(n, np.random.default_rng([seed, n, k + attempt * 1_000_003]))
+            world = GridWorld(problem)
+            if not world.infeasible_objects():
+                break
+        episode, logps, values = play_episode(net, world, gen)
+        if len(episode):
+            out.append({"episode": episode, "logp": logps, "value": values, "objects": n})
+    return out
+
+
+def gae(rewards: np.ndarray, values: np.ndarray, gamma: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
+    """Advantages and returns of one ended episode (value 0 after its last move)."""
+    adv = np.zeros(len(rewards), dtype=np.float32)
+    last = 0.0
+    for t in range(len(rewards) - 1, -1, -1):
+        next_value = values[t + 1] if t + 1 < len(rewards) else 0.0
+        delta = rewards[t] + gamma * next_value - values[t]
+        last = delta + gamma * lam * last
+        adv[t] = last
+    return adv, adv + values
+
+
+def train_ppo(cfg: PPOConfig, out: str | Path, *, init: str | Path | None = None, resume: str | Path | None = None,
+              plot: str | Path | None = None, command: str = "", progress: bool = True, log=print) -> dict:
+    """Train from ``init`` (an imitation checkpoint) or ``resume``; checkpoint to ``out`` every iteration."""
+    check_training_seed(cfg.seed)
+    if resume is None and Path(out).exists():
+        raise FileExistsError(f"{out} exists; refusing to overwrite it (resume from it with --resume)")
+    if (init is None) == (resume is None):
+        raise ValueError("give exactly one of init (imitation checkpoint) and resume (PPO checkpoint)")
+    torch.set_num_threads(cfg.threads)
+    t_start = time.perf_counter()
+
+    # -- network and optimizer, or the state to resume ---------------------------------------
+    history = {k: [] for k in ("mean_return", "success_rate", "mean_steps", "policy_loss", "value_loss", "entropy",
+                               "approx_kl", "clipfrac", "seconds")}
+    start = 0
+    if resume is not None:
+        net, meta, extra = load_checkpoint(resume, with_extra=True)
+        optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=1e-5)
+        optimizer.load_state_dict(extra["optimizer"])
+        start, history = int(extra["iteration"]), extra["history"]
+        init_desc = meta.get("init")
+        commands = list(meta.get("commands", [])) + [command]
+        log(f"resuming from {resume} at iteration {start}")
+    else:
+        net, init_meta = load_checkpoint(init)
+        optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=1e-5)
+        init_desc = {"path": str(init), "stage": init_meta.get("stage"), "data": init_meta.get("data"),
+                     "seeds": init_meta.get("seeds"), "command": init_meta.get("command")}
+        commands = [command]
+    torch.manual_seed(cfg.seed)
+    objects = tuple(int(n) for n in cfg.objects)
+
+    pool = None
+    if cfg.workers > 1:
+        pool = mp.get_context("spawn").Pool(cfg.workers, initializer=_worker_init, initargs=(asdict(net.config),))
+    else:
+        _worker_init(asdict(net.config))
+        torch.set_num_threads(cfg.threads)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.iterations, initial=start, desc="ppo", unit="it", file=sys.stderr, dynamic_ncols=True)
+    last: dict = {}
+    try:
+        for it in range(start, cfg.iterations):
+            t0 = time.perf_counter()
+            # -- 1. rollouts with the current weights -------------------------------------------------
+            weights = {k: v.detach().clone() for k, v in net.state_dict().items()}
+            ids = [(j, it * cfg.episodes + j) for j in range(cfg.episodes)]
+            jobs = [(weights, ids[w::cfg.workers], objects, cfg.seed, it, w) for w in range(cfg.workers)]
+            results = pool.map(collect, jobs) if pool is not None else [collect(j) for j in jobs]
+            records = [r for rs in results for r in rs]
+            if not records:
+                raise RuntimeError("no episode was played this iteration")
+            episodes = [r["episode"] for r in records]
+
+            # -- 2. GAE per episode, advantages normalised over the batch ------------------------------
+            advs, rets = zip(*(gae(e.rewards, r["value"], cfg.gamma, cfg.gae_lambda) for e, r in zip(episodes, records)))
+            flat_adv = np.concatenate(advs)
+            if cfg.norm_adv and len(flat_adv) > 1:
+                advs = [(a - flat_adv.mean()) / (flat_adv.std() + 1e-8) for a in advs]
+
+            # -- 3. clipped PPO update over minibatches of whole episodes -------------------------------
+            net.train()
+            scale = net.config.value_scale
+            lengths = [len(e) for e in episodes]
+            stats = {"policy_loss": [], "value_loss": [], "entropy": [], "approx_kl": [], "clipfrac": []}
+            rng = np.random.default_rng([cfg.seed, it, 99])
+            for _ in range(cfg.update_epochs):
+                for mb in pack_batches(lengths, rng.permutation(len(episodes)), cfg.minibatch_frames):
+                    b = collate([episodes[i] for i in mb])
+                    t = b["valid"].shape[0]
+                    old_logp = pad_time([records[i]["logp"] for i in mb], t)
+                    adv = pad_time([advs[i] for i in mb], t)
+                    ret = pad_time([rets[i] for i in mb], t)
+                    valid = b["valid"].float()
+                    frames = valid.sum()
+                    # the LSTM recomputed over each stored episode from its first step
+                    logits, values = net.forward_sequence(b["grids"], b["targets"], b["finished"], b["prev"], b["legal"])
+                    logp_all = masked_log_softmax(logits)
+                    logp = logp_all.gather(-1, b["actions"].unsqueeze(-1)).squeeze(-1)
+                    probs = logp_all.exp() * b["legal"]
+                    entropy = -(probs * logp_all).sum(-1)  # masked actions: probability 0, no term
+                    log_ratio = logp - old_logp
+                    ratio = log_ratio.exp()
+                    pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - cfg.clip, 1 + cfg.clip))
+                    pg_loss = (pg_loss * valid).sum() / frames
+                    v_loss = 0.5 * ((((values - ret) / scale) ** 2) * valid).sum() / frames
+                    ent = (entropy * valid).sum() / frames
+                    loss = pg_loss + cfg.value_coef * v_loss - cfg.entropy_coef * ent
+                    optimizer.zero_grad()
+                    loss.backward()
+                    torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
+                    optimizer.step()
+                    with torch.no_grad():
+                        stats["policy_loss"].append(pg_loss.item())
+                        stats["value_loss"].append(v_loss.item())
+                        stats["entropy"].append(ent.item())
+                        stats["approx_kl"].append((((ratio - 1) - log_ratio) * valid).sum().item() / frames.item())
+                        stats["clipfrac"].append((((ratio - 1).abs() > cfg.clip).float() * valid).sum().item() / frames.item())
+            net.eval()
+
+            # -- 4. curve and checkpoint ---------------------------------------------------------------
+            last = {
+                "iteration": it + 1,
+                "mean_return": float(np.mean([e.rewards.sum() for e in episodes])),
+                "success_rate": float(np.mean([e.success for e in episodes])),
+                "mean_steps": float(np.mean([len(e) if e.success else 50 for e in episodes])),
+                **{k: float(np.mean(v)) for k, v in stats.items()},
+                "episodes": len(episodes), "frames": int(sum(lengths)),
+                "seconds": time.perf_counter() - t0,
+            }
+            for k in history:
+                history[k].append(float(last[k]))
+            meta = {"stage": "ppo", "config": asdict(cfg), "init": init_desc, "seeds": {"rollouts": cfg.seed},
+                    "command": command, "commands": commands, "iteration": it + 1, "metrics": last,
+                    "training_seconds": sum(history["seconds"]),
+                    "data": {"rollouts": f"generated instances, objects {list(objects)}, seed {cfg.seed}, "
+                                         f"{cfg.episodes} episodes per iteration"}}
+            save_checkpoint(out, net, meta, overwrite=True,
+                            extra={"optimizer": optimizer.state_dict(), "iteration": it + 1, "history": history})
+            if plot:
+                plot_curves(history, plot, [("mean episode return", ("mean_return",)), ("success rate", ("success_rate",)),
+                                            ("losses", ("policy_loss", "value_loss")), ("KL / clip fraction", ("approx_kl", "clipfrac"))],
+                            xlabel="iteration", title=f"PPO: {cfg.episodes} episodes per iteration, {cfg.workers} workers")
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(ret=f"{last['mean_return']:.1f}", sr=f"{last['success_rate']:.2f}")
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+        if bar is not None:
+            bar.close()
+    last["wall_seconds"] = time.perf_counter() - t_start
+    return last

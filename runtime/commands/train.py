@@ -1,0 +1,184 @@
+"""``npmo train {dataset,il,ppo,export}``: expert data, imitation, PPO, and a weights-only copy."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+
+from ._common import UsageError, positive_int, progress_bar
+
+
+def _command_line() -> str:
+    return "npmo " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def register(sub) -> None:
+    from npmo.policies.planners import PLANNERS
+    from npmo.policies.training.dataset import TRAINING_SEED_BASE, PPO_SEED_BASE
+
+    p = sub.add_parser("train", help="train the policy-value network: expert data, imitation, PPO",
+                       description="Train the paper's policy-value network: expert data, imitation (IL), then PPO.")
+    what = p.add_subparsers(dest="what", metavar="WHAT")
+    what.required = True
+
+    d = what.add_parser("dataset", help="expert episodes of a planner on generated instances (SceneMover pickle)",
+                        description="Run a planner on generated instances and keep its solved episodes as expert data.")
+    d.add_argument("--planner", default="greedy-k", choices=sorted(PLANNERS), help="expert planner (default greedy-k)")
+    d.add_argument("--k", type=positive_int, default=10, help="greedy-k: randomized greedy runs per plan (default 10)")
+    d.add_argument("--episodes", type=positive_int, default=300, help="solved episodes to collect (default 300)")
+    d.add_argument("--objects", type=positive_int, nargs="+", default=[5, 10, 15, 20],
+                   help="object counts, taken round-robin (default 5 10 15 20)")
+    d.add_argument("--seed", type=int, default=TRAINING_SEED_BASE,
+                   help=f"instance seed; 2026 and 1000-1999 are reserved for evaluation (default {TRAINING_SEED_BASE})")
+    d.add_argument("--workers", type=positive_int, default=2, help="processes (default 2)")
+    d.add_argument("--max-attempts", type=positive_int, default=None, help="instances to try at most (default 4 x episodes)")
+    d.add_argument("-o", "--output", required=True, metavar="FILE.pkl", help="output SceneMover pickle (never overwritten)")
+    d.set_defaults(func=run_dataset)
+
+    il = what.add_parser("il", help="imitation learning on expert episodes",
+                         description="Masked cross-entropy on the expert's moves (Adam lr 1e-4, batches of 64 decisions).")
+    il.add_argument("--data", nargs="+", required=True, metavar="FILE", help="expert data files (SceneMover pickles with actions)")
+    il.add_argument("--epochs", type=positive_int, default=30, help="epochs in total, counting resumed ones (default 30)")
+    il.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate (default 1e-4, the paper's)")
+    il.add_argument("--batch-frames", type=positive_int, default=64, help="decisions per batch, whole episodes (default 64)")
+    il.add_argument("--value-coef", type=float, default=0.1, help="value-loss coefficient (default 0.1)")
+    il.add_argument("--val-fraction", type=float, default=0.1, help="episodes held out for validation (default 0.1)")
+    il.add_argument("--seed", type=int, default=0, help="split, shuffling and initial weights (default 0)")
+    il.add_argument("--arch", default="paper", help="network architecture (default paper)")
+    il.add_argument("--threads", type=positive_int, default=2, help="torch threads (default 2)")
+    il.add_argument("--workers", type=positive_int, default=2, help="processes replaying the episodes (default 2)")
+    il.add_argument("-o", "--output", required=True, metavar="CKPT", help="checkpoint, written every epoch (an existing one is refused unless resumed)")
+    il.add_argument("--resume", metavar="CKPT", help="continue from this imitation checkpoint (default: start afresh)")
+    il.add_argument("--plot", metavar="PNG", help="training-curve plot, redrawn every epoch (default none)")
+    il.set_defaults(func=run_il)
+
+    pp = what.add_parser("ppo", help="PPO from imitation weights on generated instances",
+                         description="PPO (clip 0.2, value 0.5, entropy 0.001, lr 2e-4, GAE 0.99/0.95) with parallel rollout workers.")
+    pp.add_argument("--init", metavar="CKPT", help="imitation checkpoint to start from (required unless --resume)")
+    pp.add_argument("--iterations", type=positive_int, default=100, help="iterations in total, counting resumed ones (default 100)")
+    pp.add_argument("--episodes", type=positive_int, default=8, help="episodes per iteration over all workers (default 8)")
+    pp.add_argument("--workers", type=positive_int, default=2, help="rollout processes (default 2)")
+    pp.add_argument("--objects", type=positive_int, nargs="+", default=[5, 10, 15, 20], help="object counts, round-robin (default 5 10 15 20)")
+    pp.add_argument("--seed", type=int, default=PPO_SEED_BASE, help=f"rollout instance and sampling seed (default {PPO_SEED_BASE})")
+    pp.add_argument("--lr", type=float, default=2e-4, help="Adam learning rate (default 2e-4, the paper's)")
+    pp.add_argument("--update-epochs", type=positive_int, default=4, help="passes over each iteration's batch (default 4)")
+    pp.add_argument("--minibatch-frames", type=positive_int, default=128, help="decisions per minibatch, whole episodes (default 128)")
+    pp.add_argument("--threads", type=positive_int, default=2, help="torch threads of the update (default 2)")
+    pp.add_argument("-o", "--output", required=True, metavar="CKPT", help="checkpoint, written every iteration (an existing one is refused unless resumed)")
+    pp.add_argument("--resume", metavar="CKPT", help="continue from this PPO checkpoint (default: start from --init)")
+    pp.add_argument("--plot", metavar="PNG", help="training-curve plot, redrawn every iteration (default none)")
+    pp.set_defaults(func=run_ppo)
+
+    ex = what.add_parser("export", help="copy a checkpoint without its training state (weights, architecture, meta)",
+                         description="Write a weights-only checkpoint (no optimizer state), e.g. to ship.")
+    ex.add_argument("checkpoint", metavar="CKPT", help="checkpoint to read")
+    ex.add_argument("-o", "--output", required=True, metavar="OUT", help="output file (never overwritten)")
+    ex.set_defaults(func=run_export)
+
+
+def _refuse_existing(path: str | None, what: str = "output file") -> None:
+    if path and os.path.exists(path):
+        raise UsageError(f"{path} exists; choose another {what} (nothing is overwritten)")
+
+
+def _need_file(path: str | None, what: str) -> None:
+    if path and not os.path.isfile(path):
+        raise UsageError(f"{what} {path} does not exist")
+
+
+def _load_checked(path: str):
+    from npmo.policies.network import load_checkpoint
+
+    _need_file(path, "checkpoint")
+    try:
+        return load_checkpoint(path, with_extra=True)
+    except Exception as exc:  # a user's file: one line, exit 2
+        raise UsageError(f"{path}: not a readable npmo checkpoint ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+
+
+def _check_resume(args, stage: str, counter: str) -> None:
+    if args.resume is None:
+        _refuse_existing(args.output)
+        if args.plot:
+            _refuse_existing(args.plot, "plot file")
+        return
+    _, meta, extra = _load_checked(args.resume)
+    if meta.get("stage") != stage or counter not in extra:
+        raise UsageError(f"{args.resume} is not a resumable {stage} checkpoint")
+    if os.path.abspath(args.resume) != os.path.abspath(args.output):
+        _refuse_existing(args.output)
+
+
+def run_dataset(args: argparse.Namespace) -> int:
+    from npmo.policies.training.dataset import DatasetConfig, check_training_seed, generate_dataset
+
+    try:
+        check_training_seed(args.seed)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    cfg = DatasetConfig(planner=args.planner, k=args.k, episodes=args.episodes, objects=tuple(args.objects),
+                        seed=args.seed, workers=args.workers, max_attempts=args.max_attempts)
+    with progress_bar(cfg.episodes, "expert episodes") as bar:
+        def tick(outcome):
+            if outcome.status == "solved":
+                bar.update(1)
+        summary = generate_dataset(cfg, args.output, progress=tick)
+    print(summary.describe())
+    return 0
+
+
+def run_il(args: argparse.Namespace) -> int:
+    from npmo.policies.network import ARCHITECTURES
+    from npmo.policies.training.imitation import ILConfig, train_imitation
+
+    for f in args.data:
+        _need_file(f, "data file")
+    if args.arch not in ARCHITECTURES:
+        raise UsageError(f"unknown architecture {args.arch!r}; choose one of {', '.join(sorted(ARCHITECTURES))}")
+    if not 0 < args.val_fraction < 1:
+        raise UsageError(f"--val-fraction must be between 0 and 1, got {args.val_fraction}")
+    _check_resume(args, "imitation", "epoch")
+    cfg = ILConfig(data=list(args.data), epochs=args.epochs, lr=args.lr, batch_frames=args.batch_frames,
+                   value_coef=args.value_coef, val_fraction=args.val_fraction, seed=args.seed, arch=args.arch,
+                   threads=args.threads, workers=args.workers)
+    try:
+        r = train_imitation(cfg, args.output, resume=args.resume, plot=args.plot, command=_command_line())
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"epoch {r['epoch']}: train loss {r['train_loss']:.4f} acc {r['train_acc']:.3f}, "
+          f"val loss {r['val_loss']:.4f} acc {r['val_acc']:.3f}; {r['wall_seconds']:.0f} s -> {args.output}")
+    return 0
+
+
+def run_ppo(args: argparse.Namespace) -> int:
+    from npmo.policies.training.dataset import check_training_seed
+    from npmo.policies.training.ppo import PPOConfig, train_ppo
+
+    if (args.init is None) == (args.resume is None):
+        raise UsageError("give --init CKPT (an imitation checkpoint) or --resume CKPT (a PPO checkpoint)")
+    try:
+        check_training_seed(args.seed)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if args.init is not None:
+        _load_checked(args.init)
+    _check_resume(args, "ppo", "iteration")
+    cfg = PPOConfig(iterations=args.iterations, episodes=args.episodes, workers=args.workers, objects=tuple(args.objects),
+                    seed=args.seed, lr=args.lr, update_epochs=args.update_epochs, minibatch_frames=args.minibatch_frames,
+                    threads=args.threads)
+    r = train_ppo(cfg, args.output, init=args.init, resume=args.resume, plot=args.plot, command=_command_line())
+    print(f"iteration {r['iteration']}: mean return {r['mean_return']:.1f}, success rate {r['success_rate']:.2f}; "
+          f"{r['wall_seconds']:.0f} s -> {args.output}")
+    return 0
+
+
+def run_export(args: argparse.Namespace) -> int:
+    from npmo.policies.network import export_checkpoint
+
+    _load_checked(args.checkpoint)
+    _refuse_existing(args.output)
+    export_checkpoint(args.checkpoint, args.output)
+    print(f"{args.checkpoint} -> {args.output} ({os.path.getsize(args.output) / 1e6:.1f} MB, weights only)")
+    return 0
