@@ -190,8 +190,13 @@ class GridWorld:
         state._astar_cache[obj] = path
         return path
 
-    def astar_legal(self, state: GridState, obj: int) -> bool:
-        """Whether the A* primitive is legal for ``obj`` (a path to its target exists)."""
+    def astar_legal(self, state: GridState, obj: int, max_expansions: int | None = None) -> bool | None:
+        """Whether the A* primitive is legal for ``obj`` (a path to its target exists).
+
+        With ``max_expansions``, a question the cheap tests leave open and the full search cannot
+        settle within that many poses answers None (unknown); rollouts use this to skip objects
+        that are expensive to decide. Without it the answer is exact.
+        """
         if state._mask_cache is not None:
             return bool(state._mask_cache[obj, 4])
         pose, target = state.poses[obj], self.targets[obj]
@@ -201,10 +206,19 @@ class GridWorld:
         if certs.kind[obj] != kernels.CERT_UNKNOWN:
             return bool(certs.kind[obj] == kernels.CERT_REACHABLE)
         certs = certs.writable()
-        ok = self._workspace.reachable(state.grid, self.offsets[obj], self.counts[obj], self.gained[obj],
-                                       self.gained_counts[obj], pose, target, obj + OBJECT_BASE, certs.bits[obj])
-        certs.kind[obj] = kernels.CERT_REACHABLE if ok else kernels.CERT_UNREACHABLE
-        return ok
+        ok = self._workspace.astar_legal(state.grid, pose, target, self.offsets[obj], self.counts[obj], self.gained[obj],
+                                         self.gained_counts[obj], obj + OBJECT_BASE, certs.bits[obj],
+                                         -1 if max_expansions is None else max_expansions)
+        if ok < 0:
+            return None
+        certs.kind[obj] = kernels.CERT_REACHABLE if ok == 1 else kernels.CERT_UNREACHABLE
+        return ok == 1
+
+    def can_slide(self, state: GridState, obj: int, direction: int) -> bool:
+        """Whether slide ``direction`` (0 up .. 3 down) moves ``obj`` at least one cell."""
+        x, y, r = state.poses[obj]
+        return bool(kernels.can_slide(state.grid, self.gained[obj], self.gained_counts[obj], x, y, r, direction,
+                                      obj + OBJECT_BASE))
 
     def slide_path(self, state: GridState, obj: int, direction: int) -> np.ndarray:
         x, y, r = state.poses[obj]

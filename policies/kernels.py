@@ -63,6 +63,12 @@ def slide_distance(grid, gained, gained_counts, x, y, r, direction, self_val):
     return steps
 
 
+@njit(cache=True)
+def can_slide(grid, gained, gained_counts, x, y, r, direction, self_val):
+    """True when a slide would travel at least one cell (the slide primitive is legal)."""
+    return _cells_free(grid, gained[r, direction], gained_counts[r, direction], x, y, self_val)
+
+
 @njit(cache=True, inline="always")
 def _heuristic(x, y, r, gx, gy, gr):
     dr = abs(r - gr)
@@ -241,8 +247,10 @@ def _mark_chain(node, parent, offsets, counts, margin, width, m, bits):
 
 @njit(cache=True)
 def reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_val, margin,
-              fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, fwd_parent, bwd_parent, stamp, n_moves, certificate):
-    """True when some collision-free pose path joins ``start`` and ``goal`` (start != goal).
+              fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, fwd_parent, bwd_parent, stamp, n_moves, certificate,
+              max_expansions=-1):
+    """1 when some collision-free pose path joins ``start`` and ``goal`` (start != goal), else 0;
+    -1 (unknown, no certificate) when ``max_expansions`` (>= 0) poses were expanded first.
 
     Two greedy depth-first searches, one from each end toward the other, take turns; the answer
     is known as soon as they meet (reachable) or either runs out of poses (not reachable). So a
@@ -264,7 +272,7 @@ def reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_va
     if hit != -1:
         if hit >= 0:
             _set_bit(certificate, hit)
-        return False
+        return 0
     s_idx = ((sx + margin) * width + (sy + margin)) * ROTATION_BINS + sr
     g_idx = ((gx + margin) * width + (gy + margin)) * ROTATION_BINS + gr
     words = certificate.shape[0]
@@ -278,10 +286,14 @@ def reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_va
     bwd_stack[0] = g_idx
     n_f = 1
     n_b = 1
+    expansions = 0
     while True:
+        if max_expansions >= 0 and expansions >= max_expansions:
+            return -1
+        expansions += 2
         if n_f == 0:
             certificate[:] = fwd_blocked
-            return False
+            return 0
         n_f -= 1
         node = fwd_stack[n_f]
         n_f, met = _push_neighbours(grid, gained, gained_counts, node, margin, width, gx, gy, gr, self_val,
@@ -289,10 +301,10 @@ def reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_va
         if met >= 0:
             _mark_chain(node, fwd_parent, offsets, counts, margin, width, m, certificate)
             _mark_chain(met, bwd_parent, offsets, counts, margin, width, m, certificate)
-            return True
+            return 1
         if n_b == 0:
             certificate[:] = bwd_blocked
-            return False
+            return 0
         n_b -= 1
         node = bwd_stack[n_b]
         n_b, met = _push_neighbours(grid, gained, gained_counts, node, margin, width, sx, sy, sr, self_val,
@@ -300,7 +312,7 @@ def reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_va
         if met >= 0:
             _mark_chain(met, fwd_parent, offsets, counts, margin, width, m, certificate)
             _mark_chain(node, bwd_parent, offsets, counts, margin, width, m, certificate)
-            return True
+            return 1
 
 
 @njit(cache=True, inline="always")
@@ -332,7 +344,7 @@ def _fitting_rotation(grid, offsets, counts, gained, gained_counts, px, py, pr, 
 
 @njit(cache=True)
 def projected_reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_val, margin, fwd_stamp,
-                        bwd_stamp, fwd_stack, bwd_stack, fit, stamp, certificate):
+                        bwd_stamp, fwd_stack, bwd_stack, fit, stamp, certificate, max_cells=-1):
     """False only when no path can exist: a relaxation of the pose graph onto grid cells.
 
     A cell is open when the object fits there in *some* rotation bin; every pose path projects to
@@ -365,7 +377,11 @@ def projected_reachable(grid, offsets, counts, gained, gained_counts, start, goa
     n_f = 1
     n_b = 1
     side = 0
+    popped = 0
     while True:
+        if max_cells >= 0 and popped >= max_cells:
+            return True  # undecided within the budget: "maybe"
+        popped += 1
         if side == 0:
             if n_f == 0:
                 certificate[:] = fwd_blocked
@@ -420,16 +436,47 @@ CERT_UNREACHABLE = 2
 
 
 @njit(cache=True)
+def astar_legal_kernel(grid, pose, target, offsets, counts, gained, gained_counts, val, margin, fwd_stamp, bwd_stamp,
+                       fwd_stack, bwd_stack, fwd_parent, bwd_parent, stamp, certificate, max_expansions=-1):
+    """Whether object ``val - 2`` has a path from ``pose`` to ``target`` (pose != target); returns
+    (1 yes / 0 no / -1 unknown, last stamp used) and writes the answer's certificate (see
+    ``reachable``). ``max_expansions`` (>= 0) bounds each stage's work; -1 means exact.
+
+    Cheap searches go first: the target pose occupied settles it at once; at equal rotation bins
+    a translation-only search (a 2-D space) finds most paths; the projection onto cells
+    (``projected_reachable``) proves most of the rest impossible. Only what they leave open is
+    searched over all 24 rotation bins.
+    """
+    tr = target[2]
+    hit = _first_blocked(grid, offsets[tr], counts[tr], target[0], target[1], val)
+    if hit != -1:  # the target pose is occupied: no path, for as long as that cell stays so
+        certificate[:] = 0
+        if hit >= 0:
+            _set_bit(certificate, hit)
+        return 0, stamp
+    if pose[2] == tr:
+        stamp += 1
+        if reachable(grid, offsets, counts, gained, gained_counts, pose, target, val, margin, fwd_stamp, bwd_stamp,
+                     fwd_stack, bwd_stack, fwd_parent, bwd_parent, stamp, 4, certificate, max_expansions) == 1:
+            return 1, stamp
+    stamp += 1
+    if not projected_reachable(grid, offsets, counts, gained, gained_counts, pose, target, val, margin, fwd_stamp,
+                               bwd_stamp, fwd_stack, bwd_stack, fwd_parent, stamp, certificate, max_expansions):
+        return 0, stamp
+    stamp += 1
+    ok = reachable(grid, offsets, counts, gained, gained_counts, pose, target, val, margin, fwd_stamp, bwd_stamp,
+                   fwd_stack, bwd_stack, fwd_parent, bwd_parent, stamp, 6, certificate, max_expansions)
+    return ok, stamp
+
+
+@njit(cache=True)
 def legal_mask_kernel(grid, poses, targets, offsets, counts, gained, gained_counts, margin, walls_blocked,
                       cert_kind, cert_bits, fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, fwd_parent, bwd_parent,
                       stamp, out):
     """Fill ``out`` (N, 5) with the legality of every action; returns the last stamp used.
 
-    A* legality is reachability. Objects whose certificate (see ``reachable``) still holds are
-    answered from it; for the rest, cheap 2-D searches go first: at equal rotation bins a
-    translation-only search (a path found there is a path), then the projection onto cells
-    (``projected_reachable``: no path there, no path at all). Only what both leave open is
-    searched over all 24 rotation bins.
+    A* legality is reachability (``astar_legal_kernel``); objects whose certificate still holds
+    are answered from it.
     """
     n = poses.shape[0]
     for i in range(n):
@@ -444,33 +491,11 @@ def legal_mask_kernel(grid, poses, targets, offsets, counts, gained, gained_coun
         if cert_kind[i] != CERT_UNKNOWN:
             out[i, 4] = cert_kind[i] == CERT_REACHABLE
             continue
-        ok = False
-        tr = targets[i, 2]
-        hit = _first_blocked(grid, offsets[i, tr], counts[i, tr], targets[i, 0], targets[i, 1], val)
-        if hit != -1:  # the target pose is occupied: no path, for as long as that cell stays so
-            cert_bits[i, :] = 0
-            if hit >= 0:
-                _set_bit(cert_bits[i], hit)
-            cert_kind[i] = CERT_UNREACHABLE
-            out[i, 4] = False
-            continue
-        if r == tr:
-            stamp += 1
-            ok = reachable(grid, offsets[i], counts[i], gained[i], gained_counts[i], poses[i], targets[i], val,
-                           margin, fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, fwd_parent, bwd_parent, stamp, 4,
-                           cert_bits[i])
-        if not ok:
-            stamp += 1
-            maybe = projected_reachable(grid, offsets[i], counts[i], gained[i], gained_counts[i], poses[i], targets[i],
-                                        val, margin, fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, fwd_parent, stamp,
-                                        cert_bits[i])
-            if maybe:
-                stamp += 1
-                ok = reachable(grid, offsets[i], counts[i], gained[i], gained_counts[i], poses[i], targets[i], val,
-                               margin, fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, fwd_parent, bwd_parent, stamp,
-                               6, cert_bits[i])
-        cert_kind[i] = CERT_REACHABLE if ok else CERT_UNREACHABLE
-        out[i, 4] = ok
+        ok, stamp = astar_legal_kernel(grid, poses[i], targets[i], offsets[i], counts[i], gained[i], gained_counts[i],
+                                       val, margin, fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, fwd_parent,
+                                       bwd_parent, stamp, cert_bits[i], -1)
+        cert_kind[i] = CERT_REACHABLE if ok == 1 else CERT_UNREACHABLE
+        out[i, 4] = ok == 1
     return stamp
 
 
@@ -578,7 +603,7 @@ class AStarWorkspace:
             certificate = np.zeros(self.certificate_words, dtype=np.uint64)
         return reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_val, self.margin,
                          self.seen_stamp, self.closed_stamp, self.stack_now, self.stack_next, self.parent,
-                         self.parent_back, stamp, 6, certificate)
+                         self.parent_back, stamp, 6, certificate, -1) == 1
 
     def legal_mask(self, grid, poses, targets, tables, walls_blocked, cert_kind, cert_bits, out) -> None:
         """``tables``: (offsets, counts, gained, gained_counts) stacked per object."""
@@ -586,6 +611,17 @@ class AStarWorkspace:
         self.stamp = legal_mask_kernel(grid, poses, targets, *tables, self.margin, walls_blocked, cert_kind,
                                        cert_bits, self.seen_stamp, self.closed_stamp, self.stack_now,
                                        self.stack_next, self.parent, self.parent_back, stamp, out)
+
+    def astar_legal(self, grid, pose, target, offsets, counts, gained, gained_counts, self_val, certificate,
+                    max_expansions: int = -1) -> int:
+        """The staged reachability test of the legality mask, for one object: 1, 0, or -1 when
+        the full search would take more than ``max_expansions`` (>= 0) poses."""
+        stamp = self._next_stamp(reserve=4)
+        ok, self.stamp = astar_legal_kernel(grid, pose, target, offsets, counts, gained, gained_counts, self_val,
+                                            self.margin, self.seen_stamp, self.closed_stamp, self.stack_now,
+                                            self.stack_next, self.parent, self.parent_back, stamp, certificate,
+                                            max_expansions)
+        return int(ok)
 
     def search(self, grid, offsets, counts, gained, gained_counts, start, goal, self_val) -> np.ndarray:
         self._next_stamp()
