@@ -136,6 +136,7 @@ class GridWorld:
             self.wall_grid[x, y] = WALL
         self._workspace = kernels.AStarWorkspace(self.m, self.margin)
         self._initial_walls_blocked = self._walls_blocked(self.problem.initial_array())
+        self._swept_cache: dict[tuple[int, int, int, int], np.ndarray] = {}
 
     def _walls_blocked(self, poses: np.ndarray) -> np.ndarray:
         """Objects that cannot reach their target from ``poses`` past the walls alone: they never
@@ -284,6 +285,25 @@ class GridWorld:
         return StepResult(legal=True, reward=reward, done=state.done, success=success, path=path)
 
     # -- analysis ---------------------------------------------------------------------------
+    def walls_only_swept_cells(self, obj: int, pose) -> np.ndarray:
+        """Flat indices (x * M + y) of the cells a shortest walls-only path of ``obj`` from ``pose``
+        to its target sweeps (empty when there is none); cached, since walls never move. The
+        objects on these cells are what stands between the object and its target."""
+        key = (obj, int(pose[0]), int(pose[1]), int(pose[2]))
+        cached = self._swept_cache.get(key)
+        if cached is None:
+            path = self._workspace.search(self.wall_grid, self.offsets[obj], self.counts[obj], self.gained[obj],
+                                          self.gained_counts[obj], np.asarray(key[1:], dtype=np.int64),
+                                          self.targets[obj], OBJECT_BASE + obj)
+            cells = [path[:, :2][path[:, 2] == r][:, None, :] + self.offsets[obj, r, None, : self.counts[obj, r]]
+                     for r in np.unique(path[:, 2])] if len(path) else []
+            flat = np.unique(np.concatenate([c.reshape(-1, 2) for c in cells]) @ np.array([self.m, 1])) if cells else np.zeros(0, dtype=np.int64)
+            if len(self._swept_cache) > 20_000:
+                self._swept_cache.clear()
+            self._swept_cache[key] = cached = flat
+        return cached
+
+
     def infeasible_objects(self) -> list[int]:
         """Objects that cannot reach their target even with every other object removed."""
         return [int(i) for i in np.flatnonzero(self._initial_walls_blocked)]

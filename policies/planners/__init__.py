@@ -6,11 +6,24 @@ from typing import Callable
 
 from .base import Budget, Planner, RandomPlanner
 from .greedy import GreedyKPlanner, GreedyPlanner
+from .mcts import MCTSConfig, MCTSPlanner
+
+
+def _mcts_random(budget: Budget = Budget(), **options) -> MCTSPlanner:
+    """The paper's MCTS+Random baseline: uniform expansion and uniformly random rollouts."""
+    return MCTSPlanner(MCTSConfig(prior="uniform", rollout="random", **options), budget, name="mcts-random")
+
+
+def _mcts_heuristic(budget: Budget = Budget(), **options) -> MCTSPlanner:
+    """MCTS with the lower-bound-aware heuristic prior and randomized greedy rollouts."""
+    return MCTSPlanner(MCTSConfig(**options), budget, name="mcts-heuristic")
 
 PLANNERS: dict[str, Callable[..., Planner]] = {
     "random": RandomPlanner,
     "greedy": GreedyPlanner,
     "greedy-k": GreedyKPlanner,
+    "mcts-heuristic": _mcts_heuristic,
+    "mcts-random": _mcts_random,
 }
 
 

@@ -1,0 +1,332 @@
+"""Monte Carlo tree search over the grid world (the paper's high-level policy), as data in and out.
+
+One search: from a root state, repeat *select* (PUCT: value + c * prior * sqrt(N) / (1 + n)),
+*expand* (the legal actions, with priors from a prior function: the policy network, a heuristic
+or uniform), *evaluate* (a rollout to the end of the episode with a rollout policy) and *back up*
+(max-backup: a node's value is the best return found below it, discounted by one step per move).
+The objective is the one the benchmark scores: success first, then fewest moves. So values are
+``-(moves still to make)`` for a found solution and a large negative number, less the final lower
+bound, for an episode that failed.
+
+The lower bound (grid-world.md) makes the search stop early: a solution whose length equals the
+bound from the root is optimal, and no more search can improve it. The best solution found is the
+*incumbent*; the planner follows it move by move, searching again (reusing the tree) only while
+it is not proven optimal, or when the state is not the one it predicted (the push slipped).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ..grid_world import GridState, GridWorld, Primitive
+from ..lower_bound import lower_bound
+from ..problem import Action
+from .base import Budget, SeededPlanner
+from .greedy import greedy_action
+
+# A prior function maps (world, state, legal mask) to (N, 5) non-negative weights over legal actions.
+PriorFn = Callable[[GridWorld, GridState, np.ndarray], np.ndarray]
+UNSOLVED = -1000.0
+# Rollouts skip an object whose A* legality the cheap tests leave open and a full search cannot
+# settle within this many poses (the tree's own expansions are exact).
+ROLLOUT_SEARCH_LIMIT = 600
+
+
+@dataclass(frozen=True)
+class MCTSConfig:
+    simulations: int = 400  # per decision, at most
+    seconds: float | None = 3.0  # per decision, at most (the first decision of an episode)
+    c_puct: float = 1.0
+    prior: str = "heuristic"  # "heuristic" | "uniform" | "network"
+    rollout: str = "greedy"  # "greedy" (randomized greedy) | "random" (uniform legal)
+    home_slide_weight: float = 0.05  # prior weight of sliding an object that is already home
+
+
+@dataclass
+class Node:
+    state: GridState
+    parent: "Node | None" = None
+    action: Action | None = None
+    prior: float = 1.0
+    children: dict[Action, "Node"] = field(default_factory=dict)
+    visits: int = 0
+    value: float = UNSOLVED  # best (max-backup) value found below this node
+    expanded: bool = False
+    pending: list[tuple[Action, float]] = field(default_factory=list)  # unexpanded (action, prior)
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """What one search returns: the move to make, why, and the best full plan it found."""
+
+    action: Action | None
+    plan: list[Action]  # best complete solution from the root (empty when none found)
+    plan_optimal: bool  # the plan's length equals the root's lower bound
+    root_lower_bound: int
+    simulations: int
+    visits: dict[Action, int]
+    root: Node
+
+
+def heuristic_prior(world: GridWorld, state: GridState, mask: np.ndarray, home_slide_weight: float = 0.05) -> np.ndarray:
+    """A* moves first; slides of objects that sit on another object's target next; other slides
+    of off-target objects after; sliding an object that is home last."""
+    home = world.at_target(state)
+    w = np.zeros(mask.shape, dtype=float)
+    blocking = _blocking_objects(world, state)
+    for i in range(world.n):
+        if mask[i, Primitive.ASTAR]:
+            w[i, Primitive.ASTAR] = 4.0
+        slide = home_slide_weight if home[i] else (2.0 if blocking[i] else 0.5)
+        w[i, :4] = np.where(mask[i, :4], slide, 0.0)
+    return w
+
+
+def uniform_prior(world: GridWorld, state: GridState, mask: np.ndarray) -> np.ndarray:
+    return mask.astype(float)
+
+
+def _blocking_objects(world: GridWorld, state: GridState) -> np.ndarray:
+    """Objects in the way: on another off-target object's target footprint, or on the cells that
+    object's walls-only path would sweep when it has no path now (what must move first)."""
+    flat = state.grid.reshape(-1)
+    home = world.at_target(state)
+    out = np.zeros(world.n, dtype=bool)
+    for j in range(world.n):
+        if home[j]:
+            continue
+        x, y, r = world.targets[j]
+        offs = world.offsets[j, r, : world.counts[j, r]]
+        vals = state.grid[x + offs[:, 0], y + offs[:, 1]]
+        if not (state.walls_blocked[j] or world.astar_legal(state, j, max_expansions=ROLLOUT_SEARCH_LIMIT)):
+            swept = world.walls_only_swept_cells(j, state.poses[j])
+            vals = np.concatenate([vals, flat[swept]])
+        objs = np.unique(vals[vals >= 2]) - 2
+        out[objs[objs != j]] = True
+    return out
+
+
+def _rollout(world: GridWorld, state: GridState, rng: np.random.Generator, kind: str,
+             max_moves: float = math.inf) -> tuple[list[Action], GridState]:
+    """Play the rollout policy on a copy of ``state`` until the episode ends, nothing is legal, or
+    it is clear (by the lower bound, checked every few moves) that it cannot finish within
+    ``max_moves``: a rollout that cannot beat the incumbent is not worth finishing."""
+    sim = state.copy()
+    actions: list[Action] = []
+    while not sim.done:
+        if len(actions) >= max_moves:
+            break
+        if len(actions) % 4 == 0 and max_moves < math.inf:
+            if len(actions) + lower_bound(world.problem.shapes, sim.poses, world.targets) > max_moves:
+                break
+        if kind == "random":
+            legal = np.argwhere(world.legal_mask(sim))
+            if len(legal) == 0:
+                break
+            obj, prim = legal[rng.integers(len(legal))]
+            action = (int(obj), int(prim))
+        else:
+            action = _greedy_blocking_action(world, sim, rng)
+            if action is None:
+                break
+        world.step(sim, *action)
+        actions.append(action)
+    return actions, sim
+
+
+def _greedy_blocking_action(world: GridWorld, state: GridState, rng: np.random.Generator) -> Action | None:
+    """Randomized greedy whose slides prefer objects that block another object's target."""
+    home = world.at_target(state)
+    off = [i for i in range(world.n) if not home[i]]
+    rng.shuffle(off)
+    for i in off:
+        if world.astar_legal(state, i, max_expansions=ROLLOUT_SEARCH_LIMIT):
+            return i, int(Primitive.ASTAR)
+    blocking = _blocking_objects(world, state)
+    slides = [(i, d) for i in off if blocking[i] for d in range(4) if world.can_slide(state, i, d)]
+    if not slides or rng.random() < 0.3:
+        slides = [(i, d) for i in off for d in range(4) if world.can_slide(state, i, d)] or slides
+    if not slides:
+        return greedy_action(world, state, rng)
+    return slides[int(rng.integers(len(slides)))]
+
+
+def _value_of(final: GridState, moves: int) -> float:
+    if final.success:
+        return -float(moves)
+    return UNSOLVED - float(final.steps)
+
+
+class Search:
+    """One tree over one world; ``run`` grows it from ``root`` within a budget."""
+
+    def __init__(self, world: GridWorld, config: MCTSConfig, prior_fn: PriorFn, rng: np.random.Generator):
+        self.world = world
+        self.config = config
+        self.prior_fn = prior_fn
+        self.rng = rng
+        self.v_min = 0.0
+        self.v_max = 0.0
+
+    def _expand(self, node: Node) -> None:
+        node.expanded = True
+        if node.state.done:
+            return
+        mask = self.world.legal_mask(node.state)
+        weights = self.prior_fn(self.world, node.state, mask)
+        total = weights.sum()
+        if total <= 0:
+            return
+        pairs = [((int(i), int(p)), float(weights[i, p] / total)) for i, p in np.argwhere(weights > 0)]
+        pairs.sort(key=lambda ap: -ap[1])
+        node.pending = pairs
+
+    def _normalised(self, v: float) -> float:
+        if self.v_max <= self.v_min:
+            return 0.5
+        return (v - self.v_min) / (self.v_max - self.v_min)
+
+    def _select_child(self, node: Node) -> tuple[Action, float, Node | None]:
+        """Best by PUCT among expanded children and the best-prior unexpanded action."""
+        sqrt_n = math.sqrt(node.visits + 1)
+        best, best_score = None, -math.inf
+        for action, child in node.children.items():
+            q = self._normalised(child.value - 1.0)
+            score = q + self.config.c_puct * child.prior * sqrt_n / (1 + child.visits)
+            if score > best_score:
+                best, best_score = (action, child.prior, child), score
+        if node.pending:
+            action, prior = node.pending[0]
+            q = self._normalised(node.value) - 0.1  # first-play urgency: a bit below the parent
+            score = q + self.config.c_puct * prior * sqrt_n
+            if score > best_score:
+                best = (action, prior, None)
+        return best
+
+    def simulate(self, root: Node, limit: float = math.inf) -> tuple[list[Action], float]:
+        """One selection-expansion-rollout-backup pass; returns (actions from root, value).
+        ``limit``: the incumbent's length; rollouts that cannot beat it are cut short."""
+        node, path = root, []
+        while True:
+            if not node.expanded:
+                self._expand(node)
+            if node.state.done or (not node.children and not node.pending):
+                break
+            action, prior, child = self._select_child(node)
+            path.append(action)
+            if child is None:
+                node.pending.pop(0)
+                state = node.state.copy()
+                self.world.step(state, *action)
+                child = Node(state, node, action, prior)
+                node.children[action] = child
+                node = child
+                break
+            node = child
+        rollout, final = _rollout(self.world, node.state, self.rng, self.config.rollout, limit - len(path) - 1)
+        value = _value_of(final, len(rollout))
+        actions = path + rollout
+        # back up: the value at each ancestor is one move worse per step
+        v = value
+        n = node
+        while n is not None:
+            n.visits += 1
+            if v > n.value:
+                n.value = v
+            self.v_min = min(self.v_min, v)
+            self.v_max = max(self.v_max, v)
+            v = v - 1.0 if v > UNSOLVED else v
+            n = n.parent
+        return actions, value
+
+
+def run_search(world: GridWorld, root: Node, config: MCTSConfig, prior_fn: PriorFn, rng: np.random.Generator,
+               incumbent: list[Action] | None = None, budget: Budget = Budget()) -> SearchResult:
+    """Grow the tree from ``root`` until the budget is spent or a provably optimal plan is found."""
+    lb = lower_bound(world.problem.shapes, root.state.poses, world.targets)
+    best = list(incumbent) if incumbent else []
+    best_len = len(best) if best else math.inf
+    search = Search(world, config, prior_fn, rng)
+    seconds = budget.seconds if budget.seconds is not None else config.seconds
+    max_sims = budget.nodes if budget.nodes is not None else config.simulations
+    deadline = None if seconds is None else time.perf_counter() + seconds
+    sims = 0
+    while best_len > lb and sims < max_sims:
+        actions, value = search.simulate(root, best_len)
+        sims += 1
+        if value > UNSOLVED and len(actions) < best_len:
+            best, best_len = actions, len(actions)
+        if deadline is not None and time.perf_counter() > deadline:
+            break
+    visits = {a: c.visits for a, c in root.children.items()}
+    if best:
+        action = best[0]
+    elif root.children:
+        action = max(root.children.items(), key=lambda kv: (kv[1].value, kv[1].visits))[0]
+    else:
+        mask = world.legal_mask(root.state)
+        legal = np.argwhere(mask)
+        action = (int(legal[0][0]), int(legal[0][1])) if len(legal) else None
+    return SearchResult(action, best, bool(best) and best_len == lb, lb, sims, visits, root)
+
+
+class MCTSPlanner(SeededPlanner):
+    """Tree search with an incumbent plan, tree reuse and early stop at a proven-optimal plan."""
+
+    name = "mcts"
+
+    def __init__(self, config: MCTSConfig = MCTSConfig(), budget: Budget = Budget(), prior_fn: PriorFn | None = None,
+                 name: str | None = None):
+        super().__init__(budget)
+        self.config = config
+        if name:
+            self.name = name
+        if prior_fn is not None:
+            self.prior_fn = prior_fn
+        elif config.prior == "uniform":
+            self.prior_fn = uniform_prior
+        else:
+            self.prior_fn = lambda w, s, m: heuristic_prior(w, s, m, config.home_slide_weight)
+        self._plan: list[Action] = []
+        self._plan_optimal = False
+        self._expected: bytes | None = None
+        self._root: Node | None = None
+        self.last_result: SearchResult | None = None
+
+    def reset(self, world: GridWorld, seed: int | None = None) -> None:
+        super().reset(world, seed)
+        self._plan, self._plan_optimal, self._expected, self._root = [], False, None, None
+
+    def act(self, state: GridState) -> Action | None:
+        world = self._world_to_push_in()
+        if world is None:
+            return None
+        key = state.layout_key()
+        on_plan = self._expected == key and bool(self._plan)
+        if not on_plan:
+            self._plan, self._plan_optimal, self._root = [], False, None
+        if not (on_plan and self._plan_optimal):
+            root = self._root if (self._root is not None and self._root.state.layout_key() == key) else Node(state.copy())
+            result = run_search(world, root, self.config, self.prior_fn, self.rng, self._plan or None, self.budget)
+            self.last_result = result
+            self._plan, self._plan_optimal = list(result.plan), result.plan_optimal
+            if not self._plan:
+                if result.action is None:
+                    return None
+                self._plan = [result.action]
+            self._root = root
+        action = self._plan.pop(0)
+        # tree reuse: the chosen child becomes the next root
+        child = self._root.children.get(action) if self._root is not None else None
+        self._root = child
+        nxt = state.copy()
+        world.step(nxt, *action)
+        self._expected = nxt.layout_key()
+        if nxt.done:
+            self._plan = []
+        return action
