@@ -39,7 +39,7 @@ class ILConfig:
     val_fraction: float = 0.1
     seed: int = 0  # split, shuffling and initial weights
     arch: str = "paper"
-    threads: int = 2  # torch threads of the training loop
+    threads: int = 1  # torch threads of the training loop (1: a shared 2-core machine stalls on 2)
     workers: int = 2  # processes replaying the episodes
     max_grad_norm: float = 1.0
 

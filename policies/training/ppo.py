@@ -58,7 +58,7 @@ class PPOConfig:
     minibatch_frames: int = 128  # whole episodes per minibatch, at least this many decisions
     max_grad_norm: float = 0.5
     norm_adv: bool = True
-    threads: int = 2  # torch threads of the update (the workers use 1 each)
+    threads: int = 1  # torch threads of the update (the workers use 1 each)
 
 
 # -- rollouts (run in the workers) -------------------------------------------------------------
