@@ -1,7 +1,7 @@
 """The simulated wrist depth camera behind the :class:`~npmo.drivers.DepthCamera` interface.
 
 Renders metric planar depth headless from the scene's ``wrist_camera`` (``MUJOCO_GL=egl`` is set
-when unset and no display is present), then applies the SR300-like noise model (seeded,
+by the package when unset and no display is present), then applies the SR300-like noise model (seeded,
 switchable off). Frames carry the camera's optical-frame pose at capture (x right, y down,
 z forward), which a real camera does not know; the runtime computes it from the arm's pose and
 the calibrated mount instead.
@@ -9,20 +9,15 @@ the calibrated mount instead.
 
 from __future__ import annotations
 
-import os
+import mujoco
+import numpy as np
 
-if not os.environ.get("MUJOCO_GL") and not os.environ.get("DISPLAY"):
-    os.environ["MUJOCO_GL"] = "egl"
+from npmo.drivers.errors import NotConnectedError
+from npmo.drivers.interfaces import DepthCamera
+from npmo.drivers.types import CameraIntrinsics, DepthFrame
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from npmo.drivers.errors import NotConnectedError  # noqa: E402
-from npmo.drivers.interfaces import DepthCamera  # noqa: E402
-from npmo.drivers.types import CameraIntrinsics, DepthFrame  # noqa: E402
-
-from .depth_noise import DepthNoise  # noqa: E402
-from .workcell import SimWorkcell  # noqa: E402
+from .depth_noise import DepthNoise
+from .workcell import SimWorkcell
 
 
 class SimDepthCamera(DepthCamera):
