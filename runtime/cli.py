@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "generate",
     "stats",
     "bench",
+    "train",
 )
 
 
