@@ -137,6 +137,12 @@ class GridWorld:
         self._workspace = kernels.AStarWorkspace(self.m, self.margin)
         self._initial_walls_blocked = self._walls_blocked(self.problem.initial_array())
         self._swept_cache: dict[tuple[int, int, int, int], np.ndarray] = {}
+        # each object's target footprint as sorted flat cell indices (x * M + y)
+        self.target_cells_flat = [
+            np.unique((self.targets[i, :2] + self.offsets[i, self.targets[i, 2], : self.counts[i, self.targets[i, 2]]])
+                      @ np.array([self.m, 1]))
+            for i in range(self.n)
+        ]
 
     def _walls_blocked(self, poses: np.ndarray) -> np.ndarray:
         """Objects that cannot reach their target from ``poses`` past the walls alone: they never

@@ -35,6 +35,7 @@ UNSOLVED = -1000.0
 # Rollouts skip an object whose A* legality the cheap tests leave open and a full search cannot
 # settle within this many poses (the tree's own expansions are exact).
 ROLLOUT_SEARCH_LIMIT = 600
+STEP_ASIDE_HOME = True
 
 
 @dataclass(frozen=True)
@@ -43,8 +44,9 @@ class MCTSConfig:
     seconds: float | None = 3.0  # per decision, at most (the first decision of an episode)
     c_puct: float = 1.0
     prior: str = "heuristic"  # "heuristic" | "uniform" | "network"
-    rollout: str = "greedy"  # "greedy" (randomized greedy) | "random" (uniform legal)
+    rollout: str = "greedy"  # "greedy" (alternating "plain" and "lookahead"), "plain", "lookahead", "random"
     home_slide_weight: float = 0.05  # prior weight of sliding an object that is already home
+    followup_fraction: float = 0.1  # budget share of a decision that already follows a found solution
 
 
 @dataclass
@@ -131,7 +133,7 @@ def _rollout(world: GridWorld, state: GridState, rng: np.random.Generator, kind:
             obj, prim = legal[rng.integers(len(legal))]
             action = (int(obj), int(prim))
         else:
-            action = _greedy_blocking_action(world, sim, rng)
+            action = greedy_action(world, sim, rng) if kind == "plain" else _greedy_blocking_action(world, sim, rng)
             if action is None:
                 break
         world.step(sim, *action)
@@ -140,18 +142,33 @@ def _rollout(world: GridWorld, state: GridState, rng: np.random.Generator, kind:
 
 
 def _greedy_blocking_action(world: GridWorld, state: GridState, rng: np.random.Generator) -> Action | None:
-    """Randomized greedy whose slides prefer objects that block another object's target."""
+    """Randomized greedy that looks one step past the next object going home.
+
+    Going home first are objects whose target does not lie on another off-target object's
+    walls-only path (going home there would seal that object's way; the deadlock plain greedy
+    walks into). When no object can go home, slides prefer objects in the way (on a target or on
+    a path), *including objects already home*: one must sometimes step aside and come back.
+    """
     home = world.at_target(state)
     off = [i for i in range(world.n) if not home[i]]
     rng.shuffle(off)
-    for i in off:
-        if world.astar_legal(state, i, max_expansions=ROLLOUT_SEARCH_LIMIT):
+    swept = {j: world.walls_only_swept_cells(j, state.poses[j]) for j in off}
+    candidates = [i for i in off if world.astar_legal(state, i, max_expansions=ROLLOUT_SEARCH_LIMIT)]
+    for i in candidates:
+        target_cells = world.target_cells_flat[i]
+        if not any(np.isin(target_cells, swept[j], assume_unique=True).any() for j in off if j != i):
             return i, int(Primitive.ASTAR)
+    if candidates and rng.random() < 0.5:
+        return candidates[0], int(Primitive.ASTAR)
     blocking = _blocking_objects(world, state)
-    slides = [(i, d) for i in off if blocking[i] for d in range(4) if world.can_slide(state, i, d)]
-    if not slides or rng.random() < 0.3:
+    movable = [i for i in range(world.n) if blocking[i] and (STEP_ASIDE_HOME or not home[i])]
+    rng.shuffle(movable)
+    slides = [(i, d) for i in movable for d in range(4) if world.can_slide(state, i, d)]
+    if not slides or rng.random() < 0.2:
         slides = [(i, d) for i in off for d in range(4) if world.can_slide(state, i, d)] or slides
     if not slides:
+        if candidates:
+            return candidates[0], int(Primitive.ASTAR)
         return greedy_action(world, state, rng)
     return slides[int(rng.integers(len(slides)))]
 
@@ -172,6 +189,7 @@ class Search:
         self.rng = rng
         self.v_min = 0.0
         self.v_max = 0.0
+        self._rollouts = 0
 
     def _expand(self, node: Node) -> None:
         node.expanded = True
@@ -228,7 +246,11 @@ class Search:
                 node = child
                 break
             node = child
-        rollout, final = _rollout(self.world, node.state, self.rng, self.config.rollout, limit - len(path) - 1)
+        kind = self.config.rollout
+        if kind == "greedy":  # alternate plain randomized greedy and the look-ahead variant
+            self._rollouts += 1
+            kind = "plain" if self._rollouts % 2 else "lookahead"
+        rollout, final = _rollout(self.world, node.state, self.rng, kind, limit - len(path) - 1)
         value = _value_of(final, len(rollout))
         actions = path + rollout
         # back up: the value at each ancestor is one move worse per step
@@ -312,7 +334,13 @@ class MCTSPlanner(SeededPlanner):
             self._plan, self._plan_optimal, self._root = [], False, None
         if not (on_plan and self._plan_optimal):
             root = self._root if (self._root is not None and self._root.state.layout_key() == key) else Node(state.copy())
-            result = run_search(world, root, self.config, self.prior_fn, self.rng, self._plan or None, self.budget)
+            budget = self.budget
+            if on_plan:  # a solution is in hand: only look for a shorter one, briefly
+                f = self.config.followup_fraction
+                seconds = self.budget.seconds if self.budget.seconds is not None else self.config.seconds
+                nodes = self.budget.nodes if self.budget.nodes is not None else self.config.simulations
+                budget = Budget(seconds=None if seconds is None else seconds * f, nodes=max(1, int(nodes * f)))
+            result = run_search(world, root, self.config, self.prior_fn, self.rng, self._plan or None, budget)
             self.last_result = result
             self._plan, self._plan_optimal = list(result.plan), result.plan_optimal
             if not self._plan:
