@@ -124,7 +124,8 @@ def test_cli_usage_errors(tmp_path, tiny_data, il_checkpoint):
 def test_cli_main_exit_code_and_export(tmp_path, il_checkpoint, monkeypatch, capsys):
     from npmo.runtime import cli
 
-    monkeypatch.setattr(cli, "COMMAND_MODULES", tuple(cli.COMMAND_MODULES) + ("train",))
+    if "train" not in cli.COMMAND_MODULES:  # until runtime/cli.py lists it
+        monkeypatch.setattr(cli, "COMMAND_MODULES", tuple(cli.COMMAND_MODULES) + ("train",))
     assert cli.main(["train", "dataset", "--seed", "1234", "-o", str(tmp_path / "x.pkl")]) == 2
     assert "reserved" in capsys.readouterr().err
     out = tmp_path / "w.pt"
