@@ -44,6 +44,7 @@ JOINT_NAMES: tuple[str, ...] = (
     "wrist_3_joint",
 )
 TOOL0 = "tool0"
+UR3_TORQUE_LIMITS_NM: tuple[float, ...] = (56.0, 56.0, 28.0, 12.0, 12.0, 12.0)  # datasheet; the URDF's are UR10's
 _URDF_RELATIVE = Path("example-robot-data/robots/ur_description/urdf/ur3_robot.urdf")
 
 # base (UR controller frame) in base_link (URDF root): a half turn about z, same origin.
@@ -134,7 +135,7 @@ class UR3Limits:
     position_upper: tuple[float, ...]
     velocity: tuple[float, ...] = (math.pi, math.pi, math.pi, 2 * math.pi, 2 * math.pi, 2 * math.pi)
     acceleration: tuple[float, ...] = (3.0, 3.0, 3.0, 6.0, 6.0, 6.0)
-    torque: tuple[float, ...] = (56.0, 56.0, 28.0, 12.0, 12.0, 12.0)
+    torque: tuple[float, ...] = UR3_TORQUE_LIMITS_NM
 
     @classmethod
     def from_urdf(cls) -> "UR3Limits":

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from npmo.calibration.robot_model import T_BASE_LINK_BASE, ToolDownIK, default_limits, pose_errors, ur3_urdf_path
+from npmo.calibration.robot_model import (T_BASE_LINK_BASE, UR3_TORQUE_LIMITS_NM, ToolDownIK, default_limits,
+                                          pose_errors, ur3_urdf_path)
 from npmo.drivers.errors import NotConnectedError, PathRejected
 from npmo.drivers.interfaces import Arm
 from npmo.drivers.limits import SafetyLimits, check_waypoints
@@ -73,7 +74,7 @@ class SimArmConfig:
     path_check_step_m: float = 0.01  # IK is checked at least this densely along the path
     settle_s: float = 0.3  # at most this long after the last waypoint for the arm to come to rest
     reach_tolerance_m: float = 0.0015
-    torque_limits: tuple[float, ...] = (56.0, 56.0, 28.0, 12.0, 12.0, 12.0)
+    torque_limits: tuple[float, ...] = UR3_TORQUE_LIMITS_NM
 
 
 class SimArm(Arm):

@@ -15,7 +15,6 @@ hash, the mesh folder and the MuJoCo version, so a warm load reads one small fil
 from __future__ import annotations
 
 import hashlib
-import importlib.metadata
 import os
 import re
 import tempfile
@@ -25,15 +24,12 @@ from pathlib import Path
 
 import mujoco
 
-# The arm's joints from base to flange, as the URDF and MuJoCo name them.
-UR3_JOINTS: tuple[str, ...] = (
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
-)
+from npmo.calibration.robot_model import JOINT_NAMES, UR3_TORQUE_LIMITS_NM, ur3_urdf_path
+
+# The arm's joints from base to flange (the URDF's names, kept by MuJoCo), the UR3's torque
+# limits and the URDF itself: one definition, in the robot model.
+UR3_JOINTS: tuple[str, ...] = JOINT_NAMES
+UR3_TORQUE_LIMITS: tuple[float, ...] = UR3_TORQUE_LIMITS_NM
 # The arm's bodies (links that move, plus the static base and flange frames).
 UR3_ARM_BODIES: tuple[str, ...] = (
     "base_link",
@@ -47,27 +43,11 @@ UR3_ARM_BODIES: tuple[str, ...] = (
     "tool0",
 )
 # UR3 joint torque limits (Nm); the URDF's effort limits are UR10 values.
-UR3_TORQUE_LIMITS: tuple[float, ...] = (56.0, 56.0, 28.0, 12.0, 12.0, 12.0)
 
 _CONVERTER_VERSION = "1"  # bump when the conversion below changes
-_URDF_SUFFIX = "robots/ur_description/urdf/ur3_robot.urdf"
 
 
 @lru_cache(maxsize=1)
-def ur3_urdf_path() -> Path:
-    """``ur3_robot.urdf`` of the installed example-robot-data distribution."""
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError as exc:
-        raise FileNotFoundError("example-robot-data is not installed; it ships the UR3 URDF") from exc
-    for f in dist.files or ():
-        if str(f).replace("\\", "/").endswith(_URDF_SUFFIX):
-            path = Path(dist.locate_file(f)).resolve()
-            if path.is_file():
-                return path
-    raise FileNotFoundError(f"example-robot-data has no {_URDF_SUFFIX}")
-
-
 def package_share_dir() -> Path:
     """The folder holding ``example-robot-data/`` (pinocchio's ``package_dirs``, ROS_PACKAGE_PATH)."""
     # .../share/example-robot-data/robots/ur_description/urdf/ur3_robot.urdf
