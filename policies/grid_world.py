@@ -15,7 +15,7 @@ import numpy as np
 
 from . import kernels
 from .footprint import FootprintTable, stack_tables
-from .problem import T_MAX, Action, Problem
+from .problem import T_MAX, Action, Problem, ProblemError
 
 WALL = 1
 OBJECT_BASE = 2  # object i is stored as i + 2
@@ -160,11 +160,20 @@ class GridWorld:
 
     # -- states -----------------------------------------------------------------------------
     def state_from_poses(self, poses) -> GridState:
-        """A fresh episode state at the given poses (the first layout counts as seen)."""
+        """A fresh episode state at the given poses (the first layout counts as seen).
+
+        Poses that do not make a valid layout (a footprint off the grid, on a wall or on another
+        object, a rotation bin outside 0..23) raise ProblemError naming the object."""
         poses = np.asarray(poses, dtype=np.int64).reshape(self.n, 3).copy()
         grid = self.wall_grid.copy()
         for i in range(self.n):
-            kernels.write_footprint(grid, self.offsets[i], self.counts[i], poses[i, 0], poses[i, 1], poses[i, 2], i + OBJECT_BASE)
+            x, y, r = (int(v) for v in poses[i])
+            if not 0 <= r < len(self.counts[i]):
+                raise ProblemError(f"{self.problem.names[i]}: rotation bin {r} outside 0..{len(self.counts[i]) - 1}")
+            status = kernels.place_footprint(grid, self.offsets[i], self.counts[i], x, y, r, i + OBJECT_BASE)
+            if status:
+                where = "off the grid" if status == 1 else "on a wall or another object"
+                raise ProblemError(f"{self.problem.names[i]}: footprint at {[x, y, r]} lies {where}")
         initial = np.array_equal(poses, self.problem.initial_array())
         blocked = self._initial_walls_blocked if initial else self._walls_blocked(poses)
         # Starting at a target is not an arrival: the first arrival bonus is still to be earned.

@@ -42,6 +42,23 @@ def pose_is_free(grid, offsets, counts, x, y, r, self_val):
 
 
 @njit(cache=True)
+def place_footprint(grid, offsets, counts, x, y, r, value):
+    """Write ``value`` into the pose's footprint if every cell is inside the grid and free;
+    returns 0, or 1 (a cell off the grid) or 2 (a cell taken) and writes nothing then."""
+    m = grid.shape[0]
+    for k in range(counts[r]):
+        cx = x + offsets[r, k, 0]
+        cy = y + offsets[r, k, 1]
+        if cx < 0 or cy < 0 or cx >= m or cy >= m:
+            return 1
+        if grid[cx, cy] != 0:
+            return 2
+    for k in range(counts[r]):
+        grid[x + offsets[r, k, 0], y + offsets[r, k, 1]] = value
+    return 0
+
+
+@njit(cache=True)
 def write_footprint(grid, offsets, counts, x, y, r, value):
     """Write ``value`` into every footprint cell of the pose (all assumed inside the grid)."""
     for k in range(counts[r]):

@@ -71,3 +71,17 @@ def test_greedy_k_replans_when_the_state_deviates():
 def test_unknown_planner_is_a_clear_error():
     with pytest.raises(UnknownPlannerError, match="unknown planner 'nope'"):
         make_planner("nope")
+
+
+def test_a_state_from_invalid_poses_is_a_clear_error():
+    from npmo.policies.problem import ProblemError
+
+    problem = _five_free_objects()
+    world = GridWorld(problem)
+    poses = [list(p) for p in problem.initial]
+    poses[1] = list(poses[0])  # on top of object 0
+    with pytest.raises(ProblemError, match="object 1: footprint"):
+        world.state_from_poses(poses)
+    poses[1] = [63, 63, 0]  # a 3 x 3 footprint off the grid
+    with pytest.raises(ProblemError, match="off the grid"):
+        world.state_from_poses(poses)
