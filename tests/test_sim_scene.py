@@ -256,10 +256,8 @@ def test_intrinsics():
 
 
 def _renderer(model):
-    try:
-        return mujoco.Renderer(model, 480, 640)
-    except Exception as exc:  # no EGL/OSMesa: nothing to render with
-        pytest.skip(f"no offscreen OpenGL ({exc})")
+    # The set-up installs Mesa's EGL; without it this fails loudly rather than skipping.
+    return mujoco.Renderer(model, 480, 640)
 
 
 def test_depth_of_the_table(scene):
