@@ -18,7 +18,7 @@ def test_search_stops_at_a_proven_optimal_plan():
     problem = _swap_problem()
     world = GridWorld(problem)
     result = run_search(world, Node(world.initial_state()), MCTSConfig(seconds=10.0, simulations=5000),
-                        lambda w, s, m: heuristic_prior(w, s, m), np.random.default_rng(0))
+                        lambda w, node, m: heuristic_prior(w, node.state, m), np.random.default_rng(0))
     assert result.root_lower_bound == 3
     assert result.plan_optimal and len(result.plan) == 3
     assert result.simulations < 5000  # it stopped at the proof, not at the budget
@@ -28,7 +28,7 @@ def test_search_stops_at_a_proven_optimal_plan():
 
 def test_mcts_planners_play_legal_episodes_that_replay():
     problem = generate_problem(6, np.random.default_rng([2, 6, 0]))
-    for name in ("mcts-heuristic", "mcts-random"):
+    for name in ("mcts-heuristic", "mcts-random", "mcts"):
         planner = make_planner(name, Budget(seconds=0.5))
         record = run_episode(problem, planner, seed=1)
         if record.feasible:

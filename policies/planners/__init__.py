@@ -6,7 +6,7 @@ from typing import Callable
 
 from .base import Budget, Planner, RandomPlanner
 from .greedy import GreedyKPlanner, GreedyPlanner
-from .mcts import MCTSConfig, MCTSPlanner
+from .mcts import MCTSConfig, MCTSPlanner, network_mcts
 
 
 def _mcts_random(budget: Budget = Budget(), **options) -> MCTSPlanner:
@@ -22,6 +22,7 @@ PLANNERS: dict[str, Callable[..., Planner]] = {
     "random": RandomPlanner,
     "greedy": GreedyPlanner,
     "greedy-k": GreedyKPlanner,
+    "mcts": network_mcts,
     "mcts-heuristic": _mcts_heuristic,
     "mcts-random": _mcts_random,
 }

@@ -29,8 +29,9 @@ from ..problem import Action
 from .base import Budget, SeededPlanner
 from .greedy import greedy_action
 
-# A prior function maps (world, state, legal mask) to (N, 5) non-negative weights over legal actions.
-PriorFn = Callable[[GridWorld, GridState, np.ndarray], np.ndarray]
+# A prior function maps (world, node being expanded, legal mask) to (N, 5) non-negative weights
+# over legal actions (it may keep per-node data on the node, as the network its LSTM state).
+PriorFn = Callable[[GridWorld, "Node", np.ndarray], np.ndarray]
 UNSOLVED = -1000.0
 # Rollouts skip an object whose A* legality the cheap tests leave open and a full search cannot
 # settle within this many poses (the tree's own expansions are exact).
@@ -60,6 +61,7 @@ class Node:
     value: float = UNSOLVED  # best (max-backup) value found below this node
     expanded: bool = False
     pending: list[tuple[Action, float]] = field(default_factory=list)  # unexpanded (action, prior)
+    hidden: object = None  # the policy network's recurrent state after this node, where one is used
 
 
 @dataclass(frozen=True)
@@ -196,7 +198,7 @@ class Search:
         if node.state.done:
             return
         mask = self.world.legal_mask(node.state)
-        weights = self.prior_fn(self.world, node.state, mask)
+        weights = self.prior_fn(self.world, node, mask)
         total = weights.sum()
         if total <= 0:
             return
@@ -297,6 +299,41 @@ def run_search(world: GridWorld, root: Node, config: MCTSConfig, prior_fn: Prior
     return SearchResult(action, best, bool(best) and best_len == lb, lb, sims, visits, root)
 
 
+class NetworkPrior:
+    """The policy network's priors, mixed with the heuristic prior, as a search's prior function.
+
+    The network's LSTM state rides on the nodes: a node is evaluated with its parent's state and
+    the action that led to it, so every path through the tree has its own history.
+    """
+
+    def __init__(self, evaluator, mix: float = 0.5, home_slide_weight: float = 0.05):
+        self.evaluator = evaluator
+        self.mix = mix
+        self.home_slide_weight = home_slide_weight
+
+    def __call__(self, world: GridWorld, node: Node, mask: np.ndarray) -> np.ndarray:
+        parent_hidden = node.parent.hidden if node.parent is not None else None
+        priors, _value, node.hidden = self.evaluator.evaluate(world, node.state, parent_hidden, node.action)
+        h = heuristic_prior(world, node.state, mask, self.home_slide_weight)
+        total = h.sum()
+        if total > 0:
+            h = h / total
+        return np.where(mask, (1.0 - self.mix) * priors + self.mix * h, 0.0)
+
+
+def network_mcts(weights: str | None = None, budget: Budget = Budget(), **options) -> "MCTSPlanner":
+    """The paper's MCTS+PPO+IL: the shipped (or given) policy network guiding the search."""
+    from pathlib import Path
+
+    from ..network import NetworkEvaluator
+
+    path = Path(weights) if weights else Path(__file__).resolve().parent.parent / "weights" / "mcts_ppo_il.pt"
+    if not path.is_file():
+        raise FileNotFoundError(f"no network weights at {path}")
+    config = MCTSConfig(prior="network", **options)
+    return MCTSPlanner(config, budget, prior_fn=NetworkPrior(NetworkEvaluator.from_checkpoint(path)), name="mcts")
+
+
 class MCTSPlanner(SeededPlanner):
     """Tree search with an incumbent plan, tree reuse and early stop at a proven-optimal plan."""
 
@@ -311,9 +348,9 @@ class MCTSPlanner(SeededPlanner):
         if prior_fn is not None:
             self.prior_fn = prior_fn
         elif config.prior == "uniform":
-            self.prior_fn = uniform_prior
+            self.prior_fn = lambda w, node, m: uniform_prior(w, node.state, m)
         else:
-            self.prior_fn = lambda w, s, m: heuristic_prior(w, s, m, config.home_slide_weight)
+            self.prior_fn = lambda w, node, m: heuristic_prior(w, node.state, m, config.home_slide_weight)
         self._plan: list[Action] = []
         self._plan_optimal = False
         self._expected: bytes | None = None
@@ -349,8 +386,10 @@ class MCTSPlanner(SeededPlanner):
                 self._plan = [result.action]
             self._root = root
         action = self._plan.pop(0)
-        # tree reuse: the chosen child becomes the next root
+        # tree reuse: the chosen child becomes the next root (detached, so backups stop there)
         child = self._root.children.get(action) if self._root is not None else None
+        if child is not None:
+            child.parent = None
         self._root = child
         nxt = state.copy()
         world.step(nxt, *action)
