@@ -33,6 +33,15 @@ class Planner(Protocol):
     def act(self, state: GridState) -> Action | None: ...
 
 
+def random_action(world: GridWorld, state: GridState, rng: np.random.Generator) -> Action | None:
+    """A uniformly random legal action, or None when nothing is legal."""
+    legal = np.argwhere(world.legal_mask(state))
+    if len(legal) == 0:
+        return None
+    obj, prim = legal[rng.integers(len(legal))]
+    return int(obj), int(prim)
+
+
 class SeededPlanner:
     """What every planner here shares: a budget, the world it was reset on, a seeded generator,
     and the refusal to push on a provably infeasible instance."""
@@ -62,10 +71,4 @@ class RandomPlanner(SeededPlanner):
 
     def act(self, state: GridState) -> Action | None:
         world = self._world_to_push_in()
-        if world is None:
-            return None
-        legal = np.argwhere(world.legal_mask(state))
-        if len(legal) == 0:
-            return None
-        obj, prim = legal[self.rng.integers(len(legal))]
-        return int(obj), int(prim)
+        return None if world is None else random_action(world, state, self.rng)

@@ -10,11 +10,14 @@ again from what it was given.
 
 from __future__ import annotations
 
+import math
 import time
+from typing import Callable
 
 import numpy as np
 
 from ..grid_world import GridState, GridWorld, Primitive
+from ..lower_bound import lower_bound
 from ..problem import Action
 from .base import Budget, SeededPlanner
 
@@ -39,17 +42,28 @@ def greedy_action(world: GridWorld, state: GridState, rng: np.random.Generator |
     return slides[int(rng.integers(len(slides)))]
 
 
-def rollout(world: GridWorld, state: GridState, rng: np.random.Generator | None) -> tuple[list[Action], GridState]:
-    """Play greedy decisions on a copy of ``state`` until the episode ends or nothing is legal."""
+def play_out(world: GridWorld, state: GridState, choose: Callable[[GridWorld, GridState], Action | None],
+             max_moves: float = math.inf) -> tuple[list[Action], GridState]:
+    """Play ``choose`` on a copy of ``state`` until the episode ends, nothing is chosen, or it is
+    clear (by the lower bound, checked every few moves) that it cannot finish within ``max_moves``
+    (a simulation that cannot beat the best plan known is not worth finishing)."""
     sim = state.copy()
     actions: list[Action] = []
-    while not sim.done:
-        action = greedy_action(world, sim, rng)
+    while not sim.done and len(actions) < max_moves:
+        if max_moves < math.inf and len(actions) % 4 == 0:
+            if len(actions) + lower_bound(world.problem.shapes, sim.poses, world.targets) > max_moves:
+                break
+        action = choose(world, sim)
         if action is None:
             break
         world.step(sim, *action)
         actions.append(action)
     return actions, sim
+
+
+def rollout(world: GridWorld, state: GridState, rng: np.random.Generator | None) -> tuple[list[Action], GridState]:
+    """Play greedy decisions on a copy of ``state`` until the episode ends or nothing is legal."""
+    return play_out(world, state, lambda w, s: greedy_action(w, s, rng))
 
 
 def _score(final: GridState) -> tuple[int, int, int]:

@@ -26,8 +26,8 @@ import numpy as np
 from ..grid_world import GridState, GridWorld, Primitive
 from ..lower_bound import lower_bound
 from ..problem import Action
-from .base import Budget, SeededPlanner
-from .greedy import greedy_action
+from .base import Budget, SeededPlanner, random_action
+from .greedy import greedy_action, play_out
 
 # A prior function maps (world, node being expanded, legal mask) to (N, 5) non-negative weights
 # over legal actions (it may keep per-node data on the node, as the network its LSTM state).
@@ -117,30 +117,11 @@ def _blocking_objects(world: GridWorld, state: GridState) -> np.ndarray:
 
 def _rollout(world: GridWorld, state: GridState, rng: np.random.Generator, kind: str,
              max_moves: float = math.inf) -> tuple[list[Action], GridState]:
-    """Play the rollout policy on a copy of ``state`` until the episode ends, nothing is legal, or
-    it is clear (by the lower bound, checked every few moves) that it cannot finish within
-    ``max_moves``: a rollout that cannot beat the incumbent is not worth finishing."""
-    sim = state.copy()
-    actions: list[Action] = []
-    while not sim.done:
-        if len(actions) >= max_moves:
-            break
-        if len(actions) % 4 == 0 and max_moves < math.inf:
-            if len(actions) + lower_bound(world.problem.shapes, sim.poses, world.targets) > max_moves:
-                break
-        if kind == "random":
-            legal = np.argwhere(world.legal_mask(sim))
-            if len(legal) == 0:
-                break
-            obj, prim = legal[rng.integers(len(legal))]
-            action = (int(obj), int(prim))
-        else:
-            action = greedy_action(world, sim, rng) if kind == "plain" else _greedy_blocking_action(world, sim, rng)
-            if action is None:
-                break
-        world.step(sim, *action)
-        actions.append(action)
-    return actions, sim
+    """A simulation with the rollout policy ``kind``: "random", "plain" (randomized greedy) or
+    "lookahead" (see ``_greedy_blocking_action``), cut short when it cannot finish in ``max_moves``."""
+    policies = {"random": random_action, "plain": greedy_action, "lookahead": _greedy_blocking_action}
+    policy = policies[kind]
+    return play_out(world, state, lambda w, s: policy(w, s, rng), max_moves)
 
 
 def _greedy_blocking_action(world: GridWorld, state: GridState, rng: np.random.Generator) -> Action | None:
