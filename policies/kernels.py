@@ -36,12 +36,6 @@ def _cells_free(grid, offsets, count, x, y, self_val):
 
 
 @njit(cache=True)
-def pose_is_free(grid, offsets, counts, x, y, r, self_val):
-    """True when the footprint at (x, y, r) is inside the grid and collides with nothing."""
-    return _cells_free(grid, offsets[r], counts[r], x, y, self_val)
-
-
-@njit(cache=True)
 def place_footprint(grid, offsets, counts, x, y, r, value):
     """Write ``value`` into the pose's footprint if every cell is inside the grid and free;
     returns 0, or 1 (a cell off the grid) or 2 (a cell taken) and writes nothing then."""
@@ -56,13 +50,6 @@ def place_footprint(grid, offsets, counts, x, y, r, value):
     for k in range(counts[r]):
         grid[x + offsets[r, k, 0], y + offsets[r, k, 1]] = value
     return 0
-
-
-@njit(cache=True)
-def write_footprint(grid, offsets, counts, x, y, r, value):
-    """Write ``value`` into every footprint cell of the pose (all assumed inside the grid)."""
-    for k in range(counts[r]):
-        grid[x + offsets[r, k, 0], y + offsets[r, k, 1]] = value
 
 
 @njit(cache=True)
