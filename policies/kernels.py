@@ -346,6 +346,36 @@ def _fitting_rotation(grid, offsets, counts, gained, gained_counts, px, py, pr, 
     return -1
 
 
+@njit(cache=True, inline="always")
+def _flood_cell(grid, offsets, counts, gained, gained_counts, cell, margin, width, self_val, mine, theirs, stamp,
+                stack, n_stack, blocked_bits, fit):
+    """One step of a projected flood: push the unvisited open neighbours of ``cell`` (recording a
+    rotation bin that fits in ``fit``); returns (new stack size, met the other side)."""
+    m = grid.shape[0]
+    x = cell // width - margin
+    y = cell % width - margin
+    pr = fit[cell * ROTATION_BINS]
+    for mv in range(4):
+        nx = x + MOVE_DELTAS[mv, 0]
+        ny = y + MOVE_DELTAS[mv, 1]
+        if nx < -margin or ny < -margin or nx >= m + margin or ny >= m + margin:
+            continue
+        ncell = (nx + margin) * width + (ny + margin)
+        key = ncell * ROTATION_BINS
+        if mine[key] == stamp:
+            continue
+        r = _fitting_rotation(grid, offsets, counts, gained, gained_counts, x, y, pr, mv, self_val, blocked_bits)
+        if r < 0:
+            continue
+        if theirs[key] == stamp:
+            return n_stack, True
+        mine[key] = stamp
+        stack[n_stack] = ncell
+        n_stack += 1
+        fit[key] = r
+    return n_stack, False
+
+
 @njit(cache=True)
 def projected_reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_val, margin, fwd_stamp,
                         bwd_stamp, fwd_stack, bwd_stack, fit, stamp, certificate, max_cells=-1):
@@ -398,39 +428,14 @@ def projected_reachable(grid, offsets, counts, gained, gained_counts, start, goa
                 return False
             n_b -= 1
             cell = bwd_stack[n_b]
-        x = cell // width - margin
-        y = cell % width - margin
-        pr = fit[cell * ROTATION_BINS]
-        for mv in range(4):
-            nx = x + MOVE_DELTAS[mv, 0]
-            ny = y + MOVE_DELTAS[mv, 1]
-            if nx < -margin or ny < -margin or nx >= m + margin or ny >= m + margin:
-                continue
-            ncell = (nx + margin) * width + (ny + margin)
-            key = ncell * ROTATION_BINS
-            if side == 0:
-                if fwd_stamp[key] == stamp:
-                    continue
-                r = _fitting_rotation(grid, offsets, counts, gained, gained_counts, x, y, pr, mv, self_val, fwd_blocked)
-                if r < 0:
-                    continue
-                if bwd_stamp[key] == stamp:
-                    return True
-                fwd_stamp[key] = stamp
-                fwd_stack[n_f] = ncell
-                n_f += 1
-            else:
-                if bwd_stamp[key] == stamp:
-                    continue
-                r = _fitting_rotation(grid, offsets, counts, gained, gained_counts, x, y, pr, mv, self_val, bwd_blocked)
-                if r < 0:
-                    continue
-                if fwd_stamp[key] == stamp:
-                    return True
-                bwd_stamp[key] = stamp
-                bwd_stack[n_b] = ncell
-                n_b += 1
-            fit[key] = r
+        if side == 0:
+            n_f, met = _flood_cell(grid, offsets, counts, gained, gained_counts, cell, margin, width, self_val,
+                                   fwd_stamp, bwd_stamp, stamp, fwd_stack, n_f, fwd_blocked, fit)
+        else:
+            n_b, met = _flood_cell(grid, offsets, counts, gained, gained_counts, cell, margin, width, self_val,
+                                   bwd_stamp, fwd_stamp, stamp, bwd_stack, n_b, bwd_blocked, fit)
+        if met:
+            return True
         side = 1 - side
 
 
