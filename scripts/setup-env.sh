@@ -13,8 +13,9 @@ if ! "$PY" -c 'import venv, ensurepip' 2>/dev/null; then
   echo "installing python3-venv (Debian)" >&2
   apt-get update -qq && apt-get install -y -qq python3-venv >/dev/null
 fi
-# Headless rendering for MuJoCo (EGL on Mesa); installed once from Debian when missing.
-DEB_PACKAGES="libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1"
+# Headless rendering for MuJoCo (EGL on Mesa) and libusb for open3d's import; installed once
+# from Debian when missing.
+DEB_PACKAGES="libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1 libusb-1.0-0"
 missing=""
 for pkg in $DEB_PACKAGES; do dpkg -s "$pkg" >/dev/null 2>&1 || missing="$missing $pkg"; done
 if [ -n "$missing" ]; then
@@ -31,7 +32,7 @@ if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$WANT" ]; then
   echo "npmo: installing Python dependencies into .venv (first run takes a minute)" >&2
   "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
   "$VENV/bin/python" -m pip install -q -e "$NPMO_ROOT[test]" 2>&1 | grep -v "^WARNING: Location" >&2 || true
-  "$VENV/bin/python" -c 'import npmo.policies, numba, yaml, gymnasium, mujoco, placo, pinocchio' || { echo "npmo: dependency install failed" >&2; exit 1; }
+  "$VENV/bin/python" -c 'import npmo.policies, numba, yaml, gymnasium, mujoco, placo, pinocchio, open3d, cv2, scipy, rerun' || { echo "npmo: dependency install failed" >&2; exit 1; }
   echo "$WANT" > "$STAMP"
 fi
 export PATH="$VENV/bin:$PATH"
