@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from npmo.policies.planners import PLANNERS, Budget, UnknownPlannerError, make_planner
@@ -10,6 +11,12 @@ from npmo.policies.planners import PLANNERS, Budget, UnknownPlannerError, make_p
 
 class UsageError(Exception):
     """A mistake in what the user asked for; printed as one line, exit code 2."""
+
+
+def refuse_existing(path: str | None, what: str = "output file") -> None:
+    """Outputs are never overwritten: stop before any work if one exists."""
+    if path and os.path.exists(path):
+        raise UsageError(f"{path} exists; choose another {what} (nothing is overwritten)")
 
 
 def positive_int(text: str) -> int:

@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 
-from ._common import UsageError, add_planner_options, planner_factory, positive_int, progress_bar
+from ._common import UsageError, add_planner_options, refuse_existing, planner_factory, positive_int, progress_bar
+
+# Further benchmarks, one module each under runtime/commands/, each exposing ``register(what)``
+# which adds its parser to the ``bench`` subparsers.
+BENCH_MODULES: tuple[str, ...] = (
+)
 
 
 def register(sub) -> None:
@@ -40,16 +46,14 @@ def register(sub) -> None:
     pl.add_argument("--plot", metavar="OUT.png", help="plot SR and steps per object count beside the paper")
     pl.set_defaults(func=run_planner)
 
-
-def _refuse_existing(path: str | None) -> None:
-    if path and os.path.exists(path):
-        raise UsageError(f"{path} exists; choose another output file (nothing is overwritten)")
+    for name in BENCH_MODULES:
+        importlib.import_module(f"npmo.runtime.commands.{name}").register(what)
 
 
 def run_grid(args: argparse.Namespace) -> int:
     from npmo.policies.grid_bench import format_grid_bench, run_grid_bench
 
-    _refuse_existing(args.json)
+    refuse_existing(args.json)
     with progress_bar(args.instances, "grid bench") as bar:
         result = run_grid_bench(args.objects, args.instances, args.states, args.seed, progress=lambda k: bar.update(1))
     print(format_grid_bench(result))
@@ -62,7 +66,7 @@ def run_grid(args: argparse.Namespace) -> int:
 def run_sim(args: argparse.Namespace) -> int:
     from npmo.sim_backend.sim_bench import format_sim_bench, run_sim_bench
 
-    _refuse_existing(args.json)
+    refuse_existing(args.json)
     print("npmo bench sim: building the scene and measuring (about half a minute) ...", flush=True)
     result = run_sim_bench(args.objects, args.seed)
     print(format_sim_bench(result))
@@ -76,8 +80,8 @@ def run_planner(args: argparse.Namespace) -> int:
     from npmo.policies import benchmark
     from npmo.policies.instance_files import read_instances
 
-    _refuse_existing(args.json)
-    _refuse_existing(args.plot)
+    refuse_existing(args.json)
+    refuse_existing(args.plot)
     make = planner_factory(args)
     instances = [(f, i, p) for f in args.instances for i, p in enumerate(read_instances(f))]
     with progress_bar(len(instances), f"bench {args.planner}") as bar:

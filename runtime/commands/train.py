@@ -7,7 +7,7 @@ import os
 import shlex
 import sys
 
-from ._common import UsageError, positive_int, progress_bar
+from ._common import UsageError, refuse_existing, positive_int, progress_bar
 
 
 def _command_line() -> str:
@@ -78,11 +78,6 @@ def register(sub) -> None:
     ex.set_defaults(func=run_export)
 
 
-def _refuse_existing(path: str | None, what: str = "output file") -> None:
-    if path and os.path.exists(path):
-        raise UsageError(f"{path} exists; choose another {what} (nothing is overwritten)")
-
-
 def _need_file(path: str | None, what: str) -> None:
     if path and not os.path.isfile(path):
         raise UsageError(f"{what} {path} does not exist")
@@ -100,15 +95,15 @@ def _load_checked(path: str):
 
 def _check_resume(args, stage: str, counter: str) -> None:
     if args.resume is None:
-        _refuse_existing(args.output)
+        refuse_existing(args.output)
         if args.plot:
-            _refuse_existing(args.plot, "plot file")
+            refuse_existing(args.plot, "plot file")
         return
     _, meta, extra = _load_checked(args.resume)
     if meta.get("stage") != stage or counter not in extra:
         raise UsageError(f"{args.resume} is not a resumable {stage} checkpoint")
     if os.path.abspath(args.resume) != os.path.abspath(args.output):
-        _refuse_existing(args.output)
+        refuse_existing(args.output)
 
 
 def run_dataset(args: argparse.Namespace) -> int:
@@ -178,7 +173,7 @@ def run_export(args: argparse.Namespace) -> int:
     from npmo.policies.network import export_checkpoint
 
     _load_checked(args.checkpoint)
-    _refuse_existing(args.output)
+    refuse_existing(args.output)
     export_checkpoint(args.checkpoint, args.output)
     print(f"{args.checkpoint} -> {args.output} ({os.path.getsize(args.output) / 1e6:.1f} MB, weights only)")
     return 0
