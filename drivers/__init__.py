@@ -1,13 +1,13 @@
 """npmo.drivers: the arm and camera interfaces, their value types, safety limits, backends."""
 
 from .errors import ControllerTimeout, DriverError, NotConnectedError, PathRejected
-from .interfaces import Arm, DepthCamera
+from .interfaces import Arm, ColorCamera, DepthCamera
 from .limits import SafetyLimits, check_waypoints
-from .types import (ArmMode, ArmState, CameraIntrinsics, DepthFrame, MoveOutcome, MoveResult, SafetyFlags,
+from .types import (ArmMode, ArmState, CameraIntrinsics, ColorFrame, DepthFrame, MoveOutcome, MoveResult, SafetyFlags,
                     Waypoint)
 
 __all__ = [
-    "Arm", "ArmMode", "ArmState", "CameraIntrinsics", "ControllerTimeout", "DepthCamera", "DepthFrame",
+    "Arm", "ArmMode", "ArmState", "CameraIntrinsics", "ColorCamera", "ColorFrame", "ControllerTimeout", "DepthCamera", "DepthFrame",
     "DriverError", "MoveOutcome", "MoveResult", "NotConnectedError", "PathRejected", "SafetyFlags",
     "SafetyLimits", "Waypoint", "check_waypoints",
 ]

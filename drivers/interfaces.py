@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
-from .types import ArmState, CameraIntrinsics, DepthFrame, MoveResult, Waypoint
+from .types import ArmState, CameraIntrinsics, ColorFrame, DepthFrame, MoveResult, Waypoint
 
 
 class Arm(ABC):
@@ -73,6 +73,31 @@ class DepthCamera(ABC):
         """One depth frame (float32 metres, 0 = invalid) with intrinsics and timestamp."""
 
     def __enter__(self) -> "DepthCamera":
+        self.connect()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class ColorCamera(ABC):
+    """An RGB camera (the wrist camera's colour stream; in simulation, the same optical frame as depth)."""
+
+    @abstractmethod
+    def connect(self) -> None: ...
+
+    @abstractmethod
+    def close(self) -> None: ...
+
+    @property
+    @abstractmethod
+    def is_connected(self) -> bool: ...
+
+    @abstractmethod
+    def read(self) -> ColorFrame:
+        """One RGB frame (uint8), with intrinsics where the camera knows them."""
+
+    def __enter__(self) -> "ColorCamera":
         self.connect()
         return self
 

@@ -98,3 +98,15 @@ class DepthFrame:
     intrinsics: CameraIntrinsics
     timestamp: float
     T_base_camera: np.ndarray | None = None  # where the backend knows it (simulation); else from arm + mount
+
+
+@dataclass(frozen=True)
+class ColorFrame:
+    """An RGB image (H, W, 3) uint8 with its timestamp; ``intrinsics`` (and ``distortion``, OpenCV
+    order) where the camera reports them, None where it does not (then calibration measures them)."""
+
+    image: np.ndarray  # (H, W, 3) uint8, RGB
+    timestamp: float
+    intrinsics: CameraIntrinsics | None = None
+    distortion: tuple[float, ...] = ()
+    T_base_camera: np.ndarray | None = None  # where the backend knows it (simulation)

@@ -19,6 +19,10 @@ What is in the model (numbers from the prototype in ``sim-notes.md``; all in :cl
   rectangles: one box for a full rectangle), its origin at the body centre of
   ``object_pose_in_base(workspace, shape, pose, height / 2)``;
 - walls as fixed boxes ``wall_<k>`` on the table (wall cells merged into rectangles);
+- optionally (``SceneConfig.board``, off by default) a ChArUco calibration board lying on the
+  table at ``SceneConfig.T_base_board``: a slab of the board's thickness and, on its face, a plane
+  textured with the board's image (``calib_board``: not colliding, matte, the texture's pixel edges
+  on the squares' edges), cached as a PNG beside the converted arm;
 - options: timestep, implicitfast, elliptic cone, noslip iterations, impratio; an offscreen
   buffer of the camera's size; ``znear``; a keyframe ``home`` (arm at ``config.home_q``, objects
   where they were placed, ctrl = home).
@@ -27,18 +31,20 @@ What is in the model (numbers from the prototype in ``sim-notes.md``; all in :cl
 from __future__ import annotations
 
 import math
+import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
+from npmo.calibration.board import BoardSpec
 from npmo.calibration.tool import ToolSpec
 from npmo.calibration.workspace import Workspace, object_pose_in_base
 from npmo.drivers.types import CameraIntrinsics
 from npmo.policies.problem import Problem
 
-from .ur3_mjcf import UR3_ARM_BODIES, UR3_JOINTS, UR3_TORQUE_LIMITS, ur3_mjcf
+from .ur3_mjcf import UR3_ARM_BODIES, UR3_JOINTS, UR3_TORQUE_LIMITS, cache_dir, ur3_mjcf
 
 Vec3 = tuple[float, float, float]
 
@@ -100,6 +106,12 @@ class SceneConfig:
     # MuJoCo's island sleeping: objects at rest stop being simulated until something awake touches
     # them. Off by default (the prototype's recipe); with 20 resting objects it is ~25x faster.
     sleep: bool = True
+    # An optional ChArUco board on the table (hand-eye calibration): its pattern and its pose
+    # T_base_board (the board frame: origin at its image's top-left corner, z into the board, so
+    # face up means z down; the origin on the board's face). None: no board (the default).
+    board: BoardSpec | None = None
+    T_base_board: np.ndarray | None = None
+    board_texture_px_per_square: int = 128
 
     def __post_init__(self) -> None:
         t = np.asarray(self.T_tool0_camera, dtype=float)
@@ -113,6 +125,16 @@ class SceneConfig:
             raise ValueError("object height, object mass and wall height must be positive")
         if self.camera_width < 1 or self.camera_height < 1 or not 0 < self.camera_fovy_deg < 180:
             raise ValueError("camera size must be positive and fovy within (0, 180) degrees")
+        if (self.board is None) != (self.T_base_board is None):
+            raise ValueError("a board needs its pose T_base_board, and a pose its board")
+        if self.board is not None:
+            tb = np.asarray(self.T_base_board, dtype=float)
+            r = tb[:3, :3] if tb.shape == (4, 4) else None
+            if r is None or not np.allclose(r @ r.T, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
+                raise ValueError("T_base_board must be a 4 x 4 rigid transform")
+            if r[2, 2] > -0.99:
+                raise ValueError("the board must lie face up (its z axis pointing down, within 8 degrees)")
+            object.__setattr__(self, "T_base_board", tb)
 
 
 @dataclass(frozen=True)
@@ -154,6 +176,7 @@ class SceneIndex:
     home_q: np.ndarray  # (6,)
     intrinsics: CameraIntrinsics
     T_tool0_camera: np.ndarray  # optical frame on tool0
+    board_geom_id: int = -1  # the textured face of the calibration board (-1: no board)
 
     @property
     def fx(self) -> float:
@@ -313,6 +336,9 @@ def scene_xml(
     )
     _sub(worldbody, "light", name="top_light", pos=(0.3, 0, 1.5), dir=(0, 0, -1), directional="true", castshadow="false")
 
+    if cfg.board is not None:
+        _add_board(root, worldbody, cfg)
+
     # press-slip tool on tool0: rod from the flange, pad whose face is at rod_length
     tool0 = bodies["tool0"]
     for inertial in tool0.findall("inertial"):
@@ -389,6 +415,45 @@ def scene_xml(
     return ET.tostring(root, encoding="unicode")
 
 
+def board_texture_path(board: BoardSpec, pixels_per_square: int) -> str:
+    """The board's image as a PNG in the cache folder (written once, atomically)."""
+    import cv2
+
+    path = cache_dir() / f"charuco_{board.key()}_{pixels_per_square}px.png"
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.png")
+        if not cv2.imwrite(str(tmp), board.image(pixels_per_square)):
+            raise OSError(f"could not write the board texture {tmp}")
+        os.replace(tmp, path)
+    return str(path)
+
+
+def _add_board(root: ET.Element, worldbody: ET.Element, cfg: SceneConfig) -> None:
+    """The calibration board: a slab on the table and, on its face, the textured plane."""
+    board, t = cfg.board, cfg.T_base_board
+    asset = root.find("asset")
+    if asset is None:
+        asset = ET.SubElement(root, "asset")
+    _sub(asset, "texture", name="calib_board_tex", type="2d", file=board_texture_path(board, cfg.board_texture_px_per_square))
+    _sub(asset, "material", name="calib_board_mat", texture="calib_board_tex", texrepeat=(1, 1), texuniform="false",
+         specular=(0,), shininess=(0,), reflectance=(0,))
+    # A MuJoCo plane maps its texture with the image's top-left at local (-x, +y), columns along +x
+    # and rows along -y: the board frame is the plane's frame turned pi about x, at that corner.
+    r_plane = t[:3, :3] @ np.diag([1.0, -1.0, -1.0])
+    q = _quat(r_plane)
+    up = r_plane[:, 2]
+    centre = t[:3, :3] @ board.centre() + t[:3, 3]
+    half = (board.width_m / 2, board.height_m / 2)
+    _sub(worldbody, "geom", name="calib_board", type="plane", size=(half[0], half[1], 0.01), pos=centre, quat=q,
+         material="calib_board_mat", contype="0", conaffinity="0")
+    gap = 0.0002  # the slab's top just under the face (no z-fighting)
+    thick = max(board.thickness_m - gap, 0.0005)
+    margin = 0.01  # a white border round the printed pattern, as on a printed board
+    _sub(worldbody, "geom", name="calib_board_slab", type="box", size=(half[0] + margin, half[1] + margin, thick / 2),
+         pos=centre - up * (gap + thick / 2), quat=q, rgba=(0.9, 0.9, 0.88, 1))
+
+
 def build_scene(
     layout: Problem | SceneLayout,
     workspace: Workspace | None = None,
@@ -440,5 +505,6 @@ def build_scene(
         home_q=np.asarray(cfg.home_q, dtype=float),
         intrinsics=CameraIntrinsics.from_fov(cfg.camera_width, cfg.camera_height, cfg.camera_fovy_deg),
         T_tool0_camera=cfg.T_tool0_camera.copy(),
+        board_geom_id=model.geom("calib_board").id if cfg.board is not None else -1,
     )
     return model, index
