@@ -76,6 +76,7 @@ class HandEyeOutcome:
     wall_seconds: float
     intrinsics_rms_px: float | None = None
     notes: list[str] = field(default_factory=list)
+    source: str = ""  # the rig's: where the images came from
 
 
 def _camera_for_planning(config: HandEyeConfig, image: np.ndarray, k: CameraModel | None) -> CameraModel:
@@ -175,4 +176,53 @@ def run_handeye(config: HandEyeConfig, rig: Rig, confirm: Callable[[list[Planned
                                f"depth plane and {ws.board_table_angle_deg:.2f} degrees from it (is board.thickness_m right, "
                                "the board flat on the table?)")
     return HandEyeOutcome(solution, ws, table, config.intrinsics, planned, captured, motion, time.perf_counter() - t_wall,
-                          intr_rms, notes)
+                          intr_rms, notes, getattr(rig, "source", "unknown"))
+
+
+def outcome_to_calibration(outcome: HandEyeOutcome, config: HandEyeConfig, kind: str, images: str,
+                           now=None):
+    """The :class:`~npmo.calibration.calibration_file.Calibration` recording ``outcome``."""
+    import datetime as dt
+
+    from .calibration_file import Calibration
+
+    s = outcome.solution
+    ws = outcome.workspace
+    table = outcome.table
+    centre = ws.workspace.grid_to_base(np.array([ws.workspace.side_m / 2, ws.workspace.side_m / 2, 0.0]))
+    residuals = {
+        "reprojection_px": {"median": s.reprojection_px_median, "rms": s.reprojection_px_rms, "max": s.reprojection_px_max},
+        "mount_std": {"translation_mm": s.translation_std_mm, "rotation_deg": s.rotation_std_deg},
+        "method": s.method,
+        "methods": {m.name: (None if m.T_tool0_camera is None else float(m.reprojection_rms_px)) for m in s.methods},
+        "rotation_span_deg": s.rotation_span_deg,
+        "axis_spread": s.axis_spread,
+        "per_view": [{"view": v.index, "corners": v.corners, "rms_px": v.rms_px, "max_px": v.max_px,
+                      "board_offset_mm": v.board_offset_mm, "board_offset_deg": v.board_offset_deg} for v in s.per_view],
+        "dropped_views": [{"view": c.plan.index, "reason": c.dropped} for c in outcome.captured if c.dropped]
+        + [{"view": i, "reason": r} for i, r in s.dropped_views],
+        "board_above_table_mm": None if table is None else ws.board_above_table_mm,
+        "board_table_angle_deg": None if table is None else ws.board_table_angle_deg,
+        "table_fit_rms_mm": None if table is None else table.rms_m * 1000.0,
+        "intrinsics_rms_px": outcome.intrinsics_rms_px,
+        "motion_seconds": outcome.motion_seconds,
+    }
+    residuals = _plain(residuals)
+    source = {"kind": kind, "images": images, "config": config.path, "views": s.views, "backend": config.backend,
+              "board": config.board.key()}
+    return Calibration(
+        T_tool0_camera=s.T_tool0_camera, camera=s.camera, intrinsics_source=outcome.camera_source, workspace=ws.workspace,
+        T_base_board=s.T_base_board, table_normal=None if table is None else table.normal,
+        table_height_m=None if table is None else table.height_at(centre[0], centre[1]), residuals=residuals,
+        created=now or dt.datetime.now(dt.timezone.utc), source=source)
+
+
+def _plain(v):
+    """numpy scalars to Python ones, recursively (for YAML)."""
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.generic):
+        return v.item()
+    return v

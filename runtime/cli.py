@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "stats",
     "bench",
     "train",
+    "calibrate",
 )
 
 
