@@ -1,0 +1,151 @@
+"""Which segment is which object, and at which grid pose: footprints matched to the observation.
+
+The fit of object i at pose (x, y, r) compares its body's coverage ``c`` (templates) with the
+observed top fractions ``f`` of one segment over the observed cells ``o``: the squared mismatch
+``sum o (f - c)^2``; walls count as observed and empty, unobserved cells (shadows, occlusions)
+do not count. Candidate poses are scored in batches (all rotation bins x a window of cells) by
+gathering from flat arrays, never per cell in Python.
+
+Identity: every object is tried in every segment whose area fits its own (within a tolerance);
+the cheapest assignment (scipy's ``linear_sum_assignment``, an optional small position term
+towards a prior layout) wins, a fit worse than ``accept`` leaves the object unassigned. What is
+left (segments of touching objects, parts of segments no assigned object explains) is explained
+greedily: the unassigned object that fits *inside* a residual region best is placed there and
+subtracted, until nothing fits. The rest is reported: objects as missing, regions as blobs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .segmentation import Segment, components
+from .templates import ShapeTemplates
+
+
+@dataclass(frozen=True)
+class MatchConfig:
+    area_tol_frac: float = 0.2  # a segment is a candidate for an object when their areas differ by at most
+    area_tol_cells: float = 1.5  # area_tol_frac * object area + area_tol_cells
+    accept_frac: float = 0.3  # a one-object fit is accepted when its mismatch <= accept_frac * area + accept_cells
+    accept_cells: float = 2.0
+    containment: float = 0.8  # inside a residual region: this share of the seen model must be explained
+    min_visible: float = 0.4  # and at least this share of the body seen
+    prior_weight: float = 0.05  # cost per cell of distance from the prior pose (breaks ties, never overrides a fit)
+    residual_min_cell: float = 0.5  # a residual cell is one still explained by less than this
+
+
+@dataclass
+class Fit:
+    obj: int
+    x: int  # extended-grid cell of the pose
+    y: int
+    r: int
+    cost: float  # the squared mismatch over the segment (cells)
+    second: float  # the best cost of a pose that does not look the same
+    visible: float  # observed share of the body
+    offset: tuple[float, float]  # seen-body centre minus model centre over the seen cells (cells)
+    region: int  # segment label (one-object fits) or -1
+
+
+class FitMaps:
+    """The observation padded by ``margin`` cells, flattened for batched gathers."""
+
+    def __init__(self, f: np.ndarray, observed: np.ndarray, walls: np.ndarray, margin: int) -> None:
+        e = f.shape[0]
+        self.e, self.margin, self.p = e, margin, e + 2 * margin
+        o = (observed | walls).astype(np.float32)
+        fo = np.where(walls, 0.0, f * observed).astype(np.float32)
+        self.O = np.pad(o, margin).ravel()
+        self.F = np.pad(fo, margin).ravel()
+
+    def padded(self, a: np.ndarray, fill=0) -> np.ndarray:
+        return np.pad(a, self.margin, constant_values=fill).ravel()
+
+    def evaluate(self, tpl: ShapeTemplates, rots: np.ndarray, cand: np.ndarray, F: np.ndarray, L: np.ndarray | None,
+                 label: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """For rotations ``rots`` x candidate cells ``cand`` ((T, 2), extended grid): the cost part
+        ``sum c^2 o - 2 c f`` (add the region's ``sum f^2`` for the mismatch) and the gathered arrays."""
+        p, m = self.p, self.margin
+        off = tpl.offsets[rots]
+        cov = tpl.coverage[rots][:, None, :]
+        base = (off[..., 0] + m) * p + off[..., 1] + m
+        idx = base[:, None, :] + (cand[:, 0] * p + cand[:, 1])[None, :, None]
+        o = self.O[idx]
+        f = F[idx]
+        if L is not None:
+            f = np.where(L[idx] == label, f, np.float32(0.0))
+        c2o = cov * cov * o
+        cost = c2o.sum(-1) - 2.0 * (cov * f).sum(-1)
+        return cost, idx, f, c2o
+
+    def fit(self, tpl: ShapeTemplates, obj: int, start: tuple[int, int], F: np.ndarray, L: np.ndarray | None,
+            label: int, f2: float, window: int = 1, climb: int = 4, cells: np.ndarray | None = None) -> Fit:
+        """Best pose of ``tpl`` explaining region ``label`` of ``F``: a window around ``start`` (hill
+        climbing while the best lies on its edge), or the given candidate ``cells``."""
+        rots = np.arange(tpl.step)
+        lo, hi = -tpl.reach, self.e + tpl.reach - 1
+        centre = start
+        result = None
+        for _ in range(climb if cells is None else 1):
+            if cells is None:
+                d = np.arange(-window, window + 1)
+                cand = np.stack(np.meshgrid(centre[0] + d, centre[1] + d, indexing="ij"), -1).reshape(-1, 2)
+            else:
+                cand = cells
+            cand = cand[(cand[:, 0] >= lo) & (cand[:, 0] <= hi) & (cand[:, 1] >= lo) & (cand[:, 1] <= hi)]
+            if len(cand) == 0:
+                break
+            cost, idx, f, c2o = self.evaluate(tpl, rots, cand, F, L, label)
+            flat = cost.ravel()
+            order = np.argpartition(flat, 1)[:2] if flat.size > 1 else np.array([0])
+            order = order[np.argsort(flat[order])]
+            ri, ti = np.unravel_index(int(order[0]), cost.shape)
+            second = float(flat[order[1]]) + f2 if len(order) > 1 else float("inf")
+            result = (cand, cost, ri, ti, second, f, c2o)
+            best = (int(cand[ti, 0]), int(cand[ti, 1]))
+            if cells is not None or (abs(best[0] - centre[0]) < window and abs(best[1] - centre[1]) < window):
+                break
+            centre = best
+        if result is None:
+            return Fit(obj, start[0], start[1], 0, float("inf"), float("inf"), 0.0, (0.0, 0.0), label)
+        cand, cost, ri, ti, second, f, c2o = result
+        br = int(rots[ri])
+        cov = tpl.coverage[br]
+        total = float((cov * cov).sum())
+        seen_model = c2o[ri, ti].astype(np.float64)
+        seen_f = f[ri, ti].astype(np.float64)
+        vis = float(seen_model.sum()) / max(total, 1e-9)
+        off = tpl.offsets[br].astype(np.float64)
+        if seen_model.sum() > 1e-9 and seen_f.sum() > 1e-9:
+            offset = tuple(float(v) for v in (seen_f @ off) / seen_f.sum() - (seen_model @ off) / seen_model.sum())
+        else:
+            offset = (0.0, 0.0)
+        return Fit(obj, int(cand[ti, 0]), int(cand[ti, 1]), br, float(cost[ri, ti]) + f2, second, vis, offset, label)
+
+
+def area_candidates(areas: np.ndarray, segments: list[Segment], cfg: MatchConfig) -> list[list[int]]:
+    """Per object, the indices of segments whose area fits its own."""
+    out = []
+    for a in areas:
+        tol = cfg.area_tol_frac * a + cfg.area_tol_cells
+        out.append([k for k, s in enumerate(segments) if abs(s.area - a) <= tol])
+    return out
+
+
+def assign(costs: np.ndarray, accept: np.ndarray) -> list[tuple[int, int]]:
+    """Optimal one-to-one (object, segment) pairs with cost below the object's ``accept`` threshold."""
+    from scipy.optimize import linear_sum_assignment
+
+    n, s = costs.shape
+    big = 1e9
+    full = np.full((n, s + n), big)
+    full[:, :s] = np.where(np.isfinite(costs), costs, big)
+    full[np.arange(n), s + np.arange(n)] = accept  # an object left unassigned costs its threshold
+    rows, cols = linear_sum_assignment(full)
+    return [(int(i), int(k)) for i, k in zip(rows, cols) if k < s and full[i, k] < accept[i]]
+
+
+def residual_regions(resid: np.ndarray, cfg: MatchConfig) -> tuple[np.ndarray, list[Segment]]:
+    return components(resid > cfg.residual_min_cell, resid)

@@ -1,0 +1,113 @@
+"""What each object's rigid body covers on the grid, per rotation bin, at sub-cell precision.
+
+A pose's footprint (grid-world.md) is the planner's discretisation of the body; what the camera
+sees is the body itself. For matching, each shape gets per rotation bin the cells its body
+touches and the *fraction* of each cell it covers (supersampled ``q x q`` per cell), relative to
+the pose's cell: a body at pose (x, y, r) has its centre ``(x + du, y + dv)`` cells from the grid
+origin (``calibration.workspace.shape_centre_offset``) and yaw ``2 pi r / 24``. At r = 0 the
+covered cells are exactly the footprint, each covered fully.
+
+A body may look the same at several rotation bins (a rectangle turned half a turn, a square a
+quarter turn): ``step`` is the smallest turn (in bins) that leaves its coverage unchanged, and
+poses ``r`` and ``r + k step`` cannot be told apart by any camera.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from npmo.calibration.workspace import shape_centre_offset
+from npmo.policies.footprint import ROTATION_BINS
+
+Shape = tuple[tuple[int, int], ...]
+
+
+@dataclass(frozen=True)
+class ShapeTemplates:
+    shape: Shape
+    area: int  # cells of the body
+    step: int  # rotation symmetry in bins: 24 (none), 12 (half turn) or 6 (quarter turn)
+    offsets: np.ndarray  # (24, K, 2) int64 cell offsets from the pose's cell, zero-padded
+    coverage: np.ndarray  # (24, K) float32 covered fraction of each cell (0 in the padding)
+    reach: int  # no offset's magnitude exceeds this
+
+    def cells(self, r: int) -> tuple[np.ndarray, np.ndarray]:
+        """(offsets, coverage) of rotation bin ``r`` without the padding."""
+        keep = self.coverage[r] > 0
+        return self.offsets[r][keep], self.coverage[r][keep]
+
+    def equivalent_rotations(self, r: int) -> tuple[int, ...]:
+        return tuple(sorted((r + k * self.step) % ROTATION_BINS for k in range(ROTATION_BINS // self.step)))
+
+    def canonical_rotation(self, r: int, preferred: int) -> int:
+        """Of the bins that look like ``r``, the one nearest ``preferred`` (ties: the smaller)."""
+        def dist(b: int) -> int:
+            d = abs(b - preferred) % ROTATION_BINS
+            return min(d, ROTATION_BINS - d)
+
+        return min(self.equivalent_rotations(r), key=lambda b: (dist(b), b))
+
+
+def _coverage(shape: Shape, r: int, q: int) -> dict[tuple[int, int], float]:
+    cells = np.array(shape, dtype=np.int64)
+    a_min, b_min = cells.min(axis=0)
+    a_max, b_max = cells.max(axis=0)
+    ca, cb = (a_min + a_max) / 2.0, (b_min + b_max) / 2.0
+    member = np.zeros((a_max - a_min + 1, b_max - b_min + 1), dtype=bool)
+    member[cells[:, 0] - a_min, cells[:, 1] - b_min] = True
+    du, dv = shape_centre_offset(shape)
+    t = 2.0 * math.pi * r / ROTATION_BINS
+    cos_t, sin_t = math.cos(t), math.sin(t)
+    radius = math.hypot(max(abs(a_min - ca), abs(a_max - ca)) + 0.5, max(abs(b_min - cb), abs(b_max - cb)) + 0.5)
+    reach = int(math.ceil(radius + 1.0))
+    idx = np.arange(-reach, reach + 1)
+    sub = (np.arange(q) + 0.5) / q
+    px = (idx[:, None] + sub[None, :]).ravel() - du  # sample positions relative to the body centre
+    py = (idx[:, None] + sub[None, :]).ravel() - dv
+    gx, gy = np.meshgrid(px, py, indexing="ij")
+    bu = cos_t * gx + sin_t * gy  # rotate back into the body frame
+    bv = -sin_t * gx + cos_t * gy
+    a = np.floor(bu + ca + 0.5 + 1e-9).astype(np.int64) - a_min
+    b = np.floor(bv + cb + 0.5 + 1e-9).astype(np.int64) - b_min
+    ok = (a >= 0) & (a < member.shape[0]) & (b >= 0) & (b < member.shape[1])
+    inside = np.zeros(a.shape, dtype=bool)
+    inside[ok] = member[a[ok], b[ok]]
+    n = len(idx)
+    frac = inside.reshape(n, q, n, q).mean(axis=(1, 3))
+    return {(int(idx[i]), int(idx[j])): float(frac[i, j]) for i, j in zip(*np.nonzero(frac > 1e-9))}
+
+
+def _same(c1: dict, c2: dict) -> bool:
+    return c1.keys() == c2.keys() and all(abs(c1[k] - c2[k]) < 1e-6 for k in c1)
+
+
+@lru_cache(maxsize=512)
+def shape_templates(shape: Shape, q: int = 8) -> ShapeTemplates:
+    """Coverage templates of ``shape`` for all 24 rotation bins (cached per shape)."""
+    shape = tuple((int(a), int(b)) for a, b in shape)
+    covs = [_coverage(shape, r, q) for r in range(ROTATION_BINS)]
+    step = ROTATION_BINS
+    for s in (6, 12):
+        if all(_same(covs[r], covs[(r + s) % ROTATION_BINS]) for r in range(ROTATION_BINS)):
+            step = s
+            break
+    k = max(len(c) for c in covs)
+    offsets = np.zeros((ROTATION_BINS, k, 2), dtype=np.int64)
+    coverage = np.zeros((ROTATION_BINS, k), dtype=np.float32)
+    for r, c in enumerate(covs):
+        keys = sorted(c)
+        offsets[r, : len(keys)] = keys
+        coverage[r, : len(keys)] = [c[key] for key in keys]
+    reach = int(np.abs(offsets).max())
+    return ShapeTemplates(shape, len(set(shape)), step, offsets, coverage, reach)
+
+
+def normalised_shape(shape) -> frozenset:
+    """The shape's cells moved to start at (0, 0): equal for objects of identical shape."""
+    a0 = min(a for a, _ in shape)
+    b0 = min(b for _, b in shape)
+    return frozenset((a - a0, b - b0) for a, b in shape)
