@@ -13,7 +13,9 @@ view, with ``X = T_tool0_camera`` and ``Y = T_base_board`` unknown. The procedur
    minimising the reprojection error over all corners of all views (``scipy.optimize.least_squares``,
    soft-L1 loss at 1 px); a view whose residual stays above ``outlier_px`` is dropped once;
 4. report residuals per view and the standard deviations of X from the fit's covariance; a fit
-   whose median residual or X's uncertainty is too large is an error, not a calibration.
+   whose median residual or X's uncertainty is too large is an error, not a calibration. The
+   covariance treats corners as independent: errors shared by a view's corners (a flange pose
+   read with joint noise) make it optimistic, by about 5x in simulation with the default noise.
 """
 
 from __future__ import annotations

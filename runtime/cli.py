@@ -22,6 +22,7 @@ COMMAND_MODULES = (
     "bench",
     "train",
     "calibrate",
+    "capture_target",
 )
 
 
