@@ -13,6 +13,7 @@ from ._common import UsageError, add_planner_options, refuse_existing, planner_f
 # which adds its parser to the ``bench`` subparsers.
 BENCH_MODULES: tuple[str, ...] = (
     "bench_calibration",
+    "bench_perception",
 )
 
 

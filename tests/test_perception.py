@@ -1,0 +1,198 @@
+"""Perception on MuJoCo-rendered depth with the SR300-like noise: geometry, poses, identities, diagnostics."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from npmo.drivers.types import DepthFrame  # noqa: E402
+from npmo.perception.camera_pose import CameraPoseFromArm  # noqa: E402
+from npmo.perception.evaluation import congruent, score_layout  # noqa: E402
+from npmo.perception.height_map import camera_to_grid, deproject  # noqa: E402
+from npmo.perception.pipeline import Perceiver  # noqa: E402
+from npmo.perception.result import DiagnosticKind  # noqa: E402
+from npmo.perception.templates import shape_templates  # noqa: E402
+from npmo.policies.footprint import footprint_offsets_reference  # noqa: E402
+from npmo.policies.generator import generate_problem  # noqa: E402
+from npmo.policies.problem import Problem  # noqa: E402
+from npmo.sim_backend.depth_noise import DepthNoise  # noqa: E402
+from npmo.sim_backend.sim_camera import SimDepthCamera  # noqa: E402
+from npmo.sim_backend.workcell import SimWorkcell  # noqa: E402
+
+
+def rect(w, h):
+    return tuple((a, b) for a in range(w) for b in range(h))
+
+
+L_SHAPE = ((0, 0), (1, 0), (2, 0), (2, 1))
+
+
+class Scene:
+    """A workcell, its noisy frame from home, the camera pose from the arm's joints, the truth."""
+
+    _cam_pose = None
+
+    def __init__(self, problem: Problem, poses=None, seed: int = 0, noise: DepthNoise = DepthNoise()):
+        self.cell = SimWorkcell.build(problem, poses)
+        self.problem = problem
+        if Scene._cam_pose is None:
+            Scene._cam_pose = CameraPoseFromArm(self.cell.config.T_tool0_camera)
+        self.noise, self.seed = noise, seed
+        self.frame = self.read()
+        self.T_base_cam = Scene._cam_pose(self.cell.index.arm_q(self.cell.data))
+
+    def read(self) -> DepthFrame:
+        with SimDepthCamera(self.cell, noise=self.noise, seed=self.seed) as cam:
+            return cam.read()
+
+    def truth(self):
+        return self.cell.ground_truth().poses
+
+
+@pytest.fixture(scope="module")
+def generated():
+    out = []
+    for k, n in enumerate((5, 12, 20)):
+        p = generate_problem(n, np.random.default_rng([11, n, k]))
+        out.append(Scene(p, seed=k))
+    return out
+
+
+@pytest.fixture(scope="module")
+def rotated():
+    shapes = [rect(4, 3), rect(5, 2), L_SHAPE, rect(3, 3), rect(6, 1), rect(2, 2)]
+    initial = [(12, 12, 3), (12, 40, 7), (30, 20, 10), (30, 48, 4), (50, 14, 15), (50, 44, 20)]
+    target = [(5, 5, 0), (5, 20, 0), (5, 35, 0), (5, 50, 0), (20, 5, 0), (20, 20, 0)]
+    p = Problem(shapes=shapes, initial=initial, target=target, walls=[(40, j) for j in range(28, 38)])
+    return Scene(p, seed=5)
+
+
+def test_camera_pose_from_the_arm_matches_the_simulated_camera(generated):
+    s = generated[0]
+    assert np.allclose(s.T_base_cam, s.frame.T_base_camera, atol=1e-6)
+
+
+def test_deprojected_table_is_flat_and_the_fitted_plane_agrees_with_calibration(generated):
+    s = generated[0]
+    result = Perceiver(s.problem, s.cell.workspace).perceive(s.frame, s.T_base_cam)
+    assert result.plane.fitted
+    assert abs(result.plane.height_at_origin_m) < 0.001 and np.degrees(result.plane.tilt_rad) < 0.2
+    pts = deproject(s.frame.depth, s.frame.intrinsics, camera_to_grid(s.cell.workspace.T_base_grid, s.T_base_cam), 4)
+    table = pts[np.abs(pts[:, 2]) < 0.01]
+    assert len(table) > 0.5 * len(pts) and abs(np.median(table[:, 2])) < 0.0005
+
+
+def test_templates_match_footprints_at_rotation_zero_and_know_symmetries():
+    for shape in (rect(4, 3), rect(1, 1), rect(3, 3), L_SHAPE, rect(6, 1)):
+        t = shape_templates(shape)
+        off, cov = t.cells(0)
+        assert sorted(map(tuple, off.tolist())) == footprint_offsets_reference(shape, 0)
+        assert np.allclose(cov, 1.0)
+        assert abs(t.cells(5)[1].sum() - len(shape)) < 0.1 * len(shape) + 0.1
+    assert shape_templates(rect(4, 3)).step == 12
+    assert shape_templates(rect(3, 3)).step == 6
+    assert shape_templates(L_SHAPE).step == 24
+    assert congruent(rect(3, 1), rect(1, 3)) and not congruent(rect(4, 3), rect(3, 4)) and not congruent(rect(2, 3), L_SHAPE)
+
+
+def test_generated_layouts_poses_and_identities(generated):
+    for s in generated:
+        result = Perceiver(s.problem, s.cell.workspace).perceive(s.frame, s.T_base_cam)
+        score = score_layout(s.problem, result.poses, s.truth())
+        assert score.exact >= 0.9 * score.objects, (score, result.summary())
+        assert score.swaps == 0 and score.missing == 0
+        assert score.iou >= 0.95
+        assert not result.of_kind(DiagnosticKind.MISSING)
+
+
+def test_rotated_objects_get_their_cell_and_rotation_bin(rotated):
+    s = rotated
+    result = Perceiver(s.problem, s.cell.workspace).perceive(s.frame, s.T_base_cam)
+    score = score_layout(s.problem, result.poses, s.truth())
+    assert score.exact == score.objects, result.summary()
+    assert result.layout is not None
+
+
+def test_touching_objects_are_reported_merged_and_still_split():
+    shapes = [rect(4, 3), rect(2, 5), rect(6, 2)]
+    initial = [(20, 20, 0), (20, 24, 0), (45, 40, 0)]  # the first two share a side
+    p = Problem(shapes=shapes, initial=initial, target=[(5, 5, 0), (5, 20, 0), (5, 40, 0)])
+    s = Scene(p, seed=2)
+    result = Perceiver(p, s.cell.workspace).perceive(s.frame, s.T_base_cam)
+    merged = result.of_kind(DiagnosticKind.MERGED)
+    assert merged and set(merged[0].objects) == {"object 0", "object 1"}
+    assert score_layout(p, result.poses, s.truth()).exact == 3
+
+
+def test_object_pushed_off_the_workspace_is_missing():
+    shapes = [rect(4, 3), rect(2, 5), rect(3, 3)]
+    p = Problem(shapes=shapes, initial=[(20, 20, 0), (40, 24, 0), (45, 50, 0)], target=[(5, 5, 0), (5, 20, 0), (5, 40, 0)])
+    s = Scene(p, seed=3)
+    adr = s.cell.index.object_qpos_adr[1]
+    s.cell.data.qpos[adr:adr + 3] = (1.5, 1.5, 0.02)  # far off the table
+    frame = s.read()
+    result = Perceiver(p, s.cell.workspace).perceive(frame, s.T_base_cam)
+    missing = result.of_kind(DiagnosticKind.MISSING)
+    assert [d.objects for d in missing] == [("object 1",)]
+    assert result.layout is None and not result.ok
+    assert result.objects[1].pose is None and result.objects[0].pose == (20, 20, 0)
+
+
+def test_occluded_object_is_missing_not_guessed(generated):
+    s = generated[1]
+    truth = s.truth()
+    ws = s.cell.workspace
+    # blind the camera over object 0 (as when something absorbs the projector's pattern)
+    from npmo.calibration.workspace import object_pose_in_base
+
+    centre = object_pose_in_base(ws, s.problem.shapes[0], truth[0], 0.03)[:3, 3]
+    t_cam_base = np.linalg.inv(s.T_base_cam)
+    pc = t_cam_base[:3, :3] @ centre + t_cam_base[:3, 3]
+    k = s.frame.intrinsics
+    u, v = k.fx * pc[0] / pc[2] + k.cx, k.fy * pc[1] / pc[2] + k.cy
+    half = 0.5 * (max(max(a for a, _ in s.problem.shapes[0]), max(b for _, b in s.problem.shapes[0])) + 3) * ws.cell_size / pc[2] * k.fx
+    depth = s.frame.depth.copy()
+    depth[int(v - half):int(v + half) + 1, int(u - half):int(u + half) + 1] = 0.0
+    result = Perceiver(s.problem, ws).perceive(DepthFrame(depth, k, 0.0), s.T_base_cam)
+    missing = result.of_kind(DiagnosticKind.MISSING)
+    assert any("object 0" in d.objects and "occluded" in d.message for d in missing), result.summary()
+    assert result.objects[0].pose is None and result.layout is None
+
+
+def test_foreign_object_is_an_unexpected_blob():
+    shapes = [rect(4, 3), rect(2, 5), rect(5, 5)]
+    scene_problem = Problem(shapes=shapes, initial=[(20, 20, 0), (40, 24, 0), (30, 50, 0)],
+                            target=[(5, 5, 0), (5, 20, 0), (5, 40, 0)])
+    s = Scene(scene_problem, seed=4)
+    told = Problem(shapes=shapes[:2], initial=[(20, 20, 0), (40, 24, 0)], target=[(5, 5, 0), (5, 20, 0)])
+    result = Perceiver(told, s.cell.workspace).perceive(s.frame, s.T_base_cam)
+    blobs = result.of_kind(DiagnosticKind.UNEXPECTED_BLOB)
+    assert len(blobs) == 1 and blobs[0].blocking
+    cells = set(blobs[0].cells)
+    assert len(cells & {(28 + a, 48 + b) for a in range(5) for b in range(5)}) >= 20
+    assert result.poses == ((20, 20, 0), (40, 24, 0)) and not result.ok
+
+
+def test_identical_shapes_are_reported_interchangeable():
+    shapes = [rect(4, 3), rect(4, 3), rect(2, 2)]
+    p = Problem(shapes=shapes, initial=[(20, 20, 0), (40, 44, 0), (50, 10, 0)], target=[(5, 5, 0), (5, 20, 0), (5, 40, 0)])
+    s = Scene(p, seed=6)
+    result = Perceiver(p, s.cell.workspace).perceive(s.frame, s.T_base_cam)
+    amb = result.of_kind(DiagnosticKind.AMBIGUOUS_IDENTITY)
+    assert amb and set(amb[0].objects) == {"object 0", "object 1"} and not amb[0].blocking
+    assert result.objects[0].interchangeable_with == ("object 1",)
+    assert {result.poses[0], result.poses[1]} == {(20, 20, 0), (40, 44, 0)}
+    # a prior breaks the tie
+    swapped = Perceiver(p, s.cell.workspace).perceive(s.frame, s.T_base_cam, prior=[(40, 44, 0), (20, 20, 0), (50, 10, 0)])
+    assert swapped.poses[:2] == ((40, 44, 0), (20, 20, 0))
+
+
+def test_perception_fails_loudly_on_a_mismatched_workspace(generated):
+    from npmo.calibration.workspace import Workspace
+
+    with pytest.raises(ValueError, match="does not match"):
+        Perceiver(generated[0].problem, Workspace(grid_size=32))
