@@ -7,6 +7,7 @@ from typing import Callable
 from .base import Budget, Planner, RandomPlanner
 from .greedy import GreedyKPlanner, GreedyPlanner
 from .mcts import MCTSConfig, MCTSPlanner, network_mcts
+from .network_policy import network_policy
 
 
 def _mcts_random(budget: Budget = Budget(), **options) -> MCTSPlanner:
@@ -18,11 +19,26 @@ def _mcts_heuristic(budget: Budget = Budget(), **options) -> MCTSPlanner:
     """MCTS with the lower-bound-aware heuristic prior and randomized greedy rollouts."""
     return MCTSPlanner(MCTSConfig(**options), budget, name="mcts-heuristic")
 
+
+def _stage(factory, stage: str):
+    def make(budget: Budget = Budget(), **options):
+        return factory(budget=budget, stage=stage, **options)
+
+    make.__doc__ = f"{factory.__name__} with the shipped {stage} weights"
+    return make
+
+
+# The paper's Table II rows by our names: PPO, IL, PPO+IL (network alone), MCTS+Random,
+# MCTS+PPO, MCTS+PPO+IL (``mcts``, the default), and the baselines.
 PLANNERS: dict[str, Callable[..., Planner]] = {
     "random": RandomPlanner,
     "greedy": GreedyPlanner,
     "greedy-k": GreedyKPlanner,
     "mcts": network_mcts,
+    "mcts-ppo": _stage(network_mcts, "ppo"),
+    "net-il": _stage(network_policy, "il"),
+    "net-ppo": _stage(network_policy, "ppo"),
+    "net-ppo-il": _stage(network_policy, "ppo-il"),
     "mcts-heuristic": _mcts_heuristic,
     "mcts-random": _mcts_random,
 }

@@ -58,7 +58,7 @@ class Node:
     prior: float = 1.0
     children: dict[Action, "Node"] = field(default_factory=dict)
     visits: int = 0
-    value: float = UNSOLVED  # best (max-backup) value found below this node
+    value: float = -math.inf  # best (max-backup) value found below this node (none yet: -inf)
     expanded: bool = False
     pending: list[tuple[Action, float]] = field(default_factory=list)  # unexpanded (action, prior)
     hidden: object = None  # the policy network's recurrent state after this node, where one is used
@@ -156,23 +156,51 @@ def _greedy_blocking_action(world: GridWorld, state: GridState, rng: np.random.G
     return slides[int(rng.integers(len(slides)))]
 
 
-def _value_of(final: GridState, moves: int) -> float:
+class RolloutChoice:
+    """Which rollout policy to simulate with: UCB1 over the kinds, scored 1 for a rollout that
+    solved the episode and half the fraction of objects home otherwise. Instances differ in which
+    policy works (plain greedy is cheap and often enough; the look-ahead one untangles deadlocks
+    but can wander), so the planner learns it per episode instead of alternating blindly."""
+
+    def __init__(self, kinds: tuple[str, ...] = ("plain", "lookahead"), c: float = 0.5):
+        self.kinds = kinds
+        self.c = c
+        self.total = {k: 0.0 for k in kinds}
+        self.count = {k: 0 for k in kinds}
+
+    def pick(self) -> str:
+        for k in self.kinds:
+            if self.count[k] == 0:
+                return k
+        n = sum(self.count.values())
+        return max(self.kinds, key=lambda k: self.total[k] / self.count[k] + self.c * math.sqrt(math.log(n) / self.count[k]))
+
+    def record(self, kind: str, score: float) -> None:
+        self.total[kind] += score
+        self.count[kind] += 1
+
+
+def _value_of(world: GridWorld, final: GridState, moves: int) -> float:
+    """``-(moves)`` for a solution; for a failure, a large negative number less the moves the
+    lower bound says were still missing at the end (so failing branches that got further rank
+    higher, and the move chosen without any solution in hand is still informed)."""
     if final.success:
         return -float(moves)
-    return UNSOLVED - float(final.steps)
+    return UNSOLVED - float(lower_bound(world.problem.shapes, final.poses, world.targets))
 
 
 class Search:
     """One tree over one world; ``run`` grows it from ``root`` within a budget."""
 
-    def __init__(self, world: GridWorld, config: MCTSConfig, prior_fn: PriorFn, rng: np.random.Generator):
+    def __init__(self, world: GridWorld, config: MCTSConfig, prior_fn: PriorFn, rng: np.random.Generator,
+                 rollout_choice: RolloutChoice | None = None):
         self.world = world
         self.config = config
         self.prior_fn = prior_fn
         self.rng = rng
-        self.v_min = 0.0
-        self.v_max = 0.0
-        self._rollouts = 0
+        self.rollout_choice = rollout_choice or RolloutChoice()
+        self.v_min = math.inf
+        self.v_max = -math.inf
 
     def _expand(self, node: Node) -> None:
         node.expanded = True
@@ -188,6 +216,8 @@ class Search:
         node.pending = pairs
 
     def _normalised(self, v: float) -> float:
+        if v == -math.inf:
+            return 0.0
         if self.v_max <= self.v_min:
             return 0.5
         return (v - self.v_min) / (self.v_max - self.v_min)
@@ -230,11 +260,12 @@ class Search:
                 break
             node = child
         kind = self.config.rollout
-        if kind == "greedy":  # alternate plain randomized greedy and the look-ahead variant
-            self._rollouts += 1
-            kind = "plain" if self._rollouts % 2 else "lookahead"
+        if kind == "greedy":  # plain randomized greedy or the look-ahead variant, as a bandit picks
+            kind = self.rollout_choice.pick()
         rollout, final = _rollout(self.world, node.state, self.rng, kind, limit - len(path) - 1)
-        value = _value_of(final, len(rollout))
+        value = _value_of(self.world, final, len(rollout))
+        if self.config.rollout == "greedy":
+            self.rollout_choice.record(kind, 1.0 if final.success else 0.5 * float(self.world.at_target(final).mean()))
         actions = path + rollout
         # back up: the value at each ancestor is one move worse per step
         v = value
@@ -251,18 +282,19 @@ class Search:
 
 
 def run_search(world: GridWorld, root: Node, config: MCTSConfig, prior_fn: PriorFn, rng: np.random.Generator,
-               incumbent: list[Action] | None = None, budget: Budget = Budget()) -> SearchResult:
+               incumbent: list[Action] | None = None, budget: Budget = Budget(),
+               rollout_choice: RolloutChoice | None = None) -> SearchResult:
     """Grow the tree from ``root`` until the budget is spent or a provably optimal plan is found."""
     lb = lower_bound(world.problem.shapes, root.state.poses, world.targets)
     best = list(incumbent) if incumbent else []
     best_len = len(best) if best else math.inf
-    search = Search(world, config, prior_fn, rng)
+    search = Search(world, config, prior_fn, rng, rollout_choice)
     seconds = budget.seconds if budget.seconds is not None else config.seconds
     max_sims = budget.nodes if budget.nodes is not None else config.simulations
     deadline = None if seconds is None else time.perf_counter() + seconds
     sims = 0
     while best_len > lb and sims < max_sims:
-        actions, value = search.simulate(root, best_len)
+        actions, value = search.simulate(root, min(best_len, world.t_max - root.state.steps + 1))
         sims += 1
         if value > UNSOLVED and len(actions) < best_len:
             best, best_len = actions, len(actions)
@@ -302,17 +334,14 @@ class NetworkPrior:
         return np.where(mask, (1.0 - self.mix) * priors + self.mix * h, 0.0)
 
 
-def network_mcts(weights: str | None = None, budget: Budget = Budget(), **options) -> "MCTSPlanner":
-    """The paper's MCTS+PPO+IL: the shipped (or given) policy network guiding the search."""
-    from pathlib import Path
+def network_mcts(weights: str | None = None, budget: Budget = Budget(), stage: str = "ppo-il", **options) -> "MCTSPlanner":
+    """MCTS guided by a policy network: the shipped ``stage`` checkpoint ("ppo-il", the paper's
+    MCTS+PPO+IL, by default; "ppo" for MCTS+PPO) or the given ``weights``."""
+    from .network_policy import load_evaluator
 
-    from ..network import NetworkEvaluator
-
-    path = Path(weights) if weights else Path(__file__).resolve().parent.parent / "weights" / "mcts_ppo_il.pt"
-    if not path.is_file():
-        raise FileNotFoundError(f"no network weights at {path}")
     config = MCTSConfig(prior="network", **options)
-    return MCTSPlanner(config, budget, prior_fn=NetworkPrior(NetworkEvaluator.from_checkpoint(path)), name="mcts")
+    name = "mcts" if stage == "ppo-il" else f"mcts-{stage}"
+    return MCTSPlanner(config, budget, prior_fn=NetworkPrior(load_evaluator(weights, stage)), name=name)
 
 
 class MCTSPlanner(SeededPlanner):
@@ -336,11 +365,13 @@ class MCTSPlanner(SeededPlanner):
         self._plan_optimal = False
         self._expected: bytes | None = None
         self._root: Node | None = None
+        self._rollout_choice = RolloutChoice()
         self.last_result: SearchResult | None = None
 
     def reset(self, world: GridWorld, seed: int | None = None) -> None:
         super().reset(world, seed)
         self._plan, self._plan_optimal, self._expected, self._root = [], False, None, None
+        self._rollout_choice = RolloutChoice()
 
     def act(self, state: GridState) -> Action | None:
         world = self._world_to_push_in()
@@ -358,7 +389,8 @@ class MCTSPlanner(SeededPlanner):
                 seconds = self.budget.seconds if self.budget.seconds is not None else self.config.seconds
                 nodes = self.budget.nodes if self.budget.nodes is not None else self.config.simulations
                 budget = Budget(seconds=None if seconds is None else seconds * f, nodes=max(1, int(nodes * f)))
-            result = run_search(world, root, self.config, self.prior_fn, self.rng, self._plan or None, budget)
+            result = run_search(world, root, self.config, self.prior_fn, self.rng, self._plan or None, budget,
+                                self._rollout_choice)
             self.last_result = result
             self._plan, self._plan_optimal = list(result.plan), result.plan_optimal
             if not self._plan:
