@@ -35,10 +35,13 @@ import torch
 
 from ..generator import generate_problem
 from ..grid_world import GridWorld
-from ..network import NetConfig, PolicyValueNet, load_checkpoint, masked_log_softmax, save_checkpoint
+from ..network import NetConfig, PolicyValueNet, load_checkpoint, make_config, masked_log_softmax, save_checkpoint
 from ..observation import action_mask_flat
 from .curves import plot_curves
 from .dataset import PPO_SEED_BASE, Episode, EpisodeRecorder, check_training_seed, collate, pack_batches, pad_time
+
+
+SCRATCH = "scratch"  # init value: start from fresh weights instead of an imitation checkpoint
 
 
 @dataclass
@@ -59,6 +62,7 @@ class PPOConfig:
     max_grad_norm: float = 0.5
     norm_adv: bool = True
     threads: int = 1  # torch threads of the update (the workers use 1 each)
+    arch: str = "paper"  # architecture of fresh weights (init SCRATCH); a checkpoint brings its own
 
 
 # -- rollouts (run in the workers) -------------------------------------------------------------
@@ -140,7 +144,7 @@ def train_ppo(cfg: PPOConfig, out: str | Path, *, init: str | Path | None = None
     if resume is None and Path(out).exists():
         raise FileExistsError(f"{out} exists; refusing to overwrite it (resume from it with --resume)")
     if (init is None) == (resume is None):
-        raise ValueError("give exactly one of init (imitation checkpoint) and resume (PPO checkpoint)")
+        raise ValueError("give exactly one of init (an imitation checkpoint or SCRATCH) and resume (PPO checkpoint)")
     torch.set_num_threads(cfg.threads)
     t_start = time.perf_counter()
 
@@ -156,6 +160,12 @@ def train_ppo(cfg: PPOConfig, out: str | Path, *, init: str | Path | None = None
         init_desc = meta.get("init")
         commands = list(meta.get("commands", [])) + [command]
         log(f"resuming from {resume} at iteration {start}")
+    elif str(init) == SCRATCH:  # the paper's PPO-only rows: fresh weights from the seed
+        torch.manual_seed(cfg.seed)
+        net = PolicyValueNet(make_config(cfg.arch))
+        optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=1e-5)
+        init_desc = {"path": None, "stage": "scratch", "arch": cfg.arch, "seeds": {"weights": cfg.seed}}
+        commands = [command]
     else:
         net, init_meta = load_checkpoint(init)
         optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=1e-5)

@@ -56,7 +56,9 @@ def register(sub) -> None:
 
     pp = what.add_parser("ppo", help="PPO from imitation weights on generated instances",
                          description="PPO (clip 0.2, value 0.5, entropy 0.001, lr 2e-4, GAE 0.99/0.95) with parallel rollout workers.")
-    pp.add_argument("--init", metavar="CKPT", help="imitation checkpoint to start from (required unless --resume)")
+    pp.add_argument("--init", metavar="CKPT", help="imitation checkpoint to start from, or 'scratch' for fresh weights "
+                                                   "(the paper's PPO-only rows); required unless --resume")
+    pp.add_argument("--arch", default="paper", help="architecture of fresh weights with --init scratch (default paper)")
     pp.add_argument("--iterations", type=positive_int, default=100, help="iterations in total, counting resumed ones (default 100)")
     pp.add_argument("--episodes", type=positive_int, default=8, help="episodes per iteration over all workers (default 8)")
     pp.add_argument("--workers", type=positive_int, default=2, help="rollout processes (default 2)")
@@ -149,7 +151,8 @@ def run_il(args: argparse.Namespace) -> int:
 
 def run_ppo(args: argparse.Namespace) -> int:
     from npmo.policies.training.dataset import check_training_seed
-    from npmo.policies.training.ppo import PPOConfig, train_ppo
+    from npmo.policies.network import ARCHITECTURES
+    from npmo.policies.training.ppo import SCRATCH, PPOConfig, train_ppo
 
     if (args.init is None) == (args.resume is None):
         raise UsageError("give --init CKPT (an imitation checkpoint) or --resume CKPT (a PPO checkpoint)")
@@ -157,12 +160,14 @@ def run_ppo(args: argparse.Namespace) -> int:
         check_training_seed(args.seed)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    if args.init is not None:
+    if args.init is not None and args.init != SCRATCH:
         _load_checked(args.init)
+    if args.arch not in ARCHITECTURES:
+        raise UsageError(f"unknown architecture {args.arch!r}; choose one of {', '.join(sorted(ARCHITECTURES))}")
     _check_resume(args, "ppo", "iteration")
     cfg = PPOConfig(iterations=args.iterations, episodes=args.episodes, workers=args.workers, objects=tuple(args.objects),
                     seed=args.seed, lr=args.lr, update_epochs=args.update_epochs, minibatch_frames=args.minibatch_frames,
-                    threads=args.threads)
+                    threads=args.threads, arch=args.arch)
     r = train_ppo(cfg, args.output, init=args.init, resume=args.resume, plot=args.plot, command=_command_line())
     print(f"iteration {r['iteration']}: mean return {r['mean_return']:.1f}, success rate {r['success_rate']:.2f}; "
           f"{r['wall_seconds']:.0f} s -> {args.output}")
