@@ -12,6 +12,7 @@ from ._common import UsageError, add_planner_options, refuse_existing, planner_f
 # Further benchmarks, one module each under runtime/commands/, each exposing ``register(what)``
 # which adds its parser to the ``bench`` subparsers.
 BENCH_MODULES: tuple[str, ...] = (
+    "bench_ablation",
     "bench_calibration",
     "bench_perception",
 )
