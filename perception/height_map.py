@@ -36,6 +36,7 @@ class HeightMapConfig:
     pad: int = 6  # cells of table beyond each grid edge
     min_points: int = 3  # a cell with fewer flat points is unobserved
     max_height_m: float = 0.06  # things up to this high above the extended grid are binned (walls are 5 cm)
+    wall_face_m: float = 0.04  # next to a wall, points this high are its face or top edge, not an object (objects are 3 cm)
 
 
 @dataclass(frozen=True)
@@ -139,10 +140,13 @@ def image_window(intr: CameraIntrinsics, T_grid_cam: np.ndarray, lo: tuple[float
 
 def build_height_map(depth: np.ndarray, intr: CameraIntrinsics, T_grid_cam: np.ndarray, cell_size: float,
                      grid_size: int, cfg: HeightMapConfig = HeightMapConfig(),
-                     plane_cfg: PlaneFitConfig = PlaneFitConfig()) -> HeightMap:
+                     plane_cfg: PlaneFitConfig = PlaneFitConfig(), near_walls: np.ndarray | None = None) -> HeightMap:
     """Fit the table, then bin the frame's flat points into the extended grid.
 
     Only the pixels that can see the extended grid (up to ``max_height_m`` above it) are read.
+    ``near_walls`` (extended grid, optional): cells beside a wall, where points higher than
+    ``wall_face_m`` are the wall's face and top edge (their central difference straddles the edge,
+    so the steep test misses them) and are dropped.
     """
     import cv2
 
@@ -182,16 +186,24 @@ def build_height_map(depth: np.ndarray, intr: CameraIntrinsics, T_grid_cam: np.n
     keep &= gy < e
     top = h > np.float32(cfg.top_height_m)
     top &= keep
-    # one bincount gives both counts: bins 0..e*e-1 hold the flat points below the top height,
-    # e*e..2e*e-1 those above; 2e*e is the dump bin of what is not kept.
+    tall = h > np.float32(cfg.wall_face_m)
+    tall &= keep
+    # one bincount gives all counts: bins 0..e*e-1 hold the flat points below the top height,
+    # e*e..2e*e-1 those above, 2e*e..3e*e-1 those above the wall-face height too; 3e*e is the dump bin
+    # of what is not kept.
     flat = gx.astype(np.int32)
     flat *= e
     flat += gy.astype(np.int32)
     flat += top.view(np.uint8) * np.int32(e * e)  # (boolean-index writes are ten times slower)
-    np.copyto(flat, np.int32(2 * e * e), where=~keep)
-    both = np.bincount(flat.ravel(), minlength=2 * e * e + 1)
-    top_count = both[e * e: 2 * e * e]
+    flat += tall.view(np.uint8) * np.int32(e * e)
+    np.copyto(flat, np.int32(3 * e * e), where=~keep)
+    both = np.bincount(flat.ravel(), minlength=3 * e * e + 1)
+    tall_count = both[2 * e * e: 3 * e * e]
+    if near_walls is not None:
+        tall_count = np.where(near_walls.ravel(), 0, tall_count)
+    top_count = both[e * e: 2 * e * e] + tall_count
     counts = both[: e * e] + top_count
     shape = (e, e)
+
     return HeightMap(counts.reshape(shape).astype(np.float32), top_count.reshape(shape).astype(np.float32),
-                     cfg.pad, grid_size, plane, cfg.min_points, _top_bins=flat[top] - e * e, _top_heights=h[top])
+                     cfg.pad, grid_size, plane, cfg.min_points, _top_bins=flat[top] % (e * e), _top_heights=h[top])

@@ -21,7 +21,7 @@ from npmo.policies.footprint import FootprintTable
 from npmo.policies.problem import Pose, Problem, ProblemError
 
 from .height_map import HeightMap, HeightMapConfig, build_height_map, camera_to_grid
-from .matching import Fit, FitMaps, MatchConfig, area_candidates, assign, residual_regions
+from .matching import Fit, FitMaps, MatchConfig, area_candidates, assign, area_subsets, explain, residual_regions
 from .result import Diagnostic, DiagnosticKind, ObjectEstimate, PerceptionResult
 from .segmentation import segment, wall_mask
 from .table_plane import PlaneFitConfig
@@ -55,10 +55,17 @@ class Perceiver:
         pad = config.height.pad
         self.pad = pad
         self.walls = wall_mask(problem.walls, problem.grid_size, pad)
+        import cv2
+
+        grown = cv2.dilate(self.walls.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        self.near_walls = grown & ~self.walls
         self.margin = max(t.reach for t in self.templates) + 3
         groups: dict[frozenset, list[int]] = {}
         for i, s in enumerate(problem.shapes):
             groups.setdefault(normalised_shape(s), []).append(i)
+        from npmo.calibration.workspace import shape_centre_offset
+
+        self.centre_offsets = [shape_centre_offset(s) for s in problem.shapes]
         self.twins = [tuple(j for j in groups[normalised_shape(s)] if j != i) for i, s in enumerate(problem.shapes)]
 
     # -- the chain --------------------------------------------------------------------------------
@@ -70,7 +77,7 @@ class Perceiver:
         cfg = self.config
         t_grid_cam = camera_to_grid(self.workspace.T_base_grid, T_base_cam)
         hm = build_height_map(frame.depth, frame.intrinsics, t_grid_cam, self.workspace.cell_size, self.problem.grid_size,
-                              cfg.height, cfg.plane)
+                              cfg.height, cfg.plane, self.near_walls)
         t1 = time.perf_counter()
         timings["height_map"] = (t1 - t0) * 1e3
         seg = segment(hm, self.walls, cfg.top_fraction, cfg.min_top_points)
@@ -118,18 +125,41 @@ class Perceiver:
                 costs[i, k] = fit.cost
                 if pc is not None:
                     costs[i, k] += cfg.prior_weight * math.hypot(s.centroid[0] - pc[0], s.centroid[1] - pc[1])
+        prior_centres = [self._prior_centre(i, prior) for i in range(n)]
         accept = cfg.accept_frac * self.areas + cfg.accept_cells
         fits: dict[int, Fit] = {}
         for i, k in assign(costs, accept):
             fits[i] = pair_fits[(i, k)]
         # what the assigned objects leave unexplained
-        e = f.shape[0]
         top = np.where(seg.top_mask, f, 0.0).astype(np.float32)
         resid = top.copy()
         for fit in fits.values():
             self._subtract(resid, fit)
-        region_labels, regions = residual_regions(resid, cfg)
+        # segments no single object explains: several touching objects, placed jointly
+        used = {fit.region for fit in fits.values()}
         unassigned = [i for i in range(n) if i not in fits]
+        for s in sorted((s for s in segs if s.label not in used), key=lambda s: -s.area):
+            if not unassigned:
+                break
+            objs = [i for i in unassigned if self.areas[i] <= (1 + cfg.area_tol_frac) * s.area + cfg.area_tol_cells]
+            if not objs:
+                continue
+            R0 = maps.padded(np.where((seg.labels == s.label) & hm.observed, f, 0.0).astype(np.float32))
+            slack = 0.5 * self._unobserved_near(hm, s)
+            subsets = area_subsets(self.areas, objs, s.area, cfg.subset_frac * s.area + cfg.subset_cells, slack,
+                                   cfg.subsets_tried) or [objs]
+            placed, best_total = [], math.inf
+            for sub in subsets:
+                total, pl = explain(maps, self.templates, sub, R0, self._cells_in(maps, s.bbox), prior_centres,
+                                    self.centre_offsets, cfg, cfg.beam)
+                if total < best_total:
+                    best_total, placed = total, pl
+            for pl in placed:
+                pl.fit.region = s.label
+                fits[pl.fit.obj] = pl.fit
+                unassigned.remove(pl.fit.obj)
+                self._subtract(resid, pl.fit)
+        region_labels, regions = residual_regions(resid, cfg)
         while unassigned and regions:
             rlab = maps.padded(region_labels, fill=-1)
             rF = maps.padded(np.where(hm.observed, resid, 0.0).astype(np.float32))
@@ -167,6 +197,23 @@ class Perceiver:
             self._subtract(resid, fit)
             region_labels, regions = residual_regions(resid, cfg)
         return fits, resid, regions, region_labels
+
+    @staticmethod
+    def _cells_in(maps: FitMaps, bbox):
+        """Candidate pose cells of a residual within ``bbox`` (extended grid): where it is still
+        unexplained, and one cell around."""
+        import cv2
+
+        x0, y0, x1, y1 = bbox
+        m, p = maps.margin, maps.p
+
+        def cells(R: np.ndarray) -> np.ndarray:
+            crop = R.reshape(p, p)[x0 + m - 1:x1 + m + 2, y0 + m - 1:y1 + m + 2] > 0.5
+            grown = cv2.dilate(crop.astype(np.uint8), np.ones((3, 3), np.uint8))
+            xs, ys = np.nonzero(grown)
+            return np.stack([xs + x0 - 1, ys + y0 - 1], axis=1).astype(np.int64)
+
+        return cells
 
     @staticmethod
     def _region_cells(region_labels: np.ndarray, regions) -> dict[int, np.ndarray]:
