@@ -41,13 +41,14 @@ STEP_ASIDE_HOME = True
 
 @dataclass(frozen=True)
 class MCTSConfig:
-    simulations: int = 400  # per decision, at most
-    seconds: float | None = 3.0  # per decision, at most (the first decision of an episode)
+    simulations: int = 400  # per decision, at most (times unsolved_extension while nothing solves it)
+    seconds: float | None = 1.0  # per decision, at most (likewise)
     c_puct: float = 1.0
     prior: str = "heuristic"  # "heuristic" | "uniform" | "network"
-    rollout: str = "greedy"  # "greedy" (alternating "plain" and "lookahead"), "plain", "lookahead", "random"
+    rollout: str = "greedy"  # "greedy" (a bandit over "plain", "unstick", "lookahead"), one of those, or "random"
     home_slide_weight: float = 0.05  # prior weight of sliding an object that is already home
-    followup_fraction: float = 0.1  # budget share of a decision that already follows a found solution
+    followup_fraction: float = 0.05  # budget share of a decision that already follows a found solution
+    unsolved_extension: float = 5.0  # budget multiple while no solution of the episode is known
 
 
 @dataclass
@@ -117,11 +118,32 @@ def _blocking_objects(world: GridWorld, state: GridState) -> np.ndarray:
 
 def _rollout(world: GridWorld, state: GridState, rng: np.random.Generator, kind: str,
              max_moves: float = math.inf) -> tuple[list[Action], GridState]:
-    """A simulation with the rollout policy ``kind``: "random", "plain" (randomized greedy) or
-    "lookahead" (see ``_greedy_blocking_action``), cut short when it cannot finish in ``max_moves``."""
-    policies = {"random": random_action, "plain": greedy_action, "lookahead": _greedy_blocking_action}
+    """A simulation with the rollout policy ``kind``: "random", "plain" (randomized greedy),
+    "unstick" or "lookahead" (see their functions), cut short when it cannot finish in ``max_moves``."""
+    policies = {"random": random_action, "plain": greedy_action, "unstick": _greedy_unstick_action,
+                "lookahead": _greedy_blocking_action}
     policy = policies[kind]
     return play_out(world, state, lambda w, s: policy(w, s, rng), max_moves)
+
+
+def _greedy_unstick_action(world: GridWorld, state: GridState, rng: np.random.Generator) -> Action | None:
+    """Randomized greedy that, when no off-target object has a path, mostly slides an object in
+    the way (on a target, or on the walls-only path of a stuck object), *including objects that
+    are home*, instead of a random off-target object: a home object at a narrow entrance must
+    step aside and come back, which plain greedy never does."""
+    home = world.at_target(state)
+    off = [i for i in range(world.n) if not home[i]]
+    rng.shuffle(off)
+    for i in off:
+        if world.astar_legal(state, i):
+            return i, int(Primitive.ASTAR)
+    if rng.random() < 0.8:
+        blocking = _blocking_objects(world, state)
+        slides = [(i, d) for i in np.flatnonzero(blocking) for d in range(4) if world.can_slide(state, int(i), d)]
+        if slides:
+            i, d = slides[int(rng.integers(len(slides)))]
+            return int(i), d
+    return greedy_action(world, state, rng)
 
 
 def _greedy_blocking_action(world: GridWorld, state: GridState, rng: np.random.Generator) -> Action | None:
@@ -157,12 +179,12 @@ def _greedy_blocking_action(world: GridWorld, state: GridState, rng: np.random.G
 
 
 class RolloutChoice:
-    """Which rollout policy to simulate with: UCB1 over the kinds, scored 1 for a rollout that
+    """Which greedy rollout policy to simulate with: UCB1 over the kinds, scored 1 for a rollout that
     solved the episode and half the fraction of objects home otherwise. Instances differ in which
     policy works (plain greedy is cheap and often enough; the look-ahead one untangles deadlocks
     but can wander), so the planner learns it per episode instead of alternating blindly."""
 
-    def __init__(self, kinds: tuple[str, ...] = ("plain", "lookahead"), c: float = 0.5):
+    def __init__(self, kinds: tuple[str, ...] = ("plain", "unstick", "lookahead"), c: float = 0.5):
         self.kinds = kinds
         self.c = c
         self.total = {k: 0.0 for k in kinds}
@@ -260,7 +282,7 @@ class Search:
                 break
             node = child
         kind = self.config.rollout
-        if kind == "greedy":  # plain randomized greedy or the look-ahead variant, as a bandit picks
+        if kind == "greedy":  # one of the greedy rollout policies, as the bandit picks
             kind = self.rollout_choice.pick()
         rollout, final = _rollout(self.world, node.state, self.rng, kind, limit - len(path) - 1)
         value = _value_of(self.world, final, len(rollout))
@@ -291,14 +313,18 @@ def run_search(world: GridWorld, root: Node, config: MCTSConfig, prior_fn: Prior
     search = Search(world, config, prior_fn, rng, rollout_choice)
     seconds = budget.seconds if budget.seconds is not None else config.seconds
     max_sims = budget.nodes if budget.nodes is not None else config.simulations
-    deadline = None if seconds is None else time.perf_counter() + seconds
+    # Without any solution in hand the search may run ``unsolved_extension`` times longer: a move
+    # committed blind is what loses episodes, and once a plan exists later decisions are cheap.
+    ext = 1.0 if best else max(1.0, config.unsolved_extension)
+    start = time.perf_counter()
     sims = 0
-    while best_len > lb and sims < max_sims:
+    while best_len > lb:
         actions, value = search.simulate(root, min(best_len, world.t_max - root.state.steps + 1))
         sims += 1
         if value > UNSOLVED and len(actions) < best_len:
             best, best_len = actions, len(actions)
-        if deadline is not None and time.perf_counter() > deadline:
+        limit = 1.0 if best else ext
+        if sims >= max_sims * limit or (seconds is not None and time.perf_counter() - start > seconds * limit):
             break
     visits = {a: c.visits for a, c in root.children.items()}
     if best:
