@@ -48,7 +48,10 @@ class MCTSConfig:
     rollout: str = "greedy"  # "greedy" (a bandit over "plain", "unstick", "lookahead"), one of those, or "random"
     home_slide_weight: float = 0.05  # prior weight of sliding an object that is already home
     followup_fraction: float = 0.05  # budget share of a decision that already follows a found solution
-    unsolved_extension: float = 5.0  # budget multiple while no solution of the episode is known
+    # Budget multiple of the first decisions of an episode while no solution is known: a move
+    # committed blind is what loses episodes, and once a plan exists later decisions are cheap.
+    unsolved_extension: float = 5.0
+    extended_searches: int = 2  # decisions per episode that may use the extension
 
 
 @dataclass
@@ -305,17 +308,16 @@ class Search:
 
 def run_search(world: GridWorld, root: Node, config: MCTSConfig, prior_fn: PriorFn, rng: np.random.Generator,
                incumbent: list[Action] | None = None, budget: Budget = Budget(),
-               rollout_choice: RolloutChoice | None = None) -> SearchResult:
-    """Grow the tree from ``root`` until the budget is spent or a provably optimal plan is found."""
+               rollout_choice: RolloutChoice | None = None, extension: float = 1.0) -> SearchResult:
+    """Grow the tree from ``root`` until the budget is spent or a provably optimal plan is found.
+    While no solution is in hand the budget is ``extension`` times longer."""
     lb = lower_bound(world.problem.shapes, root.state.poses, world.targets)
     best = list(incumbent) if incumbent else []
     best_len = len(best) if best else math.inf
     search = Search(world, config, prior_fn, rng, rollout_choice)
     seconds = budget.seconds if budget.seconds is not None else config.seconds
     max_sims = budget.nodes if budget.nodes is not None else config.simulations
-    # Without any solution in hand the search may run ``unsolved_extension`` times longer: a move
-    # committed blind is what loses episodes, and once a plan exists later decisions are cheap.
-    ext = 1.0 if best else max(1.0, config.unsolved_extension)
+    ext = 1.0 if best else max(1.0, extension)
     start = time.perf_counter()
     sims = 0
     while best_len > lb:
@@ -392,12 +394,14 @@ class MCTSPlanner(SeededPlanner):
         self._expected: bytes | None = None
         self._root: Node | None = None
         self._rollout_choice = RolloutChoice()
+        self._extended = 0
         self.last_result: SearchResult | None = None
 
     def reset(self, world: GridWorld, seed: int | None = None) -> None:
         super().reset(world, seed)
         self._plan, self._plan_optimal, self._expected, self._root = [], False, None, None
         self._rollout_choice = RolloutChoice()
+        self._extended = 0
 
     def act(self, state: GridState) -> Action | None:
         world = self._world_to_push_in()
@@ -415,8 +419,12 @@ class MCTSPlanner(SeededPlanner):
                 seconds = self.budget.seconds if self.budget.seconds is not None else self.config.seconds
                 nodes = self.budget.nodes if self.budget.nodes is not None else self.config.simulations
                 budget = Budget(seconds=None if seconds is None else seconds * f, nodes=max(1, int(nodes * f)))
+            extension = 1.0
+            if not self._plan and self._extended < self.config.extended_searches:
+                extension = self.config.unsolved_extension
+                self._extended += 1
             result = run_search(world, root, self.config, self.prior_fn, self.rng, self._plan or None, budget,
-                                self._rollout_choice)
+                                self._rollout_choice, extension)
             self.last_result = result
             self._plan, self._plan_optimal = list(result.plan), result.plan_optimal
             if not self._plan:
