@@ -73,10 +73,11 @@ class DatasetSummary:
     seconds: float = 0.0
     per_objects: dict[int, int] = field(default_factory=dict)
     mean_steps: float = 0.0
+    interrupted: bool = False  # stopped by Ctrl-C; what was collected is written
 
     def describe(self) -> str:
         counts = ", ".join(f"{n}: {c}" for n, c in sorted(self.per_objects.items()))
-        return (f"{self.solved} solved episodes ({counts} by object count; mean {self.mean_steps:.1f} moves) "
+        return (f"{'interrupted: ' if self.interrupted else ''}{self.solved} solved episodes ({counts} by object count; mean {self.mean_steps:.1f} moves) "
                 f"from {self.attempts} instances ({self.infeasible} infeasible skipped, {self.unsolved} unsolved) "
                 f"in {self.seconds:.0f} s -> {self.path}")
 
@@ -145,20 +146,23 @@ def generate_dataset(cfg: DatasetConfig, path: str, progress: Callable[[EpisodeO
     problems: list[Problem] = []
     steps = []
     t0 = time.perf_counter()
-    for outcome in iter_outcomes(tasks, cfg.workers):
-        summary.attempts += 1
-        if outcome.status == "solved":
-            problems.append(outcome.problem)
-            steps.append(outcome.steps)
-            summary.per_objects[outcome.num_objects] = summary.per_objects.get(outcome.num_objects, 0) + 1
-        elif outcome.status == "infeasible":
-            summary.infeasible += 1
-        else:
-            summary.unsolved += 1
-        if progress is not None:
-            progress(outcome)
-        if len(problems) >= cfg.episodes:
-            break
+    try:
+        for outcome in iter_outcomes(tasks, cfg.workers):
+            summary.attempts += 1
+            if outcome.status == "solved":
+                problems.append(outcome.problem)
+                steps.append(outcome.steps)
+                summary.per_objects[outcome.num_objects] = summary.per_objects.get(outcome.num_objects, 0) + 1
+            elif outcome.status == "infeasible":
+                summary.infeasible += 1
+            else:
+                summary.unsolved += 1
+            if progress is not None:
+                progress(outcome)
+            if len(problems) >= cfg.episodes:
+                break
+    except KeyboardInterrupt:  # keep what was collected: hours of expert time are not thrown away
+        summary.interrupted = True
     summary.solved = len(problems)
     summary.mean_steps = float(np.mean(steps)) if steps else 0.0
     summary.seconds = time.perf_counter() - t0

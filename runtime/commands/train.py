@@ -123,7 +123,7 @@ def run_dataset(args: argparse.Namespace) -> int:
                 bar.update(1)
         summary = generate_dataset(cfg, args.output, progress=tick)
     print(summary.describe())
-    return 0
+    return 130 if summary.interrupted else 0
 
 
 def run_il(args: argparse.Namespace) -> int:
