@@ -29,10 +29,10 @@ def positive_int(text: str) -> int:
     return value
 
 
-def add_planner_options(parser: argparse.ArgumentParser, default: str = "greedy-k") -> None:
+def add_planner_options(parser: argparse.ArgumentParser, default: str = "mcts") -> None:
     parser.add_argument("--planner", default=default, choices=sorted(PLANNERS), help=f"planner to use (default {default})")
     parser.add_argument("--k", type=positive_int, default=10, help="greedy-k: randomized greedy runs per plan (default 10)")
-    parser.add_argument("--budget-seconds", type=float, default=None, help="look-ahead time limit per decision (default none)")
+    parser.add_argument("--budget-seconds", type=float, default=None, help="look-ahead time limit per decision (default: the planner's own; the MCTS planners 1 s, 5x while no solution is known at the start of an episode)")
 
 
 def planner_factory(args: argparse.Namespace):
