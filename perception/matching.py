@@ -32,9 +32,15 @@ class MatchConfig:
     accept_cells: float = 3.0
     subset_frac: float = 0.08  # objects sharing a segment: their areas sum to its own within subset_frac * area
     subset_cells: float = 2.0  # + subset_cells (+ the unobserved cells around it)
-    subsets_tried: int = 3
+    subsets_tried: int = 8
+    joint_candidates: int = 64  # per object in a shared segment, its best poses considered
+    joint_slack_cells: float = 3.0  # poses within this (or joint_slack_frac of its area) of its best change
+    joint_slack_frac: float = 0.15
+    joint_beam: int = 64
     containment: float = 0.8  # inside a residual region: this share of the seen model must be explained
     min_visible: float = 0.4  # and at least this share of the body seen
+    rotation_weight: float = 0.25  # cost per rotation bin away from the expected one (prior, else target): decides
+    # between bins the camera cannot tell apart (a 1-cell cube turned 15 degrees moves its corners 0.5 mm)
     prior_weight: float = 0.05  # cost per cell of distance from the prior pose (breaks ties, never overrides a fit)
     residual_min_cell: float = 0.5  # a residual cell is one still explained by less than this
     margin_cap: float = 6.0  # in a shared segment, placements this much better than their next pose are equally sure
@@ -86,7 +92,8 @@ class FitMaps:
         return cost, idx, f, c2o
 
     def fit(self, tpl: ShapeTemplates, obj: int, start: tuple[int, int], F: np.ndarray, L: np.ndarray | None,
-            label: int, f2: float, window: int = 1, climb: int = 4, cells: np.ndarray | None = None) -> Fit:
+            label: int, f2: float, window: int = 1, climb: int = 4, cells: np.ndarray | None = None,
+            rot_pen: np.ndarray | None = None) -> Fit:
         """Best pose of ``tpl`` explaining region ``label`` of ``F``: a window around ``start`` (hill
         climbing while the best lies on its edge), or the given candidate ``cells``."""
         rots = np.arange(tpl.step)
@@ -103,6 +110,8 @@ class FitMaps:
             if len(cand) == 0:
                 break
             cost, idx, f, c2o = self.evaluate(tpl, rots, cand, F, L, label)
+            if rot_pen is not None:
+                cost = cost + rot_pen[rots][:, None]
             flat = cost.ravel()
             order = np.argpartition(flat, 1)[:2] if flat.size > 1 else np.array([0])
             order = order[np.argsort(flat[order])]
@@ -147,9 +156,12 @@ def assign(costs: np.ndarray, accept: np.ndarray) -> list[tuple[int, int]]:
     big = 1e9
     full = np.full((n, s + n), big)
     full[:, :s] = np.where(np.isfinite(costs), costs, big)
-    full[np.arange(n), s + np.arange(n)] = accept  # an object left unassigned costs its threshold
+    # an object left unassigned costs the same for every object: of two objects that could explain a
+    # segment, the better fit wins, not the smaller object
+    full[:, :s] = np.where(full[:, :s] < accept[:, None], full[:, :s], big)
+    full[np.arange(n), s + np.arange(n)] = float(np.max(accept)) + 1.0
     rows, cols = linear_sum_assignment(full)
-    return [(int(i), int(k)) for i, k in zip(rows, cols) if k < s and full[i, k] < accept[i]]
+    return [(int(i), int(k)) for i, k in zip(rows, cols) if k < s and costs[i, k] < accept[i]]
 
 
 def residual_regions(resid: np.ndarray, cfg: MatchConfig) -> tuple[np.ndarray, list[Segment]]:
@@ -170,7 +182,7 @@ class Placement:
 
 def best_in_residual(maps: FitMaps, tpl: ShapeTemplates, obj: int, R: np.ndarray, cand: np.ndarray,
                      prior_centre: tuple[float, float] | None, centre_offset: tuple[float, float],
-                     prior_weight: float, rots: np.ndarray | None = None) -> Placement | None:
+                     prior_weight: float, rots: np.ndarray | None = None, rot_pen: np.ndarray | None = None) -> Placement | None:
     """The pose of ``obj`` (rotations ``rots`` x cells ``cand``) that lowers the mismatch with the residual
     ``R`` the most; the residual is signed (negative where models already overlap) and not masked."""
     if rots is None:
@@ -184,6 +196,8 @@ def best_in_residual(maps: FitMaps, tpl: ShapeTemplates, obj: int, R: np.ndarray
     if prior_centre is not None and prior_weight > 0:
         d = np.hypot(cand[:, 0] + centre_offset[0] - prior_centre[0], cand[:, 1] + centre_offset[1] - prior_centre[1])
         rank = cost + prior_weight * d[None, :]
+    if rot_pen is not None:
+        rank = rank + rot_pen[rots][:, None]
     flat = rank.ravel()
     if flat.size > 1:
         two = np.argpartition(flat, 1)[:2]
@@ -273,3 +287,102 @@ def area_subsets(areas: np.ndarray, objs: list[int], target: float, tol: float, 
     sel = np.flatnonzero(ok)
     sel = sel[np.argsort(np.abs(diff[sel]) - np.minimum(np.maximum(diff[sel], 0), slack), kind="stable")][:limit]
     return [[objs[j] for j in np.flatnonzero(bits[m])] for m in sel]
+
+
+def joint_fit(maps: FitMaps, templates, objs: list[int], R0: np.ndarray, cand: np.ndarray, prior_centres, offsets,
+              cfg: "MatchConfig", rot_pens=None) -> tuple[float, list[Placement]]:
+    """Poses of objects ``objs`` that together explain the residual ``R0`` (flat, padded) best.
+
+    The squared mismatch of a union of bodies is exactly pairwise: ``sum o (R - sum_i C_i)^2 =
+    sum o R^2 + sum_i (sum o C_i^2 - 2 C_i R) + 2 sum_{i<j} sum o C_i C_j``; so each object gets its
+    candidate poses (those within ``joint_slack`` of its best one-object change, ties included, up to
+    ``joint_candidates``) with their one-object change, pairs of candidates their overlap, and a
+    beam search over the objects (fewest candidates first) picks one candidate or none per object.
+    Touching rectangles that could each slide into the other are so resolved jointly."""
+    per = []
+    for i in objs:
+        tpl = templates[i]
+        rots = np.arange(tpl.step)
+        lo, hi = -tpl.reach, maps.e + tpl.reach - 1
+        c = cand[(cand[:, 0] >= lo) & (cand[:, 0] <= hi) & (cand[:, 1] >= lo) & (cand[:, 1] <= hi)]
+        if len(c) == 0:
+            continue
+        cost, idx, f, c2o = maps.evaluate(tpl, rots, c, R0, None, 0)
+        rank = cost
+        pc = prior_centres[i]
+        if pc is not None and cfg.prior_weight > 0:
+            d = np.hypot(c[:, 0] + offsets[i][0] - pc[0], c[:, 1] + offsets[i][1] - pc[1])
+            rank = cost + cfg.prior_weight * d[None, :]
+        if rot_pens is not None:
+            rank = rank + rot_pens[i][rots][:, None]
+        flat = rank.ravel()
+        lim = flat.min() + max(cfg.joint_slack_cells, cfg.joint_slack_frac * tpl.area)
+        sel = np.flatnonzero(flat <= lim)
+        if len(sel) > cfg.joint_candidates:
+            sel = sel[np.argpartition(flat[sel], cfg.joint_candidates - 1)[:cfg.joint_candidates]]
+        sel = sel[flat[sel] < 0]  # a pose must lower the mismatch
+        if len(sel) == 0:
+            continue
+        ri, ti = np.unravel_index(sel, cost.shape)
+        per.append((i, rots[ri], c[ti], idx[ri, ti], np.broadcast_to(tpl.coverage[rots[ri]], idx[ri, ti].shape),
+                    flat[sel].astype(np.float64)))
+    if not per:
+        return 0.0, []
+    all_idx = np.concatenate([p[3].ravel() for p in per])
+    uniq, inv = np.unique(all_idx, return_inverse=True)
+    vecs, pos = [], 0
+    for p in per:
+        n, k = p[3].shape
+        v = np.zeros((n, len(uniq)), dtype=np.float32)
+        w = (p[4] * maps.O[p[3]]).astype(np.float32)
+        rows = np.repeat(np.arange(n), k)
+        np.add.at(v, (rows, inv[pos:pos + n * k]), w.ravel())
+        pos += n * k
+        vecs.append(v)
+    order = sorted(range(len(per)), key=lambda a: len(per[a][5]))
+    # beam search: states are choices (candidate index or -1 for none) of the objects placed so far
+    costs = np.zeros(1)
+    choices = np.zeros((1, 0), dtype=np.int64)
+    for level, a in enumerate(order):
+        u = per[a][5]
+        n = len(u)
+        add = np.concatenate([u, [0.0]])[None, :].repeat(len(costs), 0)
+        for prev_level in range(level):
+            b = order[prev_level]
+            pair = 2.0 * (vecs[b] @ vecs[a].T).astype(np.float64)  # (n_b, n_a)
+            pair = np.concatenate([pair, np.zeros((1, n))], 0)
+            pair = np.concatenate([pair, np.zeros((pair.shape[0], 1))], 1)
+            add += pair[choices[:, prev_level]]
+        total = costs[:, None] + add
+        flat = total.ravel()
+        keep = np.argsort(flat, kind="stable")[:cfg.joint_beam]
+        s_i, o_i = np.unravel_index(keep, total.shape)
+        o_i = np.where(o_i == n, -1, o_i)
+        costs = flat[keep]
+        choices = np.concatenate([choices[s_i], o_i[:, None]], 1)
+    best = choices[0]
+    out = []
+    for level, a in enumerate(order):
+        k = int(best[level])
+        if k < 0:
+            continue
+        i, rr, cc, ii, cv, u = per[a]
+        # this object's change given the others as chosen, and its best other candidate's
+        others = np.zeros(len(u))
+        for l2, b in enumerate(order):
+            if l2 != level and best[l2] >= 0:
+                others += 2.0 * (vecs[a] @ vecs[b][best[l2]]).astype(np.float64)
+        tot = u + others
+        alt = np.delete(tot, k)
+        second = float(alt.min()) if len(alt) else float("inf")
+        tpl = templates[i]
+        keepc = tpl.coverage[int(rr[k])] > 0
+        idx_k = ii[k][keepc]
+        cov_k = tpl.coverage[int(rr[k])][keepc]
+        o_k = maps.O[idx_k]
+        seen = float(np.sum(o_k * cov_k * cov_k))
+        vis = seen / max(float((cov_k * cov_k).sum()), 1e-9)
+        mismatch = float(np.sum(o_k * (R0[idx_k] - cov_k) ** 2)) + float(others[k])
+        fit = Fit(i, int(cc[k, 0]), int(cc[k, 1]), int(rr[k]), mismatch, mismatch + second - float(tot[k]), vis, (0.0, 0.0), -1)
+        out.append(Placement(fit, float(tot[k]), second - float(tot[k]), 1.0, idx_k, cov_k))
+    return float(costs[0]), out

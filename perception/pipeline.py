@@ -21,7 +21,7 @@ from npmo.policies.footprint import FootprintTable
 from npmo.policies.problem import Pose, Problem, ProblemError
 
 from .height_map import HeightMap, HeightMapConfig, build_height_map, camera_to_grid
-from .matching import Fit, FitMaps, MatchConfig, area_candidates, assign, area_subsets, explain, residual_regions
+from .matching import Fit, FitMaps, MatchConfig, area_candidates, assign, area_subsets, joint_fit, residual_regions
 from .result import Diagnostic, DiagnosticKind, ObjectEstimate, PerceptionResult
 from .segmentation import segment, wall_mask
 from .table_plane import PlaneFitConfig
@@ -92,6 +92,15 @@ class Perceiver:
         object.__setattr__(result, "timings_ms", timings)
         return result
 
+    def _rotation_penalty(self, i: int, prior) -> np.ndarray:
+        """Per rotation bin, ``rotation_weight`` times its distance in bins from the expected one (the
+        prior's, else the target's), symmetric bins counted as the same."""
+        w = self.config.match.rotation_weight
+        expected = prior[i][2] if prior is not None and prior[i] is not None else self.problem.target[i][2]
+        step = self.templates[i].step
+        d = (np.arange(24) - expected) % step
+        return w * np.minimum(d, step - d).astype(np.float64)
+
     def _prior_centre(self, i: int, prior) -> tuple[float, float] | None:
         if prior is None or prior[i] is None:
             return None
@@ -110,6 +119,7 @@ class Perceiver:
         f2 = [float(np.sum(np.where(seg.labels == s.label, f, 0.0) ** 2)) for s in segs]
         n = self.problem.num_objects
         costs = np.full((n, len(segs)), np.inf)
+        rot_pens = [self._rotation_penalty(i, prior) for i in range(n)]
         pair_fits: dict[tuple[int, int], Fit] = {}
         for i, cands in enumerate(area_candidates(self.areas, segs, cfg)):
             tpl = self.templates[i]
@@ -120,7 +130,7 @@ class Perceiver:
             for k in cands:
                 s = segs[k]
                 start = (int(round(s.centroid[0] - du)), int(round(s.centroid[1] - dv)))
-                fit = maps.fit(tpl, i, start, maps.F, labels, s.label, f2[k])
+                fit = maps.fit(tpl, i, start, maps.F, labels, s.label, f2[k], rot_pen=rot_pens[i])
                 pair_fits[(i, k)] = fit
                 costs[i, k] = fit.cost
                 if pc is not None:
@@ -150,8 +160,8 @@ class Perceiver:
                                    cfg.subsets_tried) or [objs]
             placed, best_total = [], math.inf
             for sub in subsets:
-                total, pl = explain(maps, self.templates, sub, R0, self._cells_in(maps, s.bbox), prior_centres,
-                                    self.centre_offsets, cfg, cfg.beam)
+                total, pl = joint_fit(maps, self.templates, sub, R0, self._cells_in(maps, s.bbox)(R0), prior_centres,
+                                      self.centre_offsets, cfg, rot_pens)
                 if total < best_total:
                     best_total, placed = total, pl
             for pl in placed:
@@ -177,7 +187,7 @@ class Perceiver:
 
                     du, dv = shape_centre_offset(self.problem.shapes[i])
                     cells = np.unique(np.floor(region_cells[g.label] + 0.5 - (du, dv)).astype(np.int64), axis=0)
-                    fit = maps.fit(tpl, i, (0, 0), rF, rlab, g.label, 0.0, cells=cells)
+                    fit = maps.fit(tpl, i, (0, 0), rF, rlab, g.label, 0.0, cells=cells, rot_pen=rot_pens[i])
                     gain = -fit.cost  # sum (2 c f - c^2) o over the region
                     seen = fit.visible * float((tpl.coverage[fit.r] ** 2).sum())
                     if seen <= 0 or gain < cfg.containment * seen or fit.visible < cfg.min_visible:
