@@ -28,12 +28,12 @@ from .templates import ShapeTemplates
 class MatchConfig:
     area_tol_frac: float = 0.2  # a segment is a candidate for an object when their areas differ by at most
     area_tol_cells: float = 1.5  # area_tol_frac * object area + area_tol_cells
-    accept_frac: float = 0.12  # a one-object fit is accepted when its mismatch <= accept_frac * area + accept_cells
-    accept_cells: float = 3.0
+    accept_frac: float = 0.04  # a one-object fit is accepted when its mismatch <= accept_frac * area + accept_cells
+    accept_cells: float = 1.0
     subset_frac: float = 0.08  # objects sharing a segment: their areas sum to its own within subset_frac * area
     subset_cells: float = 2.0  # + subset_cells (+ the unobserved cells around it)
     subsets_tried: int = 8
-    joint_candidates: int = 64  # per object in a shared segment, its best poses considered
+    joint_candidates: int = 256  # per object in a shared segment, its best poses considered
     joint_slack_cells: float = 3.0  # poses within this (or joint_slack_frac of its area) of its best change
     joint_slack_frac: float = 0.15
     joint_beam: int = 64

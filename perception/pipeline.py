@@ -148,9 +148,10 @@ class Perceiver:
         # segments no single object explains: several touching objects, placed jointly
         used = {fit.region for fit in fits.values()}
         unassigned = [i for i in range(n) if i not in fits]
+        # per such segment, the object sets whose areas add up to its own, each fitted jointly; then the
+        # disjoint choice of sets (one or none per segment) that explains the most
+        options: list[list[tuple[float, frozenset, list]]] = []
         for s in sorted((s for s in segs if s.label not in used), key=lambda s: -s.area):
-            if not unassigned:
-                break
             objs = [i for i in unassigned if self.areas[i] <= (1 + cfg.area_tol_frac) * s.area + cfg.area_tol_cells]
             if not objs:
                 continue
@@ -158,17 +159,20 @@ class Perceiver:
             slack = 0.5 * self._unobserved_near(hm, s)
             subsets = area_subsets(self.areas, objs, s.area, cfg.subset_frac * s.area + cfg.subset_cells, slack,
                                    cfg.subsets_tried) or [objs]
-            placed, best_total = [], math.inf
+            cand = self._cells_in(maps, s.bbox)(R0)
+            opts = []
             for sub in subsets:
-                total, pl = joint_fit(maps, self.templates, sub, R0, self._cells_in(maps, s.bbox)(R0), prior_centres,
-                                      self.centre_offsets, cfg, rot_pens)
-                if total < best_total:
-                    best_total, placed = total, pl
-            for pl in placed:
-                pl.fit.region = s.label
-                fits[pl.fit.obj] = pl.fit
-                unassigned.remove(pl.fit.obj)
-                self._subtract(resid, pl.fit)
+                total, pl = joint_fit(maps, self.templates, sub, R0, cand, prior_centres, self.centre_offsets, cfg, rot_pens)
+                for q in pl:
+                    q.fit.region = s.label
+                if pl:
+                    opts.append((total, frozenset(q.fit.obj for q in pl), pl))
+            if opts:
+                options.append(sorted(opts, key=lambda o: o[0]))
+        for pl in self._choose_disjoint(options):
+            fits[pl.fit.obj] = pl.fit
+            unassigned.remove(pl.fit.obj)
+            self._subtract(resid, pl.fit)
         region_labels, regions = residual_regions(resid, cfg)
         while unassigned and regions:
             rlab = maps.padded(region_labels, fill=-1)
@@ -207,6 +211,32 @@ class Perceiver:
             self._subtract(resid, fit)
             region_labels, regions = residual_regions(resid, cfg)
         return fits, resid, regions, region_labels
+
+    @staticmethod
+    def _choose_disjoint(options: list[list[tuple[float, frozenset, list]]], budget: int = 4000) -> list:
+        """One option or none per segment, no object in two, the lowest summed mismatch change
+        (branch and bound, options cheapest first; ``budget`` nodes, then the best found)."""
+        best_rest = [0.0] * (len(options) + 1)
+        for k in range(len(options) - 1, -1, -1):
+            best_rest[k] = best_rest[k + 1] + min(0.0, options[k][0][0])
+        best: list = [0.0, []]
+        nodes = 0
+
+        def go(k: int, total: float, taken: frozenset, chosen: list) -> None:
+            nonlocal nodes
+            nodes += 1
+            if total + best_rest[k] >= best[0] - 1e-9 or nodes > budget:
+                return
+            if k == len(options):
+                best[0], best[1] = total, list(chosen)
+                return
+            for t, objs, pl in options[k]:
+                if not (objs & taken):
+                    go(k + 1, total + t, taken | objs, chosen + pl)
+            go(k + 1, total, taken, chosen)
+
+        go(0, 0.0, frozenset(), [])
+        return best[1]
 
     @staticmethod
     def _cells_in(maps: FitMaps, bbox):
