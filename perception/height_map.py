@@ -176,10 +176,12 @@ def build_height_map(depth: np.ndarray, intr: CameraIntrinsics, T_grid_cam: np.n
     # steep: the central difference along rows or columns is big (invalid pixels count as steep)
     lim = np.float32(cfg.steep_slope_m * 2 * s)
     keep = z > 0
-    for kernel in (_DX, _DX.T):
-        slope = cv2.filter2D(h, -1, kernel, borderType=cv2.BORDER_REPLICATE)
-        np.abs(slope, out=slope)
-        keep &= slope <= lim
+    # the height range over each pixel's 3 x 3 neighbourhood: a face, or a pixel beside an edge
+    # (also one whose central difference straddles the edge), spans more than a flat top's noise
+    k3 = np.ones((3, 3), np.uint8)
+    spread = cv2.dilate(h, k3, borderType=cv2.BORDER_REPLICATE)
+    spread -= cv2.erode(h, k3, borderType=cv2.BORDER_REPLICATE)
+    keep &= spread <= lim
     keep &= gx >= 0
     keep &= gx < e
     keep &= gy >= 0
