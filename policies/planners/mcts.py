@@ -37,6 +37,7 @@ UNSOLVED = -1000.0
 # settle within this many poses (the tree's own expansions are exact).
 ROLLOUT_SEARCH_LIMIT = 600
 STEP_ASIDE_HOME = True
+GREEDY_ROLLOUTS = ("plain", "unstick", "lookahead")
 
 
 @dataclass(frozen=True)
@@ -45,7 +46,10 @@ class MCTSConfig:
     seconds: float | None = 1.0  # per decision, at most (likewise)
     c_puct: float = 1.0
     prior: str = "heuristic"  # "heuristic" | "uniform" | "network"
-    rollout: str = "greedy"  # "greedy" (a bandit over "plain", "unstick", "lookahead"), one of those, or "random"
+    # "greedy": a bandit over "plain", "unstick", "lookahead" (and "network", sampling the policy
+    # network, where one guides the search); or one of those alone; or "random"
+    rollout: str = "greedy"
+    network_rollouts: bool = True  # the bandit may also roll out with the guiding network's policy
     home_slide_weight: float = 0.05  # prior weight of sliding an object that is already home
     followup_fraction: float = 0.05  # budget share of a decision that already follows a found solution
     # Budget multiple of the first decisions of an episode while no solution is known: a move
@@ -181,13 +185,34 @@ def _greedy_blocking_action(world: GridWorld, state: GridState, rng: np.random.G
     return slides[int(rng.integers(len(slides)))]
 
 
+def _network_rollout(world: GridWorld, node: Node, evaluator, rng: np.random.Generator,
+                     max_moves: float = math.inf) -> tuple[list[Action], GridState]:
+    """A simulation sampling the policy network's masked policy (the paper's rollout), the LSTM
+    carried from the node's parent along the simulated moves."""
+    hidden = node.parent.hidden if node.parent is not None else None
+    prev = node.action
+
+    def choose(w: GridWorld, s: GridState) -> Action | None:
+        nonlocal hidden, prev
+        priors, _value, hidden = evaluator.evaluate(w, s, hidden, prev)
+        flat = priors.reshape(-1)
+        total = flat.sum()
+        if total <= 0:
+            return None
+        k = int(rng.choice(flat.size, p=flat / total))
+        prev = (k // priors.shape[1], k % priors.shape[1])
+        return prev
+
+    return play_out(world, node.state, choose, max_moves)
+
+
 class RolloutChoice:
     """Which greedy rollout policy to simulate with: UCB1 over the kinds, scored 1 for a rollout that
     solved the episode and half the fraction of objects home otherwise. Instances differ in which
     policy works (plain greedy is cheap and often enough; the look-ahead one untangles deadlocks
     but can wander), so the planner learns it per episode instead of alternating blindly."""
 
-    def __init__(self, kinds: tuple[str, ...] = ("plain", "unstick", "lookahead"), c: float = 0.5):
+    def __init__(self, kinds: tuple[str, ...] = GREEDY_ROLLOUTS, c: float = 0.5):
         self.kinds = kinds
         self.c = c
         self.total = {k: 0.0 for k in kinds}
@@ -223,6 +248,7 @@ class Search:
         self.config = config
         self.prior_fn = prior_fn
         self.rng = rng
+        self.evaluator = getattr(prior_fn, "evaluator", None)  # the policy network, where one guides the search
         self.rollout_choice = rollout_choice or RolloutChoice()
         self.v_min = math.inf
         self.v_max = -math.inf
@@ -285,9 +311,12 @@ class Search:
                 break
             node = child
         kind = self.config.rollout
-        if kind == "greedy":  # one of the greedy rollout policies, as the bandit picks
+        if kind == "greedy":  # one of the rollout policies, as the bandit picks
             kind = self.rollout_choice.pick()
-        rollout, final = _rollout(self.world, node.state, self.rng, kind, limit - len(path) - 1)
+        if kind == "network":
+            rollout, final = _network_rollout(self.world, node, self.evaluator, self.rng, limit - len(path) - 1)
+        else:
+            rollout, final = _rollout(self.world, node.state, self.rng, kind, limit - len(path) - 1)
         value = _value_of(self.world, final, len(rollout))
         if self.config.rollout == "greedy":
             self.rollout_choice.record(kind, 1.0 if final.success else 0.5 * float(self.world.at_target(final).mean()))
@@ -393,15 +422,21 @@ class MCTSPlanner(SeededPlanner):
         self._plan_optimal = False
         self._expected: bytes | None = None
         self._root: Node | None = None
-        self._rollout_choice = RolloutChoice()
+        self._rollout_choice = self._new_rollout_choice()
         self._extended = 0
         self.last_result: SearchResult | None = None
 
     def reset(self, world: GridWorld, seed: int | None = None) -> None:
         super().reset(world, seed)
         self._plan, self._plan_optimal, self._expected, self._root = [], False, None, None
-        self._rollout_choice = RolloutChoice()
+        self._rollout_choice = self._new_rollout_choice()
         self._extended = 0
+
+    def _new_rollout_choice(self) -> RolloutChoice:
+        """The bandit's arms: the greedy rollout policies, and the network's where one guides."""
+        network = self.config.network_rollouts and getattr(self.prior_fn, "evaluator", None) is not None
+        kinds = GREEDY_ROLLOUTS + (("network",) if network else ())
+        return RolloutChoice(kinds)
 
     def act(self, state: GridState) -> Action | None:
         world = self._world_to_push_in()
