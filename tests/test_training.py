@@ -10,7 +10,7 @@ from npmo.policies.instance_files import read_instances
 from npmo.policies.network import load_checkpoint
 from npmo.policies.training.dataset import DatasetConfig, check_training_seed, collate, generate_dataset, replay_expert
 from npmo.policies.training.imitation import ILConfig, discounted_returns, train_imitation
-from npmo.policies.training.ppo import PPOConfig, gae, train_ppo
+from npmo.policies.training.ppo import SCRATCH, PPOConfig, gae, train_ppo
 from npmo.runtime.commands import train as train_cmd
 from npmo.runtime.commands._common import UsageError
 
@@ -95,6 +95,14 @@ def test_ppo_one_tiny_iteration_and_resume(il_checkpoint, tmp_path):
     _, meta, extra = load_checkpoint(out, with_extra=True)
     assert r["iteration"] == 2 and extra["iteration"] == 2 and len(extra["history"]["mean_return"]) == 2
     assert meta["init"]["stage"] == "imitation"
+
+
+def test_ppo_from_scratch_starts_from_seeded_fresh_weights(tmp_path):
+    cfg = PPOConfig(iterations=1, episodes=1, workers=1, objects=(5,), threads=1, update_epochs=1)
+    r = train_ppo(cfg, tmp_path / "a.pt", init=SCRATCH, progress=False, log=lambda *a: None)
+    assert r["iteration"] == 1
+    _, meta = load_checkpoint(tmp_path / "a.pt")
+    assert meta["init"]["stage"] == "scratch" and meta["init"]["seeds"] == {"weights": cfg.seed}
 
 
 def _parse(argv):
