@@ -30,6 +30,8 @@ class MatchConfig:
     area_tol_cells: float = 1.5  # area_tol_frac * object area + area_tol_cells
     accept_frac: float = 0.04  # a one-object fit is accepted when its mismatch <= accept_frac * area + accept_cells
     accept_cells: float = 1.0
+    unobserved_weight: float = 0.4  # a body over unobserved cells costs this share: a shadow beside an object is
+    # table the object hides from the camera, rarely more object (tops are seen from above)
     subset_frac: float = 0.08  # objects sharing a segment: their areas sum to its own within subset_frac * area
     subset_cells: float = 2.0  # + subset_cells (+ the unobserved cells around it)
     subsets_tried: int = 8
@@ -63,10 +65,10 @@ class Fit:
 class FitMaps:
     """The observation padded by ``margin`` cells, flattened for batched gathers."""
 
-    def __init__(self, f: np.ndarray, observed: np.ndarray, walls: np.ndarray, margin: int) -> None:
+    def __init__(self, f: np.ndarray, observed: np.ndarray, walls: np.ndarray, margin: int, unobserved_weight: float = 0.0) -> None:
         e = f.shape[0]
         self.e, self.margin, self.p = e, margin, e + 2 * margin
-        o = (observed | walls).astype(np.float32)
+        o = np.where(observed | walls, np.float32(1.0), np.float32(unobserved_weight))
         fo = np.where(walls, 0.0, f * observed).astype(np.float32)
         self.O = np.pad(o, margin).ravel()
         self.F = np.pad(fo, margin).ravel()

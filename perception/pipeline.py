@@ -113,7 +113,7 @@ class Perceiver:
     def _match(self, hm: HeightMap, seg, prior):
         cfg = self.config.match
         f = hm.top_fraction
-        maps = FitMaps(f, hm.observed, self.walls, self.margin)
+        maps = FitMaps(f, hm.observed, self.walls, self.margin, cfg.unobserved_weight)
         labels = maps.padded(seg.labels, fill=-1)
         segs = list(seg.segments)
         f2 = [float(np.sum(np.where(seg.labels == s.label, f, 0.0) ** 2)) for s in segs]
