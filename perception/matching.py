@@ -95,10 +95,11 @@ class FitMaps:
 
     def fit(self, tpl: ShapeTemplates, obj: int, start: tuple[int, int], F: np.ndarray, L: np.ndarray | None,
             label: int, f2: float, window: int = 1, climb: int = 4, cells: np.ndarray | None = None,
-            rot_pen: np.ndarray | None = None) -> Fit:
+            rot_pen: np.ndarray | None = None, rots: np.ndarray | None = None) -> Fit:
         """Best pose of ``tpl`` explaining region ``label`` of ``F``: a window around ``start`` (hill
         climbing while the best lies on its edge), or the given candidate ``cells``."""
-        rots = np.arange(tpl.step)
+        if rots is None:
+            rots = np.arange(tpl.step)
         lo, hi = -tpl.reach, self.e + tpl.reach - 1
         centre = start
         result = None
@@ -330,16 +331,18 @@ def joint_fit(maps: FitMaps, templates, objs: list[int], R0: np.ndarray, cand: n
                     flat[sel].astype(np.float64)))
     if not per:
         return 0.0, []
-    all_idx = np.concatenate([p[3].ravel() for p in per])
-    uniq, inv = np.unique(all_idx, return_inverse=True)
-    vecs, pos = [], 0
+    used = np.zeros(maps.O.size, dtype=bool)
+    for p in per:
+        used[p[3][p[4] > 0]] = True
+    col = np.cumsum(used) - 1  # each used map cell's column in the dense candidate vectors
+    width = int(used.sum())
+    vecs = []
     for p in per:
         n, k = p[3].shape
-        v = np.zeros((n, len(uniq)), dtype=np.float32)
-        w = (p[4] * maps.O[p[3]]).astype(np.float32)
-        rows = np.repeat(np.arange(n), k)
-        np.add.at(v, (rows, inv[pos:pos + n * k]), w.ravel())
-        pos += n * k
+        v = np.zeros((n, width), dtype=np.float32)
+        nz = p[4] > 0  # the zero padding of the templates may repeat a real cell
+        rows = np.nonzero(nz)[0]
+        v[rows, col[p[3][nz]]] = (p[4] * maps.O[p[3]])[nz]
         vecs.append(v)
     order = sorted(range(len(per)), key=lambda a: len(per[a][5]))
     # beam search: states are choices (candidate index or -1 for none) of the objects placed so far

@@ -130,7 +130,9 @@ class Perceiver:
             for k in cands:
                 s = segs[k]
                 start = (int(round(s.centroid[0] - du)), int(round(s.centroid[1] - dv)))
-                fit = maps.fit(tpl, i, start, maps.F, labels, s.label, f2[k], rot_pen=rot_pens[i])
+                # one object alone in a segment has the segment's second moments: only the rotations that do
+                rots = tpl.rotations_like(s.moments) if s.area >= self.areas[i] - 0.5 else None
+                fit = maps.fit(tpl, i, start, maps.F, labels, s.label, f2[k], rot_pen=rot_pens[i], rots=rots)
                 pair_fits[(i, k)] = fit
                 costs[i, k] = fit.cost
                 if pc is not None:

@@ -22,6 +22,7 @@ class Segment:
     area: float  # sum of their top fractions (cells)
     centroid: tuple[float, float]  # top-fraction weighted, extended-grid cell units (cell i's centre at i + 0.5)
     bbox: tuple[int, int, int, int]  # x0, y0, x1, y1 inclusive, extended-grid cells
+    moments: tuple[float, float, float] = (0.0, 0.0, 0.0)  # weighted second moments (xx, yy, xy) about the centroid
 
 
 @dataclass(frozen=True)
@@ -59,12 +60,17 @@ def components(mask: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, list[
     area = np.bincount(flat, weights=w, minlength=n)
     sx = np.bincount(flat, weights=w * (xs + 0.5), minlength=n)
     sy = np.bincount(flat, weights=w * (ys + 0.5), minlength=n)
+    sxx = np.bincount(flat, weights=w * (xs + 0.5) ** 2, minlength=n)
+    syy = np.bincount(flat, weights=w * (ys + 0.5) ** 2, minlength=n)
+    sxy = np.bincount(flat, weights=w * (xs + 0.5) * (ys + 0.5), minlength=n)
     out = []
     for k in range(1, n):
         left, top, width, height, count = (int(v) for v in stats[k])
         a = max(area[k], 1e-9)
-        out.append(Segment(k, count, float(area[k]), (float(sx[k] / a), float(sy[k] / a)),
-                           (top, left, top + height - 1, left + width - 1)))
+        mx, my = sx[k] / a, sy[k] / a
+        out.append(Segment(k, count, float(area[k]), (float(mx), float(my)),
+                           (top, left, top + height - 1, left + width - 1),
+                           (float(sxx[k] / a - mx * mx), float(syy[k] / a - my * my), float(sxy[k] / a - mx * my))))
     return labels, out
 
 

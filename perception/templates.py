@@ -34,6 +34,18 @@ class ShapeTemplates:
     offsets: np.ndarray  # (24, K, 2) int64 cell offsets from the pose's cell, zero-padded
     coverage: np.ndarray  # (24, K) float32 covered fraction of each cell (0 in the padding)
     reach: int  # no offset's magnitude exceeds this
+    moments: np.ndarray = None  # (24, 3) coverage-weighted second moments (xx, yy, xy) about the body's centroid
+
+    def rotations_like(self, m: tuple[float, float, float], tol_frac: float = 0.12, keep: int = 3) -> np.ndarray:
+        """Rotation bins (of 0..step-1) whose second moments are near ``m`` (a segment's): at least the
+        ``keep`` nearest, and all within ``tol_frac`` of the moments' size of the nearest."""
+        mm = self.moments[: self.step]
+        d = np.abs(mm[:, 0] - m[0]) + np.abs(mm[:, 1] - m[1]) + 2 * np.abs(mm[:, 2] - m[2])
+        size = max(m[0] + m[1], 1e-3)
+        lim = d.min() + tol_frac * size + 0.05
+        order = np.argsort(d, kind="stable")
+        out = set(order[:keep].tolist()) | set(np.flatnonzero(d <= lim).tolist())
+        return np.array(sorted(out), dtype=np.int64)
 
     def cells(self, r: int) -> tuple[np.ndarray, np.ndarray]:
         """(offsets, coverage) of rotation bin ``r`` without the padding."""
@@ -103,7 +115,15 @@ def shape_templates(shape: Shape, q: int = 8) -> ShapeTemplates:
         offsets[r, : len(keys)] = keys
         coverage[r, : len(keys)] = [c[key] for key in keys]
     reach = int(np.abs(offsets).max())
-    return ShapeTemplates(shape, len(set(shape)), step, offsets, coverage, reach)
+    moments = np.zeros((ROTATION_BINS, 3))
+    for r in range(ROTATION_BINS):
+        w = coverage[r].astype(np.float64)
+        x = offsets[r, :, 0] + 0.5
+        y = offsets[r, :, 1] + 0.5
+        sw = w.sum()
+        mx, my = (w @ x) / sw, (w @ y) / sw
+        moments[r] = ((w @ (x - mx) ** 2) / sw, (w @ (y - my) ** 2) / sw, (w @ ((x - mx) * (y - my))) / sw)
+    return ShapeTemplates(shape, len(set(shape)), step, offsets, coverage, reach, moments)
 
 
 def normalised_shape(shape) -> frozenset:
