@@ -125,6 +125,13 @@ def format_ablation(result: dict) -> str:
             paper = PAPER_TABLE[label]
             cells = "".join(f"{(f'{paper[int(n)][0]}% / {paper[int(n)][1]:.1f}') if int(n) in paper else '-':>14s}" for n in sizes)
             lines.append(f"{'  paper':16s}{'':16s}" + cells)
+    lines.append("")
+    lines.append("decision time, ms: median / p95 per object count")
+    lines.append(f"{'row':16s}{'planner':16s}" + "".join(f"{n + ' obj':>16s}" for n in sizes))
+    for label, row in result["rows"].items():
+        s = row["summary"]
+        lines.append(f"{label:16s}{row['planner']:16s}" + "".join(
+            f"{s[n]['decision_ms_median'] or 0:>8.1f} / {s[n]['decision_ms_p95'] or 0:<6.0f}" for n in sizes))
     infeasible = {n: next(iter(result["rows"].values()))["summary"][n]["infeasible"] for n in sizes} if result["rows"] else {}
     lines.append("proven infeasible per size (not pushed on): " + ", ".join(f"{n} obj: {k}" for n, k in infeasible.items()))
     return "\n".join(lines)
