@@ -39,6 +39,7 @@ class MatchConfig:
     joint_slack_cells: float = 3.0  # poses within this (or joint_slack_frac of its area) of its best change
     joint_slack_frac: float = 0.15
     joint_beam: int = 64
+    joint_rotations_per_cell: int = 2
     containment: float = 0.8  # inside a residual region: this share of the seen model must be explained
     min_visible: float = 0.4  # and at least this share of the body seen
     rotation_weight: float = 0.25  # cost per rotation bin away from the expected one (prior, else target): decides
@@ -321,6 +322,18 @@ def joint_fit(maps: FitMaps, templates, objs: list[int], R0: np.ndarray, cand: n
         flat = rank.ravel()
         lim = flat.min() + max(cfg.joint_slack_cells, cfg.joint_slack_frac * tpl.area)
         sel = np.flatnonzero(flat <= lim)
+        # at most two rotations per cell, the best: positions stay diverse where many turned copies fit
+        sel = sel[np.argsort(flat[sel], kind="stable")]
+        cell_of = sel % cost.shape[1]
+        rank_in_cell = np.zeros(len(sel), dtype=np.int64)
+        if len(sel):
+            # each entry's place among the entries of its cell (they are sorted by rank)
+            srt = np.argsort(cell_of, kind="stable")
+            grp = cell_of[srt]
+            starts = np.r_[0, np.flatnonzero(np.diff(grp)) + 1]
+            run = np.arange(len(grp)) - np.repeat(starts, np.diff(np.r_[starts, len(grp)]))
+            rank_in_cell[srt] = run
+        sel = sel[rank_in_cell < cfg.joint_rotations_per_cell]
         if len(sel) > cfg.joint_candidates:
             sel = sel[np.argpartition(flat[sel], cfg.joint_candidates - 1)[:cfg.joint_candidates]]
         sel = sel[flat[sel] < 0]  # a pose must lower the mismatch
