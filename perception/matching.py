@@ -66,10 +66,12 @@ class Fit:
 class FitMaps:
     """The observation padded by ``margin`` cells, flattened for batched gathers."""
 
-    def __init__(self, f: np.ndarray, observed: np.ndarray, walls: np.ndarray, margin: int, unobserved_weight: float = 0.0) -> None:
+    def __init__(self, f: np.ndarray, observed: np.ndarray, walls: np.ndarray, margin: int, unobserved_weight: float = 0.0,
+                 free: np.ndarray | None = None) -> None:
         e = f.shape[0]
         self.e, self.margin, self.p = e, margin, e + 2 * margin
-        o = np.where(observed | walls, np.float32(1.0), np.float32(unobserved_weight))
+        seen = observed | walls if free is None else observed | walls | free  # free: no top there, though no table seen
+        o = np.where(seen, np.float32(1.0), np.float32(unobserved_weight))
         fo = np.where(walls, 0.0, f * observed).astype(np.float32)
         self.O = np.pad(o, margin).ravel()
         self.F = np.pad(fo, margin).ravel()

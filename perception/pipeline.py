@@ -39,6 +39,8 @@ class PerceptionConfig:
     low_confidence: float = 0.3
     plane_max_tilt_deg: float = 2.0  # the fitted table may differ this much from the calibrated one
     plane_max_offset_m: float = 0.005
+    object_height_m: float = 0.03  # the objects' height (the workcell's boxes)
+    free_margin_m: float = 0.004  # a pixel this much beyond an object top's depth saw no top there
 
 
 class Perceiver:
@@ -83,7 +85,8 @@ class Perceiver:
         seg = segment(hm, self.walls, cfg.top_fraction, cfg.min_top_points)
         t2 = time.perf_counter()
         timings["segmentation"] = (t2 - t1) * 1e3
-        fits, resid, regions, region_labels = self._match(hm, seg, prior)
+        free = self._seen_free_of_tops(frame, t_grid_cam, hm)
+        fits, resid, regions, region_labels = self._match(hm, seg, prior, free)
         t3 = time.perf_counter()
         timings["matching"] = (t3 - t2) * 1e3
         result = self._result(hm, seg, fits, resid, regions, region_labels, prior)
@@ -110,10 +113,35 @@ class Perceiver:
         x, y, _r = prior[i]
         return (x + self.pad + du, y + self.pad + dv)
 
-    def _match(self, hm: HeightMap, seg, prior):
+    def _seen_free_of_tops(self, frame: DepthFrame, t_grid_cam: np.ndarray, hm: HeightMap) -> np.ndarray:
+        """Unobserved cells (no table point binned there) where an object's top would still have been seen:
+        the pixel looking at the cell's centre at object height measured something farther away (the
+        table in a shadow beside an object is hidden, the top of an object there would not be)."""
+        e, c, pad = hm.size, self.workspace.cell_size, self.pad
+        un = ~hm.observed & ~self.walls
+        xs, ys = np.nonzero(un)
+        out = np.zeros((e, e), dtype=bool)
+        if len(xs) == 0:
+            return out
+        pts = np.stack([(xs - pad + 0.5) * c, (ys - pad + 0.5) * c, np.full(len(xs), self.config.object_height_m)], 1)
+        t_cam_grid = np.linalg.inv(t_grid_cam)
+        cam = pts @ t_cam_grid[:3, :3].T + t_cam_grid[:3, 3]
+        k = frame.intrinsics
+        z = cam[:, 2]
+        ok = z > 1e-3
+        u = np.round(k.fx * cam[:, 0] / np.where(ok, z, 1) + k.cx).astype(np.int64)
+        v = np.round(k.fy * cam[:, 1] / np.where(ok, z, 1) + k.cy).astype(np.int64)
+        ok &= (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
+        d = np.zeros(len(xs))
+        d[ok] = np.asarray(frame.depth)[v[ok], u[ok]]
+        free = ok & (d > 0) & (d > z + self.config.free_margin_m)
+        out[xs[free], ys[free]] = True
+        return out
+
+    def _match(self, hm: HeightMap, seg, prior, free=None):
         cfg = self.config.match
         f = hm.top_fraction
-        maps = FitMaps(f, hm.observed, self.walls, self.margin, cfg.unobserved_weight)
+        maps = FitMaps(f, hm.observed, self.walls, self.margin, cfg.unobserved_weight, free)
         labels = maps.padded(seg.labels, fill=-1)
         segs = list(seg.segments)
         f2 = [float(np.sum(np.where(seg.labels == s.label, f, 0.0) ** 2)) for s in segs]
