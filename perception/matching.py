@@ -39,7 +39,8 @@ class MatchConfig:
     joint_slack_cells: float = 3.0  # poses within this (or joint_slack_frac of its area) of its best change
     joint_slack_frac: float = 0.15
     joint_beam: int = 64
-    joint_rotations_per_cell: int = 2
+    joint_rotations_per_cell: int = 3
+    joint_anchor_candidates: int = 8
     containment: float = 0.8  # inside a residual region: this share of the seen model must be explained
     min_visible: float = 0.4  # and at least this share of the body seen
     rotation_weight: float = 0.25  # cost per rotation bin away from the expected one (prior, else target): decides
@@ -291,7 +292,9 @@ def area_subsets(areas: np.ndarray, objs: list[int], target: float, tol: float, 
     if not np.any(ok):
         return []
     sel = np.flatnonzero(ok)
-    sel = sel[np.argsort(np.abs(diff[sel]) - np.minimum(np.maximum(diff[sel], 0), slack), kind="stable")][:limit]
+    # nearest first; a sum above the segment's area (part hidden) counts half; fewer objects first on ties
+    key = np.abs(diff[sel]) - 0.5 * np.minimum(np.maximum(diff[sel], 0), slack) + 0.01 * bits[sel].sum(1)
+    sel = sel[np.argsort(key, kind="stable")][:limit]
     return [[objs[j] for j in np.flatnonzero(bits[m])] for m in sel]
 
 
@@ -305,15 +308,14 @@ def joint_fit(maps: FitMaps, templates, objs: list[int], R0: np.ndarray, cand: n
     ``joint_candidates``) with their one-object change, pairs of candidates their overlap, and a
     beam search over the objects (fewest candidates first) picks one candidate or none per object.
     Touching rectangles that could each slide into the other are so resolved jointly."""
-    per = []
-    for i in objs:
+    def candidates(i: int, R: np.ndarray):
         tpl = templates[i]
         rots = np.arange(tpl.step)
         lo, hi = -tpl.reach, maps.e + tpl.reach - 1
         c = cand[(cand[:, 0] >= lo) & (cand[:, 0] <= hi) & (cand[:, 1] >= lo) & (cand[:, 1] <= hi)]
         if len(c) == 0:
-            continue
-        cost, idx, f, c2o = maps.evaluate(tpl, rots, c, R0, None, 0)
+            return None, False
+        cost, idx, f, c2o = maps.evaluate(tpl, rots, c, R, None, 0)
         rank = cost
         pc = prior_centres[i]
         if pc is not None and cfg.prior_weight > 0:
@@ -324,7 +326,8 @@ def joint_fit(maps: FitMaps, templates, objs: list[int], R0: np.ndarray, cand: n
         flat = rank.ravel()
         lim = flat.min() + max(cfg.joint_slack_cells, cfg.joint_slack_frac * tpl.area)
         sel = np.flatnonzero(flat <= lim)
-        # at most two rotations per cell, the best: positions stay diverse where many turned copies fit
+        # at most joint_rotations_per_cell rotations per cell, the best: positions stay diverse where
+        # many turned copies fit
         sel = sel[np.argsort(flat[sel], kind="stable")]
         cell_of = sel % cost.shape[1]
         rank_in_cell = np.zeros(len(sel), dtype=np.int64)
@@ -336,14 +339,41 @@ def joint_fit(maps: FitMaps, templates, objs: list[int], R0: np.ndarray, cand: n
             run = np.arange(len(grp)) - np.repeat(starts, np.diff(np.r_[starts, len(grp)]))
             rank_in_cell[srt] = run
         sel = sel[rank_in_cell < cfg.joint_rotations_per_cell]
-        if len(sel) > cfg.joint_candidates:
+        capped = len(sel) > cfg.joint_candidates
+        if capped:
             sel = sel[np.argpartition(flat[sel], cfg.joint_candidates - 1)[:cfg.joint_candidates]]
-        sel = sel[flat[sel] < 0]  # a pose must lower the mismatch
-        if len(sel) == 0:
-            continue
         ri, ti = np.unravel_index(sel, cost.shape)
-        per.append((i, rots[ri], c[ti], idx[ri, ti], np.broadcast_to(tpl.coverage[rots[ri]], idx[ri, ti].shape),
-                    flat[sel].astype(np.float64)))
+        ii = idx[ri, ti]
+        return (i, rots[ri], c[ti], ii, np.broadcast_to(tpl.coverage[rots[ri]], ii.shape), flat[sel].astype(np.float64)), capped
+
+    first = [candidates(i, R0) for i in objs]
+    # where a body fits in more places than are kept (a small one inside a big one's area), choose its
+    # candidates again with the few-candidate bodies ("anchors") in place; their overlap with the
+    # anchors is then taken out of the kept changes again, so the objective stays the same
+    anchors = [e for e, _cap in first if e is not None and len(e[5]) <= cfg.joint_anchor_candidates]
+    if anchors and any(cap for _e, cap in first):
+        A = np.zeros_like(R0)
+        for e in anchors:
+            k = int(np.argmin(e[5]))
+            A[e[3][k]] += e[4][k]
+        OA = (maps.O * A).astype(np.float32)
+        R1 = R0 - OA
+        redo = []
+        for e, cap in first:
+            if e is not None and cap:
+                e2, _ = candidates(e[0], R1)
+                u0 = e2[5] - 2.0 * (e2[4] * OA[e2[3]]).sum(-1)
+                redo.append((*e2[:5], u0))
+            else:
+                redo.append(e)
+        first = [(e, False) for e in redo]
+    per = []
+    for e, _cap in first:
+        if e is None:
+            continue
+        keep = e[5] < 0  # a pose must lower the mismatch
+        if np.any(keep):
+            per.append((e[0], e[1][keep], e[2][keep], e[3][keep], e[4][keep], e[5][keep]))
     if not per:
         return 0.0, []
     used = np.zeros(maps.O.size, dtype=bool)
