@@ -40,6 +40,7 @@ class PerceptionConfig:
     plane_max_tilt_deg: float = 2.0  # the fitted table may differ this much from the calibrated one
     plane_max_offset_m: float = 0.005
     object_height_m: float = 0.03  # the objects' height (the workcell's boxes)
+    edge_cells: float = 0.2  # the height map drops pixels beside an edge: about one pixel (0.9 mm at 0.42 m)
     free_margin_m: float = 0.004  # a pixel this much beyond an object top's depth saw no top there
 
 
@@ -51,7 +52,7 @@ class Perceiver:
             raise ValueError(f"workspace grid ({self.workspace.grid_size} cells of {self.workspace.cell_size} m) does not match "
                              f"the scenario's ({problem.grid_size} cells of {problem.cell_size} m)")
         self.config = config
-        self.templates = [shape_templates(tuple(s)) for s in problem.shapes]
+        self.templates = [shape_templates(tuple(s), 8, config.edge_cells) for s in problem.shapes]
         self.footprints = [FootprintTable.build(s) for s in problem.shapes]
         self.areas = np.array([t.area for t in self.templates], dtype=np.float64)
         pad = config.height.pad

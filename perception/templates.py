@@ -64,7 +64,10 @@ class ShapeTemplates:
         return min(self.equivalent_rotations(r), key=lambda b: (dist(b), b))
 
 
-def _coverage(shape: Shape, r: int, q: int) -> dict[tuple[int, int], float]:
+def _coverage(shape: Shape, r: int, q: int, edge: float = 0.0) -> dict[tuple[int, int], float]:
+    """Per cell, the covered fraction of its ``q x q`` samples. With ``edge`` > 0 (cells), only samples
+    at least ``edge`` from the body's outline count (top or table), as the height map drops the pixels
+    beside an edge: a corner just poking into a cell then shows less, a notch more, as the camera sees."""
     cells = np.array(shape, dtype=np.int64)
     a_min, b_min = cells.min(axis=0)
     a_max, b_max = cells.max(axis=0)
@@ -80,16 +83,35 @@ def _coverage(shape: Shape, r: int, q: int) -> dict[tuple[int, int], float]:
     sub = (np.arange(q) + 0.5) / q
     px = (idx[:, None] + sub[None, :]).ravel() - du  # sample positions relative to the body centre
     py = (idx[:, None] + sub[None, :]).ravel() - dv
-    gx, gy = np.meshgrid(px, py, indexing="ij")
-    bu = cos_t * gx + sin_t * gy  # rotate back into the body frame
-    bv = -sin_t * gx + cos_t * gy
-    a = np.floor(bu + ca + 0.5 + 1e-9).astype(np.int64) - a_min
-    b = np.floor(bv + cb + 0.5 + 1e-9).astype(np.int64) - b_min
-    ok = (a >= 0) & (a < member.shape[0]) & (b >= 0) & (b < member.shape[1])
-    inside = np.zeros(a.shape, dtype=bool)
-    inside[ok] = member[a[ok], b[ok]]
+    gx0, gy0 = np.meshgrid(px, py, indexing="ij")
+
+    def inside(gx, gy):
+        bu = cos_t * gx + sin_t * gy  # rotate back into the body frame
+        bv = -sin_t * gx + cos_t * gy
+        a = np.floor(bu + ca + 0.5 + 1e-9).astype(np.int64) - a_min
+        b = np.floor(bv + cb + 0.5 + 1e-9).astype(np.int64) - b_min
+        ok = (a >= 0) & (a < member.shape[0]) & (b >= 0) & (b < member.shape[1])
+        out = np.zeros(a.shape, dtype=bool)
+        out[ok] = member[a[ok], b[ok]]
+        return out
+
     n = len(idx)
-    frac = inside.reshape(n, q, n, q).mean(axis=(1, 3))
+    ins = inside(gx0, gy0)
+    if edge <= 0:
+        frac = ins.reshape(n, q, n, q).mean(axis=(1, 3))
+    else:
+        top = ins.copy()
+        table = ~ins
+        for dx in (-edge, 0.0, edge):
+            for dy in (-edge, 0.0, edge):
+                if dx == 0.0 and dy == 0.0:
+                    continue
+                other = inside(gx0 + dx, gy0 + dy)
+                top &= other
+                table &= ~other
+        t_n = top.reshape(n, q, n, q).sum(axis=(1, 3)).astype(np.float64)
+        s_n = t_n + table.reshape(n, q, n, q).sum(axis=(1, 3))
+        frac = np.where(s_n > 0, t_n / np.maximum(s_n, 1), ins.reshape(n, q, n, q).mean(axis=(1, 3)))
     return {(int(idx[i]), int(idx[j])): float(frac[i, j]) for i, j in zip(*np.nonzero(frac > 1e-9))}
 
 
@@ -98,10 +120,11 @@ def _same(c1: dict, c2: dict) -> bool:
 
 
 @lru_cache(maxsize=512)
-def shape_templates(shape: Shape, q: int = 8) -> ShapeTemplates:
-    """Coverage templates of ``shape`` for all 24 rotation bins (cached per shape)."""
+def shape_templates(shape: Shape, q: int = 8, edge: float = 0.0) -> ShapeTemplates:
+    """Coverage templates of ``shape`` for all 24 rotation bins (cached per shape); ``edge`` > 0: as seen
+    by a height map that drops the pixels within ``edge`` cells of an edge (see ``_coverage``)."""
     shape = tuple((int(a), int(b)) for a, b in shape)
-    covs = [_coverage(shape, r, q) for r in range(ROTATION_BINS)]
+    covs = [_coverage(shape, r, q, edge) for r in range(ROTATION_BINS)]
     step = ROTATION_BINS
     for s in (6, 12):
         if all(_same(covs[r], covs[(r + s) % ROTATION_BINS]) for r in range(ROTATION_BINS)):
