@@ -45,6 +45,7 @@ class MatchConfig:
     min_visible: float = 0.4  # and at least this share of the body seen
     rotation_weight: float = 0.25  # cost per rotation bin away from the expected one (prior, else target): decides
     # between bins the camera cannot tell apart (a 1-cell cube turned 15 degrees moves its corners 0.5 mm)
+    rotation_cap_bins: int = 2
     prior_weight: float = 0.05  # cost per cell of distance from the prior pose (breaks ties, never overrides a fit)
     residual_min_cell: float = 0.5  # a residual cell is one still explained by less than this
     margin_cap: float = 6.0  # in a shared segment, placements this much better than their next pose are equally sure

@@ -98,12 +98,13 @@ class Perceiver:
 
     def _rotation_penalty(self, i: int, prior) -> np.ndarray:
         """Per rotation bin, ``rotation_weight`` times its distance in bins from the expected one (the
-        prior's, else the target's), symmetric bins counted as the same."""
+        prior's, else the target's; symmetric bins counted as the same; at most ``rotation_cap_bins``:
+        it decides between neighbouring bins, never against a clearly seen turn)."""
         w = self.config.match.rotation_weight
         expected = prior[i][2] if prior is not None and prior[i] is not None else self.problem.target[i][2]
         step = self.templates[i].step
         d = (np.arange(24) - expected) % step
-        return w * np.minimum(d, step - d).astype(np.float64)
+        return w * np.minimum(np.minimum(d, step - d), self.config.match.rotation_cap_bins).astype(np.float64)
 
     def _prior_centre(self, i: int, prior) -> tuple[float, float] | None:
         if prior is None or prior[i] is None:
