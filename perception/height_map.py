@@ -32,7 +32,8 @@ class HeightMapConfig:
     stride: int = 1  # use every stride-th pixel in both directions
     plane_stride: int = 8  # pixels (of the full frame) between the plane fit's samples
     top_height_m: float = 0.015  # a point this high above the table is on something (about half an object)
-    steep_slope_m: float = 0.0015  # height change per full-resolution pixel (central difference) marking a face or edge
+    steep_slope_m: float = 0.0015  # half the height range over a pixel's 3 x 3 marking a face or edge (at least)
+    steep_sigmas: float = 5.0  # and at least this many times the frame's depth noise (estimated from the frame)
     pad: int = 6  # cells of table beyond each grid edge
     min_points: int = 3  # a cell with fewer flat points is unobserved
     max_height_m: float = 0.06  # things up to this high above the extended grid are binned (walls are 5 cm)
@@ -174,8 +175,13 @@ def build_height_map(depth: np.ndarray, intr: CameraIntrinsics, T_grid_cam: np.n
     gy = _affine_image(xn, yn, z, rot[1] * inv_c, t[1] * inv_c + cfg.pad)
     h = _affine_image(xn, yn, z, n @ rot, float(n @ t + d0))
     # steep: the central difference along rows or columns is big (invalid pixels count as steep)
-    lim = np.float32(cfg.steep_slope_m * 2 * s)
     keep = z > 0
+    # the flatness limit follows the frame's noise: the median step between neighbouring valid pixels
+    # (mostly table) is 0.95 sigma; a flat 3 x 3 spans under ~5 sigma
+    hs, ks = h[::8, :], keep[::8, :]
+    step = np.abs(hs[:, 1:] - hs[:, :-1])[ks[:, 1:] & ks[:, :-1]]
+    sigma = float(np.median(step)) / 0.954 if step.size else 0.0
+    lim = np.float32(max(cfg.steep_slope_m * 2 * s, cfg.steep_sigmas * sigma))
     # the height range over each pixel's 3 x 3 neighbourhood: a face, or a pixel beside an edge
     # (also one whose central difference straddles the edge), spans more than a flat top's noise
     k3 = np.ones((3, 3), np.uint8)

@@ -1,17 +1,20 @@
 """Which segment is which object, and at which grid pose: footprints matched to the observation.
 
 The fit of object i at pose (x, y, r) compares its body's coverage ``c`` (templates) with the
-observed top fractions ``f`` of one segment over the observed cells ``o``: the squared mismatch
-``sum o (f - c)^2``; walls count as observed and empty, unobserved cells (shadows, occlusions)
-do not count. Candidate poses are scored in batches (all rotation bins x a window of cells) by
-gathering from flat arrays, never per cell in Python.
+observed top fractions ``f`` over the cells, weighted by ``o``: 1 where observed (walls count as
+observed and empty, so do unobserved cells where an object's top would have been seen), a small
+``unobserved_weight`` elsewhere (shadows, occlusions): the squared mismatch ``sum o (f - c)^2``.
+Candidate poses are scored in batches (rotation bins x cells) by gathering from flat arrays, never
+per cell in Python.
 
-Identity: every object is tried in every segment whose area fits its own (within a tolerance);
-the cheapest assignment (scipy's ``linear_sum_assignment``, an optional small position term
-towards a prior layout) wins, a fit worse than ``accept`` leaves the object unassigned. What is
-left (segments of touching objects, parts of segments no assigned object explains) is explained
-greedily: the unassigned object that fits *inside* a residual region best is placed there and
-subtracted, until nothing fits. The rest is reported: objects as missing, regions as blobs.
+Identity: every object is tried in every segment whose area fits its own (a segment may be smaller
+by what is unobserved around it); the cheapest one-to-one assignment of nearly exact fits
+(scipy's ``linear_sum_assignment``; a small position term towards a prior layout and a rotation
+term towards the expected bin break ties) wins. Segments left over hold touching objects: for each,
+the object sets whose areas add up to its own are fitted jointly (``joint_fit``: the mismatch of a
+union of bodies is exactly pairwise, so candidates per body, overlaps per pair and a beam search),
+and the disjoint choice of sets over all such segments that explains the most is kept. What is left
+is reported: objects as missing, regions as blobs.
 """
 
 from __future__ import annotations
@@ -48,8 +51,6 @@ class MatchConfig:
     rotation_cap_bins: int = 2
     prior_weight: float = 0.05  # cost per cell of distance from the prior pose (breaks ties, never overrides a fit)
     residual_min_cell: float = 0.5  # a residual cell is one still explained by less than this
-    margin_cap: float = 6.0  # in a shared segment, placements this much better than their next pose are equally sure
-    beam: int = 3  # first placements tried in a shared segment
 
 
 @dataclass
@@ -186,96 +187,6 @@ class Placement:
     ratio: float  # share of the seen model the residual explains
     idx: np.ndarray  # flat indices of its model cells
     cov: np.ndarray  # their coverage
-
-
-def best_in_residual(maps: FitMaps, tpl: ShapeTemplates, obj: int, R: np.ndarray, cand: np.ndarray,
-                     prior_centre: tuple[float, float] | None, centre_offset: tuple[float, float],
-                     prior_weight: float, rots: np.ndarray | None = None, rot_pen: np.ndarray | None = None) -> Placement | None:
-    """The pose of ``obj`` (rotations ``rots`` x cells ``cand``) that lowers the mismatch with the residual
-    ``R`` the most; the residual is signed (negative where models already overlap) and not masked."""
-    if rots is None:
-        rots = np.arange(tpl.step)
-    lo, hi = -tpl.reach, maps.e + tpl.reach - 1
-    cand = cand[(cand[:, 0] >= lo) & (cand[:, 0] <= hi) & (cand[:, 1] >= lo) & (cand[:, 1] <= hi)]
-    if len(cand) == 0:
-        return None
-    cost, idx, f, c2o = maps.evaluate(tpl, rots, cand, R, None, 0)
-    rank = cost
-    if prior_centre is not None and prior_weight > 0:
-        d = np.hypot(cand[:, 0] + centre_offset[0] - prior_centre[0], cand[:, 1] + centre_offset[1] - prior_centre[1])
-        rank = cost + prior_weight * d[None, :]
-    if rot_pen is not None:
-        rank = rank + rot_pen[rots][:, None]
-    flat = rank.ravel()
-    if flat.size > 1:
-        two = np.argpartition(flat, 1)[:2]
-        two = two[np.argsort(flat[two])]
-    else:
-        two = np.array([0])
-    ri, ti = np.unravel_index(int(two[0]), cost.shape)
-    best = float(cost[ri, ti])
-    second = float(cost.ravel()[two[1]]) if len(two) > 1 else float("inf")
-    seen = float(c2o[ri, ti].sum())
-    br = int(rots[ri])
-    cvr = tpl.coverage[br]
-    o_r = maps.O[idx[ri, ti]]
-    seen_c = float(np.sum(o_r * cvr))
-    ratio = float(np.sum(o_r * np.minimum(cvr, np.maximum(f[ri, ti], 0.0)))) / seen_c if seen_c > 1e-9 else 0.0
-    cov_full = tpl.coverage[br]
-    keep = cov_full > 0
-    total = float((cov_full * cov_full).sum())
-    vis = seen / max(total, 1e-9)
-    ii = idx[ri, ti][keep]
-    cv = cov_full[keep]
-    r_here = R[ii].astype(np.float64)
-    o_here = maps.O[ii]
-    mismatch = float(np.sum(o_here * (r_here - cv) ** 2))
-    fit = Fit(obj, int(cand[ti, 0]), int(cand[ti, 1]), br, mismatch, mismatch + (second - best), vis, (0.0, 0.0), -1)
-    return Placement(fit, best, second - best, ratio, ii, cv)
-
-
-def explain(maps: FitMaps, templates, objs: list[int], R0: np.ndarray, cells_of, prior_centres, offsets,
-            cfg: "MatchConfig", beam: int = 2) -> tuple[float, list[Placement]]:
-    """Place objects ``objs`` into the residual ``R0`` (flat, padded) one at a time, the least ambiguous
-    first (largest margin over its next pose), as long as a placement explains most of its seen model
-    and lowers the total mismatch; the first choice is branched ``beam`` ways and the placements with
-    the lowest total mismatch win. ``cells_of(R)`` gives the candidate pose cells of a residual."""
-    best: tuple[float, list[Placement]] = (0.0, [])
-    found = False
-
-    def run(R: np.ndarray, placed: list[Placement], total: float, remaining: list[int], branch: bool) -> None:
-        nonlocal best, found
-        while remaining:
-            cand = cells_of(R)
-            if len(cand) == 0:
-                break
-            options = []
-            for i in remaining:
-                pl = best_in_residual(maps, templates[i], i, R, cand, prior_centres[i], offsets[i], cfg.prior_weight)
-                if pl is None or pl.delta >= 0 or pl.ratio < cfg.containment or pl.fit.visible < cfg.min_visible:
-                    continue
-                options.append(pl)
-            if not options:
-                break
-            options.sort(key=lambda o: (-min(o.margin, cfg.margin_cap), o.delta))
-            if branch:
-                for alt in options[1:beam]:
-                    R2 = R.copy()
-                    np.subtract.at(R2, alt.idx, alt.cov)
-                    run(R2, placed + [alt], total + alt.delta, [j for j in remaining if j != alt.fit.obj], False)
-                branch = False
-            pl = options[0]
-            R = R.copy()
-            np.subtract.at(R, pl.idx, pl.cov)
-            placed = placed + [pl]
-            total += pl.delta
-            remaining = [j for j in remaining if j != pl.fit.obj]
-        if not found or total < best[0] - 1e-9:
-            best = (total, placed)
-            found = True
-
-    run(R0, [], 0.0, list(objs), beam > 1)
-    return best
 
 
 def area_subsets(areas: np.ndarray, objs: list[int], target: float, tol: float, slack: float, limit: int) -> list[list[int]]:
