@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .kernels import pair_overlaps, template_costs
 from .segmentation import Segment, components
 from .templates import ShapeTemplates
 
@@ -99,46 +100,78 @@ class FitMaps:
         cost = c2o.sum(-1) - 2.0 * (cov * f).sum(-1)
         return cost, idx, f, c2o
 
+    def flat_template(self, tpl: ShapeTemplates) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per rotation bin: the template's flat offsets in the padded map, coverage and real cell count
+        (cached on the template, per map layout)."""
+        cache = tpl.__dict__.setdefault("_flat_cache", {})
+        key = (self.p, self.margin)
+        got = cache.get(key)
+        if got is None:
+            p, m = self.p, self.margin
+            base = ((tpl.offsets[..., 0] + m) * p + tpl.offsets[..., 1] + m).astype(np.int64)
+            nk = (tpl.coverage > 0).sum(1).astype(np.int64)
+            got = (np.ascontiguousarray(base), np.ascontiguousarray(tpl.coverage, dtype=np.float32), nk)
+            cache[key] = got
+        return got
+
+    def costs(self, tpl: ShapeTemplates, rots: np.ndarray, cand: np.ndarray, F: np.ndarray, L: np.ndarray | None,
+              label: int) -> np.ndarray:
+        """``evaluate``'s cost part alone (float64, compiled; no gathered temporaries)."""
+        base, cov, nk = self.flat_template(tpl)
+        flat = (cand[:, 0] * self.p + cand[:, 1]).astype(np.int64)
+        if len(rots) != base.shape[0] or rots[0] != 0 or rots[-1] != len(rots) - 1:
+            base, cov, nk = base[rots], cov[rots], nk[rots]
+        use = L is not None
+        return template_costs(base, cov, nk, flat, self.O, F, L if use else _NO_LABELS, int(label), use)
+
     def fit(self, tpl: ShapeTemplates, obj: int, start: tuple[int, int], F: np.ndarray, L: np.ndarray | None,
             label: int, f2: float, window: int = 1, climb: int = 4, cells: np.ndarray | None = None,
             rot_pen: np.ndarray | None = None, rots: np.ndarray | None = None) -> Fit:
         """Best pose of ``tpl`` explaining region ``label`` of ``F``: a window around ``start`` (hill
         climbing while the best lies on its edge), or the given candidate ``cells``."""
         if rots is None:
-            rots = np.arange(tpl.step)
+            rots = _ARANGE[: tpl.step]
         lo, hi = -tpl.reach, self.e + tpl.reach - 1
         centre = start
         result = None
+        pen = rot_pen[rots][:, None] if rot_pen is not None else None
+        d = _WINDOWS.get(window)
+        if d is None:
+            r_ = np.arange(-window, window + 1)
+            d = _WINDOWS[window] = np.stack(np.meshgrid(r_, r_, indexing="ij"), -1).reshape(-1, 2)
         for _ in range(climb if cells is None else 1):
-            if cells is None:
-                d = np.arange(-window, window + 1)
-                cand = np.stack(np.meshgrid(centre[0] + d, centre[1] + d, indexing="ij"), -1).reshape(-1, 2)
-            else:
-                cand = cells
+            cand = d + centre if cells is None else cells
             cand = cand[(cand[:, 0] >= lo) & (cand[:, 0] <= hi) & (cand[:, 1] >= lo) & (cand[:, 1] <= hi)]
             if len(cand) == 0:
                 break
-            cost, idx, f, c2o = self.evaluate(tpl, rots, cand, F, L, label)
-            if rot_pen is not None:
-                cost = cost + rot_pen[rots][:, None]
+            cost = self.costs(tpl, rots, cand, F, L, label)
+            if pen is not None:
+                cost += pen
             flat = cost.ravel()
             order = np.argpartition(flat, 1)[:2] if flat.size > 1 else np.array([0])
-            order = order[np.argsort(flat[order])]
-            ri, ti = np.unravel_index(int(order[0]), cost.shape)
+            if len(order) > 1 and flat[order[1]] < flat[order[0]]:
+                order = order[::-1]
+            ri, ti = divmod(int(order[0]), cost.shape[1])
             second = float(flat[order[1]]) + f2 if len(order) > 1 else float("inf")
-            result = (cand, cost, ri, ti, second, f, c2o)
+            result = (cand, cost, ri, ti, second)
             best = (int(cand[ti, 0]), int(cand[ti, 1]))
             if cells is not None or (abs(best[0] - centre[0]) < window and abs(best[1] - centre[1]) < window):
                 break
             centre = best
         if result is None:
             return Fit(obj, start[0], start[1], 0, float("inf"), float("inf"), 0.0, (0.0, 0.0), label)
-        cand, cost, ri, ti, second, f, c2o = result
+        cand, cost, ri, ti, second = result
         br = int(rots[ri])
         cov = tpl.coverage[br]
         total = float((cov * cov).sum())
-        seen_model = c2o[ri, ti].astype(np.float64)
-        seen_f = f[ri, ti].astype(np.float64)
+        base, _cov, _nk = self.flat_template(tpl)
+        idx = base[br] + (cand[ti, 0] * self.p + cand[ti, 1])
+        o = self.O[idx]
+        f = F[idx]
+        if L is not None:
+            f = np.where(L[idx] == label, f, np.float32(0.0))
+        seen_model = (cov * cov * o).astype(np.float64)
+        seen_f = f.astype(np.float64)
         vis = float(seen_model.sum()) / max(total, 1e-9)
         off = tpl.offsets[br].astype(np.float64)
         if seen_model.sum() > 1e-9 and seen_f.sum() > 1e-9:
@@ -146,6 +179,11 @@ class FitMaps:
         else:
             offset = (0.0, 0.0)
         return Fit(obj, int(cand[ti, 0]), int(cand[ti, 1]), br, float(cost[ri, ti]) + f2, second, vis, offset, label)
+
+
+_ARANGE = np.arange(64)
+_WINDOWS: dict[int, np.ndarray] = {}
+_NO_LABELS = np.zeros(1, dtype=np.int64)
 
 
 def area_candidates(areas: np.ndarray, segments: list[Segment], cfg: MatchConfig) -> list[list[int]]:
@@ -227,7 +265,7 @@ def joint_fit(maps: FitMaps, templates, objs: list[int], R0: np.ndarray, cand: n
         c = cand[(cand[:, 0] >= lo) & (cand[:, 0] <= hi) & (cand[:, 1] >= lo) & (cand[:, 1] <= hi)]
         if len(c) == 0:
             return None, False
-        cost, idx, f, c2o = maps.evaluate(tpl, rots, c, R, None, 0)
+        cost = maps.costs(tpl, rots, c, R, None, 0)
         rank = cost
         pc = prior_centres[i]
         if pc is not None and cfg.prior_weight > 0:
@@ -254,9 +292,11 @@ def joint_fit(maps: FitMaps, templates, objs: list[int], R0: np.ndarray, cand: n
         capped = len(sel) > cfg.joint_candidates
         if capped:
             sel = sel[np.argpartition(flat[sel], cfg.joint_candidates - 1)[:cfg.joint_candidates]]
-        ri, ti = np.unravel_index(sel, cost.shape)
-        ii = idx[ri, ti]
-        return (i, rots[ri], c[ti], ii, np.broadcast_to(tpl.coverage[rots[ri]], ii.shape), flat[sel].astype(np.float64)), capped
+        ri, ti = np.divmod(sel, cost.shape[1])
+        base, _cov, _nk = maps.flat_template(tpl)
+        rr = rots[ri]
+        ii = base[rr] + (c[ti, 0] * maps.p + c[ti, 1])[:, None]
+        return (i, rr, c[ti], ii, tpl.coverage[rr], flat[sel].astype(np.float64)), capped
 
     first = [candidates(i, R0) for i in objs]
     # where a body fits in more places than are kept (a small one inside a big one's area), choose its
@@ -288,19 +328,25 @@ def joint_fit(maps: FitMaps, templates, objs: list[int], R0: np.ndarray, cand: n
             per.append((e[0], e[1][keep], e[2][keep], e[3][keep], e[4][keep], e[5][keep]))
     if not per:
         return 0.0, []
-    used = np.zeros(maps.O.size, dtype=bool)
+    # sparse candidate bodies: real cells, weights coverage x o, pose cells; overlaps per pair of objects
+    bodies = []
     for p in per:
-        used[p[3][p[4] > 0]] = True
-    col = np.cumsum(used) - 1  # each used map cell's column in the dense candidate vectors
-    width = int(used.sum())
-    vecs = []
-    for p in per:
-        n, k = p[3].shape
-        v = np.zeros((n, width), dtype=np.float32)
-        nz = p[4] > 0  # the zero padding of the templates may repeat a real cell
-        rows = np.nonzero(nz)[0]
-        v[rows, col[p[3][nz]]] = (p[4] * maps.O[p[3]])[nz]
-        vecs.append(v)
+        tpl = templates[p[0]]
+        _base, _cov, nk = maps.flat_template(tpl)
+        n_real = nk[p[1]]
+        w = (p[4] * maps.O[p[3]]).astype(np.float64)
+        bodies.append((np.ascontiguousarray(p[3]), np.ascontiguousarray(w), n_real, np.ascontiguousarray(p[2]), int(tpl.reach)))
+    scratch = np.zeros(maps.O.size, dtype=np.float64)
+    overlaps: dict[tuple[int, int], np.ndarray] = {}
+
+    def overlap(b: int, a: int) -> np.ndarray:
+        """(n_b, n_a) overlaps ``sum o^2 C_b C_a`` of the two objects' candidates."""
+        got = overlaps.get((b, a))
+        if got is None:
+            got = overlaps[(b, a)] = pair_overlaps(*bodies[b], *bodies[a], scratch)
+            overlaps[(a, b)] = got.T
+        return got
+
     order = sorted(range(len(per)), key=lambda a: len(per[a][5]))
     # beam search: states are choices (candidate index or -1 for none) of the objects placed so far
     costs = np.zeros(1)
@@ -311,7 +357,7 @@ def joint_fit(maps: FitMaps, templates, objs: list[int], R0: np.ndarray, cand: n
         add = np.concatenate([u, [0.0]])[None, :].repeat(len(costs), 0)
         for prev_level in range(level):
             b = order[prev_level]
-            pair = 2.0 * (vecs[b] @ vecs[a].T).astype(np.float64)  # (n_b, n_a)
+            pair = 2.0 * overlap(b, a)  # (n_b, n_a)
             pair = np.concatenate([pair, np.zeros((1, n))], 0)
             pair = np.concatenate([pair, np.zeros((pair.shape[0], 1))], 1)
             add += pair[choices[:, prev_level]]
@@ -333,7 +379,7 @@ def joint_fit(maps: FitMaps, templates, objs: list[int], R0: np.ndarray, cand: n
         others = np.zeros(len(u))
         for l2, b in enumerate(order):
             if l2 != level and best[l2] >= 0:
-                others += 2.0 * (vecs[a] @ vecs[b][best[l2]]).astype(np.float64)
+                others += 2.0 * overlap(a, b)[:, best[l2]]
         tot = u + others
         alt = np.delete(tot, k)
         second = float(alt.min()) if len(alt) else float("inf")
