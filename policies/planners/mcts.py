@@ -33,11 +33,11 @@ from .greedy import greedy_action, play_out
 # over legal actions (it may keep per-node data on the node, as the network its LSTM state).
 PriorFn = Callable[[GridWorld, "Node", np.ndarray], np.ndarray]
 UNSOLVED = -1000.0
-# Rollouts skip an object whose A* legality the cheap tests leave open and a full search cannot
-# settle within this many poses (the tree's own expansions are exact).
+# The blocking-object test (rollouts, heuristic prior) treats an object whose A* legality the cheap
+# tests leave open and a full search cannot settle within this many poses as stuck (the tree's own
+# expansions are exact).
 ROLLOUT_SEARCH_LIMIT = 600
-STEP_ASIDE_HOME = True
-GREEDY_ROLLOUTS = ("plain", "unstick", "lookahead")
+GREEDY_ROLLOUTS = ("plain", "unstick", "defer")
 
 
 @dataclass(frozen=True)
@@ -46,7 +46,7 @@ class MCTSConfig:
     seconds: float | None = 1.0  # per decision, at most (likewise)
     c_puct: float = 1.0
     prior: str = "heuristic"  # "heuristic" | "uniform" | "network"
-    # "greedy": a bandit over "plain", "unstick", "lookahead" (and "network", sampling the policy
+    # "greedy": a bandit over "plain", "unstick", "defer" (and "network", sampling the policy
     # network, where one guides the search); or one of those alone; or "random"
     rollout: str = "greedy"
     network_rollouts: bool = True  # the bandit may also roll out with the guiding network's policy
@@ -126,9 +126,9 @@ def _blocking_objects(world: GridWorld, state: GridState) -> np.ndarray:
 def _rollout(world: GridWorld, state: GridState, rng: np.random.Generator, kind: str,
              max_moves: float = math.inf) -> tuple[list[Action], GridState]:
     """A simulation with the rollout policy ``kind``: "random", "plain" (randomized greedy),
-    "unstick" or "lookahead" (see their functions), cut short when it cannot finish in ``max_moves``."""
+    "unstick" or "defer" (see their functions), cut short when it cannot finish in ``max_moves``."""
     policies = {"random": random_action, "plain": greedy_action, "unstick": _greedy_unstick_action,
-                "lookahead": _greedy_blocking_action}
+                "defer": _greedy_defer_action}
     policy = policies[kind]
     return play_out(world, state, lambda w, s: policy(w, s, rng), max_moves)
 
@@ -153,36 +153,32 @@ def _greedy_unstick_action(world: GridWorld, state: GridState, rng: np.random.Ge
     return greedy_action(world, state, rng)
 
 
-def _greedy_blocking_action(world: GridWorld, state: GridState, rng: np.random.Generator) -> Action | None:
-    """Randomized greedy that looks one step past the next object going home.
-
-    Going home first are objects whose target does not lie on another off-target object's
-    walls-only path (going home there would seal that object's way; the deadlock plain greedy
-    walks into). When no object can go home, slides prefer objects in the way (on a target or on
-    a path), *including objects already home*: one must sometimes step aside and come back.
-    """
+def _greedy_defer_action(world: GridWorld, state: GridState, rng: np.random.Generator) -> Action | None:
+    """Randomized greedy that defers objects whose target lies on another off-target object's
+    walls-only path (going home there first would seal that object's way: the deadlock plain
+    greedy walks into). Deferred objects go home only when nothing else can and no object in the
+    way can step aside."""
     home = world.at_target(state)
     off = [i for i in range(world.n) if not home[i]]
     rng.shuffle(off)
     swept = {j: world.walls_only_swept_cells(j, state.poses[j]) for j in off}
-    candidates = [i for i in off if world.astar_legal(state, i, max_expansions=ROLLOUT_SEARCH_LIMIT)]
-    for i in candidates:
+    first, deferred = [], []
+    for i in off:
         target_cells = world.target_cells_flat[i]
-        if not any(np.isin(target_cells, swept[j], assume_unique=True).any() for j in off if j != i):
+        on_a_path = any(np.isin(target_cells, swept[j], assume_unique=True).any() for j in off if j != i)
+        (deferred if on_a_path else first).append(i)
+    for i in first:
+        if world.astar_legal(state, i):
             return i, int(Primitive.ASTAR)
-    if candidates and rng.random() < 0.5:
-        return candidates[0], int(Primitive.ASTAR)
-    blocking = _blocking_objects(world, state)
-    movable = [i for i in range(world.n) if blocking[i] and (STEP_ASIDE_HOME or not home[i])]
-    rng.shuffle(movable)
-    slides = [(i, d) for i in movable for d in range(4) if world.can_slide(state, i, d)]
-    if not slides or rng.random() < 0.2:
-        slides = [(i, d) for i in off for d in range(4) if world.can_slide(state, i, d)] or slides
-    if not slides:
-        if candidates:
-            return candidates[0], int(Primitive.ASTAR)
-        return greedy_action(world, state, rng)
-    return slides[int(rng.integers(len(slides)))]
+    if rng.random() < 0.8:
+        blocking = _blocking_objects(world, state)
+        slides = [(int(i), d) for i in np.flatnonzero(blocking) for d in range(4) if world.can_slide(state, int(i), d)]
+        if slides:
+            return slides[int(rng.integers(len(slides)))]
+    for i in deferred:
+        if world.astar_legal(state, i):
+            return i, int(Primitive.ASTAR)
+    return greedy_action(world, state, rng)
 
 
 def _network_rollout(world: GridWorld, node: Node, evaluator, rng: np.random.Generator,
