@@ -9,6 +9,7 @@ that look the same, so an object sitting at its target reads as at its target).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -62,6 +63,9 @@ class Perceiver:
 
         grown = cv2.dilate(self.walls.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
         self.near_walls = grown & ~self.walls
+        self.walls_grid = np.zeros((problem.grid_size, problem.grid_size), dtype=bool)
+        for x, y in problem.walls:
+            self.walls_grid[x, y] = True
         self.margin = max(t.reach for t in self.templates) + 3
         groups: dict[frozenset, list[int]] = {}
         for i, s in enumerate(problem.shapes):
@@ -307,11 +311,45 @@ class Perceiver:
         sl = (slice(max(0, x0 - 3), min(e, x1 + 4)), slice(max(0, y0 - 3), min(e, y1 + 4)))
         return float(np.sum(~hm.observed[sl] & ~self.walls[sl]))
 
-    def _footprint(self, i: int, pose: Pose) -> list[tuple[int, int]]:
+    def _footprint(self, i: int, pose: Pose) -> np.ndarray:
+        """(K, 2) int64 grid cells of object i's footprint at ``pose``, sorted as ``footprint_cells``."""
         t = self.footprints[i]
         x, y, r = pose
-        off = t.offsets[r, : t.counts[r]]
-        return [(int(a) + x, int(b) + y) for a, b in off]
+        return t.offsets[r, : t.counts[r]] + (x, y)
+
+    def _layout(self, poses: list[Pose]) -> Problem:
+        """``problem.with_initial(poses)`` without its per-cell Python validation: the same checks of the
+        initial footprints (inside the grid, off the walls, no overlap; first failure in the same order,
+        same message) vectorised; the targets, walls and shapes were validated with the problem."""
+        p = self.problem
+        m = p.grid_size
+        cells = [self._footprint(i, q) for i, q in enumerate(poses)]
+        owner = np.repeat(np.arange(len(cells)), [len(c) for c in cells])
+        allc = np.concatenate(cells, 0)
+        inside = (allc[:, 0] >= 0) & (allc[:, 0] < m) & (allc[:, 1] >= 0) & (allc[:, 1] < m)
+        flat = np.where(inside, allc[:, 0] * m + allc[:, 1], -1 - np.arange(len(allc)))
+        wall = np.zeros(len(allc), dtype=bool)
+        wall[inside] = self.walls_grid.ravel()[flat[inside]]
+        _u, first, inv = np.unique(flat, return_index=True, return_inverse=True)
+        seen_before = first[inv.ravel()] < np.arange(len(allc))
+        bad = ~inside | wall | seen_before
+        if np.any(bad):
+            k = int(np.argmax(bad))
+            i = int(owner[k])
+            cell = (int(allc[k, 0]), int(allc[k, 1]))
+            pose = [int(v) for v in poses[i]]
+            if not inside[k]:
+                raise ProblemError(f"{p.names[i]}: initial footprint at {pose} covers cell {cell} outside the {m} x {m} grid")
+            if wall[k]:
+                raise ProblemError(f"{p.names[i]}: initial footprint at {pose} covers wall cell {cell}")
+            j = int(owner[first[inv.ravel()[k]]])
+            raise ProblemError(f"{p.names[i]}: initial footprint at {pose} overlaps {p.names[j]} at cell {cell}")
+        layout = object.__new__(Problem)
+        for f in dataclasses.fields(Problem):
+            object.__setattr__(layout, f.name, getattr(p, f.name))
+        object.__setattr__(layout, "initial", tuple((int(x), int(y), int(r)) for x, y, r in poses))
+        object.__setattr__(layout, "expert_actions", ())
+        return layout
 
     def _cells(self, fit: Fit) -> tuple[np.ndarray, np.ndarray]:
         off, cov = self.templates[fit.obj].cells(fit.r)
@@ -366,9 +404,10 @@ class Perceiver:
                 tpl.equivalent_rotations(r), twins, fit.region, fit.visible))
             poses.append(pose)
             cells = self._footprint(i, pose)
-            if any(not (0 <= x < m and 0 <= y < m) for x, y in cells):
+            out_mask = (cells[:, 0] < 0) | (cells[:, 0] >= m) | (cells[:, 1] < 0) | (cells[:, 1] >= m)
+            if np.any(out_mask):
                 off_grid.append(i)
-                outside = tuple((x, y) for x, y in cells if not (0 <= x < m and 0 <= y < m))
+                outside = tuple((int(x), int(y)) for x, y in cells[out_mask])
                 diags.append(Diagnostic(DiagnosticKind.OFF_WORKSPACE,
                                         f"{p.names[i]} at {list(pose)} lies partly off the grid ({len(outside)} cells)",
                                         (p.names[i],), outside))
@@ -426,14 +465,14 @@ class Perceiver:
             occupancy[x, y] = 1
         if all(q is not None for q in poses) and not off_grid:
             try:
-                layout = p.with_initial(poses)
+                layout = self._layout(poses)
             except ProblemError as exc:
                 diags.append(Diagnostic(DiagnosticKind.INVALID_LAYOUT, f"perceived poses do not make a layout: {exc}",
                                         tuple(p.names)))
         for i, q in enumerate(poses):
             if q is None:
                 continue
-            cells = np.array(self._footprint(i, q), dtype=np.int64).reshape(-1, 2)
+            cells = self._footprint(i, q)
             cells = cells[(cells[:, 0] >= 0) & (cells[:, 0] < m) & (cells[:, 1] >= 0) & (cells[:, 1] < m)]
             free = occupancy[cells[:, 0], cells[:, 1]] == 0
             occupancy[cells[free, 0], cells[free, 1]] = i + 2

@@ -199,3 +199,28 @@ def test_perception_fails_loudly_on_a_mismatched_workspace(generated):
 
     with pytest.raises(ValueError, match="does not match"):
         Perceiver(generated[0].problem, Workspace(grid_size=32))
+
+
+def test_layout_check_matches_the_problems_own_validation():
+    """Perception builds its layout without ``Problem.with_initial``'s per-cell checks: same layout, same errors."""
+    from npmo.policies.problem import ProblemError
+
+    p = Problem((rect(2, 1), rect(2, 2), L_SHAPE), ((1, 1, 0), (5, 5, 0), (10, 10, 3)), ((1, 1, 0), (5, 5, 0), (10, 10, 3)),
+                walls=((20, 20), (20, 21)), grid_size=32, cell_size=0.0045)
+    perceiver = Perceiver(p)
+    errors = 0
+    for poses in ([(2, 3, 0), (8, 8, 5), (14, 2, 0)],  # valid
+                  [(2, 3, 0), (2, 3, 0), (14, 2, 0)],  # overlap
+                  [(2, 3, 0), (21, 21, 0), (14, 2, 0)],  # wall
+                  [(2, 3, 0), (32, 8, 0), (14, 2, 0)],  # outside
+                  [(2, 3, 0), (8, 8, 0), (8, 9, 6)]):  # overlap after a rotation
+        try:
+            want = p.with_initial(poses)
+        except ProblemError as exc:
+            errors += 1
+            with pytest.raises(ProblemError) as got:
+                perceiver._layout(poses)
+            assert str(got.value) == str(exc)
+        else:
+            assert perceiver._layout(poses) == want
+    assert errors == 4
