@@ -24,6 +24,7 @@ import numpy as np
 
 from npmo.drivers.types import CameraIntrinsics
 
+from .kernels import affine_image, bin_flat_points, median_step
 from .table_plane import PlaneFitConfig, TablePlane, fit_table_plane
 
 
@@ -52,6 +53,7 @@ class HeightMap:
     min_points: int
     _top_bins: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int32), repr=False)
     _top_heights: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.float32), repr=False)
+    _hsum: np.ndarray | None = field(default=None, repr=False)  # (E * E,) summed heights of the top points
 
     @property
     def size(self) -> int:
@@ -72,7 +74,7 @@ class HeightMap:
     def height(self) -> np.ndarray:
         """(E, E) float32: mean height above the table of each cell's top points (nan where none)."""
         e = self.size
-        hsum = np.bincount(self._top_bins, weights=self._top_heights, minlength=e * e)
+        hsum = self._hsum if self._hsum is not None else np.bincount(self._top_bins, weights=self._top_heights, minlength=e * e)
         top = self.top.ravel()
         with np.errstate(invalid="ignore", divide="ignore"):
             out = np.where(top > 0, hsum / np.maximum(top, 1), np.nan)
@@ -171,47 +173,28 @@ def build_height_map(depth: np.ndarray, intr: CameraIntrinsics, T_grid_cam: np.n
     rot, t = T_grid_cam[:3, :3], T_grid_cam[:3, 3]
     n, d0 = plane.normal, plane.offset
     inv_c = 1.0 / cell_size
-    gx = _affine_image(xn, yn, z, rot[0] * inv_c, t[0] * inv_c + cfg.pad)
-    gy = _affine_image(xn, yn, z, rot[1] * inv_c, t[1] * inv_c + cfg.pad)
-    h = _affine_image(xn, yn, z, n @ rot, float(n @ t + d0))
-    # steep: the central difference along rows or columns is big (invalid pixels count as steep)
-    keep = z > 0
+
+    def coefs(row: np.ndarray, const: float):
+        return ((row[1] * yn + row[2]).astype(np.float32), (row[0] * xn).astype(np.float32), np.float32(const))
+
+    ah, bh, ch = coefs(n @ rot, float(n @ t + d0))
+    h = affine_image(ah, bh, z, ch)
     # the flatness limit follows the frame's noise: the median step between neighbouring valid pixels
     # (mostly table) is 0.95 sigma; a flat 3 x 3 spans under ~5 sigma
-    hs, ks = h[::8, :], keep[::8, :]
-    step = np.abs(hs[:, 1:] - hs[:, :-1])[ks[:, 1:] & ks[:, :-1]]
-    sigma = float(np.median(step)) / 0.954 if step.size else 0.0
+    med = median_step(h, z, 8)
+    sigma = med / 0.954 if med >= 0 else 0.0
     lim = np.float32(max(cfg.steep_slope_m * 2 * s, cfg.steep_sigmas * sigma))
-    # the height range over each pixel's 3 x 3 neighbourhood: a face, or a pixel beside an edge
-    # (also one whose central difference straddles the edge), spans more than a flat top's noise
-    k3 = np.ones((3, 3), np.uint8)
-    spread = cv2.dilate(h, k3, borderType=cv2.BORDER_REPLICATE)
-    spread -= cv2.erode(h, k3, borderType=cv2.BORDER_REPLICATE)
-    keep &= spread <= lim
-    keep &= gx >= 0
-    keep &= gx < e
-    keep &= gy >= 0
-    keep &= gy < e
-    top = h > np.float32(cfg.top_height_m)
-    top &= keep
-    tall = h > np.float32(cfg.wall_face_m)
-    tall &= keep
-    # one bincount gives all counts: bins 0..e*e-1 hold the flat points below the top height,
-    # e*e..2e*e-1 those above, 2e*e..3e*e-1 those above the wall-face height too; 3e*e is the dump bin
-    # of what is not kept.
-    flat = gx.astype(np.int32)
-    flat *= e
-    flat += gy.astype(np.int32)
-    flat += top.view(np.uint8) * np.int32(e * e)  # (boolean-index writes are ten times slower)
-    flat += tall.view(np.uint8) * np.int32(e * e)
-    np.copyto(flat, np.int32(3 * e * e), where=~keep)
-    both = np.bincount(flat.ravel(), minlength=3 * e * e + 1)
-    tall_count = both[2 * e * e: 3 * e * e]
-    if near_walls is not None:
-        tall_count = np.where(near_walls.ravel(), 0, tall_count)
-    top_count = both[e * e: 2 * e * e] + tall_count
-    counts = both[: e * e] + top_count
+    # steep: the height range over each pixel's 3 x 3 neighbourhood is big (a face, or a pixel beside an
+    # edge, also one whose central difference straddles it, spans more than a flat top's noise);
+    # invalid pixels are dropped. Counts per cell: flat points below the top height, above it, and
+    # above the wall-face height too (dropped beside walls), in one compiled pass.
+    ax, bx, cx = coefs(rot[0] * inv_c, t[0] * inv_c + cfg.pad)
+    ay, by, cy = coefs(rot[1] * inv_c, t[1] * inv_c + cfg.pad)
+    nw = np.zeros(e * e, dtype=np.bool_) if near_walls is None else np.ascontiguousarray(near_walls, dtype=np.bool_).ravel()
+    low, top_only, tall_count, hsum = bin_flat_points(h, z, ax, bx, cx, ay, by, cy, e, lim, np.float32(cfg.top_height_m),
+                                                      np.float32(cfg.wall_face_m), nw)
+    top_count = top_only + tall_count
+    counts = low + top_count
     shape = (e, e)
-
     return HeightMap(counts.reshape(shape).astype(np.float32), top_count.reshape(shape).astype(np.float32),
-                     cfg.pad, grid_size, plane, cfg.min_points, _top_bins=flat[top] % (e * e), _top_heights=h[top])
+                     cfg.pad, grid_size, plane, cfg.min_points, _hsum=hsum)
