@@ -88,45 +88,52 @@ def bin_flat_points(h, z, ax, bx, cx, ay, by, cy, e, lim, top_m, tall_m, near_wa
     top = np.zeros(n, np.int64)
     tall = np.zeros(n, np.int64)
     hsum = np.zeros(n, np.float64)
-    # the 3 x 3 range, separably: row-wise min and max over 3 columns, then over 3 rows
+    # the 3 x 3 range, separably: row-wise min and max over 3 columns (C >= 3), then over 3 rows
     rmin = np.empty((R, C), np.float32)
     rmax = np.empty((R, C), np.float32)
     for r in range(R):
-        for c in range(C):
-            c0 = c - 1 if c > 0 else 0
-            c1 = c + 1 if c < C - 1 else C - 1
-            a = h[r, c0]
-            b = h[r, c]
-            d = h[r, c1]
-            rmin[r, c] = min(min(a, b), d)
-            rmax[r, c] = max(max(a, b), d)
+        hr = h[r]
+        mn = rmin[r]
+        mx = rmax[r]
+        mn[0] = min(hr[0], hr[1])
+        mx[0] = max(hr[0], hr[1])
+        for c in range(1, C - 1):
+            a = hr[c - 1]
+            b = hr[c]
+            d = hr[c + 1]
+            mn[c] = min(min(a, b), d)
+            mx[c] = max(max(a, b), d)
+        mn[C - 1] = min(hr[C - 2], hr[C - 1])
+        mx[C - 1] = max(hr[C - 2], hr[C - 1])
+    sp = np.empty(C, np.float32)
+    ef = np.float32(e)
     for r in range(R):
         r0 = r - 1 if r > 0 else 0
         r1 = r + 1 if r < R - 1 else R - 1
+        a0, a1, a2 = rmax[r0], rmax[r], rmax[r1]
+        b0, b1, b2 = rmin[r0], rmin[r], rmin[r1]
         for c in range(C):
-            zz = z[r, c]
-            if not zz > 0:
-                continue
-            hi = max(max(rmax[r0, c], rmax[r, c]), rmax[r1, c])
-            lo = min(min(rmin[r0, c], rmin[r, c]), rmin[r1, c])
-            if hi - lo > lim:
-                continue
-            gx = (ax[r] + bx[c]) * zz + cx
-            if not (gx >= 0 and gx < e):
-                continue
-            gy = (ay[r] + by[c]) * zz + cy
-            if not (gy >= 0 and gy < e):
-                continue
-            k = np.int64(np.int32(gx)) * e + np.int64(np.int32(gy))
-            hv = h[r, c]
-            if hv > top_m:
-                hsum[k] += hv
-                if hv > tall_m:
-                    tall[k] += 1
-                else:
-                    top[k] += 1
-            else:
-                low[k] += 1
+            sp[c] = max(max(a0[c], a1[c]), a2[c]) - min(min(b0[c], b1[c]), b2[c])
+        zr = z[r]
+        hr = h[r]
+        axr = ax[r]
+        ayr = ay[r]
+        for c in range(C):
+            zz = zr[c]
+            if zz > 0 and sp[c] <= lim:
+                gx = (axr + bx[c]) * zz + cx
+                gy = (ayr + by[c]) * zz + cy
+                if gx >= 0 and gx < ef and gy >= 0 and gy < ef:
+                    k = np.int64(np.int32(gx)) * e + np.int64(np.int32(gy))
+                    hv = hr[c]
+                    if hv > top_m:
+                        hsum[k] += hv
+                        if hv > tall_m:
+                            tall[k] += 1
+                        else:
+                            top[k] += 1
+                    else:
+                        low[k] += 1
     for k in range(n):
         if near_walls[k]:
             tall[k] = 0
@@ -147,3 +154,114 @@ def median_step(h, z, every):
     if n == 0:
         return -1.0
     return np.float64(np.median(buf[:n]))
+
+
+@njit(cache=True)
+def _pose_cost(base, cov, nk, r, c0, O, F, L, label, use_label):
+    s1 = 0.0
+    s2 = 0.0
+    for k in range(nk[r]):
+        i = base[r, k] + c0
+        c = np.float64(cov[r, k])
+        s1 += c * c * O[i]
+        if use_label:
+            if L[i] == label:
+                s2 += c * F[i]
+        else:
+            s2 += c * F[i]
+    return s1 - 2.0 * s2
+
+
+@njit(cache=True)
+def fit_template(base, cov, nk, rots, pen, use_pen, sx, sy, window, climb, cells, use_cells, lo, hi, p, O, F, L, label,
+                 use_label, offsets):
+    """``FitMaps.fit`` compiled: the best (rotation, cell) of the template over a window around
+    ``(sx, sy)`` (hill climbing up to ``climb`` times while the best lies on the window's edge) or over
+    ``cells``; ties go to the first in (rotation, cell) order. Returns ``ok, x, y, rotation index,
+    cost, second cost, seen model sum, seen f sum, seen f . offsets (2)``, all as float64."""
+    res = np.zeros(10, np.float64)
+    cx = sx
+    cy = sy
+    found = False
+    bx = 0
+    by = 0
+    bri = 0
+    bcost = np.inf
+    bsecond = np.inf
+    iters = 1 if use_cells else climb
+    side = 2 * window + 1
+    for _ in range(iters):
+        n_cand = cells.shape[0] if use_cells else side * side
+        best = np.inf
+        second = np.inf
+        cnt = 0
+        ix = 0
+        iy = 0
+        iri = 0
+        for ri in range(rots.shape[0]):
+            r = rots[ri]
+            add = pen[r] if use_pen else 0.0
+            for t in range(n_cand):
+                if use_cells:
+                    x = cells[t, 0]
+                    y = cells[t, 1]
+                else:
+                    x = cx + t // side - window
+                    y = cy + t % side - window
+                if x < lo or x > hi or y < lo or y > hi:
+                    continue
+                cst = _pose_cost(base, cov, nk, r, x * p + y, O, F, L, label, use_label) + add
+                cnt += 1
+                if cst < best:
+                    second = best
+                    best = cst
+                    ix = x
+                    iy = y
+                    iri = ri
+                elif cst < second:
+                    second = cst
+        if cnt == 0:
+            break
+        found = True
+        bx, by, bri, bcost = ix, iy, iri, best
+        bsecond = second if cnt > 1 else np.inf
+        if use_cells or (abs(ix - cx) < window and abs(iy - cy) < window):
+            break
+        cx = ix
+        cy = iy
+    if not found:
+        return res
+    r = rots[bri]
+    c0 = bx * p + by
+    sm = 0.0
+    sf = 0.0
+    fx = 0.0
+    fy = 0.0
+    mx = 0.0
+    my = 0.0
+    for k in range(base.shape[1]):
+        i = base[r, k] + c0
+        c = cov[r, k]
+        m = np.float64(c * c * O[i])
+        f = F[i]
+        if use_label and L[i] != label:
+            f = 0.0
+        f = np.float64(f)
+        sm += m
+        sf += f
+        fx += f * offsets[r, k, 0]
+        fy += f * offsets[r, k, 1]
+        mx += m * offsets[r, k, 0]
+        my += m * offsets[r, k, 1]
+    res[0] = 1.0
+    res[1] = bx
+    res[2] = by
+    res[3] = bri
+    res[4] = bcost
+    res[5] = bsecond
+    res[6] = sm
+    res[7] = sf
+    if sm > 1e-9 and sf > 1e-9:
+        res[8] = fx / sf - mx / sm
+        res[9] = fy / sf - my / sm
+    return res

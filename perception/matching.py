@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kernels import pair_overlaps, template_costs
+from .kernels import fit_template, pair_overlaps, template_costs
 from .segmentation import Segment, components
 from .templates import ShapeTemplates
 
@@ -128,62 +128,29 @@ class FitMaps:
             label: int, f2: float, window: int = 1, climb: int = 4, cells: np.ndarray | None = None,
             rot_pen: np.ndarray | None = None, rots: np.ndarray | None = None) -> Fit:
         """Best pose of ``tpl`` explaining region ``label`` of ``F``: a window around ``start`` (hill
-        climbing while the best lies on its edge), or the given candidate ``cells``."""
+        climbing while the best lies on its edge), or the given candidate ``cells`` (compiled:
+        ``kernels.fit_template``; ties go to the first rotation, then the first cell)."""
         if rots is None:
             rots = _ARANGE[: tpl.step]
-        lo, hi = -tpl.reach, self.e + tpl.reach - 1
-        centre = start
-        result = None
-        pen = rot_pen[rots][:, None] if rot_pen is not None else None
-        d = _WINDOWS.get(window)
-        if d is None:
-            r_ = np.arange(-window, window + 1)
-            d = _WINDOWS[window] = np.stack(np.meshgrid(r_, r_, indexing="ij"), -1).reshape(-1, 2)
-        for _ in range(climb if cells is None else 1):
-            cand = d + centre if cells is None else cells
-            cand = cand[(cand[:, 0] >= lo) & (cand[:, 0] <= hi) & (cand[:, 1] >= lo) & (cand[:, 1] <= hi)]
-            if len(cand) == 0:
-                break
-            cost = self.costs(tpl, rots, cand, F, L, label)
-            if pen is not None:
-                cost += pen
-            flat = cost.ravel()
-            order = np.argpartition(flat, 1)[:2] if flat.size > 1 else np.array([0])
-            if len(order) > 1 and flat[order[1]] < flat[order[0]]:
-                order = order[::-1]
-            ri, ti = divmod(int(order[0]), cost.shape[1])
-            second = float(flat[order[1]]) + f2 if len(order) > 1 else float("inf")
-            result = (cand, cost, ri, ti, second)
-            best = (int(cand[ti, 0]), int(cand[ti, 1]))
-            if cells is not None or (abs(best[0] - centre[0]) < window and abs(best[1] - centre[1]) < window):
-                break
-            centre = best
-        if result is None:
+        base, cov, nk = self.flat_template(tpl)
+        use_cells = cells is not None
+        res = fit_template(base, cov, nk, rots, rot_pen if rot_pen is not None else _NO_PEN, rot_pen is not None,
+                           int(start[0]), int(start[1]), int(window), int(climb),
+                           cells.astype(np.int64) if use_cells else _NO_CELLS, use_cells, -tpl.reach, self.e + tpl.reach - 1,
+                           self.p, self.O, F, L if L is not None else _NO_LABELS, int(label), L is not None, tpl.offsets)
+        if res[0] == 0.0:
             return Fit(obj, start[0], start[1], 0, float("inf"), float("inf"), 0.0, (0.0, 0.0), label)
-        cand, cost, ri, ti, second = result
-        br = int(rots[ri])
-        cov = tpl.coverage[br]
-        total = float((cov * cov).sum())
-        base, _cov, _nk = self.flat_template(tpl)
-        idx = base[br] + (cand[ti, 0] * self.p + cand[ti, 1])
-        o = self.O[idx]
-        f = F[idx]
-        if L is not None:
-            f = np.where(L[idx] == label, f, np.float32(0.0))
-        seen_model = (cov * cov * o).astype(np.float64)
-        seen_f = f.astype(np.float64)
-        vis = float(seen_model.sum()) / max(total, 1e-9)
-        off = tpl.offsets[br].astype(np.float64)
-        if seen_model.sum() > 1e-9 and seen_f.sum() > 1e-9:
-            offset = tuple(float(v) for v in (seen_f @ off) / seen_f.sum() - (seen_model @ off) / seen_model.sum())
-        else:
-            offset = (0.0, 0.0)
-        return Fit(obj, int(cand[ti, 0]), int(cand[ti, 1]), br, float(cost[ri, ti]) + f2, second, vis, offset, label)
+        br = int(rots[int(res[3])])
+        total = float((tpl.coverage[br] ** 2).sum())
+        vis = float(res[6]) / max(total, 1e-9)
+        return Fit(obj, int(res[1]), int(res[2]), br, float(res[4]) + f2, float(res[5]) + f2, vis,
+                   (float(res[8]), float(res[9])), label)
 
 
 _ARANGE = np.arange(64)
-_WINDOWS: dict[int, np.ndarray] = {}
-_NO_LABELS = np.zeros(1, dtype=np.int64)
+_NO_LABELS = np.zeros(1, dtype=np.int32)
+_NO_PEN = np.zeros(64)
+_NO_CELLS = np.zeros((0, 2), dtype=np.int64)
 
 
 def area_candidates(areas: np.ndarray, segments: list[Segment], cfg: MatchConfig) -> list[list[int]]:
