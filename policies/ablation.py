@@ -105,16 +105,17 @@ def _cell(summary: dict, key: str) -> str:
     if s is None:
         return "-"
     sr = s["sr_feasible"]
-    return f"{'-' if sr is None else format(sr * 100, '.0f')}% / {s['steps']:.1f}"
+    steps = s["steps_feasible"]
+    return f"{'-' if sr is None else format(sr * 100, '.0f')}% / {'-' if steps is None else format(steps, '.1f')}"
 
 
 def format_ablation(result: dict) -> str:
-    """One line per row: SR over instances not proven infeasible / mean steps (fail = 50) per size,
+    """One line per row: SR / mean steps (fail = 50) over instances not proven infeasible, per size,
     decision time median and p95, and the paper's figures for the same row beneath."""
     sizes = [str(n) for n in result["sizes"]]
     head = f"{'row':16s}{'planner':16s}" + "".join(f"{n + ' obj':>14s}" for n in sizes) + f"{'all':>14s}" \
         + f"{'ms med':>9s}{'ms p95':>9s}{'steps/LB':>9s}"
-    lines = ["SR (instances not proven infeasible) / steps (fail = 50)", head, "-" * len(head)]
+    lines = ["SR / mean steps (a failure counts 50), both over the instances not proven infeasible", head, "-" * len(head)]
     for label, row in result["rows"].items():
         s = row["summary"]
         a = s["all"]
