@@ -265,3 +265,36 @@ def fit_template(base, cov, nk, rots, pen, use_pen, sx, sy, window, climb, cells
         res[8] = fx / sf - mx / sm
         res[9] = fy / sf - my / sm
     return res
+
+
+_warm = False
+
+
+def warm_up() -> None:
+    """Load (or compile) every kernel once with the argument types perception uses, so that no frame
+    pays for it (a cached kernel still takes tens of milliseconds to load on its first call)."""
+    global _warm
+    if _warm:
+        return
+    base = np.zeros((2, 1), np.int64)
+    cov = np.ones((2, 1), np.float32)
+    nk = np.ones(2, np.int64)
+    O = np.ones(16, np.float32)
+    F = np.ones(16, np.float32)
+    L = np.zeros(16, np.int32)
+    cand = np.zeros(1, np.int64)
+    template_costs(base, cov, nk, cand, O, F, L, 0, True)
+    offsets = np.zeros((2, 1, 2), np.int64)
+    rots = np.arange(2, dtype=np.int64)
+    cells = np.zeros((1, 2), np.int64)
+    fit_template(base, cov, nk, rots, np.zeros(2), True, 1, 1, 1, 1, cells, False, 0, 2, 4, O, F, L, 0, True, offsets)
+    xy = np.zeros((1, 2), np.int64)
+    w = np.ones((1, 1), np.float64)
+    pair_overlaps(base[:1], w, nk[:1], xy, 1, base[:1], w, nk[:1], xy, 1, np.zeros(16))
+    z = np.ones((3, 3), np.float32)
+    a = np.zeros(3, np.float32)
+    h = affine_image(a, a, z, np.float32(0.0))
+    median_step(h, z, 8)
+    bin_flat_points(h, z, a, a, np.float32(0.0), a, a, np.float32(0.0), 2, np.float32(0.001), np.float32(0.015),
+                    np.float32(0.04), np.zeros(4, np.bool_))
+    _warm = True

@@ -21,6 +21,7 @@ from npmo.drivers.types import DepthFrame
 from npmo.policies.footprint import FootprintTable
 from npmo.policies.problem import Pose, Problem, ProblemError
 
+from .kernels import warm_up
 from .height_map import HeightMap, HeightMapConfig, build_height_map, camera_to_grid
 from .matching import Fit, FitMaps, MatchConfig, area_candidates, assign, area_subsets, joint_fit, residual_regions
 from .result import Diagnostic, DiagnosticKind, ObjectEstimate, PerceptionResult
@@ -53,6 +54,7 @@ class Perceiver:
             raise ValueError(f"workspace grid ({self.workspace.grid_size} cells of {self.workspace.cell_size} m) does not match "
                              f"the scenario's ({problem.grid_size} cells of {problem.cell_size} m)")
         self.config = config
+        warm_up()
         self.templates = [shape_templates(tuple(s), 8, config.edge_cells) for s in problem.shapes]
         self.footprints = [FootprintTable.build(s) for s in problem.shapes]
         self.areas = np.array([t.area for t in self.templates], dtype=np.float64)
