@@ -38,29 +38,36 @@ def template_costs(base, cov, nk, cand, O, F, L, label, use_label):
 
 
 @njit(cache=True)
-def pair_overlaps(idx_a, w_a, n_a, xy_a, reach_a, idx_b, w_b, n_b, xy_b, reach_b, scratch):
-    """``sum_cells w_a w_b`` for every candidate pair (a rows, b columns): ``idx`` (N, K) flat cells,
-    ``w`` (N, K) weights (coverage, coverage x o), ``n`` (N,) real cells, ``xy`` (N, 2) pose cells;
-    candidates farther apart than their reaches cannot overlap and are skipped. ``scratch`` is a zeroed
-    map-sized float64 array (left zeroed)."""
+def pair_overlaps(idx_a, w_a, n_a, idx_b, w_b, n_b, size):
+    """``sum_cells w_a w_b`` for every candidate pair (a rows, b columns): ``idx`` (N, K) flat cells of a
+    map of ``size`` cells, ``w`` (N, K) weights (coverage x o), ``n`` (N,) real cells. Through an index
+    of b's candidates per cell: only the cell pairs that do overlap are visited."""
     A = idx_a.shape[0]
     B = idx_b.shape[0]
     out = np.zeros((A, B), np.float64)
-    lim = reach_a + reach_b + 1
+    start = np.zeros(size + 1, np.int64)
+    for b in range(B):
+        for k in range(n_b[b]):
+            start[idx_b[b, k] + 1] += 1
+    for c in range(size):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    who = np.empty(start[size], np.int64)
+    ww = np.empty(start[size], np.float64)
+    for b in range(B):
+        for k in range(n_b[b]):
+            c = idx_b[b, k]
+            j = fill[c]
+            who[j] = b
+            ww[j] = w_b[b, k]
+            fill[c] = j + 1
     for a in range(A):
+        row = out[a]
         for k in range(n_a[a]):
-            scratch[idx_a[a, k]] += w_a[a, k]
-        xa = xy_a[a, 0]
-        ya = xy_a[a, 1]
-        for b in range(B):
-            if abs(xy_b[b, 0] - xa) > lim or abs(xy_b[b, 1] - ya) > lim:
-                continue
-            s = 0.0
-            for k in range(n_b[b]):
-                s += w_b[b, k] * scratch[idx_b[b, k]]
-            out[a, b] = s
-        for k in range(n_a[a]):
-            scratch[idx_a[a, k]] = 0.0
+            c = idx_a[a, k]
+            wa = w_a[a, k]
+            for j in range(start[c], start[c + 1]):
+                row[who[j]] += wa * ww[j]
     return out
 
 
@@ -288,9 +295,8 @@ def warm_up() -> None:
     rots = np.arange(2, dtype=np.int64)
     cells = np.zeros((1, 2), np.int64)
     fit_template(base, cov, nk, rots, np.zeros(2), True, 1, 1, 1, 1, cells, False, 0, 2, 4, O, F, L, 0, True, offsets)
-    xy = np.zeros((1, 2), np.int64)
     w = np.ones((1, 1), np.float64)
-    pair_overlaps(base[:1], w, nk[:1], xy, 1, base[:1], w, nk[:1], xy, 1, np.zeros(16))
+    pair_overlaps(base[:1], w, nk[:1], base[:1], w, nk[:1], 16)
     z = np.ones((3, 3), np.float32)
     a = np.zeros(3, np.float32)
     h = affine_image(a, a, z, np.float32(0.0))

@@ -215,6 +215,15 @@ def area_subsets(areas: np.ndarray, objs: list[int], target: float, tol: float, 
     return [[objs[j] for j in np.flatnonzero(bits[m])] for m in sel]
 
 
+def _smallest_stable(a: np.ndarray, k: int) -> np.ndarray:
+    """``np.argsort(a, kind="stable")[:k]`` without sorting all of ``a``."""
+    if a.size <= k:
+        return np.argsort(a, kind="stable")
+    v = np.partition(a, k - 1)[k - 1]
+    idx = np.flatnonzero(a <= v)
+    return idx[np.argsort(a[idx], kind="stable")][:k]
+
+
 def joint_fit(maps: FitMaps, templates, objs: list[int], R0: np.ndarray, cand: np.ndarray, prior_centres, offsets,
               cfg: "MatchConfig", rot_pens=None) -> tuple[float, list[Placement]]:
     """Poses of objects ``objs`` that together explain the residual ``R0`` (flat, padded) best.
@@ -295,22 +304,21 @@ def joint_fit(maps: FitMaps, templates, objs: list[int], R0: np.ndarray, cand: n
             per.append((e[0], e[1][keep], e[2][keep], e[3][keep], e[4][keep], e[5][keep]))
     if not per:
         return 0.0, []
-    # sparse candidate bodies: real cells, weights coverage x o, pose cells; overlaps per pair of objects
+    # sparse candidate bodies: real cells and weights coverage x o; overlaps per pair of objects, on demand
     bodies = []
     for p in per:
         tpl = templates[p[0]]
         _base, _cov, nk = maps.flat_template(tpl)
         n_real = nk[p[1]]
         w = (p[4] * maps.O[p[3]]).astype(np.float64)
-        bodies.append((np.ascontiguousarray(p[3]), np.ascontiguousarray(w), n_real, np.ascontiguousarray(p[2]), int(tpl.reach)))
-    scratch = np.zeros(maps.O.size, dtype=np.float64)
+        bodies.append((np.ascontiguousarray(p[3]), np.ascontiguousarray(w), n_real))
     overlaps: dict[tuple[int, int], np.ndarray] = {}
 
     def overlap(b: int, a: int) -> np.ndarray:
         """(n_b, n_a) overlaps ``sum o^2 C_b C_a`` of the two objects' candidates."""
         got = overlaps.get((b, a))
         if got is None:
-            got = overlaps[(b, a)] = pair_overlaps(*bodies[b], *bodies[a], scratch)
+            got = overlaps[(b, a)] = pair_overlaps(*bodies[b], *bodies[a], maps.O.size)
             overlaps[(a, b)] = got.T
         return got
 
@@ -330,7 +338,7 @@ def joint_fit(maps: FitMaps, templates, objs: list[int], R0: np.ndarray, cand: n
             add += pair[choices[:, prev_level]]
         total = costs[:, None] + add
         flat = total.ravel()
-        keep = np.argsort(flat, kind="stable")[:cfg.joint_beam]
+        keep = _smallest_stable(flat, cfg.joint_beam)
         s_i, o_i = np.unravel_index(keep, total.shape)
         o_i = np.where(o_i == n, -1, o_i)
         costs = flat[keep]
