@@ -1,4 +1,4 @@
-"""From a depth frame to per-cell evidence over the workspace grid (vectorised, no per-pixel Python).
+"""From a depth frame to per-cell evidence over the workspace grid (compiled per-pixel passes: kernels.py).
 
 Deprojection: a pixel (u, v) with planar depth z is the camera-frame point ``z (xn, yn, 1)`` with
 ``xn = (u - cx) / fx``, ``yn = (v - cy) / fy``; the grid frame is ``T_grid_cam = T_base_grid^-1
@@ -86,9 +86,6 @@ class HeightMap:
         return a[p:p + m, p:p + m]
 
 
-_DX = np.array([[-1.0, 0.0, 1.0]], dtype=np.float32)
-
-
 @lru_cache(maxsize=8)
 def _normalised_coords(intr: CameraIntrinsics, stride: int) -> tuple[np.ndarray, np.ndarray]:
     u = np.arange(0, intr.width, stride, dtype=np.float64)
@@ -113,14 +110,6 @@ def deproject(depth: np.ndarray, intr: CameraIntrinsics, T_grid_cam: np.ndarray,
     z = d[rows, cols]
     cam = np.stack([xn[cols] * z, yn[rows] * z, z], axis=1)
     return cam @ T_grid_cam[:3, :3].T + T_grid_cam[:3, 3]
-
-
-def _affine_image(xn: np.ndarray, yn: np.ndarray, z: np.ndarray, row: np.ndarray, const: float) -> np.ndarray:
-    """``z * (row . (xn, yn, 1)) + const`` over the image, float32."""
-    k = (row[1] * yn + row[2]).astype(np.float32)[:, None] + (row[0] * xn).astype(np.float32)[None, :]
-    k *= z
-    k += np.float32(const)
-    return k
 
 
 def image_window(intr: CameraIntrinsics, T_grid_cam: np.ndarray, lo: tuple[float, float], hi: tuple[float, float],
