@@ -133,34 +133,38 @@ def _rollout(world: GridWorld, state: GridState, rng: np.random.Generator, kind:
     return play_out(world, state, lambda w, s: policy(w, s, rng), max_moves)
 
 
-def _greedy_unstick_action(world: GridWorld, state: GridState, rng: np.random.Generator) -> Action | None:
-    """Randomized greedy that, when no off-target object has a path, mostly slides an object in
-    the way (on a target, or on the walls-only path of a stuck object), *including objects that
-    are home*, instead of a random off-target object: a home object at a narrow entrance must
-    step aside and come back, which plain greedy never does."""
+def _off_target_shuffled(world: GridWorld, state: GridState, rng: np.random.Generator) -> list[int]:
     home = world.at_target(state)
     off = [i for i in range(world.n) if not home[i]]
     rng.shuffle(off)
-    for i in off:
+    return off
+
+
+def _blocker_slide(world: GridWorld, state: GridState, rng: np.random.Generator, chance: float = 0.8) -> Action | None:
+    """With probability ``chance``, a random slide of an object in the way (``_blocking_objects``;
+    home objects too: one at a narrow entrance must step aside and come back), else None."""
+    if rng.random() >= chance:
+        return None
+    blocking = _blocking_objects(world, state)
+    slides = [(int(i), d) for i in np.flatnonzero(blocking) for d in range(4) if world.can_slide(state, int(i), d)]
+    return slides[int(rng.integers(len(slides)))] if slides else None
+
+
+def _greedy_unstick_action(world: GridWorld, state: GridState, rng: np.random.Generator) -> Action | None:
+    """Randomized greedy that, when no off-target object has a path, mostly slides an object in
+    the way instead of a random off-target object (which never frees a home object's entrance)."""
+    for i in _off_target_shuffled(world, state, rng):
         if world.astar_legal(state, i):
             return i, int(Primitive.ASTAR)
-    if rng.random() < 0.8:
-        blocking = _blocking_objects(world, state)
-        slides = [(i, d) for i in np.flatnonzero(blocking) for d in range(4) if world.can_slide(state, int(i), d)]
-        if slides:
-            i, d = slides[int(rng.integers(len(slides)))]
-            return int(i), d
-    return greedy_action(world, state, rng)
+    return _blocker_slide(world, state, rng) or greedy_action(world, state, rng)
 
 
 def _greedy_defer_action(world: GridWorld, state: GridState, rng: np.random.Generator) -> Action | None:
     """Randomized greedy that defers objects whose target lies on another off-target object's
     walls-only path (going home there first would seal that object's way: the deadlock plain
     greedy walks into). Deferred objects go home only when nothing else can and no object in the
-    way can step aside."""
-    home = world.at_target(state)
-    off = [i for i in range(world.n) if not home[i]]
-    rng.shuffle(off)
+    way steps aside."""
+    off = _off_target_shuffled(world, state, rng)
     swept = {j: world.walls_only_swept_cells(j, state.poses[j]) for j in off}
     first, deferred = [], []
     for i in off:
@@ -170,11 +174,9 @@ def _greedy_defer_action(world: GridWorld, state: GridState, rng: np.random.Gene
     for i in first:
         if world.astar_legal(state, i):
             return i, int(Primitive.ASTAR)
-    if rng.random() < 0.8:
-        blocking = _blocking_objects(world, state)
-        slides = [(int(i), d) for i in np.flatnonzero(blocking) for d in range(4) if world.can_slide(state, int(i), d)]
-        if slides:
-            return slides[int(rng.integers(len(slides)))]
+    action = _blocker_slide(world, state, rng)
+    if action is not None:
+        return action
     for i in deferred:
         if world.astar_legal(state, i):
             return i, int(Primitive.ASTAR)
@@ -203,10 +205,10 @@ def _network_rollout(world: GridWorld, node: Node, evaluator, rng: np.random.Gen
 
 
 class RolloutChoice:
-    """Which greedy rollout policy to simulate with: UCB1 over the kinds, scored 1 for a rollout that
+    """Which rollout policy to simulate with: UCB1 over the kinds, scored 1 for a rollout that
     solved the episode and half the fraction of objects home otherwise. Instances differ in which
-    policy works (plain greedy is cheap and often enough; the look-ahead one untangles deadlocks
-    but can wander), so the planner learns it per episode instead of alternating blindly."""
+    policy works (plain greedy is cheap and often enough; "unstick" and "defer" untangle different
+    deadlocks but cost more), so the planner learns it per episode instead of alternating blindly."""
 
     def __init__(self, kinds: tuple[str, ...] = GREEDY_ROLLOUTS, c: float = 0.5):
         self.kinds = kinds
