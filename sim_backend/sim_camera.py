@@ -23,18 +23,23 @@ from .rgb_noise import RGBNoise
 from .workcell import SimWorkcell
 
 
-class SimDepthCamera(DepthCamera):
-    def __init__(self, workcell: SimWorkcell, noise: DepthNoise = DepthNoise(), seed: int = 0):
+class _RenderedCamera:
+    """What both simulated cameras share: one offscreen renderer of the scene's ``wrist_camera``,
+    opened by ``connect()``, and a capture of the image with the camera's pose and the sim time."""
+
+    def __init__(self, workcell: SimWorkcell, seed: int):
         self.cell = workcell
-        self.noise = noise
         self.rng = np.random.default_rng(seed)
         self._renderer: mujoco.Renderer | None = None
 
+    def _configure(self, renderer: mujoco.Renderer) -> None:
+        """Set the renderer up for this camera's kind of image."""
+
     def connect(self) -> None:
         if self._renderer is None:
-            k = self.intrinsics
+            k = self.cell.index.intrinsics
             self._renderer = mujoco.Renderer(self.cell.model, k.height, k.width)
-            self._renderer.enable_depth_rendering()
+            self._configure(self._renderer)
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -49,60 +54,49 @@ class SimDepthCamera(DepthCamera):
     def intrinsics(self) -> CameraIntrinsics:
         return self.cell.index.intrinsics
 
-    def read(self) -> DepthFrame:
+    def _capture(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """(image, T_base_camera, sim time), rendered with physics held still."""
         if self._renderer is None:
             raise NotConnectedError("the simulated camera is not connected; call connect() first")
         with self.cell.lock:
             mujoco.mj_forward(self.cell.model, self.cell.data)
             self._renderer.update_scene(self.cell.data, camera=self.cell.index.camera_id)
-            depth = self._renderer.render()
+            image = self._renderer.render()
             pose = self.cell.index.T_base_camera(self.cell.data)
             stamp = self.cell.time
+        return image, pose, stamp
+
+
+class SimDepthCamera(_RenderedCamera, DepthCamera):
+    def __init__(self, workcell: SimWorkcell, noise: DepthNoise = DepthNoise(), seed: int = 0):
+        super().__init__(workcell, seed)
+        self.noise = noise
+
+    def _configure(self, renderer: mujoco.Renderer) -> None:
+        renderer.enable_depth_rendering()
+
+    def read(self) -> DepthFrame:
+        depth, pose, stamp = self._capture()
         return DepthFrame(self.noise.apply(depth, self.rng), self.intrinsics, stamp, pose)
 
 
-class SimRGBCamera(ColorCamera):
+class SimRGBCamera(_RenderedCamera, ColorCamera):
     """RGB from the scene's ``wrist_camera`` (640 x 480 by default), shadows off, seeded noise.
 
     ``report_intrinsics`` False makes it behave like a camera that reports none (calibration then
     measures them from the board views)."""
 
     def __init__(self, workcell: SimWorkcell, noise: RGBNoise = RGBNoise(), seed: int = 0, report_intrinsics: bool = True):
-        self.cell = workcell
+        super().__init__(workcell, seed)
         self.noise = noise
-        self.rng = np.random.default_rng(seed)
         self.report_intrinsics = report_intrinsics
-        self._renderer: mujoco.Renderer | None = None
 
-    def connect(self) -> None:
-        if self._renderer is None:
-            k = self.cell.index.intrinsics
-            self._renderer = mujoco.Renderer(self.cell.model, k.height, k.width)
-            flags = self._renderer.scene.flags
-            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-            flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-
-    @property
-    def is_connected(self) -> bool:
-        return self._renderer is not None
-
-    @property
-    def intrinsics(self) -> CameraIntrinsics:
-        return self.cell.index.intrinsics
+    def _configure(self, renderer: mujoco.Renderer) -> None:
+        flags = renderer.scene.flags
+        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
 
     def read(self) -> ColorFrame:
-        if self._renderer is None:
-            raise NotConnectedError("the simulated camera is not connected; call connect() first")
-        with self.cell.lock:
-            mujoco.mj_forward(self.cell.model, self.cell.data)
-            self._renderer.update_scene(self.cell.data, camera=self.cell.index.camera_id)
-            rgb = self._renderer.render()
-            pose = self.cell.index.T_base_camera(self.cell.data)
-            stamp = self.cell.time
+        rgb, pose, stamp = self._capture()
         return ColorFrame(self.noise.apply(rgb, self.rng), stamp, self.intrinsics if self.report_intrinsics else None, (), pose)
