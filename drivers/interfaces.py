@@ -53,7 +53,9 @@ class Arm(ABC):
             self.close()
 
 
-class DepthCamera(ABC):
+class Camera(ABC):
+    """What every camera backend shares: connect, close, and a context manager that always closes."""
+
     @abstractmethod
     def connect(self) -> None: ...
 
@@ -64,6 +66,15 @@ class DepthCamera(ABC):
     @abstractmethod
     def is_connected(self) -> bool: ...
 
+    def __enter__(self):
+        self.connect()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class DepthCamera(Camera):
     @property
     @abstractmethod
     def intrinsics(self) -> CameraIntrinsics: ...
@@ -72,34 +83,10 @@ class DepthCamera(ABC):
     def read(self) -> DepthFrame:
         """One depth frame (float32 metres, 0 = invalid) with intrinsics and timestamp."""
 
-    def __enter__(self) -> "DepthCamera":
-        self.connect()
-        return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
-class ColorCamera(ABC):
+class ColorCamera(Camera):
     """An RGB camera (the wrist camera's colour stream; in simulation, the same optical frame as depth)."""
-
-    @abstractmethod
-    def connect(self) -> None: ...
-
-    @abstractmethod
-    def close(self) -> None: ...
-
-    @property
-    @abstractmethod
-    def is_connected(self) -> bool: ...
 
     @abstractmethod
     def read(self) -> ColorFrame:
         """One RGB frame (uint8), with intrinsics where the camera knows them."""
-
-    def __enter__(self) -> "ColorCamera":
-        self.connect()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
