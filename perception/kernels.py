@@ -19,21 +19,8 @@ def template_costs(base, cov, nk, cand, O, F, L, label, use_label):
     T = cand.shape[0]
     out = np.empty((R, T), np.float64)
     for r in range(R):
-        n = nk[r]
         for t in range(T):
-            c0 = cand[t]
-            s1 = 0.0
-            s2 = 0.0
-            for k in range(n):
-                i = base[r, k] + c0
-                c = np.float64(cov[r, k])
-                s1 += c * c * O[i]
-                if use_label:
-                    if L[i] == label:
-                        s2 += c * F[i]
-                else:
-                    s2 += c * F[i]
-            out[r, t] = s1 - 2.0 * s2
+            out[r, t] = _pose_cost(base, cov, nk, r, cand[t], O, F, L, label, use_label)
     return out
 
 
