@@ -19,6 +19,14 @@ def refuse_existing(path: str | None, what: str = "output file") -> None:
         raise UsageError(f"{path} exists; choose another {what} (nothing is overwritten)")
 
 
+def write_json(path: str, data, indent: int = 1) -> None:
+    """Write ``data`` as JSON to a new file (mode "x": an existing one is never overwritten)."""
+    import json
+
+    with open(path, "x") as f:
+        json.dump(data, f, indent=indent)
+
+
 def positive_int(text: str) -> int:
     try:
         value = int(text)

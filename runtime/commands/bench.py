@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import os
 
-from ._common import UsageError, add_planner_options, refuse_existing, planner_factory, positive_int, progress_bar
+from ._common import UsageError, add_planner_options, refuse_existing, planner_factory, positive_int, progress_bar, write_json
 
 # Further benchmarks, one module each under runtime/commands/, each exposing ``register(what)``
 # which adds its parser to the ``bench`` subparsers.
@@ -61,8 +60,7 @@ def run_grid(args: argparse.Namespace) -> int:
         result = run_grid_bench(args.objects, args.instances, args.states, args.seed, progress=lambda k: bar.update(1))
     print(format_grid_bench(result))
     if args.json:
-        with open(args.json, "x") as f:
-            json.dump(result, f, indent=2)
+        write_json(args.json, result, indent=2)
     return 0
 
 
@@ -74,8 +72,7 @@ def run_sim(args: argparse.Namespace) -> int:
     result = run_sim_bench(args.objects, args.seed)
     print(format_sim_bench(result))
     if args.json:
-        with open(args.json, "x") as f:
-            json.dump(result, f, indent=2)
+        write_json(args.json, result, indent=2)
     return 0
 
 
@@ -100,8 +97,7 @@ def run_planner(args: argparse.Namespace) -> int:
         print("proven infeasible (not pushed on): " + "; ".join(
             f"{os.path.basename(r.file)}#{r.index} objects {r.infeasible_objects}" for r in infeasible))
     meta = {"files": args.instances, "k": args.k, "budget_seconds": args.budget_seconds, "load_average": list(os.getloadavg())}
-    with open(args.json, "x") as f:
-        json.dump(benchmark.to_json(records, summary, args.planner, args.seed, meta), f, indent=1)
+    write_json(args.json, benchmark.to_json(records, summary, args.planner, args.seed, meta), indent=1)
     if args.plot:
         benchmark.plot(summary, args.planner, args.plot)
         print(f"plot: {args.plot}")

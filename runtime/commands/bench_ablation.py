@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 
-from ._common import UsageError, positive_int, progress_bar, refuse_existing
+from ._common import UsageError, positive_int, progress_bar, refuse_existing, write_json
 
 
 def register(what) -> None:
@@ -47,8 +46,7 @@ def run(args: argparse.Namespace) -> int:
                               workers=args.workers, progress=progress)
     result["load_average"] = list(os.getloadavg())
     print(format_ablation(result))
-    with open(args.json, "x") as f:
-        json.dump(result, f, indent=1)
+    write_json(args.json, result, indent=1)
     if args.plot:
         plot_ablation(result, args.plot)
         print(f"plot: {args.plot}")

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from pathlib import Path
 
-from ._common import UsageError, progress_bar, refuse_existing
+from ._common import UsageError, progress_bar, refuse_existing, write_json
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "calibration-sim.yaml"
 GOALS = {"translation_error_mm": 1.0, "rotation_error_deg": 0.2, "views": 15, "seconds": 120.0}
@@ -51,8 +50,7 @@ def run_calibration_bench(args: argparse.Namespace) -> int:
     result = bench_figures(run, config)
     print(format_calibration_bench(result))
     if args.json:
-        with open(args.json, "x") as f:
-            json.dump(result, f, indent=2)
+        write_json(args.json, result, indent=2)
         print(f"json: {args.json}")
     return 0
 

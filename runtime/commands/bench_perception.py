@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
 
-from ._common import UsageError, positive_int, progress_bar, refuse_existing
+from ._common import UsageError, positive_int, progress_bar, refuse_existing, write_json
 
 
 def register(what) -> None:
@@ -36,8 +35,7 @@ def run(args: argparse.Namespace) -> int:
 
         result = run_perception_bench(args.layouts, args.seed, sweep=not args.no_sweep, progress=progress)
     print(format_perception_bench(result))
-    with open(args.json, "x") as f:
-        json.dump(result, f, indent=1)
+    write_json(args.json, result, indent=1)
     if args.plot:
         plot_noise_sweep(result, args.plot)
         print(f"plot: {args.plot}")

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import UsageError, refuse_existing
+from ._common import UsageError, refuse_existing, write_json
 
 
 def register(sub) -> None:
@@ -47,8 +47,7 @@ def run(args: argparse.Namespace) -> int:
     result = _perceive_sim(problem, args.layout, args.seed, not args.no_noise)
     print(result.summary())
     if args.json:
-        with open(args.json, "x") as f:
-            json.dump(result.to_json(), f, indent=1)
+        write_json(args.json, result.to_json(), indent=1)
     blocking = [d for d in result.diagnostics if d.blocking]
     if result.layout is None or blocking:
         what = "; ".join(f"{d.kind.value}: {d.message}" for d in blocking) or "incomplete layout"
