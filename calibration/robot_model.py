@@ -522,6 +522,17 @@ class ToolDownIK:
         within = bool(np.all(q >= self._lo - 1e-9) and np.all(q <= self._hi + 1e-9))
         return IKResult(q, bool(pe <= tolerance and oe <= ot and within), pe, oe, it, within)
 
+    def first_unreachable(self, targets, q_seed) -> tuple[int, IKResult] | None:
+        """Solve along ``targets`` (pad poses, each solve warm from the last): the index and result
+        of the first one the pad cannot reach, or None when all are reachable."""
+        q = np.asarray(q_seed, dtype=float)
+        for k, target in enumerate(targets):
+            result = self.solve(target, q, max_iterations=60, tolerance=1e-4, orientation_tolerance=2e-3)
+            if not result.converged:
+                return k, result
+            q = result.q
+        return None
+
     def step(
         self,
         T_base_pad_target: np.ndarray,

@@ -10,13 +10,14 @@ planner:
 
 perception:
   max_attempts: 3                # consecutive failed perceptions (blocking diagnostics) before FAULT, >= 1
-  min_confidence: 0.3            # an object estimate below this counts as a failed perception, in [0, 1]
+  min_confidence: 0.05           # an object estimate below this counts as a failed perception, in [0, 1] (a perfect
+                                 # fit of a thin bar can score 0.1-0.3: its next-best pose is close)
 
 motion:
   home_position_m: [0.31, 0.0, 0.30] # m, base frame: the pad's pose for looking (the camera sees the grid), inside safety's box
   home_yaw_rad: 0.0              # pad yaw at home, rad, in [-2 pi, 2 pi]
   travel_height_m: 0.05          # m the pad stays above object tops while travelling, > 0
-  press_depth_m: 0.002           # m the pad presses into an object's top while sliding, in (0, 0.01]
+  press_depth_m: 0.001           # m the pad presses into an object's top while sliding, in (0, 0.01]
   travel_speed: 0.15             # m/s, > 0 and <= safety.max_tcp_speed (as are the three speeds below)
   descend_speed: 0.03            # m/s, pressing down onto the object
   slide_speed: 0.05              # m/s, pushing along the path
@@ -24,6 +25,7 @@ motion:
   acceleration: 0.5              # m/s^2, > 0 and <= safety.max_tcp_acceleration
   slide_blend_m: 0.001           # m blend radius between slide waypoints, >= 0 and <= safety.max_blend
   waypoint_spacing_cells: 4      # the slide keeps every k-th grid pose of the path (and every corner/rotation change), >= 1
+  relook_offset_m: 0.03          # m: a failed look is retried from home moved this far (+x, -x, +y, -y in turn), in [0, 0.1]
 
 safety:                          # npmo.drivers.limits.SafetyLimits: every path is checked against these before the arm moves
   workspace_min: [0.15, -0.30, -0.005]   # m, base frame: the box the TCP must stay in (below workspace_max on every axis)

@@ -3,11 +3,11 @@
 from .errors import ControllerTimeout, DriverError, NotConnectedError, PathRejected
 from .interfaces import Arm, ColorCamera, DepthCamera
 from .limits import SafetyLimits, check_waypoints
-from .types import (ArmMode, ArmState, CameraIntrinsics, ColorFrame, DepthFrame, MoveOutcome, MoveResult, SafetyFlags,
-                    Waypoint)
+from .types import (ArmMode, ArmState, CameraIntrinsics, ColorFrame, DepthFrame, MotionTrace, MoveOutcome, MoveResult,
+                    SafetyFlags, Waypoint)
 
 __all__ = [
     "Arm", "ArmMode", "ArmState", "CameraIntrinsics", "ColorCamera", "ColorFrame", "ControllerTimeout", "DepthCamera", "DepthFrame",
-    "DriverError", "MoveOutcome", "MoveResult", "NotConnectedError", "PathRejected", "SafetyFlags",
+    "DriverError", "MotionTrace", "MoveOutcome", "MoveResult", "NotConnectedError", "PathRejected", "SafetyFlags",
     "SafetyLimits", "Waypoint", "check_waypoints",
 ]

@@ -58,6 +58,20 @@ class MoveOutcome(Enum):
 
 
 @dataclass(frozen=True)
+class MotionTrace:
+    """What the arm did during a move, sampled at a fixed rate (for recordings and tracking checks)."""
+
+    t: np.ndarray  # (m,) s, controller clock
+    tcp_commanded: np.ndarray  # (m, 3) m, base frame
+    tcp_measured: np.ndarray  # (m, 3) m, base frame
+    q: np.ndarray  # (m, 6) rad
+
+    @classmethod
+    def empty(cls) -> "MotionTrace":
+        return cls(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 6)))
+
+
+@dataclass(frozen=True)
 class MoveResult:
     outcome: MoveOutcome
     reason: str
@@ -65,6 +79,7 @@ class MoveResult:
     waypoints_done: int
     final_state: ArmState | None = None
     tracking_rms_m: float | None = None  # commanded vs measured TCP position, where measured
+    trace: MotionTrace | None = None  # where the backend samples the motion
 
     @property
     def reached(self) -> bool:

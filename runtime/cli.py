@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "train",
     "calibrate",
     "capture_target",
+    "sim",
     "replay",
 )
 

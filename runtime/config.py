@@ -50,7 +50,9 @@ class PlannerSettings:
 @dataclass(frozen=True)
 class PerceptionSettings:
     max_attempts: int = 3  # consecutive perception failures (blocking diagnostics) before FAULT
-    min_confidence: float = 0.3  # an object estimate below this counts as a failed perception
+    # An object estimate below this counts as a failed perception. Perception's confidence is low
+    # also for a perfect fit whose next-best pose is close (thin bars), so keep this small.
+    min_confidence: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -58,7 +60,7 @@ class MotionSettings:
     home_position_m: tuple[float, float, float] = (0.31, 0.0, 0.30)  # pad position for looking (camera sees the grid)
     home_yaw_rad: float = 0.0
     travel_height_m: float = 0.05  # pad this far above object tops while travelling
-    press_depth_m: float = 0.002  # pad this far into the object's top while sliding
+    press_depth_m: float = 0.001  # pad this far into the object's top while sliding
     travel_speed: float = 0.15  # m/s
     descend_speed: float = 0.03  # m/s
     slide_speed: float = 0.05  # m/s
@@ -66,6 +68,7 @@ class MotionSettings:
     acceleration: float = 0.5  # m/s^2
     slide_blend_m: float = 0.001  # blend between slide waypoints
     waypoint_spacing_cells: int = 4  # the slide keeps every k-th grid pose of the path (and every corner/rotation change)
+    relook_offset_m: float = 0.03  # a look that failed is retried from home moved this far (a pattern of 4 directions)
 
 
 @dataclass(frozen=True)
@@ -137,6 +140,7 @@ _RANGES: dict[str, _Range] = {
     "motion.acceleration": _Range(gt=0),
     "motion.slide_blend_m": _Range(ge=0),
     "motion.waypoint_spacing_cells": _Range(ge=1),
+    "motion.relook_offset_m": _Range(ge=0, le=0.1),
     "safety.max_tcp_speed": _Range(gt=0),
     "safety.max_tcp_acceleration": _Range(gt=0),
     "safety.max_blend": _Range(ge=0),

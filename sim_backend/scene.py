@@ -10,7 +10,7 @@ What is in the model (numbers from the prototype in ``sim-notes.md``; all in :cl
 - the UR3 from :mod:`npmo.sim_backend.ur3_mjcf`, ``gravcomp`` on its bodies, armature on its
   joints, one position actuator per joint (kp per joint, ``dampratio`` 1, the UR3 torque limits as
   ``forcerange``), base_link/shoulder_link collisions excluded (the welded base's hull overlaps);
-- the press-slip tool on ``tool0``: a rod geom and a pad geom (pad friction, condim 4, priority 1,
+- the press-slip tool on ``tool0``: a rod geom and a rounded tip (the pad, a capsule) (pad friction, condim 4, priority 1,
   the press solref/solimp) and a site ``pad`` on the pad face, frame = ``ToolSpec.T_tool0_pad``;
 - a camera ``wrist_camera`` on ``tool0``. ``SceneConfig.T_tool0_camera`` is the *optical* frame
   (x right, y down, z along the view, the pinhole convention of the depth frames); MuJoCo's camera
@@ -67,17 +67,24 @@ class SceneConfig:
     """Everything of the simulated workcell that is not the layout, the workspace or the tool."""
 
     # objects
-    object_height: float = 0.03  # m
+    # m. Low enough that a 4.5 mm bar pressed on top and slid does not tip over (3 cm bars do).
+    object_height: float = 0.015
     object_mass: float = 0.1  # kg per object (spread over its boxes by volume)
-    object_friction: Vec3 = (0.3, 0.005, 0.0001)  # sliding, torsional, rolling
+    # Sliding, torsional, rolling. A slick (PTFE-like) table: a bar pressed on top and slid tips
+    # over unless friction * height < half its width minus the press point's offset from its axis
+    # (4.5 mm bars, 3 cm tall: below 0.075 when pressed exactly on the axis), so 0.02.
+    object_friction: Vec3 = (0.02, 0.002, 0.0001)
     object_rgba: tuple[float, float, float, float] = (0.85, 0.45, 0.15, 1.0)
+    # Each outer face of an object sits this far inside its cells: objects on touching cells have a
+    # gap of twice this, as real parts do (exactly touching boxes drag each other along).
+    object_clearance_m: float = 0.0003
     # table (top at z = 0) and walls
-    table_friction: Vec3 = (0.3, 0.005, 0.0001)
+    table_friction: Vec3 = (0.02, 0.002, 0.0001)
     table_size: tuple[float, float] = (1.2, 1.2)  # m, x and y
     table_centre_xy: tuple[float, float] = (0.25, 0.0)
     table_thickness: float = 0.04
     wall_height: float = 0.05
-    wall_friction: Vec3 = (0.3, 0.005, 0.0001)
+    wall_friction: Vec3 = (0.02, 0.002, 0.0001)
     # contacts of the pressed pad and the objects (and the pad's priority over them)
     condim: int = 4
     press_solref: tuple[float, float] = (0.01, 1.0)
@@ -163,7 +170,8 @@ class SceneIndex:
     object_body_ids: np.ndarray  # (n,)
     object_qpos_adr: np.ndarray  # (n,) start of each free joint's 7 qpos (x y z qw qx qy qz)
     object_dof_adr: np.ndarray  # (n,) start of each free joint's 6 dofs
-    object_geom_ids: tuple[np.ndarray, ...]  # the boxes of each object
+    object_geom_ids: tuple[np.ndarray, ...]  # the rendered boxes of each object (filling its cells)
+    object_collision_geom_ids: tuple[np.ndarray, ...]  # its colliding boxes (outer faces pulled in)
     wall_geom_ids: np.ndarray
     table_geom_id: int
     pad_geom_id: int
@@ -351,7 +359,8 @@ def scene_xml(
         mass=cfg.tool_mass * rod_vol / (rod_vol + pad_vol), rgba=(0.7, 0.7, 0.75, 1),
     )
     _sub(
-        tool0, "geom", name="tool_pad", type="cylinder", size=(tool.pad_radius, tool.pad_thickness / 2),
+        # a rounded tip (capsule): one contact point on the pressed top, wherever it lands
+        tool0, "geom", name="tool_pad", type="capsule", size=(tool.pad_radius, tool.pad_thickness / 2 - tool.pad_radius),
         pos=(0, 0, tool.rod_length - tool.pad_thickness / 2), mass=cfg.tool_mass * pad_vol / (rod_vol + pad_vol),
         friction=tool.pad_friction, condim=str(cfg.condim), priority=str(cfg.pad_priority),
         solref=cfg.press_solref, solimp=cfg.press_solimp, rgba=(0.1, 0.1, 0.1, 1),
@@ -383,8 +392,15 @@ def scene_xml(
             centre = (((a0 + a1) / 2 - ca) * c, ((b0 + b1) / 2 - cb) * c, 0.0)
             half = ((a1 - a0 + 1) * c / 2, (b1 - b0 + 1) * c / 2, h / 2)
             cells = (a1 - a0 + 1) * (b1 - b0 + 1)
+            # what the camera sees: the full cells, no physics
+            _sub(body, "geom", name=f"obj_{i}_box{k}", type="box", size=half, pos=centre, contype="0",
+                 conaffinity="0", mass="0", rgba=cfg.object_rgba)
+            # what collides: the same box with its outer faces pulled in by the clearance, hidden
+            lo_a, hi_a, lo_b, hi_b = _outer_sides(shape, a0, b0, a1, b1, cfg.object_clearance_m)
             _sub(
-                body, "geom", name=f"obj_{i}_box{k}", type="box", size=half, pos=centre,
+                body, "geom", name=f"obj_{i}_collision{k}", type="box", group=str(COLLISION_GROUP),
+                size=(half[0] - (lo_a + hi_a) / 2, half[1] - (lo_b + hi_b) / 2, half[2]),
+                pos=(centre[0] + (lo_a - hi_a) / 2, centre[1] + (lo_b - hi_b) / 2, 0.0),
                 mass=cfg.object_mass * cells / n_cells, friction=cfg.object_friction, condim=str(cfg.condim),
                 solref=cfg.press_solref, solimp=cfg.press_solimp, rgba=cfg.object_rgba,
             )
@@ -454,6 +470,21 @@ def _add_board(root: ET.Element, worldbody: ET.Element, cfg: SceneConfig) -> Non
          pos=centre - up * (gap + thick / 2), quat=q, rgba=(0.9, 0.9, 0.88, 1))
 
 
+COLLISION_GROUP = 3  # geom group of the objects' collision boxes: not rendered by default
+
+
+def _outer_sides(shape, a0: int, b0: int, a1: int, b1: int, clearance: float) -> tuple[float, float, float, float]:
+    """How far to pull in each side (-a, +a, -b, +b) of the rectangle of cells a0..a1 x b0..b1:
+    ``clearance`` where the side is on the shape's outline (no cell of the shape beyond it)."""
+    cells = set(map(tuple, shape))
+
+    def outer(side) -> float:
+        return clearance if not any(c in cells for c in side) else 0.0
+
+    return (outer([(a0 - 1, b) for b in range(b0, b1 + 1)]), outer([(a1 + 1, b) for b in range(b0, b1 + 1)]),
+            outer([(a, b0 - 1) for a in range(a0, a1 + 1)]), outer([(a, b1 + 1) for a in range(a0, a1 + 1)]))
+
+
 def build_scene(
     layout: Problem | SceneLayout,
     workspace: Workspace | None = None,
@@ -478,7 +509,9 @@ def build_scene(
     obj_bodies = ids(mujoco.mjtObj.mjOBJ_BODY, obj_names)
     free = ids(mujoco.mjtObj.mjOBJ_JOINT, [f"obj_{i}_free" for i in range(n)])
     geom_body = model.geom_bodyid
-    object_geoms = tuple(np.flatnonzero(geom_body == b).astype(np.int64) for b in obj_bodies)
+    visual = model.geom_contype == 0
+    object_geoms = tuple(np.flatnonzero((geom_body == b) & visual).astype(np.int64) for b in obj_bodies)
+    object_collision = tuple(np.flatnonzero((geom_body == b) & ~visual).astype(np.int64) for b in obj_bodies)
     walls = np.array(
         [g for g in range(model.ngeom) if (mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or "").startswith("wall_")],
         dtype=np.int64,
@@ -493,6 +526,7 @@ def build_scene(
         object_qpos_adr=model.jnt_qposadr[free].astype(np.int64),
         object_dof_adr=model.jnt_dofadr[free].astype(np.int64),
         object_geom_ids=object_geoms,
+        object_collision_geom_ids=object_collision,
         wall_geom_ids=walls,
         table_geom_id=model.geom("table").id,
         pad_geom_id=model.geom("tool_pad").id,

@@ -23,7 +23,7 @@ from npmo.calibration.robot_model import (T_BASE_LINK_BASE, UR3_TORQUE_LIMITS_NM
 from npmo.drivers.errors import NotConnectedError, PathRejected
 from npmo.drivers.interfaces import Arm
 from npmo.drivers.limits import SafetyLimits, check_waypoints
-from npmo.drivers.types import ArmMode, ArmState, MoveOutcome, MoveResult, SafetyFlags, Waypoint
+from npmo.drivers.types import ArmMode, ArmState, MotionTrace, MoveOutcome, MoveResult, SafetyFlags, Waypoint
 
 from .trajectory import CartesianTrajectory
 from .workcell import SimWorkcell
@@ -74,6 +74,10 @@ class SimArmConfig:
     path_check_step_m: float = 0.01  # IK is checked at least this densely along the path
     settle_s: float = 0.3  # at most this long after the last waypoint for the arm to come to rest
     reach_tolerance_m: float = 0.0015
+    # Pressing into an object top, the stiff position servo stops short of the commanded depth
+    # (about 13 N per mm): in contact, the pad may end up to this far above its target.
+    press_shortfall_m: float = 0.004
+    trace_rate_hz: float = 50.0  # MoveResult.trace samples (commanded and measured TCP, joints)
     torque_limits: tuple[float, ...] = UR3_TORQUE_LIMITS_NM
 
 
@@ -87,6 +91,7 @@ class SimArm(Arm):
         self._moving = False
         self._protective_stop = False
         self._fault = False
+        self._trace: list[tuple] = []  # (time, commanded, measured, q) of the move under way
         self._ik = ToolDownIK(workcell.tool)
         self._tracking_ik = TrackingIK(workcell.tool)
         model = workcell.model
@@ -149,6 +154,10 @@ class SimArm(Arm):
         """The operator's unlock after a protective stop (the arm holds where it stopped)."""
         self._protective_stop = False
 
+    def clear_fault(self) -> None:
+        """Clear a controller fault (not a protective stop: that is the operator's unlock)."""
+        self._fault = False
+
     def stop(self) -> None:
         self._stop.set()
 
@@ -157,15 +166,14 @@ class SimArm(Arm):
         """IK along the whole path before moving; raises PathRejected at the first failure."""
         step_t = max(1e-3, self.config.path_check_step_m / max(self.limits.max_tcp_speed, 1e-6))
         times = np.arange(0.0, trajectory.duration + step_t, step_t)
-        q = q_start
-        for t in times:
-            target, done = trajectory.sample(min(t, trajectory.duration))
-            result = self._ik.solve(target, q, max_iterations=60, tolerance=1e-4, orientation_tolerance=2e-3)
-            if not result.converged:
-                p = np.round(target[:3, 3], 4).tolist()
-                raise PathRejected(f"waypoint {done}: pose at {p} m is not "
-                                   f"reachable with the tool (IK error {result.position_error_m * 1000:.1f} mm)")
-            q = result.q
+        samples = [trajectory.sample(min(t, trajectory.duration)) for t in times]
+        failure = self._ik.first_unreachable([target for target, _ in samples], q_start)
+        if failure is not None:
+            k, result = failure
+            target, done = samples[k]
+            p = np.round(target[:3, 3], 4).tolist()
+            raise PathRejected(f"waypoint {done}: pose at {p} m is not "
+                               f"reachable with the tool (IK error {result.position_error_m * 1000:.1f} mm)")
 
     def _safety_trip(self) -> str | None:
         d, i = self.cell.data, self.cell.index
@@ -212,6 +220,8 @@ class SimArm(Arm):
         dt = m.opt.timestep
         t0_sim = d.time
         errors_sq: list[float] = []
+        self._trace = []
+        trace_every = max(1, int(round(1.0 / (self.config.trace_rate_hz * dt))))
         done = 0
         tick = 0
         settle_ticks = int(self.config.settle_s / dt)
@@ -241,13 +251,15 @@ class SimArm(Arm):
                     return self._result(MoveOutcome.STOPPED, "stop() was called", t_wall, done, errors_sq)
             if tick < n_ticks:
                 errors_sq.append(float(np.sum((measured - target[:3, 3]) ** 2)))
+            if tick % trace_every == 0:
+                self._trace.append((float(d.time), target[:3, 3].copy(), measured, d.qpos[i.arm_qpos_adr].copy()))
             tick += 1
             if self.config.realtime:
                 lag = (d.time - t0_sim) - (time.perf_counter() - t_wall)
                 if lag > 0:
                     time.sleep(lag)
             if tick >= n_ticks:
-                final_err, _ = pose_errors(self._pad_pose(), target)
+                final_err = self._final_error(target)
                 if (final_err < self.config.reach_tolerance_m and np.max(np.abs(d.qvel[i.arm_dof_adr])) < 0.02) \
                         or tick >= n_ticks + settle_ticks:
                     if final_err < self.config.reach_tolerance_m:
@@ -257,6 +269,18 @@ class SimArm(Arm):
                     return self._result(MoveOutcome.FAULT, f"the pad ended {final_err * 1000:.1f} mm from the last "
                                         "waypoint", t_wall, done, errors_sq)
 
+    def _final_error(self, target: np.ndarray) -> float:
+        """Distance from the pad to ``target``, not counting a press's shortfall: the part of the
+        error along +z while the pad pushes down on something, up to ``press_shortfall_m``."""
+        err = self._pad_pose()[:3, 3] - target[:3, 3]
+        if self._pad_force()[2] > 0.5 and 0.0 < err[2]:
+            err[2] = max(0.0, err[2] - self.config.press_shortfall_m)
+        return float(np.linalg.norm(err))
+
     def _result(self, outcome: MoveOutcome, reason: str, t_wall: float, done: int, errors_sq: list[float]) -> MoveResult:
         rms = float(np.sqrt(np.mean(errors_sq))) if errors_sq else None
-        return MoveResult(outcome, reason, time.perf_counter() - t_wall, done, self.state(), rms)
+        samples = self._trace
+        trace = MotionTrace(np.array([s[0] for s in samples]), np.array([s[1] for s in samples]).reshape(-1, 3),
+                            np.array([s[2] for s in samples]).reshape(-1, 3),
+                            np.array([s[3] for s in samples]).reshape(-1, 6)) if samples else MotionTrace.empty()
+        return MoveResult(outcome, reason, time.perf_counter() - t_wall, done, self.state(), rms, trace)

@@ -159,6 +159,15 @@ def test_scene_contents(scene):
         sizes = model.geom_size[geoms]
         assert np.prod(2 * sizes, axis=1).sum() == pytest.approx(len(shape) * c * c * h)
         assert model.body_mass[index.object_body_ids[i]] == pytest.approx(cfg.object_mass)
+        # the colliding twins: as many, each no larger, the outline pulled in by the clearance
+        hits = index.object_collision_geom_ids[i]
+        assert len(hits) == len(geoms) and np.all(model.geom_size[hits] <= sizes + 1e-12)
+        assert np.all(model.geom_contype[geoms] == 0) and np.all(model.geom_contype[hits] == 1)
+        bbox = lambda gs: (np.min(model.geom_pos[gs, :2] - model.geom_size[gs, :2], axis=0),  # noqa: E731
+                           np.max(model.geom_pos[gs, :2] + model.geom_size[gs, :2], axis=0))
+        (lo_v, hi_v), (lo_c, hi_c) = bbox(geoms), bbox(hits)
+        np.testing.assert_allclose(lo_c - lo_v, cfg.object_clearance_m, atol=1e-9)
+        np.testing.assert_allclose(hi_v - hi_c, cfg.object_clearance_m, atol=1e-9)
     # walls: merged boxes covering the wall cells, on the table
     wall_area = sum(4 * model.geom_size[g, 0] * model.geom_size[g, 1] for g in index.wall_geom_ids)
     assert wall_area == pytest.approx(len(WALLS) * c * c)
@@ -172,7 +181,7 @@ def test_objects_start_at_their_grid_poses(scene):
     data = _home_data(model, index)
     ws = Workspace()
     for i, (shape, pose) in enumerate(zip(problem.shapes, problem.initial)):
-        np.testing.assert_allclose(index.object_pose(data, i), object_pose_in_base(ws, shape, pose, 0.015), atol=1e-9)
+        np.testing.assert_allclose(index.object_pose(data, i), object_pose_in_base(ws, shape, pose, SceneConfig().object_height / 2), atol=1e-9)
     np.testing.assert_allclose(index.arm_q(data), SceneConfig().home_q)
     # at home nothing touches but objects resting on the table
     for con in data.contact[: data.ncon]:
@@ -189,7 +198,7 @@ def test_layout_poses_and_rotated_workspace():
     model, index = build_scene(SceneLayout(problem, poses), ws)
     data = _home_data(model, index)
     for i, (shape, pose) in enumerate(zip(problem.shapes, poses)):
-        np.testing.assert_allclose(index.object_pose(data, i), object_pose_in_base(ws, shape, pose, 0.015), atol=1e-9)
+        np.testing.assert_allclose(index.object_pose(data, i), object_pose_in_base(ws, shape, pose, SceneConfig().object_height / 2), atol=1e-9)
     with pytest.raises(ValueError):
         build_scene(problem, Workspace(cell_size=0.005))
 
@@ -207,7 +216,7 @@ def test_box_geometry_matches_cells(scene):
     cb = (b_min + max(b for _, b in shape)) / 2
     for a, b in shape:
         cell = (x + math.floor(a - ca + 1e-6), y + math.floor(b - cb + 1e-6))
-        p = ws.cell_centre_base(*cell, z=0.015)
+        p = ws.cell_centre_base(*cell, z=SceneConfig().object_height / 2)
         inside = False
         for g in index.object_geom_ids[i]:
             local = data.geom_xmat[g].reshape(3, 3).T @ (p - data.geom_xpos[g])

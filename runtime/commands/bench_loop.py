@@ -1,0 +1,69 @@
+"""``npmo bench loop``: closed-loop success in MuJoCo against the planner in the grid world (registered by ``bench``)."""
+
+from __future__ import annotations
+
+import argparse
+
+from ._common import UsageError, positive_int, progress_bar, refuse_existing, write_json
+
+
+def register(what) -> None:
+    from npmo.policies.planners import PLANNERS
+
+    p = what.add_parser("loop", help="the closed cycle in MuJoCo on generated scenes: success, pushes over plan, stage times",
+                        description="Each generated scene runs open loop in the grid world and closed loop in the simulated "
+                                    "workcell (recorded); success is MuJoCo's ground truth with every object at its target.")
+    p.add_argument("--objects", type=positive_int, nargs="+", default=[5, 10], help="object counts (default 5 10)")
+    p.add_argument("--seeds", type=positive_int, default=20, help="scenes per object count (default 20)")
+    p.add_argument("--first-seed", type=int, default=1, help="first scene seed (default 1)")
+    p.add_argument("--config", metavar="FILE", help="runtime config (default: the repository's configs/sim.yaml)")
+    p.add_argument("--planner", choices=sorted(PLANNERS), help="planner (default: the config's)")
+    p.add_argument("--budget-seconds", type=float, help="planner time per decision (default: the config's)")
+    p.add_argument("--workers", type=positive_int, default=1, help="scenes run in parallel processes (default 1)")
+    p.add_argument("--json", metavar="OUT", required=True, help="figures and per-scene results as JSON (never overwritten)")
+    p.add_argument("--plot", metavar="OUT.png", help="success rate and pushes over plan per object count")
+    p.set_defaults(func=run, realtime=False)
+
+
+def run(args: argparse.Namespace) -> int:
+    from npmo.runtime.loop_bench import format_loop_bench, run_loop_bench
+
+    from .sim import load_runtime_config
+
+    refuse_existing(args.json)
+    refuse_existing(args.plot)
+    if args.plot and not args.plot.lower().endswith(".png"):
+        raise UsageError(f"--plot {args.plot}: expected a .png file")
+    config = load_runtime_config(args)
+    with progress_bar(len(args.objects) * args.seeds, "bench loop") as bar:
+        def progress(row) -> None:
+            bar.set_postfix_str(f"{row['objects']} obj seed {row['seed']}: {'ok' if row['success'] else row['outcome']} "
+                                f"{row['pushes']} pushes (grid {row['grid_steps']})")
+            bar.update(1)
+
+        result = run_loop_bench(args.objects, args.seeds, config, args.first_seed, args.workers, progress)
+    print(format_loop_bench(result))
+    write_json(args.json, result, indent=1)
+    if args.plot:
+        plot_loop_bench(result, args.plot)
+        print(f"plot: {args.plot}")
+    print(f"json: {args.json}")
+    return 0
+
+
+def plot_loop_bench(r: dict, path: str) -> None:
+    import matplotlib.pyplot as plt
+
+    sizes = list(r["success_rate"])
+    fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.5))
+    a.bar([f"{n}" for n in sizes], [r["success_rate"][n] * 100 for n in sizes], label="MuJoCo closed loop")
+    a.plot([f"{n}" for n in sizes], [r["grid_success_rate"][n] * 100 for n in sizes], "ko--", label="grid world")
+    a.axhline(95, color="r", lw=0.8, label="goal 95 %")
+    a.set(xlabel="objects", ylabel="scenes solved (%)", ylim=(0, 105))
+    a.legend(fontsize=8)
+    stages = [s for s, v in r["cycle_seconds"].items() if v["median"] is not None]
+    b.bar(stages, [r["cycle_seconds"][s]["median"] for s in stages])
+    b.set(ylabel="median seconds per cycle", title="per-cycle time")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,115 @@
+"""``npmo sim``: a dry run of the whole cycle in the MuJoCo workcell, optionally recorded to rerun.
+
+The scenario's initial layout stands on the simulated table; the arm looks, plans, pushes and
+looks again until every object is at its target or something needs a person. One status line per
+cycle, a summary table at the end; the exit code is 0 only when the simulation's ground truth has
+every object at its target. Ctrl-C stops the arm, closes the recording and exits 130.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ._common import UsageError, positive_int, refuse_existing, write_json
+
+
+def register(sub) -> None:
+    from npmo.policies.planners import PLANNERS
+
+    p = sub.add_parser("sim", help="dry run in MuJoCo: perceive, plan, push, verify until done (optionally recorded)",
+                       description="Run the perceive-plan-execute cycle in the simulated workcell on a scenario file's "
+                                   "or a generated layout, with the settings of a runtime config (configs/sim.yaml).")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--scenario", metavar="FILE", help="scenario or instance file (.yaml or .pkl)")
+    src.add_argument("--objects", type=positive_int, default=10, help="generate a scene with this many objects (default 10)")
+    p.add_argument("--index", type=int, default=0, help="instance within --scenario (default 0)")
+    p.add_argument("--seed", type=int, default=1, help="generator seed with --objects (default 1)")
+    p.add_argument("--config", metavar="FILE", help="runtime config (default: the repository's configs/sim.yaml)")
+    p.add_argument("--planner", choices=sorted(PLANNERS), help="planner (default: the config's)")
+    p.add_argument("--budget-seconds", type=float, help="planner time per decision (default: the config's)")
+    p.add_argument("--record", metavar="FILE.rrd", help="record the session to this rerun file (never overwritten)")
+    p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
+    p.add_argument("--json", metavar="OUT", help="write the session (cycles, transitions, outcome, timings) as JSON")
+    p.add_argument("--quiet", action="store_true", help="no status line per cycle")
+    p.set_defaults(func=run)
+
+
+def load_runtime_config(args: argparse.Namespace):
+    from npmo.runtime.config import DEFAULT_CONFIG_PATH, ConfigError, load_config, parse_config
+
+    try:
+        config = load_config(args.config or DEFAULT_CONFIG_PATH)
+        overrides = {}
+        if args.planner:
+            overrides["name"] = args.planner
+        if args.budget_seconds is not None:
+            overrides["budget_seconds"] = args.budget_seconds
+        data = config.to_dict()
+        data["planner"].update(overrides)
+        if args.realtime:
+            data["sim"]["realtime"] = True
+        return parse_config(data, source=config.source)
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def load_scenario(args: argparse.Namespace):
+    import numpy as np
+
+    from npmo.policies.generator import generate_problem
+    from npmo.policies.instance_files import read_instances
+
+    if args.scenario:
+        problems = read_instances(args.scenario)
+        if not 0 <= args.index < len(problems):
+            raise UsageError(f"{args.scenario}: no instance {args.index} (the file holds {len(problems)})")
+        return problems[args.index], f"{args.scenario} instance {args.index}"
+    return generate_problem(args.objects, np.random.default_rng([args.seed, args.objects, 0])), \
+        f"generated, {args.objects} objects, seed {args.seed}"
+
+
+def run(args: argparse.Namespace) -> int:
+    from npmo.runtime.sim_session import run_sim_session
+
+    if args.record and not args.record.endswith(".rrd"):
+        raise UsageError(f"{args.record}: a recording must be a .rrd file")
+    refuse_existing(args.record, "recording")
+    refuse_existing(args.json)
+    config = load_runtime_config(args)
+    problem, origin = load_scenario(args)
+    print(f"npmo sim: {origin}; {problem.num_objects} objects, {len(problem.walls)} wall cells; planner {config.planner.name} "
+          f"({config.planner.budget_seconds or 'default'} s per decision); config {config.source}", flush=True)
+    status = None if args.quiet else (lambda line: print(line, flush=True))
+    try:
+        result = run_sim_session(problem, config, record=args.record, status=status, seed=args.seed,
+                                 session_info={"scenario": origin})
+    except KeyboardInterrupt:
+        print("npmo sim: interrupted: the arm was stopped" + (f"; recording closed: {args.record}" if args.record else ""),
+              file=sys.stderr)
+        return 130
+    print(format_summary(result))
+    if args.record:
+        print(f"recording: {args.record} (npmo replay {args.record} --summary)")
+    if args.json:
+        write_json(args.json, result.to_json())
+    return 0 if result.at_target else 1
+
+
+def format_summary(result) -> str:
+    import numpy as np
+
+    s = result.session
+    stages = s.stage_seconds()
+    lines = [
+        f"outcome: {s.outcome.value}: {s.reason}",
+        f"ground truth: {'every object at its target' if result.at_target else 'not at target: ' + ', '.join(result.off_target)}",
+        f"pushes {s.pushes}, cycles {len(s.cycles)}, mismatches {s.mismatches}, recoveries {s.recoveries}; "
+        f"wall {s.wall_seconds:.1f} s, simulated {result.sim_seconds:.1f} s, build {result.build_seconds:.1f} s",
+        f"{'stage':10s} {'median':>9s} {'max':>9s} {'total':>9s}",
+    ]
+    for name in ("perceive", "plan", "execute", "record"):
+        v = stages.get(name)
+        if v:
+            lines.append(f"{name:10s} {np.median(v):8.3f}s {np.max(v):8.3f}s {np.sum(v):8.2f}s")
+    return "\n".join(lines)

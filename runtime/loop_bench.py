@@ -1,0 +1,142 @@
+"""``npmo bench loop``: the closed cycle in MuJoCo on generated scenes, against the same planner in
+the grid world.
+
+For each object count and seed, the scene ``generate_problem(N, rng([seed, N, 0]))`` (the same as
+``npmo sim --objects N --seed S``) is run twice with the same planner settings: open loop in the
+grid world (the planner's own steps) and closed loop in the simulated workcell (recorded to a
+rerun file, so the recording's cost is measured too). A scene succeeds when MuJoCo's ground truth
+has every object at its target, to the cell. ``pushes_over_plan`` is the closed loop's pushes over
+the grid world's steps, over the scenes both solved.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from typing import Callable
+
+import numpy as np
+
+from npmo.policies.generator import generate_problem
+from npmo.policies.grid_world import GridWorld
+
+from .config import RuntimeConfig
+from .sim_session import make_config_planner, run_sim_session
+
+STAGES = ("perceive", "plan", "execute", "record")
+
+
+def grid_world_steps(problem, config: RuntimeConfig, seed: int) -> tuple[bool, int]:
+    """(solved, steps) of the configured planner in the grid world from the scene's initial layout."""
+    world = GridWorld(problem)
+    planner = make_config_planner(config)
+    planner.reset(world, seed=config.planner.seed + seed)
+    state = world.initial_state()
+    while not state.done:
+        action = planner.act(state.copy())
+        if action is None:
+            break
+        world.step(state, *action)
+    return bool(state.success), int(state.steps)
+
+
+def run_scene(objects: int, seed: int, config: RuntimeConfig, record_dir: str) -> dict:
+    problem = generate_problem(objects, np.random.default_rng([seed, objects, 0]))
+    t0 = time.perf_counter()
+    grid_solved, grid_steps = grid_world_steps(problem, config, seed)
+    grid_s = time.perf_counter() - t0
+    record = os.path.join(record_dir, f"loop_{objects}_{seed}.rrd")
+    t0 = time.perf_counter()
+    result = run_sim_session(problem, config, record=record, seed=seed, session_info={"bench": "loop"})
+    wall = time.perf_counter() - t0
+    record_bytes = os.path.getsize(record) if os.path.exists(record) else 0
+    if os.path.exists(record):
+        os.remove(record)
+    s = result.session
+    stages = s.stage_seconds()
+    return {
+        "objects": objects, "seed": seed, "success": result.at_target, "outcome": s.outcome.value, "reason": s.reason,
+        "off_target": result.off_target, "pushes": s.pushes, "mismatches": s.mismatches, "recoveries": s.recoveries,
+        "grid_solved": grid_solved, "grid_steps": grid_steps, "grid_seconds": round(grid_s, 3),
+        "wall_seconds": round(wall, 2), "sim_seconds": round(result.sim_seconds, 2), "record_bytes": record_bytes,
+        "cycle_seconds": {k: [round(v, 4) for v in stages.get(k, [])] for k in STAGES},
+    }
+
+
+def _scene_worker(job) -> dict:
+    objects, seed, config, record_dir = job
+    return run_scene(objects, seed, config, record_dir)
+
+
+def run_loop_bench(objects: list[int], seeds: int, config: RuntimeConfig, first_seed: int = 1, workers: int = 1,
+                   progress: Callable[[dict], None] | None = None) -> dict:
+    jobs = [(n, first_seed + k) for n in objects for k in range(seeds)]
+    with tempfile.TemporaryDirectory(prefix="npmo-loop-") as record_dir:
+        work = [(n, s, config, record_dir) for n, s in jobs]
+        results: list[dict] = []
+        t0 = time.perf_counter()
+        if workers <= 1:
+            for job in work:
+                results.append(_scene_worker(job))
+                if progress:
+                    progress(results[-1])
+        else:
+            import multiprocessing as mp
+
+            with mp.get_context("spawn").Pool(workers) as pool:  # spawn: EGL and numba do not survive a fork
+                for r in pool.imap_unordered(_scene_worker, work):
+                    results.append(r)
+                    if progress:
+                        progress(r)
+        wall = time.perf_counter() - t0
+    results.sort(key=lambda r: (r["objects"], r["seed"]))
+    return summarise(results, config, wall, workers)
+
+
+def summarise(results: list[dict], config: RuntimeConfig, wall: float, workers: int) -> dict:
+    out: dict = {"success_rate": {}, "success_rate_where_grid_solved": {}, "pushes_over_plan": {}, "grid_success_rate": {},
+                 "mismatches_per_scene": {}, "cycle_seconds": {}, "results": results}
+    for n in sorted({r["objects"] for r in results}):
+        rows = [r for r in results if r["objects"] == n]
+        both = [r for r in rows if r["success"] and r["grid_solved"] and r["grid_steps"] > 0]
+        grid_ok = [r for r in rows if r["grid_solved"]]
+        out["success_rate"][str(n)] = float(np.mean([r["success"] for r in rows]))
+        out["grid_success_rate"][str(n)] = float(np.mean([r["grid_solved"] for r in rows]))
+        out["success_rate_where_grid_solved"][str(n)] = float(np.mean([r["success"] for r in grid_ok])) if grid_ok else None
+        out["pushes_over_plan"][str(n)] = float(np.sum([r["pushes"] for r in both]) / np.sum([r["grid_steps"] for r in both])) \
+            if both else None
+        out["mismatches_per_scene"][str(n)] = float(np.mean([r["mismatches"] for r in rows]))
+    for stage in STAGES:
+        values = [v for r in results for v in r["cycle_seconds"][stage]]
+        out["cycle_seconds"][stage] = {"median": float(np.median(values)) if values else None,
+                                       "mean": float(np.mean(values)) if values else None,
+                                       "p95": float(np.percentile(values, 95)) if values else None, "count": len(values)}
+    out["settings"] = config.to_dict()
+    out["wall_seconds"] = round(wall, 1)
+    out["workers"] = workers
+    out["load_average"] = list(os.getloadavg())
+    return out
+
+
+def format_loop_bench(r: dict) -> str:
+    lines = [f"closed loop in MuJoCo, planner {r['settings']['planner']['name']} "
+             f"({r['settings']['planner']['budget_seconds']} s per decision); {len(r['results'])} scenes in "
+             f"{r['wall_seconds']:.0f} s with {r['workers']} workers; load average {r['load_average'][0]:.2f}",
+             f"{'objects':>7s} {'success':>8s} {'goal':>6s} {'grid SR':>8s} {'SR | grid solved':>17s} "
+             f"{'pushes/plan':>12s} {'goal':>6s} {'mismatch/scene':>15s}"]
+    for n in r["success_rate"]:
+        ratio = r["pushes_over_plan"][n]
+        cond = r["success_rate_where_grid_solved"][n]
+        lines.append(f"{n:>7s} {r['success_rate'][n] * 100:7.0f}% {'>=95%':>6s} {r['grid_success_rate'][n] * 100:7.0f}% "
+                     f"{'-' if cond is None else f'{cond * 100:.0f}%':>17s} {'-' if ratio is None else f'{ratio:.3f}':>12s} "
+                     f"{'<=1.2':>6s} {r['mismatches_per_scene'][n]:15.2f}")
+    lines.append("per-cycle seconds   median     mean      p95")
+    for stage, v in r["cycle_seconds"].items():
+        if v["median"] is not None:
+            lines.append(f"  {stage:14s} {v['median']:9.3f} {v['mean']:8.3f} {v['p95']:8.3f}")
+    failed = [x for x in r["results"] if not x["success"]]
+    for x in failed:
+        lines.append(f"  failed: {x['objects']} objects seed {x['seed']}: {x['outcome']}: {x['reason']}"
+                     f" (grid world: {'solved in ' + str(x['grid_steps']) if x['grid_solved'] else 'not solved'})")
+    return "\n".join(lines)

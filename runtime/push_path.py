@@ -1,0 +1,168 @@
+"""The low-level policy: a primitive's grid path becomes a Cartesian press-slip path for the arm.
+
+The pad presses one point of the object's top and slides: the object then moves as if glued to
+the pad, so the pad's path is the path of that *material point* of the object as it goes through
+the grid path's poses (translation and rotation alike; a turn about a point other than the body
+centre traces an arc, which is why every pose of a turn is kept). The pressed point is the cell
+centre deepest inside the footprint (farthest from any edge, nearest the body centre among
+equals): the 12 mm pad then overhangs the object, and so touches a neighbour, as little as possible.
+
+The full path: from where the pad is, travel above the pressed point at travel height, descend
+to the press depth, slide through the poses (every ``waypoint_spacing_cells``-th pose, every
+corner and every pose of a turn; blended only where the path runs straight on, so the pad stops at
+each corner), stop, lift, return home (where the
+camera sees the whole grid). The pad's yaw follows the object's; its offset is chosen so the
+wrist turns through as little as possible around yaw 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from npmo.calibration.robot_model import pad_target
+from npmo.calibration.workspace import Workspace, object_pose_in_base
+from npmo.drivers.types import Waypoint
+from npmo.policies.footprint import ROTATION_BINS
+
+from .config import MotionSettings
+
+PHASES = ("travel", "descend", "slide", "lift", "home")
+
+
+@dataclass(frozen=True)
+class PushPath:
+    """A Cartesian press-slip path and what it was made from (for checks and recordings)."""
+
+    waypoints: list[Waypoint]
+    phases: list[str]  # per waypoint, one of PHASES
+    press_point_body_m: tuple[float, float]  # pressed point in the object's body frame
+    pressed_track_base: np.ndarray  # (k, 3) the pressed point at every pose of the grid path, base frame
+
+    @property
+    def positions(self) -> np.ndarray:
+        return np.array([w.T_base_tcp[:3, 3] for w in self.waypoints])
+
+    @property
+    def slide_length_m(self) -> float:
+        return float(np.sum(np.linalg.norm(np.diff(self.pressed_track_base, axis=0), axis=1)))
+
+
+def press_point(shape, cell_size: float, subdivisions: int = 4) -> tuple[float, float]:
+    """The body-frame point (m) the pad presses: the point deepest inside the footprint (farthest
+    from its edge, on a raster ``subdivisions`` times finer than the cells), nearest the body
+    centre among equals. A two-cell-wide bar is pressed on its axis, not on one of its cells."""
+    import cv2
+
+    a = np.array([c[0] for c in shape])
+    b = np.array([c[1] for c in shape])
+    ca, cb = (a.min() + a.max()) / 2.0, (b.min() + b.max()) / 2.0
+    k = subdivisions
+    mask = np.zeros(((a.max() - a.min() + 3) * k, (b.max() - b.min() + 3) * k), np.uint8)
+    for u, v in zip(a - a.min() + 1, b - b.min() + 1):
+        mask[u * k:(u + 1) * k, v * k:(v + 1) * k] = 1
+    depth = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    us, vs = np.nonzero(depth >= depth.max() - 1e-3)
+    # sub-cell sample (i, j) has its centre at cell coordinate a.min() - 1 + (i + 0.5) / k
+    pu = a.min() - 1 + (us + 0.5) / k - 0.5
+    pv = b.min() - 1 + (vs + 0.5) / k - 0.5
+    # the maxima of an even-width bar are two rows of samples: the mean of those around the one
+    # nearest the centre lies on the axis
+    best = np.argmin(np.hypot(pu - ca, pv - cb))
+    near = np.hypot(pu - pu[best], pv - pv[best]) <= 1.5 / k
+    return (float(np.mean(pu[near]) - ca) * cell_size, float(np.mean(pv[near]) - cb) * cell_size)
+
+
+def _unwrapped_yaws(grid_path: np.ndarray, grid_yaw: float) -> np.ndarray:
+    """Object yaw at each pose (rad, base frame), continuous along the path (bins 23 -> 0 is +1)."""
+    bins = grid_path[:, 2].astype(float)
+    steps = np.diff(bins)
+    steps = (steps + ROTATION_BINS / 2) % ROTATION_BINS - ROTATION_BINS / 2
+    continuous = np.concatenate([[bins[0]], bins[0] + np.cumsum(steps)])
+    return grid_yaw + continuous * (2.0 * math.pi / ROTATION_BINS)
+
+
+def _kept_indices(grid_path: np.ndarray, spacing: int) -> list[int]:
+    """Pose indices the slide passes through: the ends, every ``spacing``-th pose, every corner
+    (the move changes) and every pose of a turn."""
+    n = len(grid_path)
+    moves = np.diff(grid_path, axis=0)
+    keep = {0, n - 1}
+    since = 0
+    for k in range(1, n - 1):
+        since += 1
+        turning = moves[k - 1][2] != 0 or moves[k][2] != 0
+        corner = not np.array_equal(moves[k - 1], moves[k])
+        if turning or corner or since >= spacing:
+            keep.add(k)
+            since = 0
+    return sorted(keep)
+
+
+def plan_push(workspace: Workspace, shape, grid_path: np.ndarray, object_height: float, motion: MotionSettings) -> PushPath:
+    """The press-slip path that moves an object of ``shape`` through ``grid_path`` ((k, 3) poses)."""
+    grid_path = np.asarray(grid_path, dtype=np.int64).reshape(-1, 3)
+    if len(grid_path) < 2:
+        raise ValueError("a grid path needs at least two poses")
+    u, v = press_point(shape, workspace.cell_size)
+    local = np.array([u, v, 0.0, 1.0])
+    track = np.array([(object_pose_in_base(workspace, shape, tuple(p)) @ local)[:3] for p in grid_path])
+    yaws = _unwrapped_yaws(grid_path, workspace.yaw_of_grid())
+    # The pad is round: any yaw offset presses the same. Centre the wrist's turn on yaw 0.
+    offset = -0.5 * (yaws.min() + yaws.max())
+    offset = round(offset / (2.0 * math.pi / ROTATION_BINS)) * (2.0 * math.pi / ROTATION_BINS)
+    pad_yaws = yaws + offset
+    press_z = object_height - motion.press_depth_m
+    travel_z = object_height + motion.travel_height_m
+    m = motion
+    waypoints: list[Waypoint] = []
+    phases: list[str] = []
+
+    def add(position, yaw: float, speed: float, phase: str, blend: float = 0.0) -> None:
+        waypoints.append(Waypoint(pad_target(position, yaw), speed, m.acceleration, blend))
+        phases.append(phase)
+
+    start, end = track[0], track[-1]
+    add((start[0], start[1], travel_z), pad_yaws[0], m.travel_speed, "travel")
+    add((start[0], start[1], press_z), pad_yaws[0], m.descend_speed, "descend")
+    kept = _kept_indices(grid_path, m.waypoint_spacing_cells)
+    moves = np.diff(grid_path, axis=0)
+    for k in kept[1:]:
+        # Blend only where the path runs straight on: a controller passes a blended corner at
+        # speed (a jump in velocity), so the pad stops at every corner and every turn.
+        straight = k < len(moves) and np.array_equal(moves[k - 1], moves[k]) and moves[k][2] == 0
+        add((track[k][0], track[k][1], press_z), pad_yaws[k], m.slide_speed, "slide", m.slide_blend_m if straight else 0.0)
+    add((end[0], end[1], travel_z), pad_yaws[-1], m.lift_speed, "lift")
+    add(m.home_position_m, m.home_yaw_rad, m.travel_speed, "home")
+    track[:, 2] = press_z
+    return PushPath(waypoints, phases, (u, v), track)
+
+
+def home_path(motion: MotionSettings, T_base_tcp: np.ndarray, object_height: float) -> list[Waypoint]:
+    """Back to the looking pose from ``T_base_tcp``: straight up to travel height first when below
+    it (never dragging across objects, the yaw held so nothing pressed is turned), then home."""
+    t = np.asarray(T_base_tcp, dtype=float)
+    p = t[:3, 3]
+    travel_z = object_height + motion.travel_height_m
+    path = []
+    if p[2] < travel_z:
+        lift = t.copy()
+        lift[2, 3] = travel_z
+        path.append(Waypoint(lift, motion.lift_speed, motion.acceleration))
+    path.append(Waypoint(pad_target(motion.home_position_m, motion.home_yaw_rad), motion.travel_speed, motion.acceleration))
+    return path
+
+
+RELOOK_DIRECTIONS = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))
+
+
+def look_path(motion: MotionSettings, attempt: int) -> list[Waypoint]:
+    """Where to look from on the ``attempt``-th try (0: home; then home moved by the relook offset
+    along +x, -x, +y, -y in turn): another viewpoint sees what one did not (thin bars, glare)."""
+    p = np.asarray(motion.home_position_m, dtype=float).copy()
+    if attempt > 0:
+        dx, dy = RELOOK_DIRECTIONS[(attempt - 1) % len(RELOOK_DIRECTIONS)]
+        p[:2] += (dx * motion.relook_offset_m, dy * motion.relook_offset_m)
+    return [Waypoint(pad_target(p, motion.home_yaw_rad), motion.travel_speed, motion.acceleration)]

@@ -1,0 +1,105 @@
+"""A dry run in the MuJoCo workcell: the scenario's initial layout on the simulated table, the
+same cycle a real workcell runs, and the ground truth read back at the end.
+
+``run_sim_session(problem, config)`` builds the workcell, the simulated arm and depth camera, the
+perceiver and the planner from the config, runs :class:`~npmo.runtime.cycle.RearrangementCycle`
+(recording to rerun when asked) and checks the result against the simulation itself: a scene is
+solved when every object's footprint, read from MuJoCo, is a target footprint of its shape (to
+the cell; identical shapes may trade places, since nobody can tell them apart).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+from typing import Callable
+
+from npmo.perception.camera_pose import CameraPoseFromArm
+from npmo.perception.pipeline import PerceptionConfig, Perceiver
+from npmo.policies.footprint import footprint_cells
+from npmo.policies.grid_world import GridWorld
+from npmo.policies.planners import Budget, make_planner
+from npmo.policies.problem import Problem
+from npmo.sim_backend.depth_noise import DepthNoise
+from npmo.sim_backend.sim_arm import SimArm, SimArmConfig
+from npmo.sim_backend.sim_camera import SimDepthCamera
+from npmo.sim_backend.workcell import SimWorkcell
+
+from .config import RuntimeConfig
+from .cycle import CycleParts, RearrangementCycle, SessionResult
+from .path_check import PathChecker
+
+
+@dataclass
+class SimSessionResult:
+    session: SessionResult
+    at_target: bool  # ground truth: every object on a target footprint of its shape
+    off_target: list[str]  # objects that are not
+    build_seconds: float
+    sim_seconds: float  # simulated time the session took
+
+    def to_json(self) -> dict:
+        return {**self.session.to_json(), "ground_truth_at_target": self.at_target, "off_target": self.off_target,
+                "build_seconds": round(self.build_seconds, 3), "sim_seconds": round(self.sim_seconds, 3)}
+
+
+def make_config_planner(config: RuntimeConfig):
+    options = {"k": config.planner.k} if config.planner.name == "greedy-k" else {}
+    return make_planner(config.planner.name, Budget(seconds=config.planner.budget_seconds), **options)
+
+
+def ground_truth_at_target(cell: SimWorkcell, problem: Problem) -> tuple[bool, list[str]]:
+    """Whether every object, as MuJoCo has it, covers a target footprint of its shape."""
+    truth = cell.ground_truth().objects
+    wanted = Counter((tuple(problem.shapes[i]), tuple(footprint_cells(problem.shapes[i], *problem.target[i])))
+                     for i in range(problem.num_objects))
+    off = []
+    for i, t in enumerate(truth):
+        key = (tuple(problem.shapes[i]), tuple(footprint_cells(problem.shapes[i], *t.pose)))
+        if t.on_table and wanted[key] > 0:
+            wanted[key] -= 1
+        else:
+            off.append(problem.names[i])
+    return not off, off
+
+
+def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None = None,
+                    status: Callable[[str], None] | None = None, seed: int = 0,
+                    session_info: dict | None = None) -> SimSessionResult:
+    """One dry run from ``problem``'s initial layout to its target (or a fault), recorded to the
+    rerun file ``record`` when given (a new file: an existing one is refused before any work)."""
+    import time
+
+    from .recording import SessionRecorder
+
+    t0 = time.perf_counter()
+    cell = SimWorkcell.build(problem)
+    cell.settle(0.2)
+    recorder = None
+    if record is not None:
+        info = {"backend": "sim", "objects": problem.num_objects, "planner": config.planner.name,
+                "config": config.source, **(session_info or {}), "settings": config.to_dict()}
+        recorder = SessionRecorder(record, session_info=info, T_base_grid=cell.workspace.T_base_grid,
+                                   cell_size=cell.workspace.cell_size, grid_size=cell.workspace.grid_size)
+    arm = SimArm(cell, limits=config.safety, config=SimArmConfig(realtime=config.sim.realtime))
+    camera = SimDepthCamera(cell, DepthNoise(enabled=config.sim.depth_noise), seed=config.sim.camera_seed)
+    planner = make_config_planner(config)
+    planner.reset(GridWorld(problem), seed=config.planner.seed + seed)
+    parts = CycleParts(
+        problem=problem, workspace=cell.workspace, arm=arm, camera=camera,
+        camera_pose=CameraPoseFromArm(cell.config.T_tool0_camera), perceiver=Perceiver(problem, cell.workspace, PerceptionConfig.for_object_height(cell.config.object_height)),
+        planner=planner, object_height=cell.config.object_height, checker=PathChecker(config.safety, cell.tool),
+        recorder=recorder,
+    )
+    build_s = time.perf_counter() - t0
+    sim_t0 = cell.time
+    try:
+        session = RearrangementCycle(parts, config, status=status, seed=seed).run()
+    finally:
+        arm.close()
+        camera.close()
+        if recorder is not None:
+            recorder.close()
+    cell.settle(0.2)
+    ok, off = ground_truth_at_target(cell, problem)
+    return SimSessionResult(session, ok, off, build_s, cell.time - sim_t0)
