@@ -358,7 +358,7 @@ class RearrangementCycle:
 
     def _plan(self) -> None:
         cfg = self.config.cycle
-        if self.machine.cycle >= cfg.max_cycles:
+        if self.machine.cycle > cfg.max_cycles:
             self._fault(f"reached the limit of {cfg.max_cycles} cycles")
         if self.pushes >= self.world.t_max:
             self._fault(f"{self.pushes} pushes without finishing (the episode's limit is {self.world.t_max})")

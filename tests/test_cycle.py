@@ -1,0 +1,329 @@
+"""The cycle's state machine over fake backends: closed loop, mismatches, limits, faults, pause, Ctrl-C.
+
+The arm, camera and perceiver are fakes at the drivers' seams (the MuJoCo end-to-end run is in
+test_sim_runtime.py): the fake world moves an object where the plan said unless a test disturbs
+it, and the fake perceiver reports that world.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pytest
+
+from npmo.calibration.workspace import Workspace
+from npmo.drivers import ArmMode, ArmState, CameraIntrinsics, DepthFrame, MoveOutcome, MoveResult, SafetyFlags, SafetyLimits
+from npmo.drivers.interfaces import Arm, DepthCamera
+from npmo.policies.grid_world import GridWorld
+from npmo.policies.planners import make_planner
+from npmo.policies.problem import Problem
+from npmo.runtime.config import CycleSettings, PerceptionSettings, RuntimeConfig
+from npmo.runtime.cycle import CycleParts, Outcome, RearrangementCycle
+from npmo.runtime.path_check import PathChecker
+from npmo.runtime.states import TRANSITIONS, IllegalTransition, Phase, StateMachine
+
+SHAPES = [tuple((a, b) for a in range(4) for b in range(4)), tuple((a, b) for a in range(6) for b in range(2)),
+          tuple((a, b) for a in range(3) for b in range(3))]
+PROBLEM = Problem(shapes=SHAPES, initial=[(10, 10, 0), (30, 20, 0), (50, 50, 0)],
+                  target=[(40, 40, 0), (12, 50, 0), (20, 20, 0)])
+
+
+class FakeWorld:
+    """Where the objects really are; a push moves the pushed object where the plan predicted."""
+
+    def __init__(self, problem: Problem):
+        self.poses = [tuple(p) for p in problem.initial]
+        self.cycle: RearrangementCycle | None = None
+        self.disturb: dict[int, tuple[int, int, int, int]] = {}  # push index -> (object, dx, dy, dr) after it
+        self.pushes = 0
+
+    def push_done(self) -> None:
+        predicted = self.cycle._action[3].poses
+        self.poses = [tuple(int(v) for v in p) for p in predicted]
+        if self.pushes in self.disturb:
+            i, dx, dy, dr = self.disturb[self.pushes]
+            x, y, r = self.poses[i]
+            self.poses[i] = (x + dx, y + dy, (r + dr) % 24)
+        self.pushes += 1
+
+
+class FakeArm(Arm):
+    def __init__(self, world: FakeWorld):
+        self.world = world
+        self.connected = False
+        self.tcp = np.eye(4)
+        self.tcp[:3, :3] = np.diag([1.0, -1.0, -1.0])
+        self.tcp[:3, 3] = (0.31, 0.0, 0.30)
+        from npmo.sim_backend.scene import SceneConfig
+
+        self.q = np.array(SceneConfig().home_q)
+        self.paths: list[list] = []
+        self.stops = 0
+        self.outcomes: dict[int, MoveOutcome] = {}  # move index -> outcome instead of reaching
+        self.interrupt_at: int | None = None
+
+    def connect(self) -> None:
+        self.connected = True
+
+    def close(self) -> None:
+        self.connected = False
+
+    @property
+    def is_connected(self) -> bool:
+        return self.connected
+
+    def state(self) -> ArmState:
+        return ArmState(self.tcp.copy(), self.q.copy(), np.zeros(6), ArmMode.IDLE, SafetyFlags(), 0.0)
+
+    def move_path(self, waypoints) -> MoveResult:
+        k = len(self.paths)
+        self.paths.append(list(waypoints))
+        if self.interrupt_at == k:
+            raise KeyboardInterrupt
+        outcome = self.outcomes.get(k, MoveOutcome.REACHED)
+        if outcome is MoveOutcome.REACHED:
+            self.tcp = waypoints[-1].T_base_tcp.copy()
+            if any(abs(w.T_base_tcp[2, 3] - 0.014) < 1e-6 for w in waypoints):  # a press: the object moved
+                self.world.push_done()
+        return MoveResult(outcome, "fake", 0.01, len(waypoints), self.state())
+
+    def stop(self) -> None:
+        self.stops += 1
+
+
+class FakeCamera(DepthCamera):
+    K = CameraIntrinsics(8, 6, 5.0, 5.0, 3.5, 2.5)
+
+    def connect(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    @property
+    def is_connected(self) -> bool:
+        return True
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        return self.K
+
+    def read(self) -> DepthFrame:
+        return DepthFrame(np.full((6, 8), 0.4, np.float32), self.K, 0.0)
+
+
+@dataclass
+class FakeEstimate:
+    name: str
+    pose: tuple | None
+    confidence: float = 1.0
+    equivalent_rotations: tuple = ()
+
+
+@dataclass
+class FakeResult:
+    objects: tuple
+    ok: bool = True
+    diagnostics: tuple = ()
+    occupancy: np.ndarray = field(default_factory=lambda: np.zeros((64, 64), np.int8))
+
+
+class FakePerceiver:
+    def __init__(self, world: FakeWorld, problem: Problem):
+        self.world, self.problem = world, problem
+        self.blind = False
+        self.looks = 0
+
+    def perceive(self, frame, T_base_cam, prior=None):
+        self.looks += 1
+        if self.blind:
+            from npmo.perception.result import Diagnostic, DiagnosticKind
+
+            return FakeResult(tuple(FakeEstimate(n, None, 0.0) for n in self.problem.names), ok=False,
+                              diagnostics=(Diagnostic(DiagnosticKind.MISSING, "object 0 not found"),))
+        return FakeResult(tuple(FakeEstimate(n, p) for n, p in zip(self.problem.names, self.world.poses)))
+
+
+class FakeRecorder:
+    def __init__(self):
+        self.calls: list[str] = []
+        self.summaries: list[dict] = []
+
+    def __getattr__(self, name):
+        def call(*args, **kwargs):
+            self.calls.append(name)
+        return call
+
+    def summary(self, summary: dict) -> None:
+        self.summaries.append(summary)
+
+
+@pytest.fixture(scope="module")
+def checker():
+    return PathChecker(SafetyLimits())
+
+
+def make_cycle(checker, config: RuntimeConfig = RuntimeConfig(), problem: Problem = PROBLEM, planner: str = "greedy"):
+    world = FakeWorld(problem)
+    arm = FakeArm(world)
+    perceiver = FakePerceiver(world, problem)
+    recorder = FakeRecorder()
+    plan = make_planner(planner)
+    plan.reset(GridWorld(problem), seed=0)
+    parts = CycleParts(problem=problem, workspace=Workspace(), arm=arm, camera=FakeCamera(), camera_pose=lambda q: np.eye(4),
+                       perceiver=perceiver, planner=plan, object_height=0.015, checker=checker, recorder=recorder)
+    cycle = RearrangementCycle(parts, config)
+    world.cycle = cycle
+    return cycle, world, arm, perceiver, recorder
+
+
+def _phases(cycle):
+    return [t.target for t in cycle.machine.history]
+
+
+def _grid_steps(problem: Problem, planner: str = "greedy") -> int:
+    world = GridWorld(problem)
+    p = make_planner(planner)
+    p.reset(world, seed=0)
+    s = world.initial_state()
+    while not s.done:
+        world.step(s, *p.act(s.copy()))
+    return s.steps
+
+
+def test_closed_loop_solves_with_the_planners_steps_and_only_table_transitions(checker):
+    cycle, world, arm, perceiver, recorder = make_cycle(checker)
+    result = cycle.run()
+    assert result.outcome is Outcome.SOLVED and result.mismatches == 0
+    assert result.pushes == _grid_steps(PROBLEM) == len(result.cycles)
+    assert world.poses == [tuple(p) for p in PROBLEM.target]
+    assert _phases(cycle)[:4] == [Phase.CONNECT, Phase.HOME, Phase.PERCEIVE, Phase.PLAN]
+    assert _phases(cycle)[-1] is Phase.DONE
+    for t in cycle.machine.history:
+        assert t.target in TRANSITIONS[t.source] and t.reason
+    assert recorder.summaries and recorder.summaries[-1]["outcome"] == "solved"
+    assert {"start_cycle", "transition", "depth", "layouts", "action", "timings"} <= set(recorder.calls)
+    assert all(set(c.timings) >= {"plan", "execute", "perceive"} for c in result.cycles)
+
+
+def test_a_disturbed_push_is_a_counted_mismatch_and_the_next_plan_starts_from_what_was_seen(checker):
+    cycle, world, arm, perceiver, _ = make_cycle(checker)
+    world.disturb = {0: (2, 3, 0, 0)}  # the first push also nudges object 2 three cells
+    result = cycle.run()
+    assert result.outcome is Outcome.SOLVED
+    assert result.mismatches == 1 and result.cycles[0].mismatch and "object 2" in result.cycles[0].mismatch
+    assert all(c.mismatch is None for c in result.cycles[1:])
+    verify = [t for t in cycle.machine.history if t.source is Phase.VERIFY and t.target is Phase.PLAN]
+    assert "mismatch: object 2" in verify[0].reason
+
+
+def test_consecutive_mismatches_stop_in_fault(checker):
+    config = replace(RuntimeConfig(), cycle=CycleSettings(max_consecutive_mismatches=2))
+    cycle, world, arm, _, _ = make_cycle(checker, config)
+    world.disturb = {0: (2, 1, 0, 0), 1: (2, 0, 1, 0), 2: (2, 1, 0, 0)}
+    result = cycle.run()
+    assert result.outcome is Outcome.FAULT and "2 pushes in a row" in result.reason
+    assert arm.stops >= 1 and cycle.machine.phase is Phase.FAULT
+
+
+def test_a_rotation_that_looks_the_same_is_not_a_mismatch(checker):
+    cycle, world, _, perceiver, _ = make_cycle(checker)
+    world.disturb = {0: (0, 0, 0, 6)}
+    original = perceiver.perceive
+
+    def symmetric(frame, T, prior=None):
+        res = original(frame, T, prior)
+        objs = tuple(replace(o, equivalent_rotations=(0, 6, 12, 18)) if i == 0 else o for i, o in enumerate(res.objects))
+        return replace(res, objects=objs)
+
+    perceiver.perceive = symmetric
+    result = cycle.run()
+    assert result.mismatches == 0 and result.outcome is Outcome.SOLVED
+
+
+def test_blind_perception_looks_again_from_other_viewpoints_then_recovers_then_faults(checker):
+    config = replace(RuntimeConfig(), perception=PerceptionSettings(max_attempts=3), cycle=CycleSettings(max_recoveries=1))
+    cycle, world, arm, perceiver, _ = make_cycle(checker, config)
+    perceiver.blind = True
+    result = cycle.run()
+    assert result.outcome is Outcome.FAULT and "perception failed 3 times" in result.reason and result.recoveries == 1
+    assert perceiver.looks == 6 and result.pushes == 0
+    looks_from = {tuple(np.round(p[-1].T_base_tcp[:3, 3], 3)) for p in arm.paths}
+    assert len(looks_from) >= 3  # home and two other viewpoints
+    assert Phase.RECOVER in _phases(cycle)
+
+
+def test_a_path_the_checker_refuses_is_a_fault_and_never_reaches_the_arm(checker):
+    tight = SafetyLimits(workspace_min=(0.15, -0.30, 0.05), workspace_max=(0.58, 0.30, 0.40))  # no pressing allowed
+    cycle, world, arm, _, _ = make_cycle(PathChecker(tight), replace(RuntimeConfig(), safety=tight))
+    result = cycle.run()
+    assert result.outcome is Outcome.FAULT and "path refused before motion" in result.reason
+    assert result.pushes == 0
+    assert all(w.T_base_tcp[2, 3] >= 0.05 for p in arm.paths for w in p), "a refused path reached the arm"
+
+
+def test_a_protective_stop_mid_push_faults_with_the_arm_stopped(checker):
+    cycle, world, arm, _, _ = make_cycle(checker)
+    arm.outcomes = {1: MoveOutcome.PROTECTIVE_STOP}  # move 0 is home, move 1 the first push
+    result = cycle.run()
+    assert result.outcome is Outcome.FAULT and "protective_stop" in result.reason
+    assert arm.stops >= 1 and result.pushes == 1
+
+
+def test_a_controller_fault_recovers_by_going_home_and_looking_again(checker):
+    cycle, world, arm, _, _ = make_cycle(checker)
+    arm.outcomes = {1: MoveOutcome.FAULT}
+    result = cycle.run()
+    assert result.recoveries == 1 and result.outcome is Outcome.SOLVED
+
+
+def test_ctrl_c_stops_the_arm_records_the_end_and_propagates(checker):
+    cycle, world, arm, _, recorder = make_cycle(checker)
+    arm.interrupt_at = 2
+    with pytest.raises(KeyboardInterrupt):
+        cycle.run()
+    assert arm.stops >= 1
+    assert cycle.machine.phase is Phase.FAULT and "Ctrl-C" in cycle.machine.history[-1].reason
+    assert recorder.summaries[-1]["outcome"] == "interrupted"
+
+
+def test_pause_holds_at_a_phase_boundary_until_resumed(checker):
+    cycle, world, arm, _, _ = make_cycle(checker)
+    cycle.request_pause()
+    threading.Timer(0.3, cycle.resume).start()
+    t0 = time.perf_counter()
+    result = cycle.run()
+    assert result.outcome is Outcome.SOLVED and time.perf_counter() - t0 >= 0.3
+    phases = _phases(cycle)
+    k = phases.index(Phase.PAUSED)
+    assert phases[k + 1] is Phase.HOME
+
+
+def test_cycle_limit_faults(checker):
+    config = replace(RuntimeConfig(), cycle=CycleSettings(max_cycles=1))
+    cycle, *_ = make_cycle(checker, config)
+    result = cycle.run()
+    assert result.outcome is Outcome.FAULT and "limit of 1 cycles" in result.reason and result.pushes == 1
+
+
+def test_a_planner_with_nothing_to_do_faults_and_says_why(checker):
+    walled = Problem(shapes=[SHAPES[2]], initial=[(10, 10, 0)], target=[(40, 40, 0)],
+                     walls=tuple((30, j) for j in range(64)))
+    cycle, *_ = make_cycle(checker, problem=walled)
+    result = cycle.run()
+    assert result.outcome is Outcome.FAULT and "the planner found no action" in result.reason
+    assert "cannot reach the target" in result.reason
+
+
+def test_the_table_refuses_a_transition_it_does_not_list():
+    m = StateMachine()
+    with pytest.raises(IllegalTransition):
+        m.go(Phase.EXECUTE, "no plan yet")
+    m.go(Phase.CONNECT, "start")
+    assert m.phase is Phase.CONNECT
+    for phase in Phase:
+        if phase not in (Phase.DONE, Phase.FAULT, Phase.IDLE):
+            assert Phase.FAULT in TRANSITIONS[phase], f"{phase} cannot fault"
