@@ -18,7 +18,7 @@ class ToolSpec:
     rod_length: float = 0.12  # m, flange to pad face
     rod_radius: float = 0.008
     pad_radius: float = 0.002  # a rounded 4 mm tip: it presses inside one 4.5 mm cell, never a touching neighbour
-    pad_thickness: float = 0.025  # the tip's length: pressing a 3 cm top, the 16 mm rod clears 5 cm walls
+    pad_thickness: float = 0.045  # the tip's length: pressing a 1.5 cm top, the 16 mm rod clears 5 cm walls
     # The pad's friction: sliding, torsional, rolling (torsional >= ~0.02 lets it turn objects).
     pad_friction: tuple[float, float, float] = (1.0, 0.02, 0.0001)
 

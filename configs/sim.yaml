@@ -25,7 +25,8 @@ motion:
   acceleration: 0.5              # m/s^2, > 0 and <= safety.max_tcp_acceleration
   slide_blend_m: 0.001           # m blend radius between slide waypoints, >= 0 and <= safety.max_blend
   waypoint_spacing_cells: 4      # the slide keeps every k-th grid pose of the path (and every corner/rotation change), >= 1
-  relook_offset_m: 0.03          # m: a failed look is retried from home moved this far (+x, -x, +y, -y in turn), in [0, 0.1]
+  relook_offset_m: 0.05          # m: a failed look is retried from home moved this far, toward where the missed object was
+                                 # expected (else 8 directions in turn), in [0, 0.1]
 
 safety:                          # npmo.drivers.limits.SafetyLimits: every path is checked against these before the arm moves
   workspace_min: [0.15, -0.30, -0.005]   # m, base frame: the box the TCP must stay in (below workspace_max on every axis)

@@ -68,7 +68,7 @@ class MotionSettings:
     acceleration: float = 0.5  # m/s^2
     slide_blend_m: float = 0.001  # blend between slide waypoints
     waypoint_spacing_cells: int = 4  # the slide keeps every k-th grid pose of the path (and every corner/rotation change)
-    relook_offset_m: float = 0.03  # a look that failed is retried from home moved this far (a pattern of 4 directions)
+    relook_offset_m: float = 0.05  # a failed look is retried from home moved this far (toward what it missed, else 8 directions in turn)
 
 
 @dataclass(frozen=True)

@@ -128,6 +128,8 @@ class RearrangementCycle:
         self.consecutive_mismatches = 0
         self.recoveries = 0
         self.failed_looks = 0
+        self._relooks = 0  # viewpoints tried after failed looks, over the session (the pattern goes on)
+        self._missing_xy: np.ndarray | None = None  # where the objects a failed look missed were expected
         self._pause = threading.Event()
         self._resume = threading.Event()
         self._seen: set[bytes] = set()
@@ -275,7 +277,19 @@ class RearrangementCycle:
         if low:
             blocking.append(f"low confidence: {', '.join(low)}")
         self._look_problem = "; ".join(blocking) or "incomplete layout"
+        self._missing_xy = self._expected_xy([i for i, o in enumerate(result.objects) if o.pose is None])
         return None
+
+    def _expected_xy(self, objects: list[int]) -> np.ndarray | None:
+        """Base-frame xy of where ``objects`` should be (the prediction, else the last layout)."""
+        poses = self._predicted if self._predicted is not None else self._layout
+        if poses is None or not objects:
+            return None
+        from npmo.calibration.workspace import object_pose_in_base
+
+        points = [object_pose_in_base(self.p.workspace, self.p.problem.shapes[i], tuple(int(v) for v in poses[i]))[:2, 3]
+                  for i in objects]
+        return np.mean(points, axis=0)
 
     def _accept(self, result: PerceptionResult) -> str | None:
         """Take the seen layout as the truth; returns why it differs from the prediction, if it does."""
@@ -299,7 +313,8 @@ class RearrangementCycle:
 
     def _perceive(self) -> None:
         if self.failed_looks > 0:  # another viewpoint
-            moved = self._move(look_path(self.config.motion, self.failed_looks))
+            self._relooks += 1
+            moved = self._move(look_path(self.config.motion, self._relooks, self._missing_xy))
             if not moved.reached:
                 self._move_failed(moved, "moving to look again")
                 return

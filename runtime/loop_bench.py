@@ -6,7 +6,10 @@ For each object count and seed, the scene ``generate_problem(N, rng([seed, N, 0]
 grid world (the planner's own steps) and closed loop in the simulated workcell (recorded to a
 rerun file, so the recording's cost is measured too). A scene succeeds when MuJoCo's ground truth
 has every object at its target, to the cell. ``pushes_over_plan`` is the closed loop's pushes over
-the grid world's steps, over the scenes both solved.
+the grid world's steps, over the scenes both solved. Scenes that are provably infeasible (an
+object walled off from its target even alone: ``GridWorld.infeasible_objects``) are skipped and
+the next seed is drawn, so every count has ``seeds`` scenes a planner could solve; the skipped
+seeds are listed.
 """
 
 from __future__ import annotations
@@ -41,8 +44,22 @@ def grid_world_steps(problem, config: RuntimeConfig, seed: int) -> tuple[bool, i
     return bool(state.success), int(state.steps)
 
 
+def scene(objects: int, seed: int):
+    return generate_problem(objects, np.random.default_rng([seed, objects, 0]))
+
+
+def feasible_seeds(objects: int, count: int, first_seed: int) -> tuple[list[int], list[int]]:
+    """The first ``count`` seeds from ``first_seed`` whose scene is not provably infeasible, and those skipped."""
+    chosen, skipped = [], []
+    seed = first_seed
+    while len(chosen) < count:
+        (skipped if GridWorld(scene(objects, seed)).infeasible_objects() else chosen).append(seed)
+        seed += 1
+    return chosen, skipped
+
+
 def run_scene(objects: int, seed: int, config: RuntimeConfig, record_dir: str) -> dict:
-    problem = generate_problem(objects, np.random.default_rng([seed, objects, 0]))
+    problem = scene(objects, seed)
     t0 = time.perf_counter()
     grid_solved, grid_steps = grid_world_steps(problem, config, seed)
     grid_s = time.perf_counter() - t0
@@ -71,7 +88,10 @@ def _scene_worker(job) -> dict:
 
 def run_loop_bench(objects: list[int], seeds: int, config: RuntimeConfig, first_seed: int = 1, workers: int = 1,
                    progress: Callable[[dict], None] | None = None) -> dict:
-    jobs = [(n, first_seed + k) for n in objects for k in range(seeds)]
+    jobs, skipped = [], {}
+    for n in objects:
+        chosen, skipped[str(n)] = feasible_seeds(n, seeds, first_seed)
+        jobs += [(n, s) for s in chosen]
     with tempfile.TemporaryDirectory(prefix="npmo-loop-") as record_dir:
         work = [(n, s, config, record_dir) for n, s in jobs]
         results: list[dict] = []
@@ -91,7 +111,9 @@ def run_loop_bench(objects: list[int], seeds: int, config: RuntimeConfig, first_
                         progress(r)
         wall = time.perf_counter() - t0
     results.sort(key=lambda r: (r["objects"], r["seed"]))
-    return summarise(results, config, wall, workers)
+    out = summarise(results, config, wall, workers)
+    out["skipped_infeasible_seeds"] = skipped
+    return out
 
 
 def summarise(results: list[dict], config: RuntimeConfig, wall: float, workers: int) -> dict:
@@ -135,6 +157,9 @@ def format_loop_bench(r: dict) -> str:
     for stage, v in r["cycle_seconds"].items():
         if v["median"] is not None:
             lines.append(f"  {stage:14s} {v['median']:9.3f} {v['mean']:8.3f} {v['p95']:8.3f}")
+    skipped = {n: s for n, s in r.get("skipped_infeasible_seeds", {}).items() if s}
+    if skipped:
+        lines.append("skipped (provably infeasible): " + "; ".join(f"{n} objects seeds {s}" for n, s in skipped.items()))
     failed = [x for x in r["results"] if not x["success"]]
     for x in failed:
         lines.append(f"  failed: {x['objects']} objects seed {x['seed']}: {x['outcome']}: {x['reason']}"

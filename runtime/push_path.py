@@ -155,14 +155,19 @@ def home_path(motion: MotionSettings, T_base_tcp: np.ndarray, object_height: flo
     return path
 
 
-RELOOK_DIRECTIONS = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))
+RELOOK_DIRECTIONS = tuple((math.cos(k * math.pi / 4), math.sin(k * math.pi / 4)) for k in range(8))
 
 
-def look_path(motion: MotionSettings, attempt: int) -> list[Waypoint]:
-    """Where to look from on the ``attempt``-th try (0: home; then home moved by the relook offset
-    along +x, -x, +y, -y in turn): another viewpoint sees what one did not (thin bars, glare)."""
+def look_path(motion: MotionSettings, attempt: int, toward_xy: np.ndarray | None = None) -> list[Waypoint]:
+    """Where to look from on the ``attempt``-th try (0: home). Later tries move home by the relook
+    offset: toward ``toward_xy`` (base frame; where a missing object was expected: a wall or a
+    neighbour hid it from home) when given, else around a circle of 8 directions in turn. The
+    camera still sees the whole grid from there."""
     p = np.asarray(motion.home_position_m, dtype=float).copy()
     if attempt > 0:
-        dx, dy = RELOOK_DIRECTIONS[(attempt - 1) % len(RELOOK_DIRECTIONS)]
-        p[:2] += (dx * motion.relook_offset_m, dy * motion.relook_offset_m)
+        if toward_xy is not None and np.linalg.norm(np.asarray(toward_xy) - p[:2]) > 1e-6:
+            d = (np.asarray(toward_xy, dtype=float) - p[:2]) / np.linalg.norm(np.asarray(toward_xy) - p[:2])
+        else:
+            d = np.array(RELOOK_DIRECTIONS[(attempt - 1) % len(RELOOK_DIRECTIONS)])
+        p[:2] += d * motion.relook_offset_m
     return [Waypoint(pad_target(p, motion.home_yaw_rad), motion.travel_speed, motion.acceleration)]

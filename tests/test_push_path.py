@@ -102,13 +102,15 @@ def test_home_path_lifts_straight_up_keeping_the_yaw_first():
     assert len(home_path(MOTION, high, H)) == 1
 
 
-def test_relook_positions_circle_home():
+def test_relook_positions_circle_home_or_head_for_what_was_missed():
     home = np.array(MOTION.home_position_m)
-    seen = [look_path(MOTION, k)[0].T_base_tcp[:3, 3] for k in range(5)]
+    seen = [look_path(MOTION, k)[0].T_base_tcp[:3, 3] for k in range(9)]
     np.testing.assert_allclose(seen[0], home)
-    offsets = {tuple(np.round(p - home, 6)) for p in seen[1:]}
-    d = MOTION.relook_offset_m
-    assert offsets == {(d, 0.0, 0.0), (-d, 0.0, 0.0), (0.0, d, 0.0), (0.0, -d, 0.0)}
+    offsets = np.array([p - home for p in seen[1:]])
+    np.testing.assert_allclose(np.linalg.norm(offsets, axis=1), MOTION.relook_offset_m)
+    assert len({tuple(np.round(o, 6)) for o in offsets}) == 8 and np.allclose(offsets[:, 2], 0)
+    toward = look_path(MOTION, 3, toward_xy=home[:2] + (0.0, 0.2))[0].T_base_tcp[:3, 3]
+    np.testing.assert_allclose(toward - home, (0.0, MOTION.relook_offset_m, 0.0), atol=1e-12)
 
 
 @pytest.fixture(scope="module")
