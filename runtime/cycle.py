@@ -31,7 +31,7 @@ from npmo.policies.problem import Problem
 
 from .config import RuntimeConfig
 from .path_check import PathChecker
-from .push_path import PushPath, home_path, look_path, plan_push
+from .push_path import PushPath, home_path, look_above_path, look_path, plan_push
 from .states import Phase, StateMachine, Transition
 
 
@@ -111,6 +111,7 @@ class CycleParts:
     object_height: float
     checker: PathChecker
     recorder: object | None = None  # npmo.runtime.recording.SessionRecorder
+    camera_in_pad_xy: tuple[float, float] = (0.06, 0.0)  # the camera beside the pad axis, tool frame (the mount)
 
 
 class RearrangementCycle:
@@ -183,6 +184,11 @@ class RearrangementCycle:
         return self._finish(outcome, reason, t0)
 
     def _finish(self, outcome: Outcome, reason: str, t0: float) -> SessionResult:
+        if self._pending is not None:  # a push whose result was never seen
+            self._pending.mismatch = "not verified: the session ended first"
+            self.records.append(self._pending)
+            self._pending.timings = dict(self._timings)
+            self._pending = None
         result = SessionResult(outcome, reason, self.pushes, self.records, self.mismatches, self.recoveries,
                                self._layout, list(self.machine.history), time.perf_counter() - t0)
         rec = self.p.recorder
@@ -268,6 +274,8 @@ class RearrangementCycle:
             predicted = self.world.state_from_poses(self._predicted).grid if self._predicted is not None else None
             rec.layouts(target=self._target_grid, perceived=result.occupancy, predicted=predicted)
             self._timings["record"] = self._timings.get("record", 0.0) + time.perf_counter() - t1
+        if not result.ok:
+            result = self._look_closer(result)
         low = [o.name for o in result.objects if o.pose is not None and o.confidence < self.config.perception.min_confidence]
         if result.ok and not low:
             self.failed_looks = 0
@@ -279,6 +287,45 @@ class RearrangementCycle:
         self._look_problem = "; ".join(blocking) or "incomplete layout"
         self._missing_xy = self._expected_xy([i for i, o in enumerate(result.objects) if o.pose is None])
         return None
+
+    def _look_closer(self, result):
+        """When the only trouble is objects not seen (a wall or a neighbour hid them from here), look
+        at each from straight above where it was expected and take it from that frame; the whole
+        layout is then checked for overlaps. Returns the completed result, or ``result`` unchanged."""
+        from dataclasses import replace
+
+        from npmo.perception.result import DiagnosticKind
+        from npmo.policies.problem import ProblemError
+
+        blocking = [d for d in result.diagnostics if d.blocking]
+        missing = [i for i, o in enumerate(result.objects) if o.pose is None]
+        if not missing or any(d.kind is not DiagnosticKind.MISSING for d in blocking):
+            return result
+        if self._expected_xy(missing) is None:
+            return result
+        objects = list(result.objects)
+        for i in missing:
+            path = look_above_path(self.config.motion, self._expected_xy([i]), self.p.camera_in_pad_xy)
+            state = self.p.arm.state()
+            try:
+                self.p.checker.check(path, state.T_base_tcp, state.q)
+            except PathRejected:
+                return result
+            if not self.p.arm.move_path(path).reached:
+                return result
+            frame = self.p.camera.read()
+            prior = [tuple(int(v) for v in p) for p in (self._predicted if self._predicted is not None else self._layout)]
+            closer = self.p.perceiver.perceive(frame, self.p.camera_pose(self.p.arm.state().q), prior=prior)
+            if closer.objects[i].pose is None:
+                return result
+            objects[i] = closer.objects[i]
+        poses = [o.pose for o in objects]
+        try:
+            self.world.state_from_poses(poses)
+        except ProblemError:
+            return result
+        kept = tuple(d for d in result.diagnostics if d.kind is not DiagnosticKind.MISSING)
+        return replace(result, objects=tuple(objects), diagnostics=kept, layout=self.p.problem.with_initial(poses))
 
     def _expected_xy(self, objects: list[int]) -> np.ndarray | None:
         """Base-frame xy of where ``objects`` should be (the prediction, else the last layout)."""
@@ -314,7 +361,7 @@ class RearrangementCycle:
     def _perceive(self) -> None:
         if self.failed_looks > 0:  # another viewpoint
             self._relooks += 1
-            moved = self._move(look_path(self.config.motion, self._relooks, self._missing_xy))
+            moved = self._move(look_path(self.config.motion, self._relooks, self._missing_xy, self.p.camera_in_pad_xy))
             if not moved.reached:
                 self._move_failed(moved, "moving to look again")
                 return

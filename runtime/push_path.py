@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from npmo.calibration.robot_model import pad_target
+from npmo.calibration.tool import tool_down_rotation
 from npmo.calibration.workspace import Workspace, object_pose_in_base
 from npmo.drivers.types import Waypoint
 from npmo.policies.footprint import ROTATION_BINS
@@ -155,19 +156,60 @@ def home_path(motion: MotionSettings, T_base_tcp: np.ndarray, object_height: flo
     return path
 
 
+RELOOK_YAWS = (math.pi / 2, 0.0, -math.pi / 2, 0.0)  # quarter turns: a half turn at once could pass a wrist limit
+LOOK_MAX_RADIUS_M = 0.38  # with the pad 0.30 m up, the UR3 reaches about 0.40 m from its axis
 RELOOK_DIRECTIONS = tuple((math.cos(k * math.pi / 4), math.sin(k * math.pi / 4)) for k in range(8))
 
 
-def look_path(motion: MotionSettings, attempt: int, toward_xy: np.ndarray | None = None) -> list[Waypoint]:
-    """Where to look from on the ``attempt``-th try (0: home). Later tries move home by the relook
-    offset: toward ``toward_xy`` (base frame; where a missing object was expected: a wall or a
-    neighbour hid it from home) when given, else around a circle of 8 directions in turn. The
-    camera still sees the whole grid from there."""
-    p = np.asarray(motion.home_position_m, dtype=float).copy()
-    if attempt > 0:
-        if toward_xy is not None and np.linalg.norm(np.asarray(toward_xy) - p[:2]) > 1e-6:
-            d = (np.asarray(toward_xy, dtype=float) - p[:2]) / np.linalg.norm(np.asarray(toward_xy) - p[:2])
-        else:
-            d = np.array(RELOOK_DIRECTIONS[(attempt - 1) % len(RELOOK_DIRECTIONS)])
-        p[:2] += d * motion.relook_offset_m
-    return [Waypoint(pad_target(p, motion.home_yaw_rad), motion.travel_speed, motion.acceleration)]
+def look_path(motion: MotionSettings, attempt: int, toward_xy: np.ndarray | None = None,
+              camera_in_pad_xy: tuple[float, float] = (0.06, 0.0)) -> list[Waypoint]:
+    """Where to look from on the ``attempt``-th try (0: home). Later tries turn the wrist a
+    quarter turn one way, back, the other way, back (the tool hangs beside the camera and hides
+    what lies behind it), and move the camera, from where it is at home, by the relook offset:
+    toward ``toward_xy`` (base frame; where a missing object was expected: a wall or a neighbour
+    hid it) when given, else around a circle of 8 directions in turn. ``camera_in_pad_xy``: the
+    camera's offset from the pad axis in the tool frame (the mount). The pad stays within
+    ``LOOK_MAX_RADIUS_M`` of the base axis (reach at looking height); the camera still sees the
+    whole grid."""
+    home = np.asarray(motion.home_position_m, dtype=float)
+    if attempt <= 0:
+        return [Waypoint(pad_target(home, motion.home_yaw_rad), motion.travel_speed, motion.acceleration)]
+
+    def camera_offset(yaw: float) -> np.ndarray:
+        r = tool_down_rotation(yaw)[:2, :2]
+        return r @ np.asarray(camera_in_pad_xy, dtype=float)
+
+    camera = home[:2] + camera_offset(motion.home_yaw_rad)
+    if toward_xy is not None and np.linalg.norm(np.asarray(toward_xy) - camera) > 1e-6:
+        d = (np.asarray(toward_xy, dtype=float) - camera) / np.linalg.norm(np.asarray(toward_xy) - camera)
+    else:
+        d = np.array(RELOOK_DIRECTIONS[(attempt - 1) % len(RELOOK_DIRECTIONS)])
+    yaw = motion.home_yaw_rad + RELOOK_YAWS[(attempt - 1) % len(RELOOK_YAWS)]
+    pad_xy = camera + d * motion.relook_offset_m - camera_offset(yaw)
+    radius = float(np.linalg.norm(pad_xy))
+    if radius > LOOK_MAX_RADIUS_M:
+        pad_xy = pad_xy * (LOOK_MAX_RADIUS_M / radius)
+    return [Waypoint(pad_target((pad_xy[0], pad_xy[1], home[2]), yaw), motion.travel_speed, motion.acceleration)]
+
+
+def look_above_path(motion: MotionSettings, xy: np.ndarray, camera_in_pad_xy: tuple[float, float] = (0.06, 0.0)) -> list[Waypoint]:
+    """Put the camera straight above ``xy`` (base frame) at looking height: nothing standing beside
+    a low object hides it from there. Of the four quarter-turn yaws, the one whose pad position is
+    nearest home (and within reach, ``LOOK_MAX_RADIUS_M``)."""
+    home = np.asarray(motion.home_position_m, dtype=float)
+    best = None
+    for k in range(4):
+        yaw = motion.home_yaw_rad + k * math.pi / 2
+        pad = np.asarray(xy, dtype=float) - tool_down_rotation(yaw)[:2, :2] @ np.asarray(camera_in_pad_xy, dtype=float)
+        if not 0.2 <= np.linalg.norm(pad) <= LOOK_MAX_RADIUS_M:
+            continue
+        turn = abs((yaw - motion.home_yaw_rad + math.pi) % (2 * math.pi) - math.pi)
+        cost = np.linalg.norm(pad - home[:2]) + 0.05 * turn
+        if best is None or cost < best[0]:
+            best = (cost, pad, yaw)
+    if best is None:  # nowhere in reach: as close as the ring allows, home's yaw
+        pad = np.asarray(xy, dtype=float) - np.asarray(camera_in_pad_xy, dtype=float)
+        pad = pad * min(1.0, LOOK_MAX_RADIUS_M / max(np.linalg.norm(pad), 1e-9))
+        best = (0.0, pad, motion.home_yaw_rad)
+    _, pad, yaw = best
+    return [Waypoint(pad_target((pad[0], pad[1], home[2]), yaw), motion.travel_speed, motion.acceleration)]

@@ -89,7 +89,7 @@ def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None 
         problem=problem, workspace=cell.workspace, arm=arm, camera=camera,
         camera_pose=CameraPoseFromArm(cell.config.T_tool0_camera), perceiver=Perceiver(problem, cell.workspace, PerceptionConfig.for_object_height(cell.config.object_height)),
         planner=planner, object_height=cell.config.object_height, checker=PathChecker(config.safety, cell.tool),
-        recorder=recorder,
+        recorder=recorder, camera_in_pad_xy=tuple(cell.config.T_tool0_camera[:2, 3]),
     )
     build_s = time.perf_counter() - t0
     sim_t0 = cell.time

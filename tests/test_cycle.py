@@ -126,9 +126,13 @@ class FakeEstimate:
 @dataclass
 class FakeResult:
     objects: tuple
-    ok: bool = True
+    layout: object = True
     diagnostics: tuple = ()
     occupancy: np.ndarray = field(default_factory=lambda: np.zeros((64, 64), np.int8))
+
+    @property
+    def ok(self) -> bool:  # as PerceptionResult.ok
+        return self.layout is not None and not any(d.blocking for d in self.diagnostics)
 
 
 class FakePerceiver:
@@ -142,7 +146,7 @@ class FakePerceiver:
         if self.blind:
             from npmo.perception.result import Diagnostic, DiagnosticKind
 
-            return FakeResult(tuple(FakeEstimate(n, None, 0.0) for n in self.problem.names), ok=False,
+            return FakeResult(tuple(FakeEstimate(n, None, 0.0) for n in self.problem.names), layout=None,
                               diagnostics=(Diagnostic(DiagnosticKind.MISSING, "object 0 not found"),))
         return FakeResult(tuple(FakeEstimate(n, p) for n, p in zip(self.problem.names, self.world.poses)))
 
@@ -327,3 +331,25 @@ def test_the_table_refuses_a_transition_it_does_not_list():
     for phase in Phase:
         if phase not in (Phase.DONE, Phase.FAULT, Phase.IDLE):
             assert Phase.FAULT in TRANSITIONS[phase], f"{phase} cannot fault"
+
+
+def test_an_object_hidden_from_home_is_looked_at_from_above_and_the_layout_completed(checker):
+    cycle, world, arm, perceiver, _ = make_cycle(checker)
+    original = perceiver.perceive
+    home = np.array(RuntimeConfig().motion.home_position_m)
+
+    def hidden_from_home(frame, T, prior=None):
+        res = original(frame, T, prior)
+        if world.pushes >= 1 and np.allclose(arm.tcp[:3, 3], home, atol=1e-6):  # after the first push, from home only
+            from npmo.perception.result import Diagnostic, DiagnosticKind
+
+            objs = tuple(replace(o, pose=None, confidence=0.0) if i == 2 else o for i, o in enumerate(res.objects))
+            return replace(res, objects=objs, layout=None, diagnostics=(Diagnostic(DiagnosticKind.MISSING, "object 2 not found"),))
+        return res
+
+    perceiver.perceive = hidden_from_home
+    result = cycle.run()
+    assert result.outcome is Outcome.SOLVED and result.recoveries == 0
+    assert not any(t.target is Phase.PERCEIVE and t.source in (Phase.PERCEIVE, Phase.VERIFY) for t in cycle.machine.history)
+    above = [p[-1].T_base_tcp[:3, 3] for p in arm.paths if len(p) == 1 and not np.allclose(p[-1].T_base_tcp[:3, 3], home)]
+    assert above, "no look from above"
