@@ -206,6 +206,18 @@ class GridWorld:
         state._astar_cache[obj] = path
         return path
 
+    def astar_path_avoiding(self, state: GridState, obj: int, avoid: np.ndarray) -> np.ndarray:
+        """An A* path (the primitive's moves) for ``obj`` to its target that also stays off the
+        free cells marked in ``avoid`` ((M, M) bool), or an empty one when there is none. Not a
+        primitive of the rules: execution uses it to keep a margin where the rules allow touching."""
+        grid = state.grid.copy()
+        grid[np.asarray(avoid, dtype=bool) & (grid == 0)] = WALL
+        path = self._workspace.search(
+            grid, self.offsets[obj], self.counts[obj], self.gained[obj], self.gained_counts[obj],
+            state.poses[obj], self.targets[obj], obj + OBJECT_BASE,
+        )
+        return path
+
     def astar_legal(self, state: GridState, obj: int, max_expansions: int | None = None) -> bool | None:
         """Whether the A* primitive is legal for ``obj`` (a path to its target exists).
 

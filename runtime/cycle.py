@@ -31,7 +31,7 @@ from npmo.policies.problem import Problem
 
 from .config import RuntimeConfig
 from .path_check import PathChecker
-from .push_path import PushPath, home_path, look_above_path, look_path, plan_push
+from .push_path import PushPath, home_path, look_above_path, look_path, path_with_margin, plan_push
 from .states import Phase, StateMachine, Transition
 
 
@@ -435,7 +435,7 @@ class RearrangementCycle:
                    if blocked else "no legal push leads on")
             self._fault(f"the planner found no action: {why}")
         obj, prim = int(action[0]), int(action[1])
-        path = self.world.path(state, obj, prim)
+        path = path_with_margin(self.world, state, obj, prim)
         predicted = state.copy()
         step = self.world.step(predicted, obj, prim)
         if not step.legal:

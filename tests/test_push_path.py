@@ -177,3 +177,26 @@ def test_checker_refuses_a_workspace_breach_and_an_unreachable_pose(checker):
     push = plan_push(near_base, rect(4, 4), np.array([[10, 10, 0], [11, 10, 0]]), H, MOTION)
     with pytest.raises(PathRejected, match="not reachable"):
         inside_box.check(push.waypoints, start, q)
+
+
+def test_an_astar_push_keeps_a_margin_from_neighbours_where_it_can():
+    from npmo.policies.footprint import footprint_cells
+    from npmo.policies.grid_world import GridWorld, Primitive
+    from npmo.policies.problem import Problem
+    from npmo.runtime.push_path import path_with_margin
+
+    box = rect(3, 3)
+    problem = Problem(shapes=[box, box], initial=[(10, 10, 0), (14, 25, 0)], target=[(10, 40, 0), (14, 25, 0)])
+    world = GridWorld(problem)
+    state = world.initial_state()
+    plain = world.path(state, 0, Primitive.ASTAR)
+    kept = path_with_margin(world, state, 0, Primitive.ASTAR)
+    neighbour = set(footprint_cells(box, 14, 25, 0))
+
+    def gap(path) -> int:
+        return min(max(abs(a - c), abs(b - d)) for p in path for a, b in footprint_cells(box, *p) for c, d in neighbour) - 1
+
+    assert gap(plain) <= 1 and gap(kept) >= 2
+    np.testing.assert_array_equal(kept[-1], plain[-1])
+    # slides are the rules' own moves: left as they are
+    np.testing.assert_array_equal(path_with_margin(world, state, 0, Primitive.RIGHT), world.path(state, 0, Primitive.RIGHT))
