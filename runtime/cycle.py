@@ -314,7 +314,8 @@ class RearrangementCycle:
             if not self.p.arm.move_path(path).reached:
                 return result
             frame = self.p.camera.read()
-            prior = [tuple(int(v) for v in p) for p in (self._predicted if self._predicted is not None else self._layout)]
+            hint = self._predicted if self._predicted is not None else self._layout
+            prior = None if hint is None else [tuple(int(v) for v in p) for p in hint]
             closer = self.p.perceiver.perceive(frame, self.p.camera_pose(self.p.arm.state().q), prior=prior)
             if closer.objects[i].pose is None:
                 return result
@@ -328,9 +329,13 @@ class RearrangementCycle:
         return replace(result, objects=tuple(objects), diagnostics=kept, layout=self.p.problem.with_initial(poses))
 
     def _expected_xy(self, objects: list[int]) -> np.ndarray | None:
-        """Base-frame xy of where ``objects`` should be (the prediction, else the last layout)."""
+        """Base-frame xy of where ``objects`` should be: the prediction, else the last layout seen,
+        else (before the first complete look) the scenario's initial poses. Only ever a hint of
+        where to point the camera: what is taken as the layout is always what a frame showed."""
         poses = self._predicted if self._predicted is not None else self._layout
-        if poses is None or not objects:
+        if poses is None:
+            poses = self.p.problem.initial
+        if not objects:
             return None
         from npmo.calibration.workspace import object_pose_in_base
 

@@ -254,7 +254,7 @@ def test_blind_perception_looks_again_from_other_viewpoints_then_recovers_then_f
     perceiver.blind = True
     result = cycle.run()
     assert result.outcome is Outcome.FAULT and "perception failed 3 times" in result.reason and result.recoveries == 1
-    assert perceiver.looks == 6 and result.pushes == 0
+    assert perceiver.looks == 12 and result.pushes == 0  # 6 looks, each followed by one from above a missing object
     looks_from = {tuple(np.round(p[-1].T_base_tcp[:3, 3], 3)) for p in arm.paths}
     assert len(looks_from) >= 3  # home and two other viewpoints
     assert Phase.RECOVER in _phases(cycle)
