@@ -347,6 +347,9 @@ class RearrangementCycle:
         """Take the seen layout as the truth; returns why it differs from the prediction, if it does."""
         poses = [tuple(int(v) for v in o.pose) for o in result.objects]
         self._equivalent = [tuple(o.equivalent_rotations) for o in result.objects]
+        reference = self._predicted if self._predicted is not None else self._layout
+        if reference is not None:
+            poses = self._keep_identities(poses, [tuple(int(v) for v in p) for p in reference])
         mismatch = None
         if self._predicted is not None:
             wrong = []
@@ -362,6 +365,27 @@ class RearrangementCycle:
         self._layout = poses
         self._predicted = None
         return mismatch
+
+    def _keep_identities(self, poses: list[tuple], reference: list[tuple]) -> list[tuple]:
+        """Objects of identical shape cannot be told apart by looking: among each such group, give
+        the seen poses to the objects whose expected poses they are nearest (a tracker's choice;
+        perception's own assignment of twins is arbitrary)."""
+        from scipy.optimize import linear_sum_assignment
+
+        groups: dict[tuple, list[int]] = {}
+        for i, shape in enumerate(self.p.problem.shapes):
+            groups.setdefault(tuple(sorted(map(tuple, shape))), []).append(i)
+        out = list(poses)
+        for members in groups.values():
+            if len(members) < 2:
+                continue
+            cost = np.array([[abs(poses[j][0] - reference[i][0]) + abs(poses[j][1] - reference[i][1])
+                              + min((poses[j][2] - reference[i][2]) % 24, (reference[i][2] - poses[j][2]) % 24)
+                              for j in members] for i in members], dtype=float)
+            rows, cols = linear_sum_assignment(cost)
+            for r, c in zip(rows, cols):
+                out[members[r]] = poses[members[c]]
+        return out
 
     def _perceive(self) -> None:
         if self.failed_looks > 0:  # another viewpoint

@@ -353,3 +353,20 @@ def test_an_object_hidden_from_home_is_looked_at_from_above_and_the_layout_compl
     assert not any(t.target is Phase.PERCEIVE and t.source in (Phase.PERCEIVE, Phase.VERIFY) for t in cycle.machine.history)
     above = [p[-1].T_base_tcp[:3, 3] for p in arm.paths if len(p) == 1 and not np.allclose(p[-1].T_base_tcp[:3, 3], home)]
     assert above, "no look from above"
+
+
+def test_twins_swapped_by_perception_keep_the_identities_the_plan_expects(checker):
+    twins = Problem(shapes=[SHAPES[2], SHAPES[2], SHAPES[1]], initial=[(10, 10, 0), (40, 40, 0), (30, 20, 0)],
+                    target=[(20, 45, 0), (45, 10, 0), (12, 50, 0)])
+    cycle, world, arm, perceiver, _ = make_cycle(checker, problem=twins)
+    original = perceiver.perceive
+
+    def swapped(frame, T, prior=None):
+        res = original(frame, T, prior)
+        objs = list(res.objects)
+        objs[0], objs[1] = replace(objs[0], pose=objs[1].pose), replace(objs[1], pose=objs[0].pose)
+        return replace(res, objects=tuple(objs))
+
+    perceiver.perceive = swapped
+    result = cycle.run()
+    assert result.outcome is Outcome.SOLVED and result.mismatches == 0
