@@ -9,10 +9,18 @@ one broadcast add, one multiply and one add per pixel and coordinate.
 Steep pixels: the side faces of objects and walls deproject onto the cells' borders, where they
 would make a free cell next to a tall face look occupied. A pixel whose height differs from its
 image neighbours' by more than ``steep_m`` per sample is a face (or an edge), and neither counts
-as table nor as top. What is left is binned into an *extended* grid: the workspace grid plus
-``pad`` cells on every side (to see objects pushed off it), with per cell the count of flat
-points, the count of those higher than ``top_height_m`` (the top fraction ``f``) and their mean
-height.
+as table nor as top. Missing (invalid) neighbours do not count in that range: the camera drops most
+pixels at a depth edge, and a top pixel beside a dropped one is still a top pixel (on a bar one
+cell wide, about five pixels across, that keeps three rows rather than one). A pixel between two
+missing neighbours on opposite sides is dropped, though: nothing shows it lies on a surface (a lone
+sample of a face between dropped edges looks flat). What is left is binned into an *extended*
+grid: the workspace grid plus ``pad`` cells on every side (to see objects pushed off it), with per
+cell the count of flat points, the count of those higher than ``top_height_m`` (the top fraction
+``f``) and their mean height.
+
+Heights: the thresholds follow the objects' height ``h`` and the walls' (``for_heights``): a top is
+a point above ``h / 2``; beside a wall, points above midway from an object's top to a wall's are
+the wall's face.
 """
 
 from __future__ import annotations
@@ -28,17 +36,34 @@ from .kernels import affine_image, bin_flat_points, median_step
 from .table_plane import PlaneFitConfig, TablePlane, fit_table_plane
 
 
+# The workcell's objects and walls (sim_backend SceneConfig.object_height and wall_height): every
+# height threshold of perception is derived from these two (PerceptionConfig.for_object_height).
+OBJECT_HEIGHT_M = 0.015
+WALL_HEIGHT_M = 0.05
+
+
 @dataclass(frozen=True)
 class HeightMapConfig:
     stride: int = 1  # use every stride-th pixel in both directions
     plane_stride: int = 8  # pixels (of the full frame) between the plane fit's samples
-    top_height_m: float = 0.015  # a point this high above the table is on something (about half an object)
+    # The three heights below follow the objects' and walls' heights (see for_heights); the defaults
+    # are for the workcell's (OBJECT_HEIGHT_M, WALL_HEIGHT_M).
+    top_height_m: float = OBJECT_HEIGHT_M / 2  # a point this high above the table is on something (half an object)
     steep_slope_m: float = 0.0015  # half the height range over a pixel's 3 x 3 marking a face or edge (at least)
     steep_sigmas: float = 5.0  # and at least this many times the frame's depth noise (estimated from the frame)
     pad: int = 6  # cells of table beyond each grid edge
     min_points: int = 3  # a cell with fewer flat points is unobserved
-    max_height_m: float = 0.06  # things up to this high above the extended grid are binned (walls are 5 cm)
-    wall_face_m: float = 0.04  # next to a wall, points this high are its face or top edge, not an object (objects are 3 cm)
+    # things up to this high above the extended grid are binned: the tallest (walls), and a fifth more
+    max_height_m: float = 1.2 * max(OBJECT_HEIGHT_M, WALL_HEIGHT_M)
+    # next to a wall, points this high are its face or top edge, not an object: midway from an object's top to a wall's
+    wall_face_m: float = (OBJECT_HEIGHT_M + WALL_HEIGHT_M) / 2
+
+    @classmethod
+    def for_heights(cls, object_height_m: float, wall_height_m: float = WALL_HEIGHT_M, **kw) -> "HeightMapConfig":
+        """The height thresholds for objects ``object_height_m`` tall beside walls ``wall_height_m`` tall
+        (the other settings from ``kw``, else the defaults)."""
+        return cls(top_height_m=object_height_m / 2, max_height_m=1.2 * max(object_height_m, wall_height_m),
+                   wall_face_m=(object_height_m + wall_height_m) / 2, **kw)
 
 
 @dataclass(frozen=True)
@@ -173,10 +198,11 @@ def build_height_map(depth: np.ndarray, intr: CameraIntrinsics, T_grid_cam: np.n
     med = median_step(h, z, 8)
     sigma = med / 0.954 if med >= 0 else 0.0
     lim = np.float32(max(cfg.steep_slope_m * 2 * s, cfg.steep_sigmas * sigma))
-    # steep: the height range over each pixel's 3 x 3 neighbourhood is big (a face, or a pixel beside an
-    # edge, also one whose central difference straddles it, spans more than a flat top's noise);
-    # invalid pixels are dropped. Counts per cell: flat points below the top height, above it, and
-    # above the wall-face height too (dropped beside walls), in one compiled pass.
+    # steep: the height range over each pixel's valid 3 x 3 neighbours is big (a face, or a pixel beside
+    # an edge, also one whose central difference straddles it, spans more than a flat top's noise);
+    # invalid pixels, and those between two invalid ones, are dropped. Counts per cell: flat points
+    # below the top height, above it, and above the wall-face height too (dropped beside walls), in
+    # one compiled pass.
     ax, bx, cx = coefs(rot[0] * inv_c, t[0] * inv_c + cfg.pad)
     ay, by, cy = coefs(rot[1] * inv_c, t[1] * inv_c + cfg.pad)
     nw = np.zeros(e * e, dtype=np.bool_) if near_walls is None else np.ascontiguousarray(near_walls, dtype=np.bool_).ravel()

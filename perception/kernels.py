@@ -74,47 +74,66 @@ def affine_image(a_row, b_col, z, const):
 def bin_flat_points(h, z, ax, bx, cx, ay, by, cy, e, lim, top_m, tall_m, near_walls):
     """Per extended-grid cell (flat, ``e * e``) the flat points below the top height, those above it,
     those above the wall-face height too (dropped beside walls), and the summed height of the points
-    above the top height; a point is flat when its 3 x 3 height range (borders replicated) is at most
-    ``lim``. Grid coordinates ``(a[r] + b[c]) * z + c`` as ``affine_image``."""
+    above the top height; a valid point (``z > 0``) is flat when the height range of the valid pixels
+    of its 3 x 3 (borders replicated) is at most ``lim`` and no two opposite neighbours (up and down,
+    left and right, either diagonal) are both invalid. Grid coordinates ``(a[r] + b[c]) * z + c`` as
+    ``affine_image``."""
     R, C = h.shape
     n = e * e
     low = np.zeros(n, np.int64)
     top = np.zeros(n, np.int64)
     tall = np.zeros(n, np.int64)
     hsum = np.zeros(n, np.float64)
-    # the 3 x 3 range, separably: row-wise min and max over 3 columns (C >= 3), then over 3 rows
+    # the 3 x 3 range of the valid pixels, separably: row-wise min and max over 3 columns (C >= 3), then
+    # over 3 rows (an invalid pixel enters the min as +inf and the max as -inf); ``bad``: invalid pixels
     rmin = np.empty((R, C), np.float32)
     rmax = np.empty((R, C), np.float32)
+    lo = np.empty(C, np.float32)
+    hi = np.empty(C, np.float32)
+    bad = np.empty((R, C), np.uint8)
+    inf = np.float32(np.inf)
     for r in range(R):
         hr = h[r]
+        zr = z[r]
+        br = bad[r]
+        for c in range(C):
+            v = zr[c] > 0
+            lo[c] = hr[c] if v else inf
+            hi[c] = hr[c] if v else -inf
+            br[c] = 0 if v else 1
         mn = rmin[r]
         mx = rmax[r]
-        mn[0] = min(hr[0], hr[1])
-        mx[0] = max(hr[0], hr[1])
+        mn[0] = min(lo[0], lo[1])
+        mx[0] = max(hi[0], hi[1])
         for c in range(1, C - 1):
-            a = hr[c - 1]
-            b = hr[c]
-            d = hr[c + 1]
-            mn[c] = min(min(a, b), d)
-            mx[c] = max(max(a, b), d)
-        mn[C - 1] = min(hr[C - 2], hr[C - 1])
-        mx[C - 1] = max(hr[C - 2], hr[C - 1])
+            mn[c] = min(min(lo[c - 1], lo[c]), lo[c + 1])
+            mx[c] = max(max(hi[c - 1], hi[c]), hi[c + 1])
+        mn[C - 1] = min(lo[C - 2], lo[C - 1])
+        mx[C - 1] = max(hi[C - 2], hi[C - 1])
     sp = np.empty(C, np.float32)
+    pair = np.empty(C, np.uint8)
     ef = np.float32(e)
     for r in range(R):
         r0 = r - 1 if r > 0 else 0
         r1 = r + 1 if r < R - 1 else R - 1
         a0, a1, a2 = rmax[r0], rmax[r], rmax[r1]
         b0, b1, b2 = rmin[r0], rmin[r], rmin[r1]
+        bu, bc, bd = bad[r0], bad[r], bad[r1]
         for c in range(C):
             sp[c] = max(max(a0[c], a1[c]), a2[c]) - min(min(b0[c], b1[c]), b2[c])
+        # a pixel between two invalid neighbours opposite each other (up and down, left and right, a
+        # diagonal) is not seen to lie on a surface (a lone sample of a face between dropped edges)
+        pair[0] = (bu[0] & bd[0]) | (bc[0] & bc[1]) | (bu[0] & bd[1]) | (bu[1] & bd[0])
+        for c in range(1, C - 1):
+            pair[c] = (bu[c] & bd[c]) | (bc[c - 1] & bc[c + 1]) | (bu[c - 1] & bd[c + 1]) | (bu[c + 1] & bd[c - 1])
+        pair[C - 1] = (bu[C - 1] & bd[C - 1]) | (bc[C - 2] & bc[C - 1]) | (bu[C - 2] & bd[C - 1]) | (bu[C - 1] & bd[C - 2])
         zr = z[r]
         hr = h[r]
         axr = ax[r]
         ayr = ay[r]
         for c in range(C):
             zz = zr[c]
-            if zz > 0 and sp[c] <= lim:
+            if zz > 0 and sp[c] <= lim and pair[c] == 0:
                 gx = (axr + bx[c]) * zz + cx
                 gy = (ayr + by[c]) * zz + cy
                 if gx >= 0 and gx < ef and gy >= 0 and gy < ef:

@@ -2,8 +2,10 @@
 
 The fit of object i at pose (x, y, r) compares its body's coverage ``c`` (templates) with the
 observed top fractions ``f`` over the cells, weighted by ``o``: 1 where observed (walls count as
-observed and empty, so do unobserved cells where an object's top would have been seen), a small
-``unobserved_weight`` elsewhere (shadows, occlusions): the squared mismatch ``sum o (f - c)^2``.
+observed and empty, so do unobserved cells where an object's top would have been seen), 0 on
+unobserved cells where a top would have been hidden behind something nearer (a wall: nothing
+could have been seen there; the lower the objects, the more of the table a wall hides), a small
+``unobserved_weight`` elsewhere (shadows, dropouts): the squared mismatch ``sum o (f - c)^2``.
 Candidate poses are scored in batches (rotation bins x cells) by gathering from flat arrays, never
 per cell in Python.
 
@@ -36,6 +38,7 @@ class MatchConfig:
     accept_cells: float = 1.0
     unobserved_weight: float = 0.4  # a body over unobserved cells costs this share: a shadow beside an object is
     # table the object hides from the camera, rarely more object (tops are seen from above)
+    hidden_weight: float = 0.0  # and over unobserved cells where its top would be behind something nearer (a wall)
     subset_frac: float = 0.08  # objects sharing a segment: their areas sum to its own within subset_frac * area
     subset_cells: float = 2.0  # + subset_cells (+ the unobserved cells around it)
     subsets_tried: int = 8
@@ -71,11 +74,13 @@ class FitMaps:
     """The observation padded by ``margin`` cells, flattened for batched gathers."""
 
     def __init__(self, f: np.ndarray, observed: np.ndarray, walls: np.ndarray, margin: int, unobserved_weight: float = 0.0,
-                 free: np.ndarray | None = None) -> None:
+                 free: np.ndarray | None = None, hidden: np.ndarray | None = None, hidden_weight: float = 0.0) -> None:
         e = f.shape[0]
         self.e, self.margin, self.p = e, margin, e + 2 * margin
         seen = observed | walls if free is None else observed | walls | free  # free: no top there, though no table seen
         o = np.where(seen, np.float32(1.0), np.float32(unobserved_weight))
+        if hidden is not None:  # hidden: a top there would have been behind something nearer
+            o = np.where(hidden & ~seen, np.float32(hidden_weight), o).astype(np.float32)
         fo = np.where(walls, 0.0, f * observed).astype(np.float32)
         self.O = np.pad(o, margin).ravel()
         self.F = np.pad(fo, margin).ravel()
@@ -224,6 +229,17 @@ def _smallest_stable(a: np.ndarray, k: int) -> np.ndarray:
     return idx[np.argsort(a[idx], kind="stable")][:k]
 
 
+def _union(e1: tuple, e2: tuple) -> tuple:
+    """Candidates ``e1`` of one body and those of ``e2`` that it lacks (same rotation and cell), in that order."""
+    def keys(e):
+        return (e[1].astype(np.int64) << 40) + (e[2][:, 0].astype(np.int64) << 20) + e[2][:, 1].astype(np.int64)
+
+    new = ~np.isin(keys(e2), keys(e1))
+    if not np.any(new):
+        return e1
+    return (e1[0],) + tuple(np.concatenate([a, b[new]]) for a, b in zip(e1[1:], e2[1:]))
+
+
 def joint_fit(maps: FitMaps, templates, objs: list[int], R0: np.ndarray, cand: np.ndarray, prior_centres, offsets,
               cfg: "MatchConfig", rot_pens=None) -> tuple[float, list[Placement]]:
     """Poses of objects ``objs`` that together explain the residual ``R0`` (flat, padded) best.
@@ -275,26 +291,42 @@ def joint_fit(maps: FitMaps, templates, objs: list[int], R0: np.ndarray, cand: n
         return (i, rr, c[ti], ii, tpl.coverage[rr], flat[sel].astype(np.float64)), capped
 
     first = [candidates(i, R0) for i in objs]
-    # where a body fits in more places than are kept (a small one inside a big one's area), choose its
-    # candidates again with the few-candidate bodies ("anchors") in place; their overlap with the
-    # anchors is then taken out of the kept changes again, so the objective stays the same
-    anchors = [e for e, _cap in first if e is not None and len(e[5]) <= cfg.joint_anchor_candidates]
-    if anchors and any(cap for _e, cap in first):
-        A = np.zeros_like(R0)
-        for e in anchors:
-            k = int(np.argmin(e[5]))
-            A[e[3][k]] += e[4][k]
+    # where a body fits in more places than the few-candidate bodies ("anchors") do (a small one inside
+    # a big one's area), choose its candidates again with the anchors in place: in place of its own
+    # where those were capped, else besides them (its own best poses alone may all lie inside an
+    # anchor, its true one further from that best than the slack). A body that then fits in few places
+    # is an anchor too, and the others are chosen again, until no new anchor appears. Their overlap
+    # with the anchors is taken out of the kept changes again, so the objective stays the same
+    entries = [e for e, _cap in first]
+
+    def few(e) -> bool:
+        return e is not None and len(e[5]) <= cfg.joint_anchor_candidates
+
+    anchored = [few(e) for e in entries]
+    new_anchors = [(e[3][k], e[4][k]) for e in entries if few(e) for k in [int(np.argmin(e[5]))]]
+    A = np.zeros_like(R0)
+    while new_anchors and not all(a or e is None for a, e in zip(anchored, entries)):
+        added = np.zeros_like(R0)
+        for idx, cov in new_anchors:
+            added[idx] += cov
+        A += added
+        new_anchors = []
         OA = (maps.O * A).astype(np.float32)
         R1 = R0 - OA
-        redo = []
-        for e, cap in first:
-            if e is not None and cap:
-                e2, _ = candidates(e[0], R1)
-                u0 = e2[5] - 2.0 * (e2[4] * OA[e2[3]]).sum(-1)
-                redo.append((*e2[:5], u0))
-            else:
-                redo.append(e)
-        first = [(e, False) for e in redo]
+        for j, (e0, cap) in enumerate(first):
+            # (a body none of whose candidates touches the new anchors would get the same ones again)
+            if e0 is None or anchored[j] or not np.any(added[entries[j][3]] * entries[j][4] > 0):
+                continue
+            e2 = candidates(e0[0], R1)[0]
+            if e2 is None:
+                continue
+            if few(e2):
+                anchored[j] = True
+                k = int(np.argmin(e2[5]))
+                new_anchors.append((e2[3][k], e2[4][k]))
+            e2 = (*e2[:5], e2[5] - 2.0 * (e2[4] * OA[e2[3]]).sum(-1))
+            entries[j] = e2 if cap else _union(e0, e2)
+    first = [(e, False) for e in entries]
     per = []
     for e, _cap in first:
         if e is None:

@@ -22,7 +22,7 @@ from npmo.policies.footprint import FootprintTable
 from npmo.policies.problem import Pose, Problem, ProblemError
 
 from .kernels import warm_up
-from .height_map import HeightMap, HeightMapConfig, build_height_map, camera_to_grid
+from .height_map import OBJECT_HEIGHT_M, WALL_HEIGHT_M, HeightMap, HeightMapConfig, build_height_map, camera_to_grid
 from .matching import Fit, FitMaps, MatchConfig, area_candidates, assign, area_subsets, joint_fit, residual_regions
 from .result import Diagnostic, DiagnosticKind, ObjectEstimate, PerceptionResult
 from .segmentation import segment, wall_mask
@@ -32,8 +32,12 @@ from .templates import normalised_shape, shape_templates
 
 @dataclass(frozen=True)
 class PerceptionConfig:
+    """Perception's settings. Those that follow the objects' height (the height map's top and wall-face
+    heights, the plane fit's window, ``free_margin_m``) are derived from it by ``for_object_height``;
+    the defaults are ``for_object_height(OBJECT_HEIGHT_M)``, the workcell's."""
+
     height: HeightMapConfig = field(default_factory=HeightMapConfig)
-    plane: PlaneFitConfig = field(default_factory=PlaneFitConfig)
+    plane: PlaneFitConfig = field(default_factory=lambda: PlaneFitConfig(window_m=OBJECT_HEIGHT_M / 2))
     match: MatchConfig = field(default_factory=MatchConfig)
     top_fraction: float = 0.5  # a cell is on top of something above this share of high points
     min_top_points: int = 2
@@ -41,9 +45,24 @@ class PerceptionConfig:
     low_confidence: float = 0.3
     plane_max_tilt_deg: float = 2.0  # the fitted table may differ this much from the calibrated one
     plane_max_offset_m: float = 0.005
-    object_height_m: float = 0.03  # the objects' height (the workcell's boxes)
+    object_height_m: float = OBJECT_HEIGHT_M  # the objects' height (the workcell's boxes)
     edge_cells: float = 0.2  # the height map drops pixels beside an edge: about one pixel (0.9 mm at 0.42 m)
-    free_margin_m: float = 0.004  # a pixel this much beyond an object top's depth saw no top there
+    # An unobserved cell's pixel at an object top's height that saw this much beyond it saw no top there;
+    # this much before it, something nearer hides where a top would be. A quarter of an object: several
+    # times the depth noise (0.7 mm at 0.42 m) for objects of 1 cm and more, and short of half an object
+    # (where the height map tells top from table)
+    free_margin_m: float = OBJECT_HEIGHT_M / 4
+
+    @classmethod
+    def for_object_height(cls, height_m: float, wall_height_m: float = WALL_HEIGHT_M) -> "PerceptionConfig":
+        """The defaults, for objects ``height_m`` tall (and walls ``wall_height_m`` tall): tops are points
+        above half an object, the table plane is fitted to points below that, walls' faces are points
+        beside a wall above midway from an object's top to a wall's."""
+        if not 0 < height_m < wall_height_m:
+            raise ValueError(f"object height {height_m} m: perception needs objects lower than the walls "
+                             f"({wall_height_m} m)")
+        return cls(height=HeightMapConfig.for_heights(height_m, wall_height_m),
+                   plane=PlaneFitConfig(window_m=height_m / 2), object_height_m=height_m, free_margin_m=height_m / 4)
 
 
 class Perceiver:
@@ -89,11 +108,11 @@ class Perceiver:
                               cfg.height, cfg.plane, self.near_walls)
         t1 = time.perf_counter()
         timings["height_map"] = (t1 - t0) * 1e3
-        seg = segment(hm, self.walls, cfg.top_fraction, cfg.min_top_points)
+        free, hidden = self._seen_at_top_height(frame, t_grid_cam, hm)
+        seg = segment(hm, self.walls, cfg.top_fraction, cfg.min_top_points, hidden)
         t2 = time.perf_counter()
         timings["segmentation"] = (t2 - t1) * 1e3
-        free = self._seen_free_of_tops(frame, t_grid_cam, hm)
-        fits, resid, regions, region_labels = self._match(hm, seg, prior, free)
+        fits, resid, regions, region_labels = self._match(hm, seg, prior, free, hidden)
         t3 = time.perf_counter()
         timings["matching"] = (t3 - t2) * 1e3
         result = self._result(hm, seg, fits, resid, regions, region_labels, prior)
@@ -121,16 +140,19 @@ class Perceiver:
         x, y, _r = prior[i]
         return (x + self.pad + du, y + self.pad + dv)
 
-    def _seen_free_of_tops(self, frame: DepthFrame, t_grid_cam: np.ndarray, hm: HeightMap) -> np.ndarray:
-        """Unobserved cells (no table point binned there) where an object's top would still have been seen:
-        the pixel looking at the cell's centre at object height measured something farther away (the
-        table in a shadow beside an object is hidden, the top of an object there would not be)."""
+    def _seen_at_top_height(self, frame: DepthFrame, t_grid_cam: np.ndarray,
+                            hm: HeightMap) -> tuple[np.ndarray, np.ndarray]:
+        """What the pixel looking at an unobserved cell's centre at object height measured (extended-grid
+        masks): ``free``, something farther away (the table in a shadow beside an object is hidden, the
+        top of an object there would not be); ``hidden``, something nearer (behind a wall a top would
+        be hidden too)."""
         e, c, pad = hm.size, self.workspace.cell_size, self.pad
         un = ~hm.observed & ~self.walls
         xs, ys = np.nonzero(un)
         out = np.zeros((e, e), dtype=bool)
+        hidden = np.zeros((e, e), dtype=bool)
         if len(xs) == 0:
-            return out
+            return out, hidden
         pts = np.stack([(xs - pad + 0.5) * c, (ys - pad + 0.5) * c, np.full(len(xs), self.config.object_height_m)], 1)
         t_cam_grid = np.linalg.inv(t_grid_cam)
         cam = pts @ t_cam_grid[:3, :3].T + t_cam_grid[:3, 3]
@@ -144,12 +166,14 @@ class Perceiver:
         d[ok] = np.asarray(frame.depth)[v[ok], u[ok]]
         free = ok & (d > 0) & (d > z + self.config.free_margin_m)
         out[xs[free], ys[free]] = True
-        return out
+        behind = ok & (d > 0) & (d < z - self.config.free_margin_m)
+        hidden[xs[behind], ys[behind]] = True
+        return out, hidden
 
-    def _match(self, hm: HeightMap, seg, prior, free=None):
+    def _match(self, hm: HeightMap, seg, prior, free=None, hidden=None):
         cfg = self.config.match
         f = hm.top_fraction
-        maps = FitMaps(f, hm.observed, self.walls, self.margin, cfg.unobserved_weight, free)
+        maps = FitMaps(f, hm.observed, self.walls, self.margin, cfg.unobserved_weight, free, hidden, cfg.hidden_weight)
         labels = maps.padded(seg.labels, fill=-1)
         segs = list(seg.segments)
         f2 = [float(np.sum(np.where(seg.labels == s.label, f, 0.0) ** 2)) for s in segs]
@@ -242,8 +266,10 @@ class Perceiver:
             if best is None:
                 break
             fit = best[1]
-            # its mismatch against the whole observation, for confidence and residuals
-            fit.cost = self._mismatch(maps, fit, resid)
+            # its mismatch against the whole observation, for confidence and residuals (the next pose's
+            # cost on the same footing: it was as much worse in the region)
+            mismatch = self._mismatch(maps, fit, resid)
+            fit.cost, fit.second = mismatch, mismatch + (fit.second - fit.cost)
             fits[fit.obj] = fit
             unassigned.remove(fit.obj)
             self._subtract(resid, fit)

@@ -3,7 +3,8 @@
 A cell is *on top* of something when it was observed and more than ``top_fraction`` of its flat
 points lie higher than the height map's top height. Wall cells (known from the scenario) are
 never part of a segment: what is seen there is the wall. Segments are the 4-connected components
-of the remaining top cells; objects that touch share one segment, which matching splits.
+of the remaining top cells (joined across cells where a top would be hidden behind a wall); objects
+that touch share one segment, which matching splits.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from .height_map import HeightMap
 @dataclass(frozen=True)
 class Segment:
     label: int  # its value in the label map (1..)
-    cells: int  # top cells
+    cells: int  # top cells (and the bridge cells joining them)
     area: float  # sum of their top fractions (cells)
     centroid: tuple[float, float]  # top-fraction weighted, extended-grid cell units (cell i's centre at i + 0.5)
     bbox: tuple[int, int, int, int]  # x0, y0, x1, y1 inclusive, extended-grid cells
@@ -74,7 +75,17 @@ def components(mask: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, list[
     return labels, out
 
 
-def segment(hm: HeightMap, walls: np.ndarray, top_fraction: float = 0.5, min_top_points: int = 2) -> Segmentation:
+def segment(hm: HeightMap, walls: np.ndarray, top_fraction: float = 0.5, min_top_points: int = 2,
+            hidden: np.ndarray | None = None) -> Segmentation:
+    """Segments of the top cells. ``hidden`` (optional): cells where a top would be hidden behind
+    something nearer (a wall's corner); one of them between two top cells (opposite neighbours)
+    joins them into one segment, adding nothing to its area (a bar behind a wall's corner is one
+    segment, not two; a longer hidden stretch joins nothing: unrelated objects are not merged)."""
     mask = top_cells(hm, walls, top_fraction, min_top_points)
-    labels, segs = components(mask, hm.top_fraction)
+    bridge = np.zeros_like(mask)
+    if hidden is not None:
+        m = np.pad(mask, 1)
+        between = (m[:-2, 1:-1] & m[2:, 1:-1]) | (m[1:-1, :-2] & m[1:-1, 2:])
+        bridge = hidden & between & ~mask & ~walls
+    labels, segs = components(mask | bridge, np.where(mask, hm.top_fraction, 0.0))
     return Segmentation(labels, tuple(segs), mask, walls)

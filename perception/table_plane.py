@@ -41,7 +41,7 @@ class TablePlane:
 
 @dataclass(frozen=True)
 class PlaneFitConfig:
-    window_m: float = 0.012  # only points this near the calibrated table are fitted
+    window_m: float = 0.012  # only points this near the calibrated table are fitted (PerceptionConfig: half an object)
     distance_threshold_m: float = 0.0025  # RANSAC inlier distance (noise is ~0.7 mm at 0.42 m)
     iterations: int = 60
     min_points: int = 200

@@ -12,14 +12,17 @@ import pytest  # noqa: E402
 from npmo.drivers.types import DepthFrame  # noqa: E402
 from npmo.perception.camera_pose import CameraPoseFromArm  # noqa: E402
 from npmo.perception.evaluation import congruent, score_layout  # noqa: E402
-from npmo.perception.height_map import camera_to_grid, deproject  # noqa: E402
-from npmo.perception.pipeline import Perceiver  # noqa: E402
+from npmo.perception.height_map import (OBJECT_HEIGHT_M, WALL_HEIGHT_M, build_height_map, camera_to_grid,  # noqa: E402
+                                        deproject)
+from npmo.perception.kernels import bin_flat_points  # noqa: E402
+from npmo.perception.pipeline import PerceptionConfig, Perceiver  # noqa: E402
 from npmo.perception.result import DiagnosticKind  # noqa: E402
 from npmo.perception.templates import shape_templates  # noqa: E402
 from npmo.policies.footprint import footprint_offsets_reference  # noqa: E402
 from npmo.policies.generator import generate_problem  # noqa: E402
 from npmo.policies.problem import Problem  # noqa: E402
 from npmo.sim_backend.depth_noise import DepthNoise  # noqa: E402
+from npmo.sim_backend.scene import SceneConfig  # noqa: E402
 from npmo.sim_backend.sim_camera import SimDepthCamera  # noqa: E402
 from npmo.sim_backend.workcell import SimWorkcell  # noqa: E402
 
@@ -36,8 +39,9 @@ class Scene:
 
     _cam_pose = None
 
-    def __init__(self, problem: Problem, poses=None, seed: int = 0, noise: DepthNoise = DepthNoise()):
-        self.cell = SimWorkcell.build(problem, poses)
+    def __init__(self, problem: Problem, poses=None, seed: int = 0, noise: DepthNoise = DepthNoise(),
+                 config: SceneConfig | None = None):
+        self.cell = SimWorkcell.build(problem, poses, config=config)
         self.problem = problem
         if Scene._cam_pose is None:
             Scene._cam_pose = CameraPoseFromArm(self.cell.config.T_tool0_camera)
@@ -55,11 +59,7 @@ class Scene:
 
 @pytest.fixture(scope="module")
 def generated():
-    out = []
-    for k, n in enumerate((5, 12, 20)):
-        p = generate_problem(n, np.random.default_rng([11, n, k]))
-        out.append(Scene(p, seed=k))
-    return out
+    return _generated_scenes()
 
 
 @pytest.fixture(scope="module")
@@ -99,14 +99,82 @@ def test_templates_match_footprints_at_rotation_zero_and_know_symmetries():
     assert congruent(rect(3, 1), rect(1, 3)) and not congruent(rect(4, 3), rect(3, 4)) and not congruent(rect(2, 3), L_SHAPE)
 
 
-def test_generated_layouts_poses_and_identities(generated):
-    for s in generated:
-        result = Perceiver(s.problem, s.cell.workspace).perceive(s.frame, s.T_base_cam)
+def _generated_scenes(config: SceneConfig | None = None) -> list[Scene]:
+    out = []
+    for k, n in enumerate((5, 12, 20)):
+        p = generate_problem(n, np.random.default_rng([11, n, k]))
+        out.append(Scene(p, seed=k, config=config))
+    return out
+
+
+def _check_generated(scenes, config: PerceptionConfig = PerceptionConfig()) -> None:
+    for s in scenes:
+        result = Perceiver(s.problem, s.cell.workspace, config).perceive(s.frame, s.T_base_cam)
         score = score_layout(s.problem, result.poses, s.truth())
         assert score.exact >= 0.9 * score.objects, (score, result.summary())
         assert score.swaps == 0 and score.missing == 0
         assert score.iou >= 0.95
         assert not result.of_kind(DiagnosticKind.MISSING)
+
+
+def test_generated_layouts_poses_and_identities(generated):
+    _check_generated(generated)
+
+
+def test_the_config_follows_the_object_height():
+    """Every height threshold comes from the objects' (and walls') height; the defaults are the workcell's."""
+    assert (OBJECT_HEIGHT_M, WALL_HEIGHT_M) == (SceneConfig().object_height, SceneConfig().wall_height)
+    assert PerceptionConfig() == PerceptionConfig.for_object_height(OBJECT_HEIGHT_M)
+    for h in (0.01, 0.015, 0.03, 0.04):
+        c = PerceptionConfig.for_object_height(h)
+        assert c.object_height_m == h and c.height.top_height_m == pytest.approx(h / 2)
+        # the table (its fit, the depth margins) below the top height; tops up to the wall-face height
+        assert (c.free_margin_m < c.plane.window_m <= c.height.top_height_m < h < c.height.wall_face_m < WALL_HEIGHT_M
+                < c.height.max_height_m)
+    with pytest.raises(ValueError, match="lower than the walls"):
+        PerceptionConfig.for_object_height(WALL_HEIGHT_M)
+
+
+@pytest.mark.parametrize("height", [0.01, 0.04])
+def test_other_object_heights_with_their_config(height):
+    _check_generated(_generated_scenes(SceneConfig(object_height=height)), PerceptionConfig.for_object_height(height))
+
+
+def test_pixels_beside_dropped_ones_are_flat_but_not_one_between_two():
+    """The camera drops most pixels at a depth edge; the top pixels beside them still count (a bar one
+    cell wide keeps its middle rows), a lone pixel between two dropped ones does not."""
+    n = 9
+    h = np.full((n, n), 0.015, np.float32)
+    h[:, 7:] = 0.0  # the table beyond a top's edge
+    z = np.ones((n, n), np.float32)
+    z[2, :] = 0.0  # a dropped row
+    z[5, 3] = z[7, 3] = 0.0  # pixel (6, 3) between two dropped ones
+    h[z == 0] = 0.4  # an invalid pixel's height is the camera's (depth 0)
+    idx, zero = np.arange(n, dtype=np.float32), np.zeros(n, np.float32)
+    low, top, _tall, _hsum = bin_flat_points(h, z, idx, zero, np.float32(0.5), zero, idx, np.float32(0.5), n,
+                                             np.float32(0.003), np.float32(0.0075), np.float32(0.0325),
+                                             np.zeros(n * n, np.bool_))  # pixel (r, c) -> cell (r, c)
+    top, low = top.reshape(n, n), low.reshape(n, n)
+    assert top[1, :6].all() and top[3, :6].all(), "top pixels beside the dropped row"
+    assert top[6, 3] == 0 and top[6, 2] == 1 and top[6, 4] == 1
+    assert not top[:, 6].any() and not low[:, 7].any(), "the edge is still steep"
+    assert low[:, 8].sum() == n - 1
+
+
+def test_object_partly_hidden_behind_a_wall_is_found():
+    """Just behind a 5 cm wall the camera does not see the near row of a 2-cell-wide bar 1.5 cm tall; the
+    cells where its top would be hidden say nothing, so the visible row places it."""
+    shapes = [rect(11, 2), rect(3, 3), rect(4, 1)]
+    p = Problem(shapes=shapes, initial=[(52, 5, 0), (20, 30, 0), (40, 40, 0)], target=[(5, 20, 0), (5, 35, 0), (5, 50, 0)],
+                walls=[(47, j) for j in range(7, 16)] + [(i, 7) for i in range(48, 58)])
+    s = Scene(p, seed=7)
+    ws = s.cell.workspace
+    hm = build_height_map(s.frame.depth, s.frame.intrinsics, camera_to_grid(ws.T_base_grid, s.T_base_cam), ws.cell_size,
+                          p.grid_size, PerceptionConfig().height, PerceptionConfig().plane)
+    assert not hm.grid_view(hm.observed)[48:58, 5].any() and hm.grid_view(hm.observed)[48:58, 4].all()
+    result = Perceiver(p, ws).perceive(s.frame, s.T_base_cam)
+    assert result.poses == tuple(s.truth()) and result.layout is not None
+    assert result.objects[0].confidence >= PerceptionConfig().low_confidence
 
 
 @pytest.mark.xfail(strict=True, reason="known gap: the 3x3 square at bin 4 and the 2x2 at bin 20 (30 degrees off axis) read as "
@@ -152,7 +220,7 @@ def test_occluded_object_is_missing_not_guessed(generated):
     # blind the camera over object 0 (as when something absorbs the projector's pattern)
     from npmo.calibration.workspace import object_pose_in_base
 
-    centre = object_pose_in_base(ws, s.problem.shapes[0], truth[0], 0.03)[:3, 3]
+    centre = object_pose_in_base(ws, s.problem.shapes[0], truth[0], s.cell.config.object_height)[:3, 3]  # its top
     t_cam_base = np.linalg.inv(s.T_base_cam)
     pc = t_cam_base[:3, :3] @ centre + t_cam_base[:3, 3]
     k = s.frame.intrinsics
