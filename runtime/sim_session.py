@@ -87,7 +87,8 @@ def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None 
     planner.reset(GridWorld(problem), seed=config.planner.seed + seed)
     parts = CycleParts(
         problem=problem, workspace=cell.workspace, arm=arm, camera=camera,
-        camera_pose=CameraPoseFromArm(cell.config.T_tool0_camera), perceiver=Perceiver(problem, cell.workspace, PerceptionConfig.for_object_height(cell.config.object_height)),
+        camera_pose=CameraPoseFromArm(cell.config.T_tool0_camera), perceiver=Perceiver(problem, cell.workspace,
+                            PerceptionConfig.for_object_height(cell.config.object_height, cell.config.wall_height)),
         planner=planner, object_height=cell.config.object_height, checker=PathChecker(config.safety, cell.tool),
         recorder=recorder, camera_in_pad_xy=tuple(cell.config.T_tool0_camera[:2, 3]),
     )
