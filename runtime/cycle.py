@@ -35,6 +35,9 @@ from .push_path import PushPath, home_path, look_above_path, look_path, path_wit
 from .states import Phase, StateMachine, Transition
 
 
+BLOB_TOLERANCE_CELLS = 12  # an unexplained blob this small touching an object is that object's edge
+
+
 class Outcome(str, Enum):
     SOLVED = "solved"  # every object seen at its target
     FAULT = "fault"  # stopped: a fault, a limit, or a planner that found nothing to do
@@ -129,6 +132,7 @@ class RearrangementCycle:
         self.consecutive_mismatches = 0
         self.recoveries = 0
         self.failed_looks = 0
+        self.doubts_settled = 0  # blocking perception doubts the cycle settled (see _settle_doubts)
         self._relooks = 0  # viewpoints tried after failed looks, over the session (the pattern goes on)
         self._missing_xy: np.ndarray | None = None  # where the objects a failed look missed were expected
         self._pause = threading.Event()
@@ -276,7 +280,12 @@ class RearrangementCycle:
             self._timings["record"] = self._timings.get("record", 0.0) + time.perf_counter() - t1
         if not result.ok:
             result = self._look_closer(result)
-        low = [o.name for o in result.objects if o.pose is not None and o.confidence < self.config.perception.min_confidence]
+        if not result.ok:
+            result = self._settle_doubts(result)
+        reference = self._predicted if self._predicted is not None else self._layout
+        low = [o.name for i, o in enumerate(result.objects) if o.pose is not None
+               and o.confidence < self.config.perception.min_confidence
+               and (reference is None or tuple(int(v) for v in o.pose) != tuple(int(v) for v in reference[i]))]
         if result.ok and not low:
             self.failed_looks = 0
             return result
@@ -287,6 +296,40 @@ class RearrangementCycle:
         self._look_problem = "; ".join(blocking) or "incomplete layout"
         self._missing_xy = self._expected_xy([i for i, o in enumerate(result.objects) if o.pose is None])
         return None
+
+    def _settle_doubts(self, result):
+        """Blocking doubts the cycle can settle itself, when the layout is otherwise complete:
+        a split of touching objects perception was unsure of, when its best split is the one the
+        plan predicted (the expectation breaks the tie); and a small unexplained blob touching an
+        object (its edge a millimetre off the cells after a push), up to ``BLOB_TOLERANCE_CELLS``.
+        Anything else stays blocking. Returns the result with those doubts made non-blocking."""
+        from dataclasses import replace
+
+        from npmo.perception.result import DiagnosticKind
+
+        if result.layout is None:
+            return result
+        reference = self._predicted if self._predicted is not None else self._layout
+        names = self.p.problem.names
+        settled = []
+        for d in result.diagnostics:
+            if not d.blocking:
+                settled.append(d)
+                continue
+            if d.kind is DiagnosticKind.UNEXPECTED_BLOB and d.objects and len(d.cells) <= BLOB_TOLERANCE_CELLS:
+                settled.append(replace(d, blocking=False, message=d.message + " (tolerated: beside an object)"))
+                continue
+            if d.kind is DiagnosticKind.MERGED and reference is not None:
+                idx = [names.index(n) for n in d.objects if n in names]
+                agree = all(tuple(int(v) for v in result.objects[i].pose) == tuple(int(v) for v in reference[i])
+                            or (tuple(result.objects[i].pose[:2]) == tuple(int(v) for v in reference[i][:2])
+                                and int(reference[i][2]) in result.objects[i].equivalent_rotations) for i in idx)
+                if idx and agree:
+                    settled.append(replace(d, blocking=False, message=d.message + " (settled: the predicted split)"))
+                    continue
+            return result
+        self.doubts_settled += sum(1 for a, b in zip(result.diagnostics, settled) if a.blocking and not b.blocking)
+        return replace(result, diagnostics=tuple(settled))
 
     def _look_closer(self, result):
         """When the only trouble is objects not seen (a wall or a neighbour hid them from here), look
@@ -476,7 +519,7 @@ class RearrangementCycle:
     def _execute(self) -> None:
         obj, prim, path, predicted = self._action
         name = self.p.problem.names[obj]
-        push = plan_push(self.p.workspace, self.p.problem.shapes[obj], path, self.p.object_height, self.config.motion)
+        push = self._reachable_push(obj, path)
         record = CycleRecord(self.machine.cycle, obj, name, Primitive(prim).name.lower(), len(path) - 1, "")
         self._record_action(obj, name, record.primitive, path, push)
         t0 = time.perf_counter()
@@ -494,6 +537,21 @@ class RearrangementCycle:
             self._move_failed(result, f"pushing {name}")
             return
         self.machine.go(Phase.VERIFY, f"push of {name} done in {result.duration_s:.1f} s; look again")
+
+    def _reachable_push(self, obj: int, path: np.ndarray) -> PushPath:
+        """The press-slip path for ``path``; the pad is round, so when the wrist cannot follow the
+        object's turn from the first yaw, the same push is tried with the wrist a quarter or half
+        turn round. The last try is returned as it is (the check before motion then refuses it)."""
+        state = self.p.arm.state()
+        for turns in (0, 1, -1, 2):
+            push = plan_push(self.p.workspace, self.p.problem.shapes[obj], path, self.p.object_height, self.config.motion,
+                             extra_yaw=turns * np.pi / 2)
+            try:
+                self.p.checker.check(push.waypoints, state.T_base_tcp, state.q)
+                return push
+            except PathRejected:
+                continue
+        return push
 
     def _move_failed(self, result: MoveResult, doing: str) -> None:
         if result.outcome is MoveOutcome.FAULT:

@@ -102,8 +102,10 @@ def _kept_indices(grid_path: np.ndarray, spacing: int) -> list[int]:
     return sorted(keep)
 
 
-def plan_push(workspace: Workspace, shape, grid_path: np.ndarray, object_height: float, motion: MotionSettings) -> PushPath:
-    """The press-slip path that moves an object of ``shape`` through ``grid_path`` ((k, 3) poses)."""
+def plan_push(workspace: Workspace, shape, grid_path: np.ndarray, object_height: float, motion: MotionSettings,
+              extra_yaw: float = 0.0) -> PushPath:
+    """The press-slip path that moves an object of ``shape`` through ``grid_path`` ((k, 3) poses);
+    ``extra_yaw`` turns the (round) pad's yaw by that much throughout, for a wrist out of reach."""
     grid_path = np.asarray(grid_path, dtype=np.int64).reshape(-1, 3)
     if len(grid_path) < 2:
         raise ValueError("a grid path needs at least two poses")
@@ -114,7 +116,7 @@ def plan_push(workspace: Workspace, shape, grid_path: np.ndarray, object_height:
     # The pad is round: any yaw offset presses the same. Centre the wrist's turn on yaw 0.
     offset = -0.5 * (yaws.min() + yaws.max())
     offset = round(offset / (2.0 * math.pi / ROTATION_BINS)) * (2.0 * math.pi / ROTATION_BINS)
-    pad_yaws = yaws + offset
+    pad_yaws = yaws + offset + extra_yaw
     press_z = object_height - motion.press_depth_m
     travel_z = object_height + motion.travel_height_m
     m = motion

@@ -370,3 +370,23 @@ def test_twins_swapped_by_perception_keep_the_identities_the_plan_expects(checke
     perceiver.perceive = swapped
     result = cycle.run()
     assert result.outcome is Outcome.SOLVED and result.mismatches == 0
+
+
+@pytest.mark.parametrize("cells, solved", [(4, True), (40, False)])
+def test_a_small_blob_beside_an_object_is_tolerated_a_large_one_is_not(checker, cells, solved):
+    from npmo.perception.result import Diagnostic, DiagnosticKind
+
+    cycle, world, arm, perceiver, _ = make_cycle(checker)
+    original = perceiver.perceive
+
+    def with_blob(frame, T, prior=None):
+        res = original(frame, T, prior)
+        if world.pushes >= 1:
+            blob = Diagnostic(DiagnosticKind.UNEXPECTED_BLOB, "unexplained blob", ("object 0",), tuple((0, k) for k in range(cells)))
+            return replace(res, diagnostics=(blob,))
+        return res
+
+    perceiver.perceive = with_blob
+    result = cycle.run()
+    assert (result.outcome is Outcome.SOLVED) is solved
+    assert (cycle.doubts_settled > 0) is solved
