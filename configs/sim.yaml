@@ -40,7 +40,7 @@ safety:                          # npmo.drivers.limits.SafetyLimits: every path 
 
 cycle:
   max_cycles: 100                # perceive-plan-execute cycles per session, >= 1
-  max_consecutive_mismatches: 3  # VERIFY mismatches in a row before FAULT, >= 1
+  max_consecutive_mismatches: 5  # VERIFY mismatches in a row before FAULT, >= 1 (a push ending a cell off is one)
   max_recoveries: 3              # RECOVER attempts per session before FAULT, >= 0
 
 sim:

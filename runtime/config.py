@@ -74,7 +74,7 @@ class MotionSettings:
 @dataclass(frozen=True)
 class CycleSettings:
     max_cycles: int = 100
-    max_consecutive_mismatches: int = 3  # VERIFY mismatches in a row before FAULT
+    max_consecutive_mismatches: int = 5  # VERIFY mismatches in a row before FAULT
     max_recoveries: int = 3  # RECOVER attempts in a session before FAULT
 
 

@@ -431,9 +431,17 @@ class RearrangementCycle:
         return out
 
     def _perceive(self) -> None:
-        if self.failed_looks > 0:  # another viewpoint
-            self._relooks += 1
-            moved = self._move(look_path(self.config.motion, self._relooks, self._missing_xy, self.p.camera_in_pad_xy))
+        if self.failed_looks > 0:  # another viewpoint: the next of the pattern the arm can reach from here
+            state = self.p.arm.state()
+            for _ in range(8):
+                self._relooks += 1
+                path = look_path(self.config.motion, self._relooks, self._missing_xy, self.p.camera_in_pad_xy)
+                try:
+                    self.p.checker.check(path, state.T_base_tcp, state.q)
+                    break
+                except PathRejected:
+                    continue
+            moved = self._move(path)
             if not moved.reached:
                 self._move_failed(moved, "moving to look again")
                 return
