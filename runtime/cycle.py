@@ -445,20 +445,18 @@ class RearrangementCycle:
             if not moved.reached:
                 self._move_failed(moved, "moving to look again")
                 return
-        result = self._look()
-        if result is None:
-            self._failed_look()
-            return
-        mismatch = self._accept(result)
-        self._after_look(mismatch)
+        self._look_and_go_on()
 
     def _verify(self) -> None:
+        self._look_and_go_on()
+
+    def _look_and_go_on(self) -> None:
+        """Look; take what was seen (comparing it with a pending prediction) or try again."""
         result = self._look()
         if result is None:
             self._failed_look()
             return
-        mismatch = self._accept(result)
-        self._after_look(mismatch)
+        self._after_look(self._accept(result))
 
     def _failed_look(self) -> None:
         if self.failed_looks >= self.config.perception.max_attempts:
