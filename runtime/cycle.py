@@ -96,6 +96,15 @@ class SessionResult:
         }
 
 
+def _pose(p) -> tuple[int, int, int]:
+    return tuple(int(v) for v in p)
+
+
+def _same_pose(seen, want, equivalent_rotations) -> bool:
+    """The same pose, or the same cell at a rotation that looks the same (a symmetric body)."""
+    return _pose(seen) == _pose(want) or (_pose(seen)[:2] == _pose(want)[:2] and int(want[2]) in equivalent_rotations)
+
+
 class _Stop(Exception):
     """Ends the run loop: the machine reached a terminal state."""
 
@@ -118,12 +127,10 @@ class CycleParts:
 
 
 class RearrangementCycle:
-    def __init__(self, parts: CycleParts, config: RuntimeConfig, status: Callable[[str], None] | None = None,
-                 seed: int = 0):
+    def __init__(self, parts: CycleParts, config: RuntimeConfig, status: Callable[[str], None] | None = None):
         self.p = parts
         self.config = config
         self.status = status or (lambda line: None)
-        self.seed = seed
         self.world = GridWorld(parts.problem)
         self.machine = StateMachine(self._record_transition)
         self.records: list[CycleRecord] = []
@@ -140,7 +147,6 @@ class RearrangementCycle:
         self._seen: set[bytes] = set()
         self._arrived = np.zeros(self.world.n, dtype=bool)
         self._layout: list[tuple[int, int, int]] | None = None  # last valid perceived poses
-        self._equivalent: list[tuple[int, ...]] = [() for _ in range(self.world.n)]
         self._predicted: np.ndarray | None = None
         self._pending: CycleRecord | None = None
         self._target_grid = self.world.state_from_poses(parts.problem.target).grid.copy()
@@ -233,6 +239,12 @@ class RearrangementCycle:
         except Exception:  # noqa: BLE001 -- stopping must never mask the fault being handled
             pass
 
+    # -- what is expected ---------------------------------------------------------------------
+    def _reference(self) -> list[tuple[int, int, int]] | None:
+        """Where the objects should be: the plan's prediction, else the last layout seen."""
+        poses = self._predicted if self._predicted is not None else self._layout
+        return None if poses is None else [_pose(p) for p in poses]
+
     # -- phases -----------------------------------------------------------------------------
     def _connect(self) -> None:
         try:
@@ -241,16 +253,29 @@ class RearrangementCycle:
         except DriverError as exc:
             self._fault(f"could not connect: {exc}")
 
-    def _move(self, waypoints: list[Waypoint]) -> MoveResult:
-        """Check the path, then move; a refused path is a fault before any motion."""
+    def _move(self, waypoints: list[Waypoint], checked: bool = False) -> MoveResult:
+        """Check the path (unless ``_first_acceptable`` just did, from the same state), then move;
+        a refused path is a fault before any motion."""
         state = self.p.arm.state()
         if not state.safety.ok:
             self._fault(f"the arm reports a safety stop ({state.safety}) before moving")
-        try:
-            self.p.checker.check(waypoints, state.T_base_tcp, state.q)
-        except PathRejected as exc:
-            self._fault(f"path refused before motion: {exc}")
+        if not checked:
+            try:
+                self.p.checker.check(waypoints, state.T_base_tcp, state.q)
+            except PathRejected as exc:
+                self._fault(f"path refused before motion: {exc}")
         return self.p.arm.move_path(waypoints)
+
+    def _first_acceptable(self, candidates: list[list[Waypoint]]) -> list[Waypoint] | None:
+        """The first of ``candidates`` the path check accepts from where the arm is, else None."""
+        state = self.p.arm.state()
+        for path in candidates:
+            try:
+                self.p.checker.check(path, state.T_base_tcp, state.q)
+                return path
+            except PathRejected:
+                continue
+        return None
 
     def _home(self) -> None:
         state = self.p.arm.state()
@@ -267,25 +292,20 @@ class RearrangementCycle:
         q = self.p.arm.state().q
         frame = self.p.camera.read()
         t_base_cam = self.p.camera_pose(q)
-        prior = [tuple(int(v) for v in p) for p in self._predicted] if self._predicted is not None else self._layout
-        result = self.p.perceiver.perceive(frame, t_base_cam, prior=prior)
-        self._timings["perceive"] = self._timings.get("perceive", 0.0) + time.perf_counter() - t0
-        rec = self.p.recorder
-        if rec is not None:
-            t1 = time.perf_counter()
-            k = frame.intrinsics
-            rec.depth(frame.depth, k.fx, k.fy, k.cx, k.cy, t_base_cam)
-            predicted = self.world.state_from_poses(self._predicted).grid if self._predicted is not None else None
-            rec.layouts(target=self._target_grid, perceived=result.occupancy, predicted=predicted)
-            self._timings["record"] = self._timings.get("record", 0.0) + time.perf_counter() - t1
+        reference = self._reference()
+        result = self.p.perceiver.perceive(frame, t_base_cam, prior=reference)
+        self._add_time("perceive", time.perf_counter() - t0)
+        k = frame.intrinsics
+        self._record("depth", frame.depth, k.fx, k.fy, k.cx, k.cy, t_base_cam)
+        predicted = self.world.state_from_poses(self._predicted).grid if self._predicted is not None else None
+        self._record("layouts", target=self._target_grid, perceived=result.occupancy, predicted=predicted)
         if not result.ok:
-            result = self._look_closer(result)
+            result = self._look_closer(result, reference)
         if not result.ok:
-            result = self._settle_doubts(result)
-        reference = self._predicted if self._predicted is not None else self._layout
+            result = self._settle_doubts(result, reference)
         low = [o.name for i, o in enumerate(result.objects) if o.pose is not None
                and o.confidence < self.config.perception.min_confidence
-               and (reference is None or tuple(int(v) for v in o.pose) != tuple(int(v) for v in reference[i]))]
+               and (reference is None or _pose(o.pose) != reference[i])]
         if result.ok and not low:
             self.failed_looks = 0
             return result
@@ -297,7 +317,7 @@ class RearrangementCycle:
         self._missing_xy = self._expected_xy([i for i, o in enumerate(result.objects) if o.pose is None])
         return None
 
-    def _settle_doubts(self, result):
+    def _settle_doubts(self, result, reference):
         """Blocking doubts the cycle can settle itself, when the layout is otherwise complete:
         a split of touching objects perception was unsure of, when its best split is the one the
         plan predicted (the expectation breaks the tie); and a small unexplained blob touching an
@@ -309,7 +329,6 @@ class RearrangementCycle:
 
         if result.layout is None:
             return result
-        reference = self._predicted if self._predicted is not None else self._layout
         names = self.p.problem.names
         settled = []
         for d in result.diagnostics:
@@ -321,9 +340,8 @@ class RearrangementCycle:
                 continue
             if d.kind is DiagnosticKind.MERGED and reference is not None:
                 idx = [names.index(n) for n in d.objects if n in names]
-                agree = all(tuple(int(v) for v in result.objects[i].pose) == tuple(int(v) for v in reference[i])
-                            or (tuple(result.objects[i].pose[:2]) == tuple(int(v) for v in reference[i][:2])
-                                and int(reference[i][2]) in result.objects[i].equivalent_rotations) for i in idx)
+                agree = all(_same_pose(result.objects[i].pose, reference[i], result.objects[i].equivalent_rotations)
+                            for i in idx)
                 if idx and agree:
                     settled.append(replace(d, blocking=False, message=d.message + " (settled: the predicted split)"))
                     continue
@@ -331,7 +349,7 @@ class RearrangementCycle:
         self.doubts_settled += sum(1 for a, b in zip(result.diagnostics, settled) if a.blocking and not b.blocking)
         return replace(result, diagnostics=tuple(settled))
 
-    def _look_closer(self, result):
+    def _look_closer(self, result, reference):
         """When the only trouble is objects not seen (a wall or a neighbour hid them from here), look
         at each from straight above where it was expected and take it from that frame; the whole
         layout is then checked for overlaps. Returns the completed result, or ``result`` unchanged."""
@@ -344,22 +362,13 @@ class RearrangementCycle:
         missing = [i for i, o in enumerate(result.objects) if o.pose is None]
         if not missing or any(d.kind is not DiagnosticKind.MISSING for d in blocking):
             return result
-        if self._expected_xy(missing) is None:
-            return result
         objects = list(result.objects)
         for i in missing:
-            path = look_above_path(self.config.motion, self._expected_xy([i]), self.p.camera_in_pad_xy)
-            state = self.p.arm.state()
-            try:
-                self.p.checker.check(path, state.T_base_tcp, state.q)
-            except PathRejected:
-                return result
-            if not self.p.arm.move_path(path).reached:
+            path = self._first_acceptable([look_above_path(self.config.motion, self._expected_xy([i]), self.p.camera_in_pad_xy)])
+            if path is None or not self._move(path, checked=True).reached:
                 return result
             frame = self.p.camera.read()
-            hint = self._predicted if self._predicted is not None else self._layout
-            prior = None if hint is None else [tuple(int(v) for v in p) for p in hint]
-            closer = self.p.perceiver.perceive(frame, self.p.camera_pose(self.p.arm.state().q), prior=prior)
+            closer = self.p.perceiver.perceive(frame, self.p.camera_pose(self.p.arm.state().q), prior=reference)
             if closer.objects[i].pose is None:
                 return result
             objects[i] = closer.objects[i]
@@ -375,31 +384,25 @@ class RearrangementCycle:
         """Base-frame xy of where ``objects`` should be: the prediction, else the last layout seen,
         else (before the first complete look) the scenario's initial poses. Only ever a hint of
         where to point the camera: what is taken as the layout is always what a frame showed."""
-        poses = self._predicted if self._predicted is not None else self._layout
-        if poses is None:
-            poses = self.p.problem.initial
         if not objects:
             return None
+        poses = self._reference() or [_pose(p) for p in self.p.problem.initial]
         from npmo.calibration.workspace import object_pose_in_base
 
-        points = [object_pose_in_base(self.p.workspace, self.p.problem.shapes[i], tuple(int(v) for v in poses[i]))[:2, 3]
-                  for i in objects]
+        points = [object_pose_in_base(self.p.workspace, self.p.problem.shapes[i], poses[i])[:2, 3] for i in objects]
         return np.mean(points, axis=0)
 
     def _accept(self, result: PerceptionResult) -> str | None:
         """Take the seen layout as the truth; returns why it differs from the prediction, if it does."""
-        poses = [tuple(int(v) for v in o.pose) for o in result.objects]
-        self._equivalent = [tuple(o.equivalent_rotations) for o in result.objects]
-        reference = self._predicted if self._predicted is not None else self._layout
+        poses = [_pose(o.pose) for o in result.objects]
+        reference = self._reference()
         if reference is not None:
-            poses = self._keep_identities(poses, [tuple(int(v) for v in p) for p in reference])
+            poses = self._keep_identities(poses, reference)
         mismatch = None
         if self._predicted is not None:
             wrong = []
-            for i, (seen, want) in enumerate(zip(poses, self._predicted)):
-                want = tuple(int(v) for v in want)
-                same_cell = seen[:2] == want[:2]
-                if seen == want or (same_cell and want[2] in self._equivalent[i]):
+            for i, (seen, want) in enumerate(zip(poses, reference)):
+                if _same_pose(seen, want, result.objects[i].equivalent_rotations):
                     poses[i] = want  # indistinguishable rotations: keep the planned one
                     continue
                 wrong.append(f"{self.p.problem.names[i]} at {list(seen)}, predicted {list(want)}")
@@ -432,16 +435,12 @@ class RearrangementCycle:
 
     def _perceive(self) -> None:
         if self.failed_looks > 0:  # another viewpoint: the next of the pattern the arm can reach from here
-            state = self.p.arm.state()
+            candidates = []
             for _ in range(8):
                 self._relooks += 1
-                path = look_path(self.config.motion, self._relooks, self._missing_xy, self.p.camera_in_pad_xy)
-                try:
-                    self.p.checker.check(path, state.T_base_tcp, state.q)
-                    break
-                except PathRejected:
-                    continue
-            moved = self._move(path)
+                candidates.append(look_path(self.config.motion, self._relooks, self._missing_xy, self.p.camera_in_pad_xy))
+            path = self._first_acceptable(candidates)
+            moved = self._move(candidates[-1]) if path is None else self._move(path, checked=True)
             if not moved.reached:
                 self._move_failed(moved, "moving to look again")
                 return
@@ -506,7 +505,7 @@ class RearrangementCycle:
         self._seen.add(state.layout_key())
         t0 = time.perf_counter()
         action = self.p.planner.act(state.copy())
-        self._timings["plan"] = time.perf_counter() - t0
+        self._add_time("plan", time.perf_counter() - t0)
         if action is None:
             blocked = self.world.infeasible_objects()
             why = (f"{', '.join(self.p.problem.names[i] for i in blocked)} cannot reach the target even alone"
@@ -525,15 +524,18 @@ class RearrangementCycle:
     def _execute(self) -> None:
         obj, prim, path, predicted = self._action
         name = self.p.problem.names[obj]
-        push = self._reachable_push(obj, path)
+        push, checked = self._reachable_push(obj, path)
         record = CycleRecord(self.machine.cycle, obj, name, Primitive(prim).name.lower(), len(path) - 1, "")
-        self._record_action(obj, name, record.primitive, path, push)
+        self._record("action", obj=obj, name=name, primitive=record.primitive, grid_path=np.asarray(path),
+                     path_base=push.pressed_track_base)
         t0 = time.perf_counter()
-        result = self._move(push.waypoints)
-        self._timings["execute"] = time.perf_counter() - t0
+        result = self._move(push.waypoints, checked=checked)
+        self._add_time("execute", time.perf_counter() - t0)
         record.move = result.outcome.value
         record.sim_seconds = float(result.trace.t[-1] - result.trace.t[0]) if result.trace is not None and len(result.trace.t) > 1 else None
-        self._record_motion(push, result)
+        if result.trace is not None:
+            tr = result.trace
+            self._record("motion", commanded=push.positions, measured_t=tr.t, measured=tr.tcp_measured, q=tr.q)
         self.pushes += 1
         self._predicted = predicted.poses.copy()
         self._pending = record
@@ -544,20 +546,17 @@ class RearrangementCycle:
             return
         self.machine.go(Phase.VERIFY, f"push of {name} done in {result.duration_s:.1f} s; look again")
 
-    def _reachable_push(self, obj: int, path: np.ndarray) -> PushPath:
-        """The press-slip path for ``path``; the pad is round, so when the wrist cannot follow the
-        object's turn from the first yaw, the same push is tried with the wrist a quarter or half
-        turn round. The last try is returned as it is (the check before motion then refuses it)."""
-        state = self.p.arm.state()
-        for turns in (0, 1, -1, 2):
-            push = plan_push(self.p.workspace, self.p.problem.shapes[obj], path, self.p.object_height, self.config.motion,
-                             extra_yaw=turns * np.pi / 2)
-            try:
-                self.p.checker.check(push.waypoints, state.T_base_tcp, state.q)
-                return push
-            except PathRejected:
-                continue
-        return push
+    def _reachable_push(self, obj: int, path: np.ndarray) -> tuple[PushPath, bool]:
+        """The press-slip path for ``path`` and whether it passed the path check; the pad is round,
+        so when the wrist cannot follow the object's turn from the first yaw, the same push is tried
+        with the wrist a quarter or half turn round. When none passes, the first is returned
+        unchecked (the check before motion then refuses it, naming why)."""
+        pushes = [plan_push(self.p.workspace, self.p.problem.shapes[obj], path, self.p.object_height, self.config.motion,
+                            extra_yaw=turns * np.pi / 2) for turns in (0, 1, -1, 2)]
+        accepted = self._first_acceptable([p.waypoints for p in pushes])
+        if accepted is None:
+            return pushes[0], False
+        return next(p for p in pushes if p.waypoints is accepted), True
 
     def _move_failed(self, result: MoveResult, doing: str) -> None:
         if result.outcome is MoveOutcome.FAULT:
@@ -580,13 +579,21 @@ class RearrangementCycle:
         self.machine.go(Phase.HOME, f"recovery {self.recoveries}/{self.config.cycle.max_recoveries}: home, look again")
 
     # -- timings and recording --------------------------------------------------------------
-    def _close_cycle(self, record: CycleRecord) -> None:
-        record.timings = dict(self._timings)
+    def _add_time(self, stage: str, seconds: float) -> None:
+        self._timings[stage] = self._timings.get(stage, 0.0) + seconds
+
+    def _record(self, what: str, *args, **kwargs) -> None:
+        """Call the recorder's ``what`` (when recording), its time counted as the "record" stage."""
         rec = self.p.recorder
-        if rec is not None:
-            t = time.perf_counter()
-            rec.timings(record.timings)
-            record.timings["record"] = record.timings.get("record", 0.0) + time.perf_counter() - t
+        if rec is None:
+            return
+        t = time.perf_counter()
+        getattr(rec, what)(*args, **kwargs)
+        self._add_time("record", time.perf_counter() - t)
+
+    def _close_cycle(self, record: CycleRecord) -> None:
+        self._record("timings", dict(self._timings))
+        record.timings = dict(self._timings)
         self.records.append(record)
         home = "" if self._layout is None else f"{int(np.all(np.asarray(self._layout) == self.world.targets, axis=1).sum())}/{self.world.n} home"
         t = record.timings
@@ -596,26 +603,7 @@ class RearrangementCycle:
         self._timings = {}
 
     def _record_transition(self, t: Transition) -> None:
-        if t.target is Phase.PLAN:
-            self.machine.cycle += 1
-            if self.p.recorder is not None:
-                self.p.recorder.start_cycle(self.machine.cycle)
+        if t.target is Phase.PLAN and self.p.recorder is not None:
+            self.p.recorder.start_cycle(self.machine.cycle)
         if self.p.recorder is not None:
             self.p.recorder.transition(t.source.value, t.target.value, t.reason)
-
-    def _record_action(self, obj: int, name: str, primitive: str, path: np.ndarray, push: PushPath) -> None:
-        rec = self.p.recorder
-        if rec is None:
-            return
-        t = time.perf_counter()
-        rec.action(obj=obj, name=name, primitive=primitive, grid_path=np.asarray(path), path_base=push.pressed_track_base)
-        self._timings["record"] = self._timings.get("record", 0.0) + time.perf_counter() - t
-
-    def _record_motion(self, push: PushPath, result: MoveResult) -> None:
-        rec = self.p.recorder
-        if rec is None or result.trace is None:
-            return
-        t = time.perf_counter()
-        tr = result.trace
-        rec.motion(commanded=push.positions, measured_t=tr.t, measured=tr.tcp_measured, q=tr.q)
-        self._timings["record"] = self._timings.get("record", 0.0) + time.perf_counter() - t

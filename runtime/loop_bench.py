@@ -1,7 +1,7 @@
 """``npmo bench loop``: the closed cycle in MuJoCo on generated scenes, against the same planner in
 the grid world.
 
-For each object count and seed, the scene ``generate_problem(N, rng([seed, N, 0]))`` (the same as
+For each object count and seed, the scene ``generate_problems(N, 1, seed)[0]`` (the same as
 ``npmo sim --objects N --seed S``) is run twice with the same planner settings: open loop in the
 grid world (the planner's own steps) and closed loop in the simulated workcell (recorded to a
 rerun file, so the recording's cost is measured too). A scene succeeds when MuJoCo's ground truth
@@ -21,7 +21,7 @@ from typing import Callable
 
 import numpy as np
 
-from npmo.policies.generator import generate_problem
+from npmo.policies.generator import generate_problems
 from npmo.policies.grid_world import GridWorld
 
 from .config import RuntimeConfig
@@ -45,7 +45,8 @@ def grid_world_steps(problem, config: RuntimeConfig, seed: int) -> tuple[bool, i
 
 
 def scene(objects: int, seed: int):
-    return generate_problem(objects, np.random.default_rng([seed, objects, 0]))
+    """The scene ``npmo sim --objects N --seed S`` runs."""
+    return generate_problems(objects, 1, seed)[0]
 
 
 def feasible_seeds(objects: int, count: int, first_seed: int) -> tuple[list[int], list[int]]:

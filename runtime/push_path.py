@@ -163,6 +163,11 @@ LOOK_MAX_RADIUS_M = 0.38  # with the pad 0.30 m up, the UR3 reaches about 0.40 m
 RELOOK_DIRECTIONS = tuple((math.cos(k * math.pi / 4), math.sin(k * math.pi / 4)) for k in range(8))
 
 
+def _camera_offset(yaw: float, camera_in_pad_xy: tuple[float, float]) -> np.ndarray:
+    """Base-frame xy from the pad axis to the camera with the tool down at ``yaw``."""
+    return tool_down_rotation(yaw)[:2, :2] @ np.asarray(camera_in_pad_xy, dtype=float)
+
+
 def look_path(motion: MotionSettings, attempt: int, toward_xy: np.ndarray | None = None,
               camera_in_pad_xy: tuple[float, float] = (0.06, 0.0)) -> list[Waypoint]:
     """Where to look from on the ``attempt``-th try (0: home). Later tries turn the wrist a
@@ -176,18 +181,13 @@ def look_path(motion: MotionSettings, attempt: int, toward_xy: np.ndarray | None
     home = np.asarray(motion.home_position_m, dtype=float)
     if attempt <= 0:
         return [Waypoint(pad_target(home, motion.home_yaw_rad), motion.travel_speed, motion.acceleration)]
-
-    def camera_offset(yaw: float) -> np.ndarray:
-        r = tool_down_rotation(yaw)[:2, :2]
-        return r @ np.asarray(camera_in_pad_xy, dtype=float)
-
-    camera = home[:2] + camera_offset(motion.home_yaw_rad)
+    camera = home[:2] + _camera_offset(motion.home_yaw_rad, camera_in_pad_xy)
     if toward_xy is not None and np.linalg.norm(np.asarray(toward_xy) - camera) > 1e-6:
         d = (np.asarray(toward_xy, dtype=float) - camera) / np.linalg.norm(np.asarray(toward_xy) - camera)
     else:
         d = np.array(RELOOK_DIRECTIONS[(attempt - 1) % len(RELOOK_DIRECTIONS)])
     yaw = motion.home_yaw_rad + RELOOK_YAWS[(attempt - 1) % len(RELOOK_YAWS)]
-    pad_xy = camera + d * motion.relook_offset_m - camera_offset(yaw)
+    pad_xy = camera + d * motion.relook_offset_m - _camera_offset(yaw, camera_in_pad_xy)
     radius = float(np.linalg.norm(pad_xy))
     if radius > LOOK_MAX_RADIUS_M:
         pad_xy = pad_xy * (LOOK_MAX_RADIUS_M / radius)
@@ -202,7 +202,7 @@ def look_above_path(motion: MotionSettings, xy: np.ndarray, camera_in_pad_xy: tu
     best = None
     for k in range(4):
         yaw = motion.home_yaw_rad + k * math.pi / 2
-        pad = np.asarray(xy, dtype=float) - tool_down_rotation(yaw)[:2, :2] @ np.asarray(camera_in_pad_xy, dtype=float)
+        pad = np.asarray(xy, dtype=float) - _camera_offset(yaw, camera_in_pad_xy)
         if not 0.2 <= np.linalg.norm(pad) <= LOOK_MAX_RADIUS_M:
             continue
         turn = abs((yaw - motion.home_yaw_rad + math.pi) % (2 * math.pi) - math.pi)

@@ -95,7 +95,7 @@ def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None 
     build_s = time.perf_counter() - t0
     sim_t0 = cell.time
     try:
-        session = RearrangementCycle(parts, config, status=status, seed=seed).run()
+        session = RearrangementCycle(parts, config, status=status).run()
     finally:
         arm.close()
         camera.close()

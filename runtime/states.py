@@ -74,6 +74,8 @@ class StateMachine:
     def go(self, target: Phase, reason: str) -> None:
         if target not in TRANSITIONS[self.phase]:
             raise IllegalTransition(f"{self.phase.value} -> {target.value} is not a transition of the cycle ({reason})")
+        if target is Phase.PLAN:  # each plan starts a cycle (a push and the look after it)
+            self.cycle += 1
         t = Transition(self.cycle, self.phase, target, reason, time.time())
         self.history.append(t)
         log.info("cycle %d: %s -> %s: %s", t.cycle, t.source.value, t.target.value, reason)

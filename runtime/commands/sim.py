@@ -55,9 +55,7 @@ def load_runtime_config(args: argparse.Namespace):
 
 
 def load_scenario(args: argparse.Namespace):
-    import numpy as np
-
-    from npmo.policies.generator import generate_problem
+    from npmo.policies.generator import generate_problems
     from npmo.policies.instance_files import read_instances
 
     if args.scenario:
@@ -65,8 +63,7 @@ def load_scenario(args: argparse.Namespace):
         if not 0 <= args.index < len(problems):
             raise UsageError(f"{args.scenario}: no instance {args.index} (the file holds {len(problems)})")
         return problems[args.index], f"{args.scenario} instance {args.index}"
-    return generate_problem(args.objects, np.random.default_rng([args.seed, args.objects, 0])), \
-        f"generated, {args.objects} objects, seed {args.seed}"
+    return generate_problems(args.objects, 1, args.seed)[0], f"generated, {args.objects} objects, seed {args.seed}"
 
 
 def run(args: argparse.Namespace) -> int:
