@@ -32,7 +32,7 @@ if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$WANT" ]; then
   echo "npmo: installing Python dependencies into .venv (first run takes a minute)" >&2
   "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
   "$VENV/bin/python" -m pip install -q -e "$NPMO_ROOT[test]" 2>&1 | grep -v "^WARNING: Location" >&2 || true
-  "$VENV/bin/python" -c 'import npmo.policies, numba, yaml, gymnasium, mujoco, placo, pinocchio, open3d, cv2, scipy, rerun' || { echo "npmo: dependency install failed" >&2; exit 1; }
+  "$VENV/bin/python" -c 'import npmo.policies, numba, yaml, gymnasium, mujoco, placo, pinocchio, open3d, cv2, scipy, rerun, rtde_control, rtde_receive' || { echo "npmo: dependency install failed" >&2; exit 1; }
   echo "$WANT" > "$STAMP"
 fi
 export PATH="$VENV/bin:$PATH"
