@@ -41,7 +41,7 @@ BLOB_TOLERANCE_CELLS = 12  # an unexplained blob this small touching an object i
 class Outcome(str, Enum):
     SOLVED = "solved"  # every object seen at its target
     FAULT = "fault"  # stopped: a fault, a limit, or a planner that found nothing to do
-    INTERRUPTED = "interrupted"  # the operator stopped it (Ctrl-C)
+    INTERRUPTED = "interrupted"  # the operator stopped it (Ctrl-C, or the abort key)
 
 
 @dataclass
@@ -144,6 +144,7 @@ class RearrangementCycle:
         self._missing_xy: np.ndarray | None = None  # where the objects a failed look missed were expected
         self._pause = threading.Event()
         self._resume = threading.Event()
+        self._abort = threading.Event()
         self._seen: set[bytes] = set()
         self._arrived = np.zeros(self.world.n, dtype=bool)
         self._layout: list[tuple[int, int, int]] | None = None  # last valid perceived poses
@@ -162,6 +163,17 @@ class RearrangementCycle:
     def resume(self) -> None:
         self._pause.clear()
         self._resume.set()
+
+    def request_abort(self) -> None:
+        """Stop the arm now (safe from another thread, e.g. the keyboard's), then end the session
+        INTERRUPTED at the next check: a move under way ends STOPPED, a pause is left."""
+        self._abort.set()
+        self._stop_arm()
+        self._resume.set()
+
+    @property
+    def abort_requested(self) -> bool:
+        return self._abort.is_set()
 
     # -- the run ----------------------------------------------------------------------------
     def run(self) -> SessionResult:
@@ -189,6 +201,8 @@ class RearrangementCycle:
         last = m.history[-1]
         if m.phase is Phase.DONE:
             outcome, reason = Outcome.SOLVED, last.reason
+        elif self._abort.is_set():
+            outcome, reason = Outcome.INTERRUPTED, f"aborted by the operator ({last.reason})"
         else:
             reason = last.reason
         return self._finish(outcome, reason, t0)
@@ -212,9 +226,13 @@ class RearrangementCycle:
 
     def _step(self) -> None:
         m = self.machine
+        if self._abort.is_set():
+            self._fault("aborted by the operator: arm stopped")
         if self._pause.is_set() and m.phase in (Phase.HOME, Phase.PERCEIVE, Phase.PLAN, Phase.VERIFY):
             m.go(Phase.PAUSED, "paused by the operator")
             self._resume.wait()
+            if self._abort.is_set():
+                self._fault("aborted by the operator while paused")
             m.go(Phase.HOME, "resumed by the operator: home, then look again")
             return
         handler = {

@@ -306,6 +306,33 @@ def test_pause_holds_at_a_phase_boundary_until_resumed(checker):
     assert phases[k + 1] is Phase.HOME
 
 
+def test_abort_stops_the_arm_at_once_and_ends_interrupted(checker):
+    cycle, world, arm, _, _ = make_cycle(checker)
+    cycle.request_pause()
+    threading.Timer(0.2, cycle.request_abort).start()  # from another thread, as the keyboard does
+    result = cycle.run()
+    assert result.outcome is Outcome.INTERRUPTED and "aborted by the operator" in result.reason
+    assert arm.stops >= 1 and result.pushes == 0
+    assert _phases(cycle)[-1] is Phase.FAULT
+
+
+def test_abort_between_pushes_ends_before_the_next_push(checker):
+    cycle, world, arm, _, _ = make_cycle(checker)
+    original = arm.move_path
+    calls = []
+
+    def move_then_abort(waypoints):
+        calls.append(1)
+        result = original(waypoints)
+        if len(calls) == 2:  # home, then the first push: abort right after it
+            cycle.request_abort()
+        return result
+
+    arm.move_path = move_then_abort
+    result = cycle.run()
+    assert result.outcome is Outcome.INTERRUPTED and result.pushes == 1 and len(calls) == 2
+
+
 def test_cycle_limit_faults(checker):
     config = replace(RuntimeConfig(), cycle=CycleSettings(max_cycles=1))
     cycle, *_ = make_cycle(checker, config)
