@@ -65,13 +65,19 @@ def ground_truth_at_target(cell: SimWorkcell, problem: Problem) -> tuple[bool, l
 
 def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None = None,
                     status: Callable[[str], None] | None = None, seed: int = 0,
-                    session_info: dict | None = None) -> SimSessionResult:
+                    session_info: dict | None = None, record_frames: str | None = None) -> SimSessionResult:
     """One dry run from ``problem``'s initial layout to its target (or a fault), recorded to the
-    rerun file ``record`` when given (a new file: an existing one is refused before any work)."""
+    rerun file ``record`` when given, and every depth frame the cycle reads to the frame recording
+    ``record_frames`` (a new ``NAME.frames`` directory) when given; an existing path is refused
+    before any work."""
     import time
+
+    from npmo.drivers.frame_file import FrameFileWriter, RecordingDepthCamera, check_new_recording
 
     from .recording import SessionRecorder
 
+    if record_frames is not None:
+        check_new_recording(record_frames)
     t0 = time.perf_counter()
     cell = SimWorkcell.build(problem)
     cell.settle(0.2)
@@ -82,7 +88,13 @@ def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None 
         recorder = SessionRecorder(record, session_info=info, T_base_grid=cell.workspace.T_base_grid,
                                    cell_size=cell.workspace.cell_size, grid_size=cell.workspace.grid_size)
     arm = SimArm(cell, limits=config.safety, config=SimArmConfig(realtime=config.sim.realtime))
-    camera = SimDepthCamera(cell, DepthNoise(enabled=config.sim.depth_noise), seed=config.sim.camera_seed)
+    noise = DepthNoise(enabled=config.sim.depth_noise)
+    camera = SimDepthCamera(cell, noise, seed=config.sim.camera_seed)
+    if record_frames is not None:  # the noise model's depth unit: its frames are recorded exactly
+        writer = FrameFileWriter(record_frames, camera.intrinsics, noise.depth_unit_m,
+                                 {"model": "MuJoCo wrist_camera", "serial": None, "source": "sim",
+                                  "depth_noise": noise.enabled, "timestamp_domain": "sim_time"})
+        camera = RecordingDepthCamera(camera, writer, pose_of_tcp=lambda: arm.state().T_base_tcp)
     planner = make_config_planner(config)
     planner.reset(GridWorld(problem), seed=config.planner.seed + seed)
     parts = CycleParts(

@@ -29,6 +29,9 @@ def register(sub) -> None:
     p.add_argument("--planner", choices=sorted(PLANNERS), help="planner (default: the config's)")
     p.add_argument("--budget-seconds", type=float, help="planner time per decision (default: the config's)")
     p.add_argument("--record", metavar="FILE.rrd", help="record the session to this rerun file (never overwritten)")
+    p.add_argument("--record-frames", metavar="DIR.frames",
+                   help="record every depth frame the cycle reads to this new frame recording (16-bit PNGs + JSON; "
+                        "never overwritten; play back with RecordedDepthCamera)")
     p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
     p.add_argument("--json", metavar="OUT", help="write the session (cycles, transitions, outcome, timings) as JSON")
     p.add_argument("--quiet", action="store_true", help="no status line per cycle")
@@ -67,11 +70,15 @@ def load_scenario(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
+    from npmo.drivers.frame_file import FrameFileError
     from npmo.runtime.sim_session import run_sim_session
 
     if args.record and not args.record.endswith(".rrd"):
         raise UsageError(f"{args.record}: a recording must be a .rrd file")
     refuse_existing(args.record, "recording")
+    if args.record_frames and not args.record_frames.rstrip("/").endswith(".frames"):
+        raise UsageError(f"{args.record_frames}: a frame recording must be a NAME.frames directory")
+    refuse_existing(args.record_frames, "frame recording")
     refuse_existing(args.json)
     config = load_runtime_config(args)
     problem, origin = load_scenario(args)
@@ -80,14 +87,18 @@ def run(args: argparse.Namespace) -> int:
     status = None if args.quiet else (lambda line: print(line, flush=True))
     try:
         result = run_sim_session(problem, config, record=args.record, status=status, seed=args.seed,
-                                 session_info={"scenario": origin})
+                                 session_info={"scenario": origin}, record_frames=args.record_frames)
     except KeyboardInterrupt:
-        print("npmo sim: interrupted: the arm was stopped" + (f"; recording closed: {args.record}" if args.record else ""),
-              file=sys.stderr)
+        print("npmo sim: interrupted: the arm was stopped" + (f"; recording closed: {args.record}" if args.record else "")
+              + (f"; depth frames kept: {args.record_frames}" if args.record_frames else ""), file=sys.stderr)
         return 130
+    except FrameFileError as exc:  # the frame recording could not be created (a missing folder, no permission)
+        raise UsageError(str(exc)) from None
     print(format_summary(result))
     if args.record:
         print(f"recording: {args.record} (npmo replay {args.record} --summary)")
+    if args.record_frames:
+        print(f"depth frames: {args.record_frames}")
     if args.json:
         write_json(args.json, result.to_json())
     return 0 if result.at_target else 1

@@ -1,0 +1,483 @@
+"""Depth-frame recordings: the project's own file format, its writer, its reader, and a camera
+wrapper that records what it passes on.
+
+A recording is a directory ``NAME.frames/``::
+
+    meta.json      format "npmo-depth-frames/1", camera (model, serial, source, ...), intrinsics,
+                   distortion, depth_scale (metres per unit), created_utc; written once, first
+    frames.jsonl   one JSON object per frame and line: index, timestamp (s), file, and where known
+                   T_base_camera and T_base_tcp (4 x 4, row-major nested lists)
+    depth_000000.png ...  16-bit grayscale PNGs of the raw depth units (0 = invalid), lossless
+
+Why this shape: the PNGs are what a depth camera delivers (z16 units), readable by any image tool;
+the JSON files are readable by eye; and the writer is append-only and crash tolerant. Each PNG is
+written under a temporary name and renamed, and only then is its line appended and flushed, so a
+killed writer leaves every frame that has a line readable (at worst a torn last line, which the
+reader drops and reports in ``partial_tail``). A writer never touches an existing path.
+
+Depth in metres converts to units as ``round(m / depth_scale)``: the round trip is exact to
+``depth_scale / 2``; with the camera's own depth_scale (a RealSense) it is exact. Pixels that are
+not finite, not positive or beyond 65535 units are written as 0 (invalid) and counted in the frame's
+``invalid_written`` so nothing is dropped silently.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import struct
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import numpy as np
+
+from .errors import DriverError, NotConnectedError
+from .interfaces import DepthCamera
+from .types import CameraIntrinsics, DepthFrame
+
+FORMAT = "npmo-depth-frames/1"
+META = "meta.json"
+INDEX = "frames.jsonl"
+MAX_UNITS = 65535
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+class FrameFileError(DriverError):
+    """A depth-frame recording that cannot be written or read; the message names the file and key."""
+
+
+@dataclass(frozen=True)
+class Distortion:
+    """A lens distortion model by name (librealsense's names: none, brown_conrady,
+    inverse_brown_conrady, modified_brown_conrady, ...) and its coefficients, in the model's order."""
+
+    model: str = "none"
+    coeffs: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
+class FrameRecordInfo:
+    """What a recording says about its camera."""
+
+    intrinsics: CameraIntrinsics
+    depth_scale: float  # metres per unit
+    camera: dict[str, Any]  # model, serial, source, and whatever else the camera reports
+    distortion: Distortion = Distortion()
+    created_utc: str = ""
+
+
+def metres_to_units(depth: np.ndarray, depth_scale: float) -> tuple[np.ndarray, int]:
+    """(uint16 units, pixels written as 0 that were not 0 or already invalid): invalid is 0."""
+    z = np.asarray(depth, dtype=np.float64)
+    units = np.zeros(z.shape, dtype=np.uint16)
+    with np.errstate(invalid="ignore"):
+        scaled = np.round(z / depth_scale)
+        ok = np.isfinite(scaled) & (scaled >= 1) & (scaled <= MAX_UNITS)
+    units[ok] = scaled[ok].astype(np.uint16)
+    dropped = int(np.count_nonzero(~ok & (z != 0)))
+    return units, dropped
+
+
+def units_to_metres(units: np.ndarray, depth_scale: float) -> np.ndarray:
+    """float32 metres from raw units; 0 stays 0 (the same conversion for recordings and cameras)."""
+    return (np.asarray(units, dtype=np.float64) * depth_scale).astype(np.float32)
+
+
+def _intrinsics_json(k: CameraIntrinsics) -> dict:
+    return {"width": int(k.width), "height": int(k.height), "fx": float(k.fx), "fy": float(k.fy),
+            "cx": float(k.cx), "cy": float(k.cy)}
+
+
+def _pose_json(T: np.ndarray | None, what: str) -> list | None:
+    if T is None:
+        return None
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise FrameFileError(f"{what} must be a finite 4 x 4 pose, got shape {T.shape}")
+    return T.tolist()
+
+
+def check_new_recording(path: str | os.PathLike) -> None:
+    """Refuse, before any work, a path that exists or whose folder does not."""
+    p = Path(path)
+    if os.path.lexists(p):
+        raise FrameFileError(f"{p} exists; choose another recording (nothing is overwritten)")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise FrameFileError(f"{p}: the folder {parent} does not exist")
+
+
+class FrameFileWriter:
+    """Writes a new recording, one frame at a time (``append``), flushed after each frame.
+
+    The directory must not exist (nothing is overwritten); ``meta.json`` is written at once, so an
+    empty recording is still a valid one."""
+
+    def __init__(self, path: str | os.PathLike, intrinsics: CameraIntrinsics, depth_scale: float,
+                 camera_info: dict[str, Any] | None = None, distortion: Distortion = Distortion(),
+                 fsync: bool = False):
+        self.path = Path(path)
+        if not (isinstance(depth_scale, (int, float)) and math.isfinite(depth_scale) and depth_scale > 0):
+            raise FrameFileError(f"{self.path}: depth_scale must be a positive number of metres per unit, got {depth_scale!r}")
+        _check_intrinsics(_intrinsics_json(intrinsics), f"{self.path}")
+        self.intrinsics = intrinsics
+        self.depth_scale = float(depth_scale)
+        self.fsync = fsync
+        try:
+            self.path.mkdir(parents=False)
+        except FileExistsError:
+            raise FrameFileError(f"{self.path} exists; choose another recording (nothing is overwritten)") from None
+        except OSError as exc:
+            raise FrameFileError(f"{self.path}: cannot create the recording: {exc.strerror or exc}") from None
+        info = {"model": None, "serial": None, "source": None, **(camera_info or {})}
+        meta = {
+            "format": FORMAT,
+            "created_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ"),
+            "camera": info,
+            "intrinsics": _intrinsics_json(intrinsics),
+            "distortion": {"model": distortion.model, "coeffs": [float(c) for c in distortion.coeffs]},
+            "depth_scale": self.depth_scale,
+            "depth_units": "uint16 PNG, metres = value * depth_scale, 0 = invalid",
+        }
+        self._write_atomic(self.path / META, (json.dumps(meta, indent=1) + "\n").encode())
+        self._index = open(self.path / INDEX, "x", encoding="utf-8")
+        self.count = 0
+
+    @property
+    def closed(self) -> bool:
+        return self._index.closed
+
+    def _write_atomic(self, target: Path, data: bytes) -> None:
+        tmp = target.with_name(target.name + ".tmp")
+        with open(tmp, "xb") as f:
+            f.write(data)
+            if self.fsync:
+                f.flush()
+                os.fsync(f.fileno())
+        os.replace(tmp, target)
+
+    def append(self, frame: DepthFrame, T_base_tcp: np.ndarray | None = None) -> int:
+        """Add one frame (depth in metres) and return its index."""
+        return self.append_units(*self._units(frame), frame.timestamp, frame.T_base_camera, T_base_tcp)
+
+    def _units(self, frame: DepthFrame) -> tuple[np.ndarray, int]:
+        k = self.intrinsics
+        if frame.depth.shape != (k.height, k.width):
+            raise FrameFileError(f"{self.path}: frame {self.count} is {frame.depth.shape[1]} x {frame.depth.shape[0]}, "
+                                 f"the recording's intrinsics say {k.width} x {k.height}")
+        return metres_to_units(frame.depth, self.depth_scale)
+
+    def append_units(self, units: np.ndarray, dropped: int, timestamp: float, T_base_camera: np.ndarray | None = None,
+                     T_base_tcp: np.ndarray | None = None) -> int:
+        """Add one frame of raw uint16 units (what a camera delivered) and return its index."""
+        import cv2
+
+        if self.closed:
+            raise FrameFileError(f"{self.path}: the recording is closed")
+        k = self.intrinsics
+        units = np.asarray(units)
+        if units.dtype != np.uint16 or units.shape != (k.height, k.width):
+            raise FrameFileError(f"{self.path}: frame {self.count} must be uint16 {k.height} x {k.width}, "
+                                 f"got {units.dtype} {units.shape}")
+        index = self.count
+        name = f"depth_{index:06d}.png"
+        tmp = self.path / (name + ".tmp.png")
+        if not cv2.imwrite(str(tmp), units):
+            raise FrameFileError(f"{tmp}: OpenCV could not write the PNG")
+        if self.fsync:
+            fd = os.open(tmp, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        os.replace(tmp, self.path / name)
+        line: dict[str, Any] = {"index": index, "timestamp": float(timestamp), "file": name}
+        pose = _pose_json(T_base_camera, f"{self.path}: frame {index} T_base_camera")
+        if pose is not None:
+            line["T_base_camera"] = pose
+        tcp = _pose_json(T_base_tcp, f"{self.path}: frame {index} T_base_tcp")
+        if tcp is not None:
+            line["T_base_tcp"] = tcp
+        if dropped:
+            line["invalid_written"] = dropped
+        self._index.write(json.dumps(line) + "\n")
+        self._index.flush()
+        if self.fsync:
+            os.fsync(self._index.fileno())
+        self.count += 1
+        return index
+
+    def close(self) -> None:
+        if not self._index.closed:
+            self._index.close()
+
+    def __enter__(self) -> "FrameFileWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _number(d: dict, key: str, where: str, positive: bool = False) -> float:
+    v = d.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (positive and v <= 0):
+        raise FrameFileError(f"{where}: {key} must be a {'positive ' if positive else ''}number, got {v!r}")
+    return float(v)
+
+
+def _check_intrinsics(d: Any, where: str) -> CameraIntrinsics:
+    where = f"{where} intrinsics"
+    if not isinstance(d, dict):
+        raise FrameFileError(f"{where}: expected a mapping, got {type(d).__name__}")
+    for key in ("width", "height"):
+        v = d.get(key)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise FrameFileError(f"{where}: {key} must be a positive integer, got {v!r}")
+    return CameraIntrinsics(d["width"], d["height"], _number(d, "fx", where, True), _number(d, "fy", where, True),
+                            _number(d, "cx", where), _number(d, "cy", where))
+
+
+def _png_header(path: Path) -> tuple[int, int, int, int]:
+    """(width, height, bit depth, colour type) from a PNG's IHDR, without decoding it."""
+    with open(path, "rb") as f:
+        head = f.read(29)
+    if len(head) < 29 or head[:8] != _PNG_SIGNATURE or head[12:16] != b"IHDR":
+        raise ValueError("not a PNG")
+    w, h, depth, colour = struct.unpack(">IIBB", head[16:26])
+    return w, h, depth, colour
+
+
+@dataclass(frozen=True)
+class _Entry:
+    index: int
+    timestamp: float
+    file: str
+    T_base_camera: np.ndarray | None
+    T_base_tcp: np.ndarray | None
+    line: int
+
+
+class FrameFileReader:
+    """A recording opened for reading: ``meta.json`` and ``frames.jsonl`` are checked at once, each
+    PNG when read (or all by ``validate()``). Iterates :class:`DepthFrame` in metres."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        meta_path = self.path / META
+        if not self.path.is_dir():
+            raise FrameFileError(f"{self.path}: no such depth-frame recording (expected a directory with {META})")
+        try:
+            meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise FrameFileError(f"{meta_path}: missing (not a depth-frame recording)") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise FrameFileError(f"{meta_path}: not readable JSON: {exc}") from None
+        if not isinstance(meta, dict):
+            raise FrameFileError(f"{meta_path}: expected a JSON object")
+        if meta.get("format") != FORMAT:
+            raise FrameFileError(f"{meta_path}: format is {meta.get('format')!r}, this reader reads {FORMAT!r}")
+        intrinsics = _check_intrinsics(meta.get("intrinsics"), str(meta_path))
+        scale = _number(meta, "depth_scale", str(meta_path), positive=True)
+        camera = meta.get("camera", {})
+        if not isinstance(camera, dict):
+            raise FrameFileError(f"{meta_path}: camera must be a mapping, got {type(camera).__name__}")
+        dist = meta.get("distortion", {"model": "none", "coeffs": []})
+        if (not isinstance(dist, dict) or not isinstance(dist.get("model"), str) or not isinstance(dist.get("coeffs"), list)
+                or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in dist["coeffs"])):
+            raise FrameFileError(f"{meta_path}: distortion must be {{model: name, coeffs: [numbers]}}, got {dist!r}")
+        self.info = FrameRecordInfo(intrinsics, scale, camera, Distortion(dist["model"], tuple(float(c) for c in dist["coeffs"])),
+                                    str(meta.get("created_utc", "")))
+        self.partial_tail = False  # the last line was torn (a writer killed mid-line) and dropped
+        self._entries = self._read_index()
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        return self.info.intrinsics
+
+    @property
+    def depth_scale(self) -> float:
+        return self.info.depth_scale
+
+    def _read_index(self) -> list[_Entry]:
+        index_path = self.path / INDEX
+        try:
+            text = index_path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            return []  # a writer killed between meta.json and frames.jsonl: no frames
+        except (OSError, UnicodeDecodeError) as exc:
+            raise FrameFileError(f"{index_path}: not readable: {exc}") from None
+        lines = text.split("\n")
+        torn = lines.pop()  # "" when the file ends with a newline; else an unfinished last line
+        self.partial_tail = bool(torn.strip())
+        entries = []
+        for n, raw in enumerate(lines, start=1):
+            where = f"{index_path} line {n}"
+            try:
+                d = json.loads(raw)
+            except json.JSONDecodeError as exc:
+                raise FrameFileError(f"{where}: not JSON ({exc.msg})") from None
+            if not isinstance(d, dict):
+                raise FrameFileError(f"{where}: expected a JSON object")
+            if d.get("index") != len(entries):
+                raise FrameFileError(f"{where}: index is {d.get('index')!r}, expected {len(entries)}")
+            where = f"{index_path} frame {len(entries)}"
+            stamp = _number(d, "timestamp", where)
+            name = d.get("file")
+            if not isinstance(name, str) or not name or "/" in name or "\\" in name or name.startswith("."):
+                raise FrameFileError(f"{where}: file must be a PNG name inside the recording, got {name!r}")
+            poses = []
+            for key in ("T_base_camera", "T_base_tcp"):
+                v = d.get(key)
+                if v is None:
+                    poses.append(None)
+                    continue
+                try:
+                    T = np.asarray(v, dtype=np.float64)
+                except (TypeError, ValueError):
+                    T = np.zeros(0)
+                if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+                    raise FrameFileError(f"{where}: {key} must be a 4 x 4 matrix of numbers")
+                poses.append(T)
+            entries.append(_Entry(len(entries), stamp, name, poses[0], poses[1], n))
+        return entries
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def timestamp(self, i: int) -> float:
+        return self._entries[i].timestamp
+
+    def T_base_tcp(self, i: int) -> np.ndarray | None:
+        return self._entries[i].T_base_tcp
+
+    def _png(self, i: int) -> tuple[_Entry, Path]:
+        if not 0 <= i < len(self._entries):
+            raise FrameFileError(f"{self.path}: no frame {i} (the recording holds {len(self._entries)})")
+        e = self._entries[i]
+        return e, self.path / e.file
+
+    def _check_png(self, i: int) -> None:
+        e, png = self._png(i)
+        k = self.intrinsics
+        try:
+            w, h, bits, colour = _png_header(png)
+        except FileNotFoundError:
+            raise FrameFileError(f"{png}: missing (frame {i} of {self.path / INDEX})") from None
+        except (OSError, ValueError) as exc:
+            raise FrameFileError(f"{png}: frame {i} is not a readable PNG ({exc})") from None
+        if (w, h) != (k.width, k.height):
+            raise FrameFileError(f"{png}: frame {i} is {w} x {h}, the intrinsics in {META} say {k.width} x {k.height}")
+        if bits != 16 or colour != 0:
+            raise FrameFileError(f"{png}: frame {i} must be a 16-bit grayscale PNG (bit depth {bits}, colour type {colour})")
+
+    def validate(self) -> "FrameFileReader":
+        """Check every frame's PNG (present, 16-bit grayscale, the intrinsics' size) without decoding."""
+        for i in range(len(self._entries)):
+            self._check_png(i)
+        return self
+
+    def raw(self, i: int) -> np.ndarray:
+        """Frame ``i``'s raw depth units (uint16, 0 = invalid), as recorded."""
+        import cv2
+
+        self._check_png(i)
+        _, png = self._png(i)
+        units = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
+        if units is None or units.dtype != np.uint16 or units.shape != (self.intrinsics.height, self.intrinsics.width):
+            raise FrameFileError(f"{png}: frame {i} does not decode to a uint16 "
+                                 f"{self.intrinsics.height} x {self.intrinsics.width} image")
+        return units
+
+    def frame(self, i: int) -> DepthFrame:
+        units = self.raw(i)
+        e = self._entries[i]
+        return DepthFrame(units_to_metres(units, self.depth_scale), self.intrinsics, e.timestamp, e.T_base_camera)
+
+    def __getitem__(self, i: int) -> DepthFrame:
+        return self.frame(i)
+
+    def __iter__(self) -> Iterator[DepthFrame]:
+        for i in range(len(self._entries)):
+            yield self.frame(i)
+
+
+def read_frame_file(path: str | os.PathLike) -> list[DepthFrame]:
+    """Every frame of a recording, in metres (the whole file checked)."""
+    return list(FrameFileReader(path).validate())
+
+
+class RecordingDepthCamera(DepthCamera):
+    """Passes another camera's frames on unchanged and appends each to a recording.
+
+    ``writer`` is an open :class:`FrameFileWriter`; or use :meth:`to_path` when the recording's
+    intrinsics are known only once the camera is connected (a real camera). ``pose_of_tcp``, when
+    given, supplies the arm's T_base_tcp at each read for the frame's line. A camera that exposes
+    ``last_units`` (the raw z16 image of its last read) and the recording's ``depth_scale`` is
+    recorded from those units, exactly as it sent them."""
+
+    def __init__(self, camera: DepthCamera, writer: FrameFileWriter | None = None,
+                 pose_of_tcp: Callable[[], np.ndarray | None] | None = None,
+                 make_writer: Callable[[DepthCamera], FrameFileWriter] | None = None):
+        if writer is None and make_writer is None:
+            raise ValueError("RecordingDepthCamera needs a writer (or use RecordingDepthCamera.to_path)")
+        self.camera = camera
+        self.writer = writer
+        self.pose_of_tcp = pose_of_tcp
+        self._make_writer = make_writer
+
+    @classmethod
+    def to_path(cls, camera: DepthCamera, path: str | os.PathLike, depth_scale: float | None = None,
+                camera_info: dict[str, Any] | None = None,
+                pose_of_tcp: Callable[[], np.ndarray | None] | None = None) -> "RecordingDepthCamera":
+        """Record to the new directory ``path`` (refused now if it exists), created at connect from
+        the camera's intrinsics and, where it has them, its ``depth_scale``, ``distortion`` and
+        ``camera_info`` (arguments given here win)."""
+        check_new_recording(path)
+
+        def make(cam: DepthCamera) -> FrameFileWriter:
+            scale = depth_scale if depth_scale is not None else getattr(cam, "depth_scale", None)
+            if scale is None:
+                raise FrameFileError(f"{path}: the camera reports no depth_scale; pass one")
+            info = camera_info if camera_info is not None else getattr(cam, "camera_info", None)
+            return FrameFileWriter(path, cam.intrinsics, scale, info, getattr(cam, "distortion", None) or Distortion())
+
+        return cls(camera, None, pose_of_tcp, make)
+
+    def connect(self) -> None:
+        self.camera.connect()
+        if self.writer is None and self._make_writer is not None:
+            try:
+                self.writer = self._make_writer(self.camera)
+            except Exception:
+                self.camera.close()
+                raise
+
+    def close(self) -> None:
+        try:
+            self.camera.close()
+        finally:
+            if self.writer is not None:
+                self.writer.close()
+
+    @property
+    def is_connected(self) -> bool:
+        return self.camera.is_connected
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        return self.camera.intrinsics
+
+    def read(self) -> DepthFrame:
+        if self.writer is None:
+            raise NotConnectedError("the recording camera is not connected; call connect() first")
+        frame = self.camera.read()
+        tcp = self.pose_of_tcp() if self.pose_of_tcp is not None else None
+        raw = getattr(self.camera, "last_units", None)
+        if raw is not None and getattr(self.camera, "depth_scale", None) == self.writer.depth_scale:
+            self.writer.append_units(raw, 0, frame.timestamp, frame.T_base_camera, tcp)
+        else:
+            self.writer.append(frame, tcp)
+        return frame
