@@ -1,16 +1,31 @@
-"""The runtime configuration: the shipped defaults file, round trips, and one-line errors naming file and key."""
+"""The runtime configuration: the shipped files (sim and the UR3 workcell), round trips, one-line errors
+naming file and key, backend/section mismatches, and the workcell calibration's cross-check."""
 
+import copy
+import datetime as dt
 import math
 import os
 import re
 from dataclasses import fields, is_dataclass
+from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
+from npmo.calibration.calibration_file import Calibration, write_calibration
+from npmo.calibration.detection import CameraModel
+from npmo.calibration.errors import CalibrationError
+from npmo.calibration.tool import ToolSpec
+from npmo.calibration.transforms import pose_from_xyz_rpy
+from npmo.calibration.workspace import Workspace
 from npmo.drivers.limits import SafetyLimits
-from npmo.runtime.config import (_RANGES, DEFAULT_CONFIG_PATH, ConfigError, MotionSettings, PlannerSettings,
-                                 RuntimeConfig, load_config, parse_config)
+from npmo.runtime.config import (_CHOICES, _RANGES, BACKEND_KEYS, DEFAULT_CONFIG_PATH, CameraSettings, ConfigError,
+                                 MotionSettings, PlannerSettings, RobotSettings, RuntimeConfig, load_config,
+                                 parse_config)
+from npmo.runtime.workcell_config import check_calibration_fits, load_workcell_calibration
+
+UR3_CONFIG_PATH = Path(__file__).resolve().parents[1] / "configs" / "ur3_sr300.yaml"
 
 
 def _write(tmp_path, text: str, name: str = "x.yaml"):
@@ -34,26 +49,30 @@ def test_defaults_file_matches_the_dataclass_defaults():
     assert config.source == str(DEFAULT_CONFIG_PATH)
 
 
-def test_defaults_file_shows_every_key():
-    data = yaml.safe_load(DEFAULT_CONFIG_PATH.read_text())
-    for f in fields(RuntimeConfig):
-        if f.name == "source":
-            assert "source" not in data
-            continue
-        assert f.name in data, f.name
-        if is_dataclass(f.default):
-            assert set(data[f.name]) == {g.name for g in fields(f.default)}, f.name
+@pytest.mark.parametrize("path", [DEFAULT_CONFIG_PATH, UR3_CONFIG_PATH], ids=["sim", "ur3"])
+def test_shipped_file_shows_every_key_of_its_backend(path):
+    data = yaml.safe_load(path.read_text())
+    config = load_config(path)
+    assert "source" not in data
+    assert set(data) == set(config.to_dict())  # every key of the backend, none of the other's
+    hints = {f.name: f for f in fields(RuntimeConfig)}
+    for name, value in config.to_dict().items():
+        if isinstance(value, dict):
+            section = getattr(config, name)
+            assert is_dataclass(section) and set(data[name]) == {g.name for g in fields(section)}, name
+        assert name in hints
 
 
-def test_every_range_names_a_real_key():
-    defaults = RuntimeConfig().to_dict()
-    for key in _RANGES:
+def test_every_range_and_choice_names_a_real_key():
+    defaults = {**RuntimeConfig().to_dict(), **load_config(UR3_CONFIG_PATH).to_dict()}
+    for key in [*_RANGES, *_CHOICES]:
         section, name = key.split(".")
         assert name in defaults[section], key
 
 
-def test_defaults_file_comments_every_key():
-    for line in DEFAULT_CONFIG_PATH.read_text().splitlines():
+@pytest.mark.parametrize("path", [DEFAULT_CONFIG_PATH, UR3_CONFIG_PATH], ids=["sim", "ur3"])
+def test_shipped_file_comments_every_key(path):
+    for line in path.read_text().splitlines():
         if re.match(r"^\s*\w+:\s*\S", line):  # a key with a value
             assert "#" in line, line
 
@@ -115,7 +134,8 @@ def test_the_users_file_is_never_modified(tmp_path):
 BAD = [
     # (file text, the dotted key the message names, a phrase of the message)
     ("planner:\n  nam: mcts\n", "planner.nam", "unknown key (known: budget_seconds, k, name, seed)"),
-    ("simm:\n  realtime: true\n", "simm", "unknown key (known: backend, cycle, motion, perception, planner, safety, sim)"),
+    ("simm:\n  realtime: true\n", "simm", "unknown key (known: backend, calibration_file, camera, cycle, motion, mount, "
+                                          "perception, planner, robot, safety, scene, sim, workspace)"),
     ("source: here\n", "source", "unknown key"),
     ("safety:\n  max_speed: 0.1\n", "safety.max_speed", "unknown key"),
     ("planner: mcts\n", "planner", "expected a mapping"),
@@ -152,7 +172,8 @@ BAD = [
     ("sim:\n  realtime: 1\n", "sim.realtime", "expected true or false, got 1"),
     ("sim:\n  depth_noise: 'yes'\n", "sim.depth_noise", "expected true or false, got 'yes'"),
     ("sim:\n  camera_seed: 1.5\n", "sim.camera_seed", "an integer"),
-    ("backend: ur3\n", "backend", "unknown backend 'ur3' (known: sim)"),
+    ("backend: ur5\n", "backend", "unknown backend 'ur5' (known: sim, ur3)"),
+    ("backend: ur3\n", "robot.host", "required for backend ur3 (the UR controller's IPv4 address or hostname)"),
     ("backend: [sim]\n", "backend", "unknown backend"),
     ("motion:\n  travel_speed: 0.3\n", "motion.travel_speed", "above safety.max_tcp_speed (0.25 m/s)"),
     ("motion:\n  lift_speed: 0.2\nsafety:\n  max_tcp_speed: 0.18\n", "motion.lift_speed", "above safety.max_tcp_speed"),
@@ -201,3 +222,279 @@ def test_parse_config_names_its_source():
 def test_safety_section_builds_the_drivers_limits(tmp_path):
     config = load_config(_write(tmp_path, "safety:\n  max_contact_force: 40\n  max_step_m: 0.25\n"))
     assert config.safety == SafetyLimits(max_contact_force=40.0, max_step_m=0.25)
+
+
+# ---------------------------------------------------------------------------------------------
+# The real workcell (backend ur3)
+
+UR3_MINIMAL = {"backend": "ur3", "robot": {"host": "127.0.0.1"}, "calibration_file": "cal.yaml"}
+
+
+def _merged(base: dict, changes: dict) -> dict:
+    """``base`` with ``changes`` merged in, section by section (a non-mapping change replaces)."""
+    out = copy.deepcopy(base)
+    for key, value in changes.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key].update(value)
+        else:
+            out[key] = value
+    return out
+
+
+def _ur3(tmp_path, changes: dict | None = None, name: str = "ur3.yaml") -> Path:
+    return _write(tmp_path, yaml.safe_dump(_merged(UR3_MINIMAL, changes or {})), name)
+
+
+def test_ur3_file_loads_with_the_workcells_values():
+    config = load_config(UR3_CONFIG_PATH)
+    assert config.backend == "ur3" and config.sim is None
+    assert config.robot.host == "192.168.1.10" and config.robot.rtde_frequency_hz == 125
+    assert config.camera == CameraSettings(serial="617205001234")  # the SR300: VGA at 30 fps
+    assert config.calibration_file == str(UR3_CONFIG_PATH.parents[1] / "calibrations" / "handeye-ur3.yaml")
+    shared = ("planner", "perception", "motion", "safety", "cycle")
+    assert all(getattr(config, s) == getattr(RuntimeConfig(), s) for s in shared)
+
+
+def test_ur3_file_differs_from_the_defaults_only_in_the_workcells_own_keys():
+    plain = load_config(UR3_CONFIG_PATH).to_dict()
+    defaults = parse_config(UR3_MINIMAL).to_dict()
+    differing = {f"{s}.{k}" if isinstance(v, dict) else s
+                 for s, v in plain.items() for k in (v if isinstance(v, dict) else [None])
+                 if (plain[s][k] if k else plain[s]) != (defaults[s][k] if k else defaults[s])}
+    assert differing == {"robot.host", "robot.rtde_frequency_hz", "camera.serial", "calibration_file"}
+
+
+def test_ur3_defaults_are_the_simulations():
+    config = parse_config(UR3_MINIMAL)
+    pad = ToolSpec().T_tool0_pad()[:3, 3]
+    assert config.robot == RobotSettings(host="127.0.0.1", tcp_offset_m=tuple(pad))
+    assert config.robot.tcp_offset_m == (0.0, 0.0, 0.12)
+    assert np.allclose(config.workspace.nominal_grid_origin_m, Workspace().T_base_grid[:3, 3])
+    assert config.workspace.nominal_grid_origin_m == (0.226, -0.144, 0.0)
+    assert (config.scene.object_height_m, config.scene.wall_height_m) == (0.015, 0.05)  # SceneConfig's
+
+
+def test_ur3_round_trip_through_to_dict(tmp_path):
+    config = load_config(_ur3(tmp_path, {"camera": {"driver": "recorded", "recording": "run.frames"}}))
+    plain = config.to_dict()
+    assert "sim" not in plain and plain["camera"]["recording"] == str(tmp_path / "run.frames")
+    assert yaml.safe_load(yaml.safe_dump(plain)) == plain
+    assert parse_config(plain, "elsewhere/again.yaml") == config  # absolute paths stay put
+    assert load_config(_write(tmp_path, yaml.safe_dump(plain), "again.yaml")) == config
+    assert not {"robot", "camera", "calibration_file", "mount", "workspace", "scene"} & set(RuntimeConfig().to_dict())
+
+
+def test_relative_paths_are_relative_to_the_config_file(tmp_path, monkeypatch):
+    (tmp_path / "configs").mkdir()
+    monkeypatch.chdir(tmp_path / "configs")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    path = _ur3(elsewhere, {"calibration_file": "../cal/handeye.yaml"})
+    assert load_config(path).calibration_file == str(tmp_path / "cal" / "handeye.yaml")
+    assert load_config(_ur3(elsewhere, {"calibration_file": "/abs/c.yaml"}, "abs.yaml")).calibration_file == "/abs/c.yaml"
+    home = load_config(_ur3(elsewhere, {"calibration_file": "~/c.yaml"}, "home.yaml")).calibration_file
+    assert home == os.path.expanduser("~/c.yaml")
+    assert parse_config(UR3_MINIMAL).calibration_file == str(tmp_path / "configs" / "cal.yaml")  # no file: the cwd
+    assert parse_config(UR3_MINIMAL, base_dir=elsewhere).calibration_file == str(elsewhere / "cal.yaml")
+
+
+def test_loading_touches_no_calibration_file(tmp_path):
+    config = load_config(_ur3(tmp_path, {"calibration_file": "does/not/exist.yaml"}))
+    assert not Path(config.calibration_file).exists()
+
+
+@pytest.mark.parametrize("host", ["127.0.0.1", "127.0.1.1", "192.168.1.10", "localhost", "ur3", "ur3-cb3.lab.example.com",
+                                  "UR3.local.", "10.0.0.254"])
+def test_hosts_accepted(tmp_path, host):
+    assert load_config(_ur3(tmp_path, {"robot": {"host": host}})).robot.host == host
+
+
+def test_stale_state_bound_follows_the_rtde_rate(tmp_path):
+    fast = load_config(_ur3(tmp_path, {"robot": {"rtde_frequency_hz": 500, "stale_state_s": 0.01}}))
+    assert fast.robot.stale_state_s == 0.01
+    message = _error(_ur3(tmp_path, {"robot": {"stale_state_s": 0.01}}, "slow.yaml"))
+    assert "robot.stale_state_s: 0.01 s is under two RTDE periods at 125 Hz (0.016 s)" in message
+
+
+UR3_BAD = [
+    # (changes to UR3_MINIMAL, the dotted key the message names, a phrase of the message)
+    ({"robot": {"host": ""}}, "robot.host", "expected a non-empty string, got ''"),
+    ({"robot": {"host": "  "}}, "robot.host", "a non-empty string"),
+    ({"robot": {"host": None}}, "robot.host", "required for backend ur3"),
+    ({"robot": None}, "robot.host", "required for backend ur3"),
+    ({"robot": {"host": 10}}, "robot.host", "a non-empty string (quote a number meant as text), got 10"),
+    ({"robot": {"host": "192.168.1.300"}}, "robot.host", "an IPv4 address as four numbers 0-255 (a.b.c.d), got '192.168.1.300'"),
+    ({"robot": {"host": "192.168.1"}}, "robot.host", "four numbers"),
+    ({"robot": {"host": "ur3 controller"}}, "robot.host", "without spaces"),
+    ({"robot": {"host": " 127.0.0.1"}}, "robot.host", "without spaces"),
+    ({"robot": {"host": "-ur3.local"}}, "robot.host", "a hostname (letters, digits and '-' between dots)"),
+    ({"robot": {"host": "ur3..local"}}, "robot.host", "a hostname"),
+    ({"robot": {"host": "ur3_cb3"}}, "robot.host", "a hostname"),
+    ({"robot": {"host": "http://192.168.1.10"}}, "robot.host", "expected an IPv4 address or a hostname"),
+    ({"robot": {"host": "fe80::1"}}, "robot.host", "(not IPv6)"),
+    ({"robot": {"port": 30004}}, "robot.port", "unknown key (known: command_timeout_s, connect_timeout_s, host,"),
+    ({"robot": "192.168.1.10"}, "robot", "expected a mapping of keys, got a string"),
+    ({"robot": {"rtde_frequency_hz": 250}}, "robot.rtde_frequency_hz", "expected one of 125, 500 or null, got 250"),
+    ({"robot": {"rtde_frequency_hz": 125.5}}, "robot.rtde_frequency_hz", "an integer"),
+    ({"robot": {"connect_timeout_s": 0}}, "robot.connect_timeout_s", "expected a number in (0, 60], got 0"),
+    ({"robot": {"connect_timeout_s": "5s"}}, "robot.connect_timeout_s", "a number in (0, 60]"),
+    ({"robot": {"command_timeout_s": -1}}, "robot.command_timeout_s", "a number in (0, 30]"),
+    ({"robot": {"move_timeout_margin_s": -0.5}}, "robot.move_timeout_margin_s", "a number in [0, 60]"),
+    ({"robot": {"stale_state_s": 2}}, "robot.stale_state_s", "a number in (0, 1]"),
+    ({"robot": {"stale_state_s": 0.01}}, "robot.stale_state_s", "under two RTDE periods"),
+    ({"robot": {"stop_deceleration": 0}}, "robot.stop_deceleration", "a number > 0"),
+    ({"robot": {"stop_deceleration": 0.3}}, "robot.stop_deceleration", "below motion.acceleration (0.5 m/s^2)"),
+    ({"robot": {"stop_deceleration": 2.0}}, "robot.stop_deceleration", "above safety.max_tcp_acceleration (1.5 m/s^2)"),
+    ({"robot": {"stop_deceleration": 1.2}, "safety": {"max_tcp_acceleration": 1.0}}, "robot.stop_deceleration", "above safety"),
+    ({"robot": {"tcp_offset_m": [0, 0, 161]}}, "robot.tcp_offset_m", "a list of 3 numbers in [-0.3, 0.3], got [0, 0, 161]"),
+    ({"robot": {"tcp_offset_m": [0, 0.12]}}, "robot.tcp_offset_m", "a list of 3 numbers"),
+    ({"robot": {"tcp_offset_m": [0, 0, 0]}}, "robot.tcp_offset_m", "cannot be at the flange"),
+    ({"camera": {"driver": "kinect"}}, "camera.driver", "expected one of realsense, recorded, got 'kinect'"),
+    ({"camera": {"serial": 617205001234}}, "camera.serial", "(quote a number meant as text) or null, got 617205001234"),
+    ({"camera": {"width": 8}}, "camera.width", "an integer in [16, 4096], got 8"),
+    ({"camera": {"height": 480.5}}, "camera.height", "an integer"),
+    ({"camera": {"fps": 0}}, "camera.fps", "an integer in [1, 300]"),
+    ({"camera": {"fps": True}}, "camera.fps", "an integer"),
+    ({"camera": {"frame_timeout_s": 0}}, "camera.frame_timeout_s", "a number in (0, 30]"),
+    ({"camera": {"frame_timeout_s": 0.05}}, "camera.frame_timeout_s", "under two frame periods at 30 fps (0.0666667 s)"),
+    ({"camera": {"driver": "recorded"}}, "camera.recording", "required for driver recorded"),
+    ({"camera": {"recording": "run.frames"}}, "camera.recording", "only for driver recorded (this camera's driver is realsense)"),
+    ({"camera": {"driver": "recorded", "recording": 3}}, "camera.recording", "a non-empty string"),
+    ({"camera": {"exposure": 3}}, "camera.exposure", "unknown key"),
+    ({"calibration_file": None}, "calibration_file", "required for backend ur3 (the hand-eye calibration"),
+    ({"calibration_file": ""}, "calibration_file", "a non-empty string"),
+    ({"calibration_file": ["a.yaml"]}, "calibration_file", "a non-empty string"),
+    ({"mount": {"nominal_xyz_m": [0.06, 0, 0.3]}}, "mount.nominal_xyz_m", "a list of 3 numbers in [-0.25, 0.25]"),
+    ({"mount": {"nominal_rpy_deg": [0, 0, 270]}}, "mount.nominal_rpy_deg", "in [-180, 180]"),
+    ({"mount": {"tolerance_m": 0}}, "mount.tolerance_m", "a number in (0, 0.1]"),
+    ({"mount": {"tolerance_deg": 90}}, "mount.tolerance_deg", "a number in (0, 45]"),
+    ({"mount": {"nominal_T_tool0_camera_xyz_m": [0.06, 0, 0]}}, "mount.nominal_T_tool0_camera_xyz_m", "unknown key"),
+    ({"workspace": {"nominal_grid_origin_m": [0.226, -0.144]}}, "workspace.nominal_grid_origin_m", "a list of 3 numbers"),
+    ({"workspace": {"nominal_grid_origin_m": [226, -144, 0]}}, "workspace.nominal_grid_origin_m", "in [-1, 1]"),
+    ({"workspace": {"tolerance_m": 0.5}}, "workspace.tolerance_m", "a number in (0, 0.1]"),
+    ({"workspace": {"cell_size_m": 0}}, "workspace.cell_size_m", "a number in (0, 0.05]"),
+    ({"workspace": {"grid_size": 1}}, "workspace.grid_size", "an integer in [2, 1024]"),
+    ({"workspace": {"grid_size": 64.5}}, "workspace.grid_size", "an integer"),
+    ({"scene": {"object_height_m": 0}}, "scene.object_height_m", "a number in (0, 0.1]"),
+    ({"scene": {"wall_height_m": 0.3}}, "scene.wall_height_m", "a number in (0, 0.2]"),
+    ({"scene": {"wall_height_m": 0.07}}, "scene.wall_height_m", "0.07 m walls are not below the travelling pad "
+                                                                "(scene.object_height_m + motion.travel_height_m = 0.065 m)"),
+    ({"scene": {"wall_height_m": 0.06}, "motion": {"travel_height_m": 0.04}}, "scene.wall_height_m", "not below"),
+    ({"sim": {"realtime": True}}, "sim", "only for backend sim (this configuration's backend is ur3)"),
+    ({"sim": None}, "sim", "only for backend sim"),
+    ({"motion": {"slide_speed": "fast"}}, "motion.slide_speed", "expected a number > 0, got 'fast'"),  # shared sections
+    ({"motion": {"travel_speed": 0.3}}, "motion.travel_speed", "above safety.max_tcp_speed"),
+]
+
+
+@pytest.mark.parametrize("changes, key, phrase", UR3_BAD, ids=[f"{i}-{b[1]}" for i, b in enumerate(UR3_BAD)])
+def test_bad_ur3_input_is_one_line_naming_file_and_key(tmp_path, changes, key, phrase):
+    path = _ur3(tmp_path, changes)
+    message = _error(path)
+    assert message.startswith(f"{path}: {key}: ") and phrase in message, message
+
+
+@pytest.mark.parametrize("key", BACKEND_KEYS["ur3"])
+def test_a_sim_file_refuses_the_workcells_keys(tmp_path, key):
+    value = "c.yaml" if key == "calibration_file" else {}
+    path = _write(tmp_path, yaml.safe_dump({"backend": "sim", key: value}))
+    assert _error(path) == f"{path}: {key}: only for backend ur3 (this configuration's backend is sim)"
+    no_backend = _write(tmp_path, yaml.safe_dump({key: value}), "default-backend.yaml")  # sim by default
+    assert "only for backend ur3" in _error(no_backend)
+
+
+def test_the_ur3_message_format(tmp_path):
+    path = _ur3(tmp_path, {"robot": {"host": "192.168.1.256"}})
+    assert _error(path) == (f"{path}: robot.host: expected an IPv4 address as four numbers 0-255 (a.b.c.d), "
+                            f"got '192.168.1.256'")
+
+
+# ---------------------------------------------------------------------------------------------
+# The workcell calibration, checked against the config
+
+def _calibration(mount_xyz=(0.06, 0.0, 0.0), mount_rpy_deg=(0.0, 0.0, 0.0), grid_origin=(0.226, -0.144, 0.0),
+                 cell_size=0.0045, grid_size=64, width=640, height=480) -> Calibration:
+    T_base_grid = np.eye(4)
+    T_base_grid[:3, 3] = grid_origin
+    T_base_board = T_base_grid.copy()
+    T_base_board[:3, :3] = np.diag([1.0, -1.0, -1.0])  # face up: the board's z into the table
+    residuals = {"reprojection_px": {"median": 0.2, "rms": 0.25, "max": 0.9},
+                 "per_view": [{"view": k, "corners": 40, "rms_px": 0.25, "max_px": 0.8} for k in range(8)]}
+    return Calibration(
+        T_tool0_camera=pose_from_xyz_rpy(mount_xyz, np.radians(mount_rpy_deg)),
+        camera=CameraModel(width, height, 0.8 * width, 0.8 * width, width / 2, height / 2),
+        intrinsics_source="camera", workspace=Workspace(T_base_grid, cell_size, grid_size), T_base_board=T_base_board,
+        table_normal=None, table_height_m=None, residuals=residuals,
+        created=dt.datetime(2025, 1, 1, 12, tzinfo=dt.timezone.utc), source={"kind": "workcell", "images": "test"})
+
+
+def _workcell(tmp_path, changes: dict | None = None, **calibration) -> RuntimeConfig:
+    """A ur3 config in ``tmp_path`` whose calibration file (written there, next to it) is ``_calibration(**calibration)``."""
+    name = f"handeye-{len(list(tmp_path.iterdir()))}.yaml"
+    write_calibration(str(tmp_path / name), _calibration(**calibration))
+    return load_config(_ur3(tmp_path, _merged({"calibration_file": name}, changes or {}), f"config-{name}"))
+
+
+def _cal_error(config: RuntimeConfig) -> str:
+    with pytest.raises(CalibrationError) as exc:
+        load_workcell_calibration(config)
+    message = str(exc.value)
+    assert "\n" not in message and message.startswith(f"{config.calibration_file}: "), message
+    return message
+
+
+def test_a_consistent_calibration_loads(tmp_path):
+    config = _workcell(tmp_path)
+    cal = load_workcell_calibration(config)
+    assert cal.path == config.calibration_file and cal.workspace.grid_size == 64
+    within = _workcell(tmp_path, mount_xyz=(0.072, 0.005, -0.004), mount_rpy_deg=(1.0, -2.0, 3.0),
+                       grid_origin=(0.236, -0.150, 0.003))  # a real mount and board placement: off by millimetres
+    assert np.allclose(load_workcell_calibration(within).T_tool0_camera[:3, 3], (0.072, 0.005, -0.004))
+
+
+def test_a_calibration_off_the_mount_is_refused(tmp_path):
+    config = _workcell(tmp_path, mount_xyz=(0.09, 0.0, 0.0))
+    message = _cal_error(config)
+    assert message == (f"{config.calibration_file}: camera.T_tool0_camera: the camera is at [0.0900, 0.0000, 0.0000] m "
+                       f"in tool0, 30.0 mm from {config.source}'s mount.nominal_xyz_m [0.0600, 0.0000, 0.0000] "
+                       f"(tolerance 20.0 mm)")
+    turned = _workcell(tmp_path, mount_rpy_deg=(0.0, 0.0, 8.0))
+    assert "the camera is turned 8.0 degrees from" in _cal_error(turned) and "(tolerance 5 degrees)" in _cal_error(turned)
+    loose = _workcell(tmp_path, {"mount": {"tolerance_deg": 10.0}}, mount_rpy_deg=(0.0, 0.0, 8.0))
+    load_workcell_calibration(loose)
+    moved = _workcell(tmp_path, {"mount": {"nominal_xyz_m": [0.0, 0.06, 0.0], "nominal_rpy_deg": [0, 0, 90]}},
+                      mount_xyz=(0.0, 0.06, 0.0), mount_rpy_deg=(0.0, 0.0, 90.0))
+    load_workcell_calibration(moved)  # the nominal mount is the config's, not a constant
+
+
+def test_a_calibration_with_the_grid_elsewhere_is_refused(tmp_path):
+    config = _workcell(tmp_path, grid_origin=(0.256, -0.144, 0.0))
+    message = _cal_error(config)
+    assert message == (f"{config.calibration_file}: workspace.T_base_grid: the grid's origin is at [0.2560, -0.1440, 0.0000] m, "
+                       f"30.0 mm from {config.source}'s workspace.nominal_grid_origin_m [0.2260, -0.1440, 0.0000] "
+                       f"(tolerance 20.0 mm)")
+    assert "workspace.grid_size: 48 cells, but" in _cal_error(_workcell(tmp_path, grid_size=48))
+    assert "workspace.cell_size_m: 0.005 m, but" in _cal_error(_workcell(tmp_path, cell_size=0.005))
+
+
+def test_a_calibration_for_another_camera_mode_is_refused(tmp_path):
+    config = _workcell(tmp_path, width=1280, height=720)
+    assert "camera.intrinsics: for 1280 x 720 px, but" in _cal_error(config)
+    assert "camera streams 640 x 480 px" in _cal_error(config)
+
+
+def test_a_missing_or_invalid_calibration_is_refused(tmp_path):
+    config = load_config(_ur3(tmp_path, {"calibration_file": "nowhere.yaml"}))
+    assert "no such calibration file" in _cal_error(config)
+    (tmp_path / "broken.yaml").write_text("format: other\n")
+    broken = load_config(_ur3(tmp_path, {"calibration_file": "broken.yaml"}, "b.yaml"))
+    assert "format" in _cal_error(broken)
+    with pytest.raises(ConfigError, match=r"^<defaults>: calibration_file: backend sim has no workcell calibration$"):
+        load_workcell_calibration(RuntimeConfig())
+
+
+def test_check_calibration_fits_names_the_file_it_was_given(tmp_path):
+    config = load_config(_ur3(tmp_path))
+    check_calibration_fits(_calibration(), config)
+    with pytest.raises(CalibrationError, match=r"^<calibration>: camera.T_tool0_camera: "):
+        check_calibration_fits(_calibration(mount_xyz=(0.0, 0.0, 0.0)), config)
