@@ -1,0 +1,254 @@
+"""The Intel RealSense wrist camera behind :class:`~npmo.drivers.DepthCamera`, through ``pyrealsense2``.
+
+``pyrealsense2`` is the optional ``realsense`` extra (``pip install -e .[realsense]``): it is
+imported when a camera connects, never at import of this module. D415/D435 work with current
+librealsense releases; an SR300 needs librealsense 2.50 or older (built by hand).
+
+Every librealsense call goes through the module object ``rs`` (the real ``pyrealsense2`` unless
+one is injected), which is the seam the tests use: a fake ``rs`` serving recorded z16 frames.
+
+Depth is delivered as the sensor gave it: z16 units times the device's depth scale, as float32
+metres, 0 (no return, a hole) stays 0. No librealsense post-processing filter (hole filling,
+spatial, temporal) is applied: perception sees what the camera measured, and a recording of it
+(:class:`~npmo.drivers.frame_file.RecordingDepthCamera`, from ``last_units``) is bit-exact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .errors import DriverError, NotConnectedError
+from .frame_file import Distortion, units_to_metres
+from .interfaces import DepthCamera
+from .types import CameraIntrinsics, DepthFrame
+
+INSTALL_HINT = ("pyrealsense2 is not installed: pip install -e .[realsense] (D415/D435 work with current "
+                "releases; an SR300 needs librealsense 2.50 or older, built by hand)")
+
+
+class CameraTimeout(DriverError):
+    """The camera sent no frame within the time allowed."""
+
+
+@dataclass(frozen=True)
+class RealSenseDevice:
+    serial: str
+    name: str
+    firmware: str = ""
+    usb: str = ""  # the USB type descriptor ("3.2"; "2.1" means a USB 2 port or cable: fewer modes)
+
+    def __str__(self) -> str:
+        return f"{self.serial} ({self.name})"
+
+
+def load_pyrealsense2() -> Any:
+    try:
+        import pyrealsense2 as rs  # the optional extra
+    except ImportError:
+        raise DriverError(INSTALL_HINT) from None
+    return rs
+
+
+def _info(rs: Any, dev: Any, key: str) -> str:
+    field = getattr(rs.camera_info, key, None)
+    try:
+        if field is not None and dev.supports(field):
+            return str(dev.get_info(field))
+    except RuntimeError:
+        pass
+    return ""
+
+
+def _device(rs: Any, dev: Any) -> RealSenseDevice:
+    return RealSenseDevice(_info(rs, dev, "serial_number"), _info(rs, dev, "name"), _info(rs, dev, "firmware_version"),
+                           _info(rs, dev, "usb_type_descriptor"))
+
+
+def _enum_name(value: Any) -> str:
+    """``rs.distortion.brown_conrady`` -> "brown_conrady" (pybind11 enums print as Type.name)."""
+    return str(getattr(value, "name", None) or value).split(".")[-1]
+
+
+class RealSenseDepthCamera(DepthCamera):
+    """The depth stream of one RealSense camera (``serial`` None: the only one connected).
+
+    ``frame_timeout_s`` bounds each read; ``start_timeout_s`` bounds the wait for the first frame
+    after the pipeline starts (USB enumeration and auto-exposure take a moment)."""
+
+    def __init__(self, serial: str | None = None, width: int = 640, height: int = 480, fps: int = 30,
+                 frame_timeout_s: float = 1.0, start_timeout_s: float = 5.0, rs: Any = None):
+        if width < 1 or height < 1 or fps < 1 or frame_timeout_s <= 0 or start_timeout_s <= 0:
+            raise ValueError("width, height, fps and the timeouts must be positive")
+        self.serial = serial
+        self.width, self.height, self.fps = int(width), int(height), int(fps)
+        self.frame_timeout_s = float(frame_timeout_s)
+        self.start_timeout_s = float(start_timeout_s)
+        self._rs = rs
+        self._pipeline: Any = None
+        self._intrinsics: CameraIntrinsics | None = None
+        self._distortion = Distortion()
+        self._depth_scale: float | None = None
+        self._device: RealSenseDevice | None = None
+        self.timestamp_domain = ""
+        self.last_units: np.ndarray | None = None  # the raw z16 image of the last read
+        self.last_frame_number: int | None = None
+
+    def _module(self) -> Any:
+        if self._rs is None:
+            self._rs = load_pyrealsense2()
+        return self._rs
+
+    @staticmethod
+    def list_devices(rs: Any = None) -> list[RealSenseDevice]:
+        """The RealSense cameras connected now (serial, name, firmware, USB type)."""
+        rs = rs if rs is not None else load_pyrealsense2()
+        return [_device(rs, dev) for dev in rs.context().query_devices()]
+
+    @property
+    def _who(self) -> str:
+        return f"RealSense {self.serial}" if self.serial else "RealSense camera"
+
+    def connect(self) -> None:
+        """Find the camera, start its depth stream and wait for a first frame (idempotent)."""
+        if self._pipeline is not None:
+            return
+        rs = self._module()
+        found = self.list_devices(rs)
+        if not found:
+            raise DriverError(f"{self._who}: no RealSense camera connected (check the USB 3 cable; rs-enumerate-devices lists them)")
+        listing = ", ".join(map(str, found))
+        if self.serial is not None and self.serial not in {d.serial for d in found}:
+            raise DriverError(f"RealSense {self.serial} is not connected; connected: {listing}")
+        if self.serial is None and len(found) > 1:
+            raise DriverError(f"{len(found)} RealSense cameras connected ({listing}); name one by its serial")
+        device = next(d for d in found if self.serial in (None, d.serial))
+        who = f"RealSense {device}"
+
+        pipeline = rs.pipeline()
+        config = rs.config()
+        config.enable_device(device.serial)
+        config.enable_stream(rs.stream.depth, self.width, self.height, rs.format.z16, self.fps)
+        mode = f"depth {self.width} x {self.height} z16 at {self.fps} fps"
+        if not config.can_resolve(rs.pipeline_wrapper(pipeline)):
+            modes = self._depth_modes(rs, device.serial)
+            raise DriverError(f"{who} cannot stream {mode}" + (f"; its depth modes: {modes}" if modes else "")
+                              + (f" (USB {device.usb}: a USB 2 link offers fewer modes)" if device.usb.startswith("2") else ""))
+        try:
+            profile = pipeline.start(config)
+        except RuntimeError as exc:
+            raise DriverError(f"{who}: could not start {mode}: {_one_line(exc)}") from None
+        try:
+            self._depth_scale = float(profile.get_device().first_depth_sensor().get_depth_scale())
+            stream = profile.get_stream(rs.stream.depth).as_video_stream_profile()
+            k = stream.get_intrinsics()
+            self._intrinsics = CameraIntrinsics(int(k.width), int(k.height), float(k.fx), float(k.fy), float(k.ppx), float(k.ppy))
+            self._distortion = Distortion(_enum_name(k.model), tuple(float(c) for c in k.coeffs))
+            if (k.width, k.height) != (self.width, self.height):
+                raise DriverError(f"{who} streams {k.width} x {k.height}, not the {self.width} x {self.height} asked for")
+            self._device = device
+            self._pipeline = pipeline
+            self._read(self.start_timeout_s, f"{who} started but sent no depth frame within {self.start_timeout_s:g} s")
+        except BaseException as exc:
+            self._pipeline = None
+            _stop(pipeline)
+            if isinstance(exc, RuntimeError) and not isinstance(exc, DriverError):
+                raise DriverError(f"{who}: {_one_line(exc)}") from None
+            raise
+
+    @staticmethod
+    def _depth_modes(rs: Any, serial: str) -> str:
+        """The device's z16 depth modes, "640 x 480 @ 30/60, ..." (best effort: only for an error line)."""
+        try:
+            dev = next(d for d in rs.context().query_devices() if _info(rs, d, "serial_number") == serial)
+            modes: dict[tuple[int, int], set[int]] = {}
+            for p in dev.first_depth_sensor().get_stream_profiles():
+                if p.stream_type() == rs.stream.depth and p.format() == rs.format.z16:
+                    v = p.as_video_stream_profile()
+                    modes.setdefault((v.width(), v.height()), set()).add(p.fps())
+        except (RuntimeError, StopIteration, AttributeError):
+            return ""
+        return ", ".join(f"{w} x {h} @ {'/'.join(map(str, sorted(f)))}" for (w, h), f in sorted(modes.items(), reverse=True))
+
+    def close(self) -> None:
+        pipeline, self._pipeline = self._pipeline, None
+        if pipeline is not None:
+            _stop(pipeline)
+
+    @property
+    def is_connected(self) -> bool:
+        return self._pipeline is not None
+
+    def _need(self) -> None:
+        if self._pipeline is None:
+            raise NotConnectedError(f"{self._who} is not connected; call connect() first")
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        self._need()
+        assert self._intrinsics is not None
+        return self._intrinsics
+
+    @property
+    def depth_scale(self) -> float:
+        """Metres per z16 unit, as the device reports it (1 mm on a D4xx by default; 1/8 mm on an SR300)."""
+        self._need()
+        assert self._depth_scale is not None
+        return self._depth_scale
+
+    @property
+    def distortion(self) -> Distortion:
+        self._need()
+        return self._distortion
+
+    @property
+    def device(self) -> RealSenseDevice:
+        self._need()
+        assert self._device is not None
+        return self._device
+
+    @property
+    def camera_info(self) -> dict[str, Any]:
+        """What a recording's meta.json says of this camera."""
+        d = self.device
+        return {"model": d.name, "serial": d.serial, "source": "realsense", "firmware": d.firmware,
+                "usb": d.usb, "mode": f"{self.width}x{self.height}@{self.fps}", "timestamp_domain": self.timestamp_domain}
+
+    def read(self) -> DepthFrame:
+        self._need()
+        return self._read(self.frame_timeout_s, f"{self._who}: no depth frame within {self.frame_timeout_s:g} s")
+
+    def _read(self, timeout_s: float, late: str) -> DepthFrame:
+        try:
+            frames = self._pipeline.wait_for_frames(max(1, int(round(timeout_s * 1000))))
+        except RuntimeError as exc:
+            raise CameraTimeout(f"{late} (librealsense: {_one_line(exc)})") from None
+        depth = frames.get_depth_frame()
+        if not depth:
+            raise DriverError(f"{self._who}: a frameset without a depth frame")
+        units = np.asanyarray(depth.get_data())
+        k = self._intrinsics
+        assert k is not None and self._depth_scale is not None
+        if units.dtype != np.uint16 or units.shape != (k.height, k.width):
+            raise DriverError(f"{self._who}: depth frame is {units.dtype} {units.shape}, expected uint16 ({k.height}, {k.width})")
+        units = np.array(units, copy=True)  # the frame's buffer returns to librealsense's pool
+        self.last_units = units
+        self.last_frame_number = int(depth.get_frame_number())
+        try:
+            self.timestamp_domain = _enum_name(depth.get_frame_timestamp_domain())
+        except (AttributeError, RuntimeError):
+            pass
+        return DepthFrame(units_to_metres(units, self._depth_scale), k, float(depth.get_timestamp()) / 1000.0)
+
+
+def _stop(pipeline: Any) -> None:
+    try:
+        pipeline.stop()
+    except RuntimeError:
+        pass  # not started, or the device is gone: either way it no longer streams
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
