@@ -1,0 +1,110 @@
+"""Pose helpers (UR pose vectors, axis-angle) and a cheap joint tracker for actual_q.
+
+The joint tracker keeps ``q`` consistent with the flange pose by a few damped-least-squares
+steps per control tick on the UR3 model of ``npmo.calibration.robot_model`` (pinocchio, a few
+microseconds per step). Without pinocchio / the URDF, ``q`` is simply held.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+# elbow-up, wrist-down seed in front of the base (robot_model's home seed)
+HOME_SEED = (math.pi, -1.3, 1.0, -1.27, -math.pi / 2, -math.pi / 2)
+
+
+def rotvec_to_matrix(r) -> np.ndarray:
+    r = np.asarray(r, dtype=float)
+    th = float(np.linalg.norm(r))
+    if th < 1e-12:
+        return np.eye(3)
+    k = r / th
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K
+
+
+def matrix_to_rotvec(R) -> np.ndarray:
+    R = np.asarray(R, dtype=float)
+    c = max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0))
+    th = math.acos(c)
+    if th < 1e-9:
+        return np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
+    if math.pi - th < 1e-6:
+        # near a half turn: axis from the diagonal
+        ax = np.sqrt(np.maximum((np.diag(R) + 1.0) / 2.0, 0.0))
+        i = int(np.argmax(ax))
+        ax[(i + 1) % 3] = math.copysign(ax[(i + 1) % 3], R[i, (i + 1) % 3] + R[(i + 1) % 3, i])
+        ax[(i + 2) % 3] = math.copysign(ax[(i + 2) % 3], R[i, (i + 2) % 3] + R[(i + 2) % 3, i])
+        return ax / np.linalg.norm(ax) * th
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return w / (2.0 * math.sin(th)) * th
+
+
+def pose_to_matrix(p) -> np.ndarray:
+    p = np.asarray(p, dtype=float).reshape(-1)
+    T = np.eye(4)
+    T[:3, :3] = rotvec_to_matrix(p[3:6])
+    T[:3, 3] = p[:3]
+    return T
+
+
+def matrix_to_pose(T) -> np.ndarray:
+    T = np.asarray(T, dtype=float)
+    return np.concatenate([T[:3, 3], matrix_to_rotvec(T[:3, :3])])
+
+
+def as_pose(p) -> np.ndarray:
+    """A UR pose vector from a 6-vector or a 4 x 4 matrix."""
+    a = np.asarray(p, dtype=float)
+    if a.shape == (4, 4):
+        return matrix_to_pose(a)
+    a = a.reshape(-1)
+    if a.shape != (6,):
+        raise ValueError("a pose is a 6-vector [x, y, z, rx, ry, rz] or a 4 x 4 matrix")
+    return a.copy()
+
+
+class JointTracker:
+    """UR3 joints following a flange pose (damped least squares on pinocchio's model)."""
+
+    def __init__(self) -> None:
+        import pinocchio as pin
+
+        from npmo.calibration.robot_model import T_BASE_BASE_LINK, ur3_urdf_path
+
+        self._pin = pin
+        self._R = T_BASE_BASE_LINK[:3, :3]
+        self._T = T_BASE_BASE_LINK
+        self.model = pin.buildModelFromUrdf(str(ur3_urdf_path()))
+        self.data = self.model.createData()
+        self._fid = self.model.getFrameId("tool0")
+
+    def fk(self, q) -> np.ndarray:
+        pin = self._pin
+        pin.forwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
+        m = pin.updateFramePlacement(self.model, self.data, self._fid)
+        return self._T @ m.homogeneous
+
+    def step(self, q, T_target, iterations: int = 1, damping: float = 1e-3) -> tuple[np.ndarray, float]:
+        """``iterations`` DLS steps from ``q`` toward ``T_target`` (flange); returns (q, position error)."""
+        pin = self._pin
+        q = np.asarray(q, dtype=float).copy()
+        err = float("inf")
+        for _ in range(iterations):
+            T = self.fk(q)
+            dp = T_target[:3, 3] - T[:3, 3]
+            dr = T[:3, :3] @ matrix_to_rotvec(T[:3, :3].T @ T_target[:3, :3])
+            e = np.concatenate([dp, dr])
+            err = float(np.linalg.norm(dp))
+            if err < 1e-7 and np.linalg.norm(dr) < 1e-6:
+                break
+            J = pin.computeFrameJacobian(self.model, self.data, q, self._fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            J = np.vstack([self._R @ J[:3], self._R @ J[3:]])
+            dq = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), e)
+            q += dq
+        return q, err
+
+    def solve(self, T_target, seed=HOME_SEED, iterations: int = 200) -> tuple[np.ndarray, float]:
+        return self.step(np.asarray(seed, dtype=float), T_target, iterations=iterations)
