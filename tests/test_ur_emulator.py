@@ -20,7 +20,7 @@ rtde_control = pytest.importorskip("rtde_control")
 dashboard_client = pytest.importorskip("dashboard_client")
 
 RECEIVE_VARIABLES = ["timestamp", "actual_TCP_pose", "target_TCP_pose", "actual_q", "safety_status_bits",
-                     "runtime_state", "robot_mode", "output_int_register_0"]
+                     "runtime_state", "robot_mode", "safety_mode", "output_int_register_0"]
 
 
 def _wait(cond, timeout_s=5.0, interval_s=0.01):
@@ -155,3 +155,163 @@ def test_control_construction_and_movel(emu, control, receive):
     control.stopScript()
     assert not control.isProgramRunning()
     assert emu.state()["runtime_state"] == 1
+
+
+def test_async_path_progress_and_stopl(emu, control, receive):
+    start = np.array(receive.getActualTCPPose())
+    path = [list(start + [0.03 * (i + 1), 0, 0, 0, 0, 0]) + [0.1, 1.0, 0.0] for i in range(4)]
+    assert control.moveL(path, True)  # returns once the script has started the move thread
+    assert control.getAsyncOperationProgressEx().isAsyncOperationRunning()
+    progress = _wait(lambda: control.getAsyncOperationProgress() >= 1, timeout_s=3.0)
+    assert progress in (1, 2)
+    control.stopL(1.0)
+    assert not control.getAsyncOperationProgressEx().isAsyncOperationRunning()
+    assert control.getAsyncOperationProgress() < 0
+    time.sleep(0.05)
+    x = receive.getActualTCPPose()[0] - start[0]
+    assert 0.03 < x < 0.115  # stopped midway, not at the end (0.12)
+    st = emu.state()
+    assert not st["moving"]
+    upload = emu.events(kind="script_upload")[-1]
+    assert upload["path_moves"] == 4 and "signal_async_progress(3)" in emu.scripts()[-1]
+    ids = [c["id"] for c in emu.events(kind="command")]
+    assert ids[-3:] == [255, 45, 33]  # stop_script (re-upload with the path), move_path, stopl
+    assert emu.events(kind="command")[-2]["ints"][0] == 1  # asynchronous
+    # the control script keeps answering after a path: a plain moveL works
+    assert control.moveL(list(start), 0.25, 1.2)
+    assert np.allclose(receive.getActualTCPPose(), start, atol=1e-5)
+
+
+def test_set_tcp_and_joint_consistency(emu, control, receive):
+    flange = np.array(receive.getActualTCPPose())
+    assert control.setTcp([0, 0, 0.1, 0, 0, 0])
+    st = emu.state()
+    assert st["tcp_offset"] == [0, 0, 0.1, 0, 0, 0]
+    _wait(lambda: abs(receive.getActualTCPPose()[2] - (flange[2] - 0.1)) < 1e-6)  # tool z points down
+    assert control.getTCPOffset() == pytest.approx([0, 0, 0.1, 0, 0, 0])
+    q = np.array(receive.getActualQ())
+    from ur_emulator.kinematics import JointTracker, matrix_to_pose
+
+    assert np.allclose(matrix_to_pose(JointTracker().fk(q))[:3], flange[:3], atol=1e-4)
+
+
+# ---- faults
+def test_protective_stop_mid_move(emu, control, receive):
+    d = dashboard_client.DashboardClient(emu.host)
+    d.connect()
+    try:
+        start = np.array(receive.getActualTCPPose())
+        target = start + [0.1, 0, 0, 0, 0, 0]
+        emu.inject_protective_stop(at_fraction=0.5)
+        assert control.moveL(list(target), 0.25, 1.2) is False  # the pending command never completes
+        _wait(lambda: receive.getSafetyStatusBits() & 0b100)  # IS_PROTECTIVE_STOPPED
+        assert receive.isProtectiveStopped() and receive.getSafetyMode() == 3
+        assert not control.isProgramRunning() and receive.getRuntimeState() == 1
+        x = receive.getActualTCPPose()[0] - start[0]
+        assert 0.045 < x < 0.06  # halted a few mm past the middle
+        assert d.safetystatus() == "Safetystatus: PROTECTIVE_STOP"
+        with pytest.raises(RuntimeError, match="Cannot unlock protective stop until 5s"):
+            d.unlockProtectiveStop()  # too early (unlock_delay_s=0.3 here)
+        time.sleep(0.35)
+        d.unlockProtectiveStop()
+        d.closeSafetyPopup()
+        _wait(lambda: receive.getSafetyStatusBits() == 1)
+        assert control.moveL(list(start), 0.25, 1.2) is False  # the program is gone
+        assert control.reuploadScript()
+        _wait(control.isProgramRunning)  # the client does not wait by itself
+        assert control.moveL(list(start), 0.25, 1.2)
+    finally:
+        d.disconnect()
+    faults = emu.events(kind="fault")
+    assert faults[0]["fault"] == "protective_stop"
+
+
+def test_dropped_connection(emu, receive):
+    d = dashboard_client.DashboardClient(emu.host)
+    d.connect()
+    emu.inject_drop(refuse_s=0.5, after_s=0.1)
+    _wait(lambda: not receive.isConnected(), timeout_s=3.0)
+    frozen = receive.getTimestamp()
+    time.sleep(0.1)
+    assert receive.getTimestamp() == frozen
+    assert d.isConnected()  # the dashboard client only notices on its next command
+    with pytest.raises(RuntimeError):
+        d.programState()
+    d2 = dashboard_client.DashboardClient(emu.host)
+    with pytest.raises(RuntimeError):
+        d2.connect()  # refused for refuse_s
+    time.sleep(0.5)
+    assert receive.reconnect() and receive.isConnected()
+    _wait(lambda: receive.getTimestamp() > frozen + 0.3)
+    d2.connect()
+    assert d2.programState().startswith("STOPPED")
+    d2.disconnect()
+    drop = emu.events(kind="fault")[-1]
+    assert drop["fault"] == "drop" and drop["closed"]["rtde"] == 1 and drop["closed"]["dashboard"] == 1
+
+
+def test_stalled_stream(emu, receive):
+    _wait(lambda: receive.getTimestamp() > 0)
+    emu.inject_stall(duration_s=0.4)
+    time.sleep(0.05)
+    frozen = receive.getTimestamp()
+    time.sleep(0.2)
+    assert receive.getTimestamp() == frozen and receive.isConnected()
+    _wait(lambda: receive.getTimestamp() > frozen + 0.3, timeout_s=2.0)
+
+
+_CHILD = """
+import sys, time
+import rtde_control
+c = rtde_control.RTDEControlInterface(sys.argv[1])
+print("constructed", flush=True)
+if len(sys.argv) > 2:
+    time.sleep(float(sys.argv[2]))
+    print("moveL", c.moveL([0.3, 0.1, 0.3, 3.14, 0, 0], 0.25, 1.2), flush=True)
+"""
+
+
+def _client_subprocess(host, *args):
+    import subprocess
+    import sys
+
+    return subprocess.Popen([sys.executable, "-c", _CHILD, host, *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+def _finish(proc, after_s):
+    import subprocess
+
+    try:
+        out, _ = proc.communicate(timeout=after_s)
+        return True, out
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+        return False, out
+
+
+def test_silent_server_blocks_the_constructor():
+    with EmulatedController(silent=True) as e:
+        finished, out = _finish(_client_subprocess(e.host), 1.0)
+        assert not finished and "constructed" not in out
+        assert e.events(kind="rtde_connect")[0]["silent"]
+        assert not e.events(kind="rtde_protocol_version")  # nothing was ever read
+
+
+def test_script_that_never_starts():
+    with EmulatedController() as e:
+        e.inject_script_fault("no_start")
+        finished, out = _finish(_client_subprocess(e.host), 15.0)
+        assert finished and "Failed to start control script" in out
+        assert e.events(kind="script_upload") and not e.state()["program_running"]
+
+
+def test_script_that_stops_answering(emu):
+    proc = _client_subprocess(emu.host, "0.5")
+    assert proc.stdout.readline().strip() == "constructed"
+    emu.inject_script_fault("no_answer")
+    finished, out = _finish(proc, 1.5)
+    assert not finished and "moveL" not in out  # never acknowledged: moveL blocks
+    assert emu.events(kind="command_unanswered")[0]["id"] == 3
+    assert emu.state()["program_running"]

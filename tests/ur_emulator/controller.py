@@ -23,6 +23,7 @@ stop_script); the others are logged and acknowledged without effect.
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import threading
@@ -184,7 +185,14 @@ class ScriptProgram:
 
     # ---- the main loop, one iteration per control tick
     def step(self) -> None:
-        if not self.keep_running or self.hung:
+        if not self.keep_running:
+            return
+        if self.hung:
+            cmd = self.in_int(0)
+            if cmd != getattr(self, "_ignored", 0):
+                self._ignored = cmd
+                if cmd:
+                    self.ctl.log("command_unanswered", id=cmd, name=COMMAND_NAMES.get(cmd, f"unknown_{cmd}"))
             return
         if not self.signalled_ready:
             self.signalled_ready = True
@@ -331,8 +339,9 @@ class Controller:
 
     def __init__(self, *, initial_pose=None, controller_version=(5, 11, 1, 108318), frequency: float | None = None,
                  unlock_delay_s: float = 5.0, joint_model: bool = True, remote_control: bool = True,
-                 measured_lag_s: float = 0.0) -> None:
+                 measured_lag_s: float = 0.0, event_log_path: str | None = None) -> None:
         self.lock = threading.RLock()
+        self._log_file = open(event_log_path, "a", buffering=1) if event_log_path else None
         self.t0 = time.monotonic()
         self.version = tuple(int(x) for x in controller_version)
         self.e_series = self.version[0] >= 5
@@ -399,6 +408,8 @@ class Controller:
         data = {"t": round(self.now(), 6), "kind": kind, **data}
         with self.lock:
             self._events.append(data)
+            if self._log_file is not None:
+                self._log_file.write(json.dumps(data, default=str) + "\n")
 
     def events(self, since: int = 0) -> list[dict]:
         with self.lock:

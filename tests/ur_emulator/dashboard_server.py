@@ -109,10 +109,10 @@ class DashboardServer(Service):
             if low == "pause":
                 return ("Pausing program" if ctl.pause_program() else "Failed to execute: pause"), False
             if low == "stop":
-                if ctl.runtime_state in (RUNTIME_PLAYING, RUNTIME_PAUSED):
-                    ctl.end_program("dashboard stop")
-                    return "Stopped", False
-                return "Failed to execute: stop", False
+                # answered "Stopped" when nothing runs too: ur_rtde 1.6.5 raises on any other reply
+                # right after stopScript() (reconnect / reuploadScript), which works on real robots
+                ctl.end_program("dashboard stop")
+                return "Stopped", False
             if low == "unlock protective stop":
                 ok, text = ctl.unlock_protective_stop()
                 return text, False

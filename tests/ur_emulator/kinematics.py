@@ -26,20 +26,27 @@ def rotvec_to_matrix(r) -> np.ndarray:
 
 
 def matrix_to_rotvec(R) -> np.ndarray:
+    """Axis-angle (angle in [0, pi]) by way of a unit quaternion: accurate near a half turn too."""
     R = np.asarray(R, dtype=float)
-    c = max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0))
-    th = math.acos(c)
-    if th < 1e-9:
-        return np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
-    if math.pi - th < 1e-6:
-        # near a half turn: axis from the diagonal
-        ax = np.sqrt(np.maximum((np.diag(R) + 1.0) / 2.0, 0.0))
-        i = int(np.argmax(ax))
-        ax[(i + 1) % 3] = math.copysign(ax[(i + 1) % 3], R[i, (i + 1) % 3] + R[(i + 1) % 3, i])
-        ax[(i + 2) % 3] = math.copysign(ax[(i + 2) % 3], R[i, (i + 2) % 3] + R[(i + 2) % 3, i])
-        return ax / np.linalg.norm(ax) * th
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    return w / (2.0 * math.sin(th)) * th
+    tr = float(np.trace(R))
+    if tr > max(R[0, 0], R[1, 1], R[2, 2]):
+        w = math.sqrt(max(0.0, 1.0 + tr)) / 2.0
+        v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / (4.0 * w)
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        vi = math.sqrt(max(0.0, 1.0 + R[i, i] - R[j, j] - R[k, k])) / 2.0
+        v = np.empty(3)
+        v[i] = vi
+        v[j] = (R[j, i] + R[i, j]) / (4.0 * vi)
+        v[k] = (R[k, i] + R[i, k]) / (4.0 * vi)
+        w = (R[k, j] - R[j, k]) / (4.0 * vi)
+    if w < 0:
+        w, v = -w, -v
+    n = float(np.linalg.norm(v))
+    if n < 1e-15:
+        return np.zeros(3)
+    return v / n * (2.0 * math.atan2(n, w))
 
 
 def pose_to_matrix(p) -> np.ndarray:

@@ -67,6 +67,8 @@ class LinearSegment:
 
     def pose_at_s(self, s: float) -> np.ndarray:
         f = 1.0 if self.length <= 1e-12 else min(1.0, max(0.0, s / self.length))
+        if f >= 1.0:
+            return self.end.copy()
         p = self._p0 + f * self._dp
         R = self._R0 @ rotvec_to_matrix(f * self._w)
         return np.concatenate([p, matrix_to_rotvec(R)])

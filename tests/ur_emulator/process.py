@@ -32,6 +32,7 @@ def _child_main(conn, host: str, options: dict) -> None:
             joint_model=options.get("joint_model", True),
             remote_control=options.get("remote_control", True),
             measured_lag_s=options.get("measured_lag_s", 0.0),
+            event_log_path=options.get("event_log_path"),
         )
         servers = {
             "rtde": RTDEServer(ctl, host, 30004, max_protocol_version=options.get("rtde_version", 2),
@@ -171,13 +172,15 @@ class EmulatedController:
     be unlocked sooner), ``silent`` (start as a silent server), ``remote_control`` (the answer to
     ``is in remote control``), ``in_use`` (input names held by a "fieldbus": answered ``IN_USE``),
     ``joint_model`` (track actual_q with the UR3 model), ``measured_lag_s`` (actual pose lags the
-    target by this much).
+    target by this much), ``event_log_path`` (also append every event to this file as JSON
+    lines, flushed at once: readable while a client call blocks the test process).
     """
 
     def __init__(self, host: str | None = None, *, initial_pose=None, controller_version=(5, 11, 1, 108318),
                  frequency: float | None = None, rtde_version: int = 2, unlock_delay_s: float = 5.0,
                  silent: bool = False, remote_control: bool = True, in_use=(), joint_model: bool = True,
-                 measured_lag_s: float = 0.0, start_timeout_s: float = 30.0) -> None:
+                 measured_lag_s: float = 0.0, event_log_path: str | None = None,
+                 start_timeout_s: float = 30.0) -> None:
         if host is not None:
             check_loopback(host)
         import numpy as np
@@ -189,7 +192,7 @@ class EmulatedController:
             "controller_version": tuple(controller_version), "frequency": frequency,
             "rtde_version": rtde_version, "unlock_delay_s": unlock_delay_s, "silent": silent,
             "remote_control": remote_control, "in_use": tuple(in_use), "joint_model": joint_model,
-            "measured_lag_s": measured_lag_s,
+            "measured_lag_s": measured_lag_s, "event_log_path": event_log_path,
         }
         self.start_timeout_s = start_timeout_s
         self._proc = None
