@@ -75,6 +75,16 @@ class RecordedDepthCamera(DepthCamera):
         self._next = 0
         self._last = None
 
+    def peek(self) -> DepthFrame:
+        """The frame ``read`` would return next, without using it up (for reports that must not
+        shift the playback)."""
+        reader = self._open()
+        if self._next >= len(reader):
+            if self._last is None or self.at_end == "error":
+                raise DriverError(f"recording {self.path} has no more frames ({self._next} read)")
+            return self._last
+        return reader.frame(self._next)
+
     def read(self) -> DepthFrame:
         reader = self._open()
         if self._next >= len(reader):

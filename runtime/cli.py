@@ -25,6 +25,8 @@ COMMAND_MODULES = (
     "capture_target",
     "sim",
     "replay",
+    "run",
+    "check_hardware",
 )
 
 

@@ -621,6 +621,8 @@ class RearrangementCycle:
         self._timings = {}
 
     def _record_transition(self, t: Transition) -> None:
+        if t.target in (Phase.PAUSED, Phase.RECOVER) or t.source is Phase.PAUSED:
+            self.status(f"{t.target.value}: {t.reason}")  # the operator sees the pause take hold, and why it went on
         if t.target is Phase.PLAN and self.p.recorder is not None:
             self.p.recorder.start_cycle(self.machine.cycle)
         if self.p.recorder is not None:

@@ -207,6 +207,22 @@ def test_recorded_camera_plays_the_frames_in_order_then_holds_or_errors(tmp_path
         RecordedDepthCamera(path, at_end="loop")
 
 
+def test_peek_shows_the_next_frame_without_using_it_up(tmp_path):
+    path = tmp_path / "p.frames"
+    write(path, n=2)
+    expected = read_frame_file(path)
+    with RecordedDepthCamera(path) as cam:
+        assert cam.peek().timestamp == expected[0].timestamp and cam.frames_read == 0
+        assert cam.read().timestamp == expected[0].timestamp
+        cam.read()
+        assert cam.peek().timestamp == expected[1].timestamp  # held at the end
+    cam = RecordedDepthCamera(path, at_end="error")
+    cam.connect()
+    cam.read(), cam.read()
+    with pytest.raises(DriverError, match="no more frames"):
+        cam.peek()
+
+
 def test_recorded_camera_refuses_a_recording_with_a_broken_frame_at_connect(tmp_path):
     path = tmp_path / "p.frames"
     write(path, n=2)

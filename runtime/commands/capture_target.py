@@ -1,9 +1,11 @@
 """``npmo capture-target``: perceive the current scene and write it as a target scenario (YAML).
 
-In simulation (the only camera backend so far) the scene is the scenario's layout (its initial
-poses, or its target with ``--layout target``) built in the MuJoCo workcell, seen by the
-simulated wrist camera from home with the SR300-like noise. The camera pose comes from the arm's
-joints and the mount. The written scenario has the scenario's objects and walls, with target =
+In simulation (the default) the scene is the scenario's layout (its initial poses, or its target
+with ``--layout target``) built in the MuJoCo workcell, seen by the simulated wrist camera from
+home with the SR300-like noise. With ``--config FILE`` (a ``backend: ur3`` workcell config) it is
+the real table: the config and calibration are validated, the arm and camera connected, and when
+the pad is not already at home the path there is checked and shown and the operator must type
+``move`` before it is taken. The camera pose comes from the arm's joints and the mount. The written scenario has the scenario's objects and walls, with target =
 what was perceived (and initial = the same: a later run perceives where it starts). Nothing is
 written when an object is missing, off the grid or the poses do not make a valid layout.
 """
@@ -23,6 +25,8 @@ def register(sub) -> None:
     p.add_argument("--index", type=int, default=0, help="instance within the file (default 0)")
     p.add_argument("-o", "--output", required=True, metavar="OUT.yaml", help="target scenario to write (never overwritten)")
     p.add_argument("--backend", choices=("sim",), default="sim", help="camera and arm: sim (MuJoCo; default)")
+    p.add_argument("--config", metavar="FILE", help="perceive at the real workcell of this config (backend ur3) "
+                                                   "instead of in simulation; asks before the arm moves")
     p.add_argument("--layout", choices=("initial", "target"), default="initial",
                    help="sim: which of the scenario's layouts stands on the simulated table (default initial)")
     p.add_argument("--seed", type=int, default=0, help="sim: depth noise seed (default 0)")
@@ -44,7 +48,12 @@ def run(args: argparse.Namespace) -> int:
     if not 0 <= args.index < len(problems):
         raise UsageError(f"{args.scenario}: no instance {args.index} (the file holds {len(problems)})")
     problem = problems[args.index]
-    result = _perceive_sim(problem, args.layout, args.seed, not args.no_noise)
+    if args.config:
+        result = _perceive_workcell(problem, args.config)
+        if result is None:
+            return 1
+    else:
+        result = _perceive_sim(problem, args.layout, args.seed, not args.no_noise)
     print(result.summary())
     if args.json:
         write_json(args.json, result.to_json(), indent=1)
@@ -79,3 +88,56 @@ def _perceive_sim(problem, layout: str, seed: int, noise: bool):
         frame = cam.read()
     t_base_cam = CameraPoseFromArm(cell.config.T_tool0_camera)(q)
     return Perceiver(problem, cell.workspace).perceive(frame, t_base_cam)
+
+
+HOME_TOLERANCE_M = 0.005
+
+
+def _perceive_workcell(problem, config_path: str):
+    """One look from home at the real workcell (None when the operator did not confirm a needed move)."""
+    import sys
+
+    import numpy as np
+
+    from npmo.drivers.errors import DriverError, PathRejected
+    from npmo.perception.camera_pose import CameraPoseFromArm
+    from npmo.perception.pipeline import PerceptionConfig, Perceiver
+    from npmo.runtime.operator_console import confirm
+
+    from .run import CONFIRM_WORD, connect_or_explain, load_workcell_config, open_checked_workcell
+
+    config = load_workcell_config(config_path)
+    cell = open_checked_workcell(config)
+    connect_or_explain(cell)
+    try:
+        for line in cell.report():
+            print(f"  {line}", flush=True)
+        try:
+            path = cell.first_motion(config.scene.object_height_m)
+        except PathRejected as exc:
+            print(f"npmo capture-target: the path home is refused: {exc}")
+            return None
+        here = cell.arm.state().T_base_tcp[:3, 3]
+        home = path[-1].T_base_tcp[:3, 3]
+        if np.linalg.norm(here - home) > HOME_TOLERANCE_M:
+            lines = [f"the pad goes home to ({home[0]:+.3f}, {home[1]:+.3f}, {home[2]:+.3f}) m in {len(path)} waypoints "
+                     f"at {max(w.speed for w in path)} m/s (checked), then the camera looks"]
+            if not confirm(lines, CONFIRM_WORD, sys.stdin, sys.stdout):
+                print("npmo capture-target: not confirmed; nothing moved")
+                return None
+            moved = cell.arm.move_path(path)
+            if not moved.reached:
+                print(f"npmo capture-target: the move home ended {moved.outcome.value}: {moved.reason}")
+                return None
+        q = cell.arm.state().q
+        frame = cell.camera.read()
+    except DriverError as exc:
+        print(f"npmo capture-target: the hardware failed: {exc}")
+        return None
+    finally:
+        cell.close()
+    t_base_cam = CameraPoseFromArm(cell.calibration.T_tool0_camera)(q)
+    scene = config.scene
+    perceiver = Perceiver(problem, cell.workspace, PerceptionConfig.for_object_height(scene.object_height_m,
+                                                                                     scene.wall_height_m))
+    return perceiver.perceive(frame, t_base_cam)
