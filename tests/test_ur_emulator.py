@@ -315,3 +315,59 @@ def test_script_that_stops_answering(emu):
     assert not finished and "moveL" not in out  # never acknowledged: moveL blocks
     assert emu.events(kind="command_unanswered")[0]["id"] == 3
     assert emu.state()["program_running"]
+
+
+def test_control_reconnects_endlessly_after_a_drop(emu):
+    """ur_rtde 1.6.5 trap: after one RTDE drop the control interface's receive thread never
+    clears its reconnect flag: it reconnects, stops and re-uploads the script again and again."""
+    proc = _client_subprocess(emu.host, "30")
+    assert proc.stdout.readline().strip() == "constructed"
+    emu.inject_drop(services=("rtde",))
+    time.sleep(1.0)
+    _finish(proc, 0.1)
+    assert len(emu.events(kind="script_upload")) >= 4
+    assert len(emu.events(kind="rtde_connect")) >= 4
+
+
+def test_rtde_recipes_raw_protocol():
+    import socket
+    import struct
+
+    from ur_emulator import rtde_protocol as rp
+
+    with EmulatedController(controller_version=(3, 15, 7, 106331), in_use=["input_int_register_5"]) as e:
+        with socket.create_connection((e.host, 30004), timeout=5) as s:
+            reader = rp.PackageReader()
+
+            def ask(ptype, payload=b""):
+                s.sendall(rp.pack(ptype, payload))
+                while True:
+                    got = [g for g in reader.feed(s.recv(4096)) if g[0] != rp.DATA_PACKAGE]
+                    if got:
+                        return got[0]
+
+            assert ask(rp.REQUEST_PROTOCOL_VERSION, struct.pack(">H", 3)) == (rp.REQUEST_PROTOCOL_VERSION, b"\x00")
+            assert ask(rp.REQUEST_PROTOCOL_VERSION, struct.pack(">H", 2)) == (rp.REQUEST_PROTOCOL_VERSION, b"\x01")
+            ptype, body = ask(rp.GET_URCONTROL_VERSION)
+            assert struct.unpack(">IIII", body) == (3, 15, 7, 106331)
+            ptype, body = ask(rp.CONTROL_PACKAGE_SETUP_OUTPUTS, struct.pack(">d", 125.0) + b"timestamp,bogus,")
+            assert body == b"\x00DOUBLE,NOT_FOUND"
+            ptype, body = ask(rp.CONTROL_PACKAGE_SETUP_OUTPUTS,
+                              struct.pack(">d", 125.0) + b"timestamp,actual_q,robot_status_bits,")
+            assert body == b"\x01DOUBLE,VECTOR6D,UINT32"
+            ptype, body = ask(rp.CONTROL_PACKAGE_SETUP_INPUTS, b"input_int_register_5,input_double_register_0")
+            assert body == b"\x00IN_USE,DOUBLE"
+            ptype, body = ask(rp.CONTROL_PACKAGE_SETUP_INPUTS, b"input_int_register_0,input_double_register_0,")
+            assert body == b"\x01INT32,DOUBLE"
+            assert ask(rp.CONTROL_PACKAGE_START) == (rp.CONTROL_PACKAGE_START, b"\x01")
+            s.sendall(rp.pack(rp.DATA_PACKAGE, b"\x01" + struct.pack(">id", 7, 0.5)))
+            stamps = []
+            while len(stamps) < 3:
+                for ptype, body in reader.feed(s.recv(4096)):
+                    if ptype == rp.DATA_PACKAGE and body[0] == 1:
+                        stamps.append(struct.unpack_from(">d", body, 1)[0])
+            assert stamps == sorted(stamps)
+            assert ask(rp.CONTROL_PACKAGE_PAUSE) == (rp.CONTROL_PACKAGE_PAUSE, b"\x01")
+        assert e.events(kind="rtde_start")
+        with pytest.raises(RuntimeError, match="already in use"):
+            rtde_control.RTDEControlInterface(e.host)  # its recipes use input_int_register_5
