@@ -1,6 +1,6 @@
 # The runtime in the simulated workcell (npmo.runtime.config). Every key is shown with its default;
 # any key or section may be left out. SI units: metres, radians, seconds.
-backend: sim                     # sim (MuJoCo); the real UR3 comes later
+backend: sim                     # sim (MuJoCo); ur3 is the real workcell (configs/ur3_sr300.yaml, npmo run)
 
 planner:
   name: mcts                     # a planner of npmo.policies.planners.PLANNERS (mcts, greedy, greedy-k, ...)

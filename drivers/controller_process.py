@@ -39,6 +39,7 @@ class ClientSpec:
     frequency: float = -1.0
     variables: tuple[str, ...] = ()
     snapshot: tuple[str, ...] = ()  # receive getters answered together by the "snapshot" call
+    log_path: str | None = None  # where the client's own console messages go (None: this process's console)
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -57,6 +58,12 @@ def _build(spec: ClientSpec):
 
 def _serve(conn, spec: ClientSpec) -> None:
     """The child: build the client, answer ``(method, args)`` requests until told to close."""
+    if spec.log_path:  # ur_rtde prints reconnect chatter from C++: keep it out of the operator's console
+        import os
+
+        fd = os.open(spec.log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        os.dup2(fd, 1)
+        os.dup2(fd, 2)
     try:
         client = _build(spec)
     except Exception as exc:  # noqa: BLE001 -- reported to the parent as one line

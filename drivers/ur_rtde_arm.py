@@ -72,8 +72,12 @@ class URSettings:
     T_tool0_tcp: np.ndarray = field(default_factory=lambda: np.eye(4))
     reach_tolerance_m: float = 0.002  # a path ends REACHED only this close to its last waypoint
     program_start_timeout_s: float = 10.0  # after an unlock: how long to wait for the script to run
+    # A path moveL uploads the control script again with the path in it (ur_rtde 1.6.5), and the
+    # client waits up to 5 s for that script to start: the watchdog on that call allows as much.
+    path_start_timeout_s: float = 6.0
     poll_hz: float = 100.0  # how often a move is watched
     trace_hz: float = 50.0
+    client_log_path: str | None = None  # ur_rtde's console messages (None: this process's console)
 
 
 @dataclass(frozen=True)
@@ -115,8 +119,9 @@ class URArm(Arm):
                  path_check: Callable[[list[Waypoint], ArmState], None] | None = None) -> None:
         self.settings, self.limits, self._path_check = settings, limits, path_check
         frequency = -1.0 if settings.frequency_hz is None else float(settings.frequency_hz)
-        self._receive_spec = ClientSpec("receive", settings.host, frequency, RECEIVE_VARIABLES, SNAPSHOT_GETTERS)
-        self._control_spec = ClientSpec("control", settings.host, frequency)
+        self._receive_spec = ClientSpec("receive", settings.host, frequency, RECEIVE_VARIABLES, SNAPSHOT_GETTERS,
+                                        log_path=settings.client_log_path)
+        self._control_spec = ClientSpec("control", settings.host, frequency, log_path=settings.client_log_path)
         self._receive: ControllerProcess | None = None
         self._control: ControllerProcess | None = None
         self._dashboard = DashboardConnection(settings.host, timeout_s=settings.command_timeout_s)
@@ -290,7 +295,8 @@ class URArm(Arm):
         self._moving.set()
         try:
             try:
-                if not self._control.call("moveL", self._encode(waypoints), True, timeout_s=s.command_timeout_s):
+                if not self._control.call("moveL", self._encode(waypoints), True,
+                                          timeout_s=max(s.command_timeout_s, s.path_start_timeout_s)):
                     return self._ended(MoveOutcome.FAULT, "the controller refused the path", t0, 0, trace)
             except DriverError as exc:
                 return self._faulted(f"starting the path: {exc}", t0, 0, trace)

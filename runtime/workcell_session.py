@@ -44,7 +44,7 @@ def tool_for(config: RuntimeConfig) -> ToolSpec:
     return ToolSpec(rod_length=float(z))
 
 
-def make_arm(config: RuntimeConfig, checker: PathChecker) -> URArm:
+def make_arm(config: RuntimeConfig, checker: PathChecker, client_log_path: str | None = None) -> URArm:
     r = config.robot
     offset = np.eye(4)
     offset[:3, 3] = r.tcp_offset_m
@@ -54,7 +54,8 @@ def make_arm(config: RuntimeConfig, checker: PathChecker) -> URArm:
 
     settings = URSettings(host=r.host, frequency_hz=r.rtde_frequency_hz, connect_timeout_s=r.connect_timeout_s,
                           command_timeout_s=r.command_timeout_s, move_timeout_margin_s=r.move_timeout_margin_s,
-                          stale_state_s=r.stale_state_s, stop_deceleration=r.stop_deceleration, T_tool0_tcp=offset)
+                          stale_state_s=r.stale_state_s, stop_deceleration=r.stop_deceleration, T_tool0_tcp=offset,
+                          client_log_path=client_log_path)
     return URArm(settings, config.safety, path_check=reachable)
 
 
@@ -143,14 +144,16 @@ class Workcell:
         return path
 
 
-def open_workcell(config: RuntimeConfig) -> Workcell:
-    """The backends for ``config`` (backend ur3), the calibration loaded and cross-checked; no connection yet."""
+def open_workcell(config: RuntimeConfig, client_log_path: str | None = None) -> Workcell:
+    """The backends for ``config`` (backend ur3), the calibration loaded and cross-checked; no connection yet.
+    ``client_log_path``: where ur_rtde's own console messages go (beside the recording)."""
     if config.backend != "ur3":
         raise ConfigError(f"{config.source}: backend: {config.backend!r} is not a real workcell (want ur3)")
     calibration = load_workcell_calibration(config)
     tool = tool_for(config)
     checker = PathChecker(config.safety, tool)
-    return Workcell(config, calibration, tool, checker, make_arm(config, checker), make_camera(config))
+    return Workcell(config, calibration, tool, checker, make_arm(config, checker, client_log_path),
+                    make_camera(config))
 
 
 def cycle_parts(problem: Problem, cell: Workcell, recorder: SessionRecorder | None, seed: int = 0) -> CycleParts:

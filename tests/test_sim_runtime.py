@@ -93,3 +93,11 @@ def test_npmo_sim_names_a_bad_config_key_in_one_line(tmp_path, capsys):
     assert main(["sim", "--objects", "3", "--config", str(bad)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "motion.slide_speed" in err and str(bad) in err
+
+
+def test_npmo_sim_refuses_a_real_workcell_config_in_one_line(tmp_path, capsys):
+    real = tmp_path / "ur3.yaml"
+    real.write_text("backend: ur3\nrobot:\n  host: 127.0.0.1\ncalibration_file: handeye.yaml\n")
+    assert main(["sim", "--objects", "3", "--config", str(real), "--realtime"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "npmo run" in err and str(real) in err

@@ -171,7 +171,7 @@ def test_a_stalled_stream_is_a_stale_state_fault_and_the_arm_is_stopped(emulator
 
 
 def test_a_script_that_stops_answering_is_cut_off_by_the_watchdog(emulator):
-    with URArm(make_settings(emulator.host, command_timeout_s=0.5), SafetyLimits()) as arm:
+    with URArm(make_settings(emulator.host, command_timeout_s=0.5, path_start_timeout_s=1.0), SafetyLimits()) as arm:
         emulator.inject_script_fault("no_answer")
         t0 = time.perf_counter()
         result = arm.move_path(line_path(arm.state()))
@@ -194,6 +194,18 @@ def test_a_silent_controller_times_out_instead_of_blocking_forever():
         assert not arm.is_connected
         with pytest.raises(NotConnectedError):
             arm.state()
+
+
+def test_a_silent_rtde_port_is_cut_off_by_the_process_watchdog(emulator):
+    """The dashboard answers, but RTDE accepts and never speaks: ur_rtde's constructor would block
+    for minutes holding the GIL; the child process hosting it is killed at the timeout."""
+    emulator.inject_silent(services=("rtde",))
+    arm = URArm(make_settings(emulator.host, connect_timeout_s=1.5), SafetyLimits())
+    t0 = time.perf_counter()
+    with pytest.raises(ControllerTimeout, match="connecting the RTDE"):
+        arm.connect()
+    assert time.perf_counter() - t0 < 5.0
+    assert not arm.is_connected and arm._receive is None
 
 
 def test_nothing_listening_is_a_one_line_error():

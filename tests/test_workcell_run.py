@@ -197,10 +197,11 @@ def test_keyboard_pause_resume_and_abort(dry_run):
         emu.wait_for(lambda s: not s["moving"], timeout_s=3.0)
 
 
-def test_a_protective_stop_is_unlocked_only_after_the_operator_says_so(dry_run):
+def test_a_protective_stop_is_unlocked_only_after_the_operator_says_so(dry_run, tmp_path):
     with EmulatedController(initial_pose=start_pose(), unlock_delay_s=0.0) as emu:
         config = write_config(dry_run, emu.host, "stop.yaml")
-        op = Operator("run", "--config", config, "--target", str(dry_run["root"] / "target.yaml"), "--no-record")
+        record = tmp_path / "stop.rrd"
+        op = Operator("run", "--config", config, "--target", str(dry_run["root"] / "target.yaml"), "--record", str(record))
         op.expect("Type 'move'", 60)
         emu.inject_protective_stop(at_fraction=0.5)  # during the first motion, home
         op.type("move")
@@ -213,6 +214,11 @@ def test_a_protective_stop_is_unlocked_only_after_the_operator_says_so(dry_run):
         assert code == 0, op.output
         assert "the control script runs again" in op.output and "solved" in op.output
         assert [e for e in emu.events(kind="dashboard") if "unlock" in e.get("line", "")]
+    session = read_session(str(record))  # both sessions in one recording: the fault, then the solve
+    faults = [t for t in session.transitions if t[2] == "FAULT"]
+    assert faults and "protective_stop" in faults[0][3]
+    assert session.complete and session.outcome == "solved"
+    assert os.path.getsize(str(record) + ".ur_rtde.log") >= 0
 
 
 def test_check_hardware_reports_without_moving(dry_run, tmp_path):

@@ -60,14 +60,14 @@ def load_workcell_config(path: str):
     return config
 
 
-def open_checked_workcell(config):
+def open_checked_workcell(config, client_log_path: str | None = None):
     """The workcell's backends with the calibration validated (one-line errors), not connected."""
     from npmo.calibration.errors import CalibrationError
     from npmo.runtime.config import ConfigError
     from npmo.runtime.workcell_session import open_workcell
 
     try:
-        return open_workcell(config)
+        return open_workcell(config, client_log_path)
     except (ConfigError, CalibrationError) as exc:
         raise UsageError(str(exc)) from None
 
@@ -139,7 +139,9 @@ def run(args: argparse.Namespace) -> int:
     record = _record_path(args, config)
     refuse_existing(record, "recording")
     refuse_existing(args.json)
-    cell = open_checked_workcell(config)
+    if record is not None:
+        os.makedirs(os.path.dirname(os.path.abspath(record)), exist_ok=True)
+    cell = open_checked_workcell(config, None if record is None else record + ".ur_rtde.log")
     print(f"npmo run: config {config.source}; connecting to {config.robot.host} and the {config.camera.driver} camera",
           flush=True)
     connect_or_explain(cell)
@@ -186,7 +188,7 @@ def _run_confirmed(args, config, cell, problem, target_path, record) -> int:
                 result = cycle.run()
             sessions.append(result)
             print(f"npmo run: {result.outcome.value}: {result.reason}", flush=True)
-            if result.outcome is not Outcome.FAULT or attempt == MAX_RESUMES or not _resume_after_fault(cell):
+            if result.outcome is not Outcome.FAULT or attempt == MAX_RESUMES or not _resume_after_fault(cell, result.reason):
                 break
     finally:
         if recorder is not None:
@@ -199,7 +201,7 @@ def _run_confirmed(args, config, cell, problem, target_path, record) -> int:
     return {Outcome.SOLVED: 0, Outcome.INTERRUPTED: 130}.get(last.outcome, 1)
 
 
-def _resume_after_fault(cell) -> bool:
+def _resume_after_fault(cell, reason: str) -> bool:
     """The arm is already stopped. Ask the operator; unlock or reconnect only when told to."""
     from npmo.drivers.errors import DriverError
     from npmo.runtime.operator_console import ask
@@ -222,7 +224,8 @@ def _resume_after_fault(cell) -> bool:
             print(f"npmo run: could not unlock: {exc}", flush=True)
             return False
         return True
-    answer = ask(f"the session ended on a fault ({detail}). Type 'retry' to reconnect and go on from home, or 'abort'",
+    answer = ask(f"the session ended on a fault: {reason} (controller: {detail}). Type 'retry' to reconnect and go on "
+                 "from home, or 'abort' to end",
                  ("retry", "abort"), sys.stdin, sys.stdout)
     if answer != "retry":
         return False

@@ -43,6 +43,9 @@ def load_runtime_config(args: argparse.Namespace):
 
     try:
         config = load_config(args.config or DEFAULT_CONFIG_PATH)
+        if config.backend != "sim":
+            raise UsageError(f"{config.source}: backend: {config.backend!r} is a real workcell; a dry run needs a "
+                             "backend: sim config (configs/sim.yaml), and the workcell is run with npmo run")
         overrides = {}
         if args.planner:
             overrides["name"] = args.planner
