@@ -26,6 +26,7 @@ from .errors import ControllerTimeout, DriverError
 
 KINDS = ("receive", "control")
 RECEIVE_PORT = 30004
+ORPHAN_STOP_DECELERATION = 1.0  # m/s^2: stopL when the parent died mid-move (a UR3 safe value)
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,15 @@ def _build(spec: ClientSpec):
 
 
 def _serve(conn, spec: ClientSpec) -> None:
-    """The child: build the client, answer ``(method, args)`` requests until told to close."""
+    """The child: build the client, answer ``(method, args)`` requests until told to close.
+
+    Ctrl-C at the terminal reaches the whole process group: the child ignores it, so that the
+    parent, which handles it, can still stop the arm through this client. If the parent dies
+    without saying "close" (killed, crashed), the control child stops the arm before it exits.
+    """
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     if spec.log_path:  # ur_rtde prints reconnect chatter from C++: keep it out of the operator's console
         import os
 
@@ -73,7 +82,9 @@ def _serve(conn, spec: ClientSpec) -> None:
     while True:
         try:
             method, args = conn.recv()
-        except (EOFError, OSError):  # the parent is gone: nothing left to serve
+        except (EOFError, OSError):  # the parent is gone without closing: leave the arm at rest
+            if spec.kind == "control":
+                _stop_orphaned(client)
             return
         try:
             if method == "snapshot":
@@ -87,6 +98,14 @@ def _serve(conn, spec: ClientSpec) -> None:
             conn.send(("ok", result))
         except Exception as exc:  # noqa: BLE001
             conn.send(("error", f"{type(exc).__name__}: {exc}"))
+
+
+def _stop_orphaned(client) -> None:
+    for call in (lambda: client.stopL(ORPHAN_STOP_DECELERATION), client.stopScript):
+        try:
+            call()
+        except Exception:  # noqa: BLE001 -- nobody is left to tell; the next call may still work
+            pass
 
 
 class ControllerProcess:

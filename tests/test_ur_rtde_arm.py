@@ -213,3 +213,40 @@ def test_nothing_listening_is_a_one_line_error():
     with pytest.raises(DriverError) as info:
         arm.connect()
     assert "\n" not in str(info.value) and "127.0.0.254" in str(info.value)
+
+
+_KILLED_MID_MOVE = """
+import sys, numpy as np
+sys.path.insert(0, {tests!r})
+from test_ur_rtde_arm import make_settings, line_path
+from npmo.drivers.ur_rtde_arm import URArm
+from npmo.drivers.limits import SafetyLimits
+if __name__ == "__main__":
+    arm = URArm(make_settings({host!r}), SafetyLimits())
+    arm.connect()
+    print("moving", flush=True)
+    arm.move_path(line_path(arm.state(), dx=0.1, speed=0.05))
+"""
+
+
+def test_the_arm_stops_when_the_runtime_process_is_killed_mid_move(emulator, tmp_path):
+    """kill -9 of the runtime leaves no one to call stop: the control client's process sees its
+    pipe close and stops the arm itself."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    script = tmp_path / "killed.py"
+    script.write_text(_KILLED_MID_MOVE.format(tests=os.path.dirname(__file__), host=emulator.host))
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "moving"
+    emulator.wait_for(lambda st: st["moving"], timeout_s=10.0)
+    time.sleep(0.3)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(5)
+    t0 = time.perf_counter()
+    st = emulator.wait_for(lambda st: not st["moving"], timeout_s=3.0, interval_s=0.005)
+    assert time.perf_counter() - t0 < 1.0
+    assert st["tcp_pose"][0] < 0.31 + 0.09  # halted well before the path's end
+    assert any(e.get("name") == "stopl" for e in emulator.events(kind="command"))

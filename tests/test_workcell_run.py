@@ -102,7 +102,8 @@ class Operator:
     def __init__(self, *args: str) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen([sys.executable, "-m", "npmo.runtime.cli", *args], cwd=REPO, env=env,
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     start_new_session=True)  # its own process group, as at a terminal
         self.output = ""
         self._lock = threading.Lock()
         threading.Thread(target=self._read, daemon=True).start()
@@ -195,6 +196,25 @@ def test_keyboard_pause_resume_and_abort(dry_run):
         stops = [e for e in emu.events(kind="command") if e.get("name") == "stopl"]
         assert stops, "abort did not stop the arm"
         emu.wait_for(lambda s: not s["moving"], timeout_s=3.0)
+
+
+def test_ctrl_c_at_the_terminal_stops_the_arm_and_keeps_the_record(dry_run, tmp_path):
+    import signal
+
+    with EmulatedController(initial_pose=start_pose()) as emu:
+        config = write_config(dry_run, emu.host, "ctrlc.yaml")
+        record = tmp_path / "ctrlc.rrd"
+        op = Operator("run", "--config", config, "--target", str(dry_run["root"] / "target.yaml"), "--record", str(record))
+        op.expect("Type 'move'", 60)
+        op.type("move")
+        emu.wait_for(lambda s: s["moving"], timeout_s=20.0)
+        os.killpg(op.proc.pid, signal.SIGINT)  # the whole foreground group, the ur_rtde clients' processes too
+        assert op.finish() == 130, op.output
+        assert "Traceback" not in op.output
+        emu.wait_for(lambda s: not s["moving"], timeout_s=2.0)
+        assert any(e.get("name") == "stopl" for e in emu.events(kind="command"))  # stopped through the client
+    session = read_session(str(record))
+    assert session.complete and "interrupted" in (session.outcome or "")
 
 
 def test_a_protective_stop_is_unlocked_only_after_the_operator_says_so(dry_run, tmp_path):
