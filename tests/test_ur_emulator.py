@@ -145,7 +145,7 @@ def test_control_construction_and_movel(emu, control, receive):
     t = time.monotonic()
     assert control.moveL(target.tolist(), 0.25, 1.2)
     took = time.monotonic() - t
-    assert np.allclose(receive.getActualTCPPose(), target, atol=1e-4)
+    _wait(lambda: np.allclose(receive.getActualTCPPose(), target, atol=1e-4), timeout_s=1.0)
     assert 0.2 < took < 2.0  # 7 cm at 0.25 m/s with 1.2 m/s^2 ramps: about 0.5 s
     assert control.isSteady()
     st = emu.state()
@@ -179,7 +179,8 @@ def test_async_path_progress_and_stopl(emu, control, receive):
     assert emu.events(kind="command")[-2]["ints"][0] == 1  # asynchronous
     # the control script keeps answering after a path: a plain moveL works
     assert control.moveL(list(start), 0.25, 1.2)
-    assert np.allclose(receive.getActualTCPPose(), start, atol=1e-5)
+    # the receive side sees it within a data package or two (under load, one may still be in flight)
+    _wait(lambda: np.allclose(receive.getActualTCPPose(), start, atol=1e-5), timeout_s=1.0)
 
 
 def test_set_tcp_and_joint_consistency(emu, control, receive):
