@@ -19,6 +19,15 @@ Depth in metres converts to units as ``round(m / depth_scale)``: the round trip 
 ``depth_scale / 2``; with the camera's own depth_scale (a RealSense) it is exact. Pixels that are
 not finite, not positive or beyond 65535 units are written as 0 (invalid) and counted in the frame's
 ``invalid_written`` so nothing is dropped silently.
+
+Colour recordings (``npmo-color-frames/1``) are the same layout with ``kind: "color"`` in
+``meta.json`` and 8-bit RGB PNGs ``color_000000.png``: meta.json holds the image ``size``
+[width, height], the ``intrinsics`` the camera reported with its frames (null when it reports
+none: calibration then measures them) and the ``distortion`` coefficients in OpenCV's order
+(model ``opencv``), no depth_scale. The PNGs are ordinary RGB PNGs (any viewer shows them right);
+they are lossless, so a replayed frame is the recorded one bit for bit. The index file, the
+atomic writes and the torn-tail rule are the depth format's. The depth reader refuses a colour
+recording by its format, and the colour reader a depth one.
 """
 
 from __future__ import annotations
@@ -35,10 +44,11 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 from .errors import DriverError, NotConnectedError
-from .interfaces import DepthCamera
-from .types import CameraIntrinsics, DepthFrame
+from .interfaces import ColorCamera, DepthCamera
+from .types import CameraIntrinsics, ColorFrame, DepthFrame
 
 FORMAT = "npmo-depth-frames/1"
+COLOR_FORMAT = "npmo-color-frames/1"
 META = "meta.json"
 INDEX = "frames.jsonl"
 MAX_UNITS = 65535
@@ -260,6 +270,51 @@ class _Entry:
     line: int
 
 
+def _read_index(path: Path) -> tuple[list[_Entry], bool]:
+    """``frames.jsonl``'s entries and whether its last line was torn (dropped)."""
+    index_path = path / INDEX
+    try:
+        text = index_path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return [], False  # a writer killed between meta.json and frames.jsonl: no frames
+    except (OSError, UnicodeDecodeError) as exc:
+        raise FrameFileError(f"{index_path}: not readable: {exc}") from None
+    lines = text.split("\n")
+    torn = lines.pop()  # "" when the file ends with a newline; else an unfinished last line
+    partial_tail = bool(torn.strip())
+    entries = []
+    for n, raw in enumerate(lines, start=1):
+        where = f"{index_path} line {n}"
+        try:
+            d = json.loads(raw)
+        except json.JSONDecodeError as exc:
+            raise FrameFileError(f"{where}: not JSON ({exc.msg})") from None
+        if not isinstance(d, dict):
+            raise FrameFileError(f"{where}: expected a JSON object")
+        if d.get("index") != len(entries):
+            raise FrameFileError(f"{where}: index is {d.get('index')!r}, expected {len(entries)}")
+        where = f"{index_path} frame {len(entries)}"
+        stamp = _number(d, "timestamp", where)
+        name = d.get("file")
+        if not isinstance(name, str) or not name or "/" in name or "\\" in name or name.startswith("."):
+            raise FrameFileError(f"{where}: file must be a PNG name inside the recording, got {name!r}")
+        poses = []
+        for key in ("T_base_camera", "T_base_tcp"):
+            v = d.get(key)
+            if v is None:
+                poses.append(None)
+                continue
+            try:
+                T = np.asarray(v, dtype=np.float64)
+            except (TypeError, ValueError):
+                T = np.zeros(0)
+            if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+                raise FrameFileError(f"{where}: {key} must be a 4 x 4 matrix of numbers")
+            poses.append(T)
+        entries.append(_Entry(len(entries), stamp, name, poses[0], poses[1], n))
+    return entries, partial_tail
+
+
 class FrameFileReader:
     """A recording opened for reading: ``meta.json`` and ``frames.jsonl`` are checked at once, each
     PNG when read (or all by ``validate()``). Iterates :class:`DepthFrame` in metres."""
@@ -277,6 +332,8 @@ class FrameFileReader:
             raise FrameFileError(f"{meta_path}: not readable JSON: {exc}") from None
         if not isinstance(meta, dict):
             raise FrameFileError(f"{meta_path}: expected a JSON object")
+        if meta.get("format") == COLOR_FORMAT:
+            raise FrameFileError(f"{meta_path}: a colour recording ({COLOR_FORMAT}), not depth frames")
         if meta.get("format") != FORMAT:
             raise FrameFileError(f"{meta_path}: format is {meta.get('format')!r}, this reader reads {FORMAT!r}")
         intrinsics = _check_intrinsics(meta.get("intrinsics"), str(meta_path))
@@ -302,46 +359,7 @@ class FrameFileReader:
         return self.info.depth_scale
 
     def _read_index(self) -> list[_Entry]:
-        index_path = self.path / INDEX
-        try:
-            text = index_path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            return []  # a writer killed between meta.json and frames.jsonl: no frames
-        except (OSError, UnicodeDecodeError) as exc:
-            raise FrameFileError(f"{index_path}: not readable: {exc}") from None
-        lines = text.split("\n")
-        torn = lines.pop()  # "" when the file ends with a newline; else an unfinished last line
-        self.partial_tail = bool(torn.strip())
-        entries = []
-        for n, raw in enumerate(lines, start=1):
-            where = f"{index_path} line {n}"
-            try:
-                d = json.loads(raw)
-            except json.JSONDecodeError as exc:
-                raise FrameFileError(f"{where}: not JSON ({exc.msg})") from None
-            if not isinstance(d, dict):
-                raise FrameFileError(f"{where}: expected a JSON object")
-            if d.get("index") != len(entries):
-                raise FrameFileError(f"{where}: index is {d.get('index')!r}, expected {len(entries)}")
-            where = f"{index_path} frame {len(entries)}"
-            stamp = _number(d, "timestamp", where)
-            name = d.get("file")
-            if not isinstance(name, str) or not name or "/" in name or "\\" in name or name.startswith("."):
-                raise FrameFileError(f"{where}: file must be a PNG name inside the recording, got {name!r}")
-            poses = []
-            for key in ("T_base_camera", "T_base_tcp"):
-                v = d.get(key)
-                if v is None:
-                    poses.append(None)
-                    continue
-                try:
-                    T = np.asarray(v, dtype=np.float64)
-                except (TypeError, ValueError):
-                    T = np.zeros(0)
-                if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-                    raise FrameFileError(f"{where}: {key} must be a 4 x 4 matrix of numbers")
-                poses.append(T)
-            entries.append(_Entry(len(entries), stamp, name, poses[0], poses[1], n))
+        entries, self.partial_tail = _read_index(self.path)
         return entries
 
     def __len__(self) -> int:
@@ -480,4 +498,236 @@ class RecordingDepthCamera(DepthCamera):
             self.writer.append_units(raw, 0, frame.timestamp, frame.T_base_camera, tcp)
         else:
             self.writer.append(frame, tcp)
+        return frame
+
+
+# ---------------------------------------------------------------------------------------------
+# Colour recordings (npmo-color-frames/1): the same layout, 8-bit RGB PNGs
+
+
+@dataclass(frozen=True)
+class ColorRecordInfo:
+    """What a colour recording says about its camera."""
+
+    width: int
+    height: int
+    intrinsics: CameraIntrinsics | None  # None: the camera reported none with its frames
+    distortion: tuple[float, ...]  # OpenCV order (k1, k2, p1, p2[, k3]); () none
+    camera: dict[str, Any]
+    created_utc: str = ""
+
+
+class ColorFrameWriter:
+    """Writes a new colour recording, one RGB uint8 frame at a time, flushed after each (the
+    depth writer's rules: a new directory, meta.json first, each PNG renamed into place before
+    its line is appended)."""
+
+    def __init__(self, path: str | os.PathLike, width: int, height: int, intrinsics: CameraIntrinsics | None = None,
+                 distortion: tuple[float, ...] = (), camera_info: dict[str, Any] | None = None, fsync: bool = False):
+        self.path = Path(path)
+        if not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in (width, height)):
+            raise FrameFileError(f"{self.path}: width and height must be positive integers, got {width!r}, {height!r}")
+        if intrinsics is not None:
+            _check_intrinsics(_intrinsics_json(intrinsics), f"{self.path}")
+            if (intrinsics.width, intrinsics.height) != (width, height):
+                raise FrameFileError(f"{self.path}: intrinsics are {intrinsics.width} x {intrinsics.height}, "
+                                     f"the frames {width} x {height}")
+        self.width, self.height = int(width), int(height)
+        self.intrinsics = intrinsics
+        self.distortion = tuple(float(c) for c in distortion)
+        self.fsync = fsync
+        try:
+            self.path.mkdir(parents=False)
+        except FileExistsError:
+            raise FrameFileError(f"{self.path} exists; choose another recording (nothing is overwritten)") from None
+        except OSError as exc:
+            raise FrameFileError(f"{self.path}: cannot create the recording: {exc.strerror or exc}") from None
+        meta = {
+            "format": COLOR_FORMAT,
+            "kind": "color",
+            "created_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ"),
+            "camera": {"model": None, "serial": None, "source": None, **(camera_info or {})},
+            "size": [self.width, self.height],
+            "intrinsics": None if intrinsics is None else _intrinsics_json(intrinsics),
+            "distortion": {"model": "opencv", "coeffs": list(self.distortion)},
+            "pixels": "8-bit RGB PNG",
+        }
+        tmp = self.path / (META + ".tmp")
+        tmp.write_bytes((json.dumps(meta, indent=1) + "\n").encode())
+        os.replace(tmp, self.path / META)
+        self._index = open(self.path / INDEX, "x", encoding="utf-8")
+        self.count = 0
+
+    @property
+    def closed(self) -> bool:
+        return self._index.closed
+
+    def append(self, frame: ColorFrame, T_base_tcp: np.ndarray | None = None) -> int:
+        """Add one frame and return its index. Its intrinsics must be the recording's (a camera
+        does not change them mid-recording; a change would make the playback lie)."""
+        import cv2
+
+        if self.closed:
+            raise FrameFileError(f"{self.path}: the recording is closed")
+        image = np.asarray(frame.image)
+        if image.dtype != np.uint8 or image.shape != (self.height, self.width, 3):
+            raise FrameFileError(f"{self.path}: frame {self.count} must be RGB uint8 {self.height} x {self.width} x 3, "
+                                 f"got {image.dtype} {image.shape}")
+        if frame.intrinsics != self.intrinsics or tuple(frame.distortion) != self.distortion:
+            raise FrameFileError(f"{self.path}: frame {self.count}'s intrinsics or distortion differ from the recording's")
+        index = self.count
+        name = f"color_{index:06d}.png"
+        tmp = self.path / (name + ".tmp.png")
+        if not cv2.imwrite(str(tmp), np.ascontiguousarray(image[:, :, ::-1])):  # OpenCV writes BGR as an RGB PNG
+            raise FrameFileError(f"{tmp}: OpenCV could not write the PNG")
+        os.replace(tmp, self.path / name)
+        line: dict[str, Any] = {"index": index, "timestamp": float(frame.timestamp), "file": name}
+        for key, T in (("T_base_camera", frame.T_base_camera), ("T_base_tcp", T_base_tcp)):
+            pose = _pose_json(T, f"{self.path}: frame {index} {key}")
+            if pose is not None:
+                line[key] = pose
+        self._index.write(json.dumps(line) + "\n")
+        self._index.flush()
+        if self.fsync:
+            os.fsync(self._index.fileno())
+        self.count += 1
+        return index
+
+    def close(self) -> None:
+        if not self._index.closed:
+            self._index.close()
+
+    def __enter__(self) -> "ColorFrameWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class ColorFrameReader:
+    """A colour recording opened for reading (meta.json and frames.jsonl checked at once, each PNG
+    when read); iterates :class:`ColorFrame` with the recorded intrinsics, timestamps and poses."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        meta_path = self.path / META
+        if not self.path.is_dir():
+            raise FrameFileError(f"{self.path}: no such colour recording (expected a directory with {META})")
+        try:
+            meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise FrameFileError(f"{meta_path}: missing (not a colour recording)") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise FrameFileError(f"{meta_path}: not readable JSON: {exc}") from None
+        if not isinstance(meta, dict):
+            raise FrameFileError(f"{meta_path}: expected a JSON object")
+        if meta.get("format") == FORMAT:
+            raise FrameFileError(f"{meta_path}: a depth recording ({FORMAT}), not colour frames")
+        if meta.get("format") != COLOR_FORMAT or meta.get("kind") != "color":
+            raise FrameFileError(f"{meta_path}: format is {meta.get('format')!r}, this reader reads {COLOR_FORMAT!r}")
+        size = meta.get("size")
+        if (not isinstance(size, list) or len(size) != 2
+                or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size)):
+            raise FrameFileError(f"{meta_path}: size must be [width, height] in pixels, got {size!r}")
+        k = meta.get("intrinsics")
+        intrinsics = None if k is None else _check_intrinsics(k, str(meta_path))
+        if intrinsics is not None and (intrinsics.width, intrinsics.height) != tuple(size):
+            raise FrameFileError(f"{meta_path}: intrinsics are {intrinsics.width} x {intrinsics.height}, size {size}")
+        dist = meta.get("distortion", {"model": "opencv", "coeffs": []})
+        if (not isinstance(dist, dict) or dist.get("model") != "opencv" or not isinstance(dist.get("coeffs"), list)
+                or len(dist["coeffs"]) not in (0, 4, 5, 8, 12, 14)
+                or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in dist["coeffs"])):
+            raise FrameFileError(f"{meta_path}: distortion must be {{model: opencv, coeffs: [0, 4, 5, 8, 12 or 14 "
+                                 f"numbers]}}, got {dist!r}")
+        camera = meta.get("camera", {})
+        if not isinstance(camera, dict):
+            raise FrameFileError(f"{meta_path}: camera must be a mapping, got {type(camera).__name__}")
+        self.info = ColorRecordInfo(size[0], size[1], intrinsics, tuple(float(c) for c in dist["coeffs"]), camera,
+                                    str(meta.get("created_utc", "")))
+        self._entries, self.partial_tail = _read_index(self.path)
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def T_base_tcp(self, i: int) -> np.ndarray | None:
+        return self._entries[i].T_base_tcp
+
+    def _png(self, i: int) -> Path:
+        if not 0 <= i < len(self._entries):
+            raise FrameFileError(f"{self.path}: no frame {i} (the recording holds {len(self._entries)})")
+        return self.path / self._entries[i].file
+
+    def _check_png(self, i: int) -> None:
+        png = self._png(i)
+        try:
+            w, h, bits, colour = _png_header(png)
+        except FileNotFoundError:
+            raise FrameFileError(f"{png}: missing (frame {i} of {self.path / INDEX})") from None
+        except (OSError, ValueError) as exc:
+            raise FrameFileError(f"{png}: frame {i} is not a readable PNG ({exc})") from None
+        if (w, h) != (self.info.width, self.info.height):
+            raise FrameFileError(f"{png}: frame {i} is {w} x {h}, {META} says {self.info.width} x {self.info.height}")
+        if bits != 8 or colour != 2:
+            raise FrameFileError(f"{png}: frame {i} must be an 8-bit RGB PNG (bit depth {bits}, colour type {colour})")
+
+    def validate(self) -> "ColorFrameReader":
+        """Check every frame's PNG header (present, 8-bit RGB, the recording's size) without decoding."""
+        for i in range(len(self._entries)):
+            self._check_png(i)
+        return self
+
+    def frame(self, i: int) -> ColorFrame:
+        import cv2
+
+        self._check_png(i)
+        png = self._png(i)
+        bgr = cv2.imread(str(png), cv2.IMREAD_COLOR)
+        if bgr is None or bgr.shape != (self.info.height, self.info.width, 3):
+            raise FrameFileError(f"{png}: frame {i} does not decode to an RGB {self.info.height} x {self.info.width} image")
+        e = self._entries[i]
+        return ColorFrame(np.ascontiguousarray(bgr[:, :, ::-1]), e.timestamp, self.info.intrinsics, self.info.distortion,
+                          e.T_base_camera)
+
+    def __getitem__(self, i: int) -> ColorFrame:
+        return self.frame(i)
+
+    def __iter__(self) -> Iterator[ColorFrame]:
+        for i in range(len(self._entries)):
+            yield self.frame(i)
+
+
+class RecordingColorCamera(ColorCamera):
+    """Passes another colour camera's frames on unchanged and appends each to a new colour
+    recording at ``path``, created at the first frame (a :class:`ColorCamera` tells its size and
+    intrinsics only with its frames). ``pose_of_tcp``, when given, supplies T_base_tcp for each line."""
+
+    def __init__(self, camera: ColorCamera, path: str | os.PathLike, camera_info: dict[str, Any] | None = None,
+                 pose_of_tcp: Callable[[], np.ndarray | None] | None = None):
+        check_new_recording(path)
+        self.camera, self.path = camera, Path(path)
+        self.camera_info = camera_info
+        self.pose_of_tcp = pose_of_tcp
+        self.writer: ColorFrameWriter | None = None
+
+    def connect(self) -> None:
+        self.camera.connect()
+
+    def close(self) -> None:
+        try:
+            self.camera.close()
+        finally:
+            if self.writer is not None:
+                self.writer.close()
+
+    @property
+    def is_connected(self) -> bool:
+        return self.camera.is_connected
+
+    def read(self) -> ColorFrame:
+        frame = self.camera.read()
+        if self.writer is None:
+            h, w = frame.image.shape[:2]
+            info = self.camera_info if self.camera_info is not None else getattr(self.camera, "camera_info", None)
+            self.writer = ColorFrameWriter(self.path, w, h, frame.intrinsics, frame.distortion, info)
+        self.writer.append(frame, self.pose_of_tcp() if self.pose_of_tcp is not None else None)
         return frame

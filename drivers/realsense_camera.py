@@ -11,6 +11,21 @@ Depth is delivered as the sensor gave it: z16 units times the device's depth sca
 metres, 0 (no return, a hole) stays 0. No librealsense post-processing filter (hole filling,
 spatial, temporal) is applied: perception sees what the camera measured, and a recording of it
 (:class:`~npmo.drivers.frame_file.RecordingDepthCamera`, from ``last_units``) is bit-exact.
+
+:class:`RealSenseColorDepthCamera` is one device streaming colour (rgb8) and, optionally, depth
+in one pipeline, for the hand-eye calibration: ``.color`` is a :class:`ColorCamera` (RGB uint8,
+the colour stream profile's intrinsics and distortion) and ``.depth`` a :class:`DepthCamera`
+whose frames are aligned to the colour camera by librealsense's ``rs.align(rs.stream.color)``:
+each depth pixel is reprojected into the colour optical frame (the factory depth-to-colour
+extrinsics), so depth and colour share one optical frame and one set of intrinsics, which is what
+the calibration's table fit assumes (the calibrated mount is the colour camera's). Alignment
+resamples, it does not fill holes: pixels no depth ray lands on are 0 (invalid).
+
+Distortion: librealsense's ``brown_conrady`` coefficients are OpenCV's (k1, k2, p1, p2, k3) and
+are passed on as they are; all-zero coefficients of any model are no distortion. Another model
+with non-zero coefficients (``inverse_brown_conrady`` describes undistortion, ``modified_brown_conrady``
+differs from OpenCV's) cannot be used by OpenCV as it stands: such a stream reports no intrinsics
+(``intrinsics_note`` says why), and the calibration then measures them (``camera.intrinsics: calibrate``).
 """
 
 from __future__ import annotations
@@ -22,8 +37,8 @@ import numpy as np
 
 from .errors import DriverError, NotConnectedError
 from .frame_file import Distortion, units_to_metres
-from .interfaces import DepthCamera
-from .types import CameraIntrinsics, DepthFrame
+from .interfaces import ColorCamera, DepthCamera
+from .types import CameraIntrinsics, ColorFrame, DepthFrame
 
 INSTALL_HINT = ("pyrealsense2 is not installed: pip install -e .[realsense] (D415/D435 work with current "
                 "releases; an SR300 needs librealsense 2.50 or older, built by hand)")
@@ -116,15 +131,7 @@ class RealSenseDepthCamera(DepthCamera):
         if self._pipeline is not None:
             return
         rs = self._module()
-        found = self.list_devices(rs)
-        if not found:
-            raise DriverError(f"{self._who}: no RealSense camera connected (check the USB 3 cable; rs-enumerate-devices lists them)")
-        listing = ", ".join(map(str, found))
-        if self.serial is not None and self.serial not in {d.serial for d in found}:
-            raise DriverError(f"RealSense {self.serial} is not connected; connected: {listing}")
-        if self.serial is None and len(found) > 1:
-            raise DriverError(f"{len(found)} RealSense cameras connected ({listing}); name one by its serial")
-        device = next(d for d in found if self.serial in (None, d.serial))
+        device = _select_device(rs, self.serial, self._who)
         who = f"RealSense {device}"
 
         pipeline = rs.pipeline()
@@ -243,6 +250,19 @@ class RealSenseDepthCamera(DepthCamera):
         return DepthFrame(units_to_metres(units, self._depth_scale), k, float(depth.get_timestamp()) / 1000.0)
 
 
+def _select_device(rs: Any, serial: str | None, who: str) -> RealSenseDevice:
+    """The camera ``serial`` names (None: the only one connected); one-line errors naming serials."""
+    found = [_device(rs, dev) for dev in rs.context().query_devices()]
+    if not found:
+        raise DriverError(f"{who}: no RealSense camera connected (check the USB 3 cable; rs-enumerate-devices lists them)")
+    listing = ", ".join(map(str, found))
+    if serial is not None and serial not in {d.serial for d in found}:
+        raise DriverError(f"RealSense {serial} is not connected; connected: {listing}")
+    if serial is None and len(found) > 1:
+        raise DriverError(f"{len(found)} RealSense cameras connected ({listing}); name one by its serial")
+    return next(d for d in found if serial in (None, d.serial))
+
+
 def _stop(pipeline: Any) -> None:
     try:
         pipeline.stop()
@@ -252,3 +272,234 @@ def _stop(pipeline: Any) -> None:
 
 def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def opencv_distortion(model: str, coeffs: tuple[float, ...]) -> tuple[float, ...] | None:
+    """A librealsense distortion as OpenCV coefficients: () for none, None where OpenCV has no equal."""
+    if not any(coeffs) or model == "none":
+        return ()
+    if model == "brown_conrady":
+        return tuple(float(c) for c in coeffs[:5])
+    return None
+
+
+class RealSenseColorDepthCamera:
+    """Colour and (``with_depth``) aligned depth from one RealSense, in one pipeline.
+
+    ``color`` and ``depth`` are the two streams as a :class:`ColorCamera` and a
+    :class:`DepthCamera`; connecting either connects the device (once), closing the device closes
+    both. Each read waits for a new frameset (``frame_timeout_s``); ``start_timeout_s`` bounds the
+    first. Depth is in the colour camera's optical frame (``rs.align(rs.stream.color)``), with the
+    colour intrinsics."""
+
+    def __init__(self, serial: str | None = None, width: int = 640, height: int = 480, fps: int = 30,
+                 with_depth: bool = True, frame_timeout_s: float = 1.0, start_timeout_s: float = 5.0, rs: Any = None):
+        if width < 1 or height < 1 or fps < 1 or frame_timeout_s <= 0 or start_timeout_s <= 0:
+            raise ValueError("width, height, fps and the timeouts must be positive")
+        self.serial = serial
+        self.width, self.height, self.fps = int(width), int(height), int(fps)
+        self.with_depth = bool(with_depth)
+        self.frame_timeout_s, self.start_timeout_s = float(frame_timeout_s), float(start_timeout_s)
+        self._rs = rs
+        self._pipeline: Any = None
+        self._align: Any = None
+        self._device: RealSenseDevice | None = None
+        self._color_k: CameraIntrinsics | None = None
+        self.color_distortion = Distortion()  # as the stream profile says (librealsense's model and order)
+        self.intrinsics_note = ""  # why the colour frames carry no intrinsics, when they do not
+        self._opencv: tuple[float, ...] | None = ()
+        self._depth_scale: float | None = None
+        self.last_units: np.ndarray | None = None
+        self.color = _ColorStream(self)
+        self.depth = _AlignedDepthStream(self)
+
+    @property
+    def _who(self) -> str:
+        return f"RealSense {self.serial}" if self.serial else "RealSense camera"
+
+    @property
+    def is_connected(self) -> bool:
+        return self._pipeline is not None
+
+    def _need(self) -> None:
+        if self._pipeline is None:
+            raise NotConnectedError(f"{self._who} is not connected; call connect() first")
+
+    @property
+    def device(self) -> RealSenseDevice:
+        self._need()
+        assert self._device is not None
+        return self._device
+
+    @property
+    def color_intrinsics(self) -> CameraIntrinsics:
+        """The colour stream's intrinsics (also those of the aligned depth)."""
+        self._need()
+        assert self._color_k is not None
+        return self._color_k
+
+    @property
+    def depth_scale(self) -> float:
+        self._need()
+        if self._depth_scale is None:
+            raise DriverError(f"{self._who}: connected without depth")
+        return self._depth_scale
+
+    @property
+    def camera_info(self) -> dict[str, Any]:
+        d = self.device
+        return {"model": d.name, "serial": d.serial, "source": "realsense", "firmware": d.firmware, "usb": d.usb,
+                "mode": f"{self.width}x{self.height}@{self.fps}", "depth": "aligned to color" if self.with_depth else "off"}
+
+    def connect(self) -> None:
+        """Find the camera, start colour (and depth) and wait for a first frameset (idempotent)."""
+        if self._pipeline is not None:
+            return
+        if self._rs is None:
+            self._rs = load_pyrealsense2()
+        rs = self._rs
+        device = _select_device(rs, self.serial, self._who)
+        who = f"RealSense {device}"
+        pipeline, config = rs.pipeline(), rs.config()
+        config.enable_device(device.serial)
+        config.enable_stream(rs.stream.color, self.width, self.height, rs.format.rgb8, self.fps)
+        mode = f"colour {self.width} x {self.height} rgb8"
+        if self.with_depth:
+            config.enable_stream(rs.stream.depth, self.width, self.height, rs.format.z16, self.fps)
+            mode += " and depth z16"
+        mode += f" at {self.fps} fps"
+        if not config.can_resolve(rs.pipeline_wrapper(pipeline)):
+            raise DriverError(f"{who} cannot stream {mode}" + (f" (USB {device.usb}: a USB 2 link offers fewer modes)"
+                                                                if device.usb.startswith("2") else ""))
+        try:
+            profile = pipeline.start(config)
+        except RuntimeError as exc:
+            raise DriverError(f"{who}: could not start {mode}: {_one_line(exc)}") from None
+        try:
+            k = profile.get_stream(rs.stream.color).as_video_stream_profile().get_intrinsics()
+            if (k.width, k.height) != (self.width, self.height):
+                raise DriverError(f"{who} streams colour {k.width} x {k.height}, not the {self.width} x {self.height} asked for")
+            self._color_k = CameraIntrinsics(int(k.width), int(k.height), float(k.fx), float(k.fy), float(k.ppx), float(k.ppy))
+            self.color_distortion = Distortion(_enum_name(k.model), tuple(float(c) for c in k.coeffs))
+            self._opencv = opencv_distortion(self.color_distortion.model, self.color_distortion.coeffs)
+            self.intrinsics_note = "" if self._opencv is not None else (
+                f"the colour stream's {self.color_distortion.model} distortion has no OpenCV equal: no intrinsics "
+                "reported (calibrate them: camera.intrinsics: calibrate)")
+            if self.with_depth:
+                self._depth_scale = float(profile.get_device().first_depth_sensor().get_depth_scale())
+                self._align = rs.align(rs.stream.color)
+            self._device, self._pipeline = device, pipeline
+            self._frames(self.start_timeout_s, f"{who} started but sent no frames within {self.start_timeout_s:g} s")
+        except BaseException as exc:
+            self._pipeline = None
+            _stop(pipeline)
+            if isinstance(exc, RuntimeError) and not isinstance(exc, DriverError):
+                raise DriverError(f"{who}: {_one_line(exc)}") from None
+            raise
+
+    def close(self) -> None:
+        pipeline, self._pipeline = self._pipeline, None
+        if pipeline is not None:
+            _stop(pipeline)
+
+    def _frames(self, timeout_s: float, late: str) -> Any:
+        try:
+            return self._pipeline.wait_for_frames(max(1, int(round(timeout_s * 1000))))
+        except RuntimeError as exc:
+            raise CameraTimeout(f"{late} (librealsense: {_one_line(exc)})") from None
+
+    def read_color(self) -> ColorFrame:
+        self._need()
+        frames = self._frames(self.frame_timeout_s, f"{self._who}: no colour frame within {self.frame_timeout_s:g} s")
+        color = frames.get_color_frame()
+        if not color:
+            raise DriverError(f"{self._who}: a frameset without a colour frame")
+        image = np.asanyarray(color.get_data())
+        k = self._color_k
+        assert k is not None
+        if image.dtype != np.uint8 or image.shape != (k.height, k.width, 3):
+            raise DriverError(f"{self._who}: colour frame is {image.dtype} {image.shape}, expected uint8 ({k.height}, {k.width}, 3)")
+        image = np.array(image, copy=True)  # the frame's buffer returns to librealsense's pool
+        ok = self._opencv is not None
+        return ColorFrame(image, float(color.get_timestamp()) / 1000.0, k if ok else None, self._opencv if ok else ())
+
+    def read_depth(self) -> DepthFrame:
+        self._need()
+        if self._align is None:
+            raise DriverError(f"{self._who}: connected without depth (with_depth=False)")
+        frames = self._frames(self.frame_timeout_s, f"{self._who}: no depth frame within {self.frame_timeout_s:g} s")
+        try:
+            aligned = self._align.process(frames)
+        except RuntimeError as exc:
+            raise DriverError(f"{self._who}: aligning depth to colour failed: {_one_line(exc)}") from None
+        depth = aligned.get_depth_frame()
+        if not depth:
+            raise DriverError(f"{self._who}: a frameset without a depth frame")
+        units = np.asanyarray(depth.get_data())
+        k = self._color_k
+        assert k is not None and self._depth_scale is not None
+        if units.dtype != np.uint16 or units.shape != (k.height, k.width):
+            raise DriverError(f"{self._who}: aligned depth is {units.dtype} {units.shape}, expected uint16 ({k.height}, {k.width})")
+        units = np.array(units, copy=True)
+        self.last_units = units
+        return DepthFrame(units_to_metres(units, self._depth_scale), k, float(depth.get_timestamp()) / 1000.0)
+
+
+class _ColorStream(ColorCamera):
+    """The device's colour stream as a ColorCamera."""
+
+    def __init__(self, device: RealSenseColorDepthCamera):
+        self._dev = device
+
+    def connect(self) -> None:
+        self._dev.connect()
+
+    def close(self) -> None:
+        self._dev.close()
+
+    @property
+    def is_connected(self) -> bool:
+        return self._dev.is_connected
+
+    @property
+    def camera_info(self) -> dict[str, Any]:
+        return self._dev.camera_info
+
+    def read(self) -> ColorFrame:
+        return self._dev.read_color()
+
+
+class _AlignedDepthStream(DepthCamera):
+    """The device's depth, aligned to colour, as a DepthCamera (colour intrinsics)."""
+
+    def __init__(self, device: RealSenseColorDepthCamera):
+        self._dev = device
+
+    def connect(self) -> None:
+        self._dev.connect()
+
+    def close(self) -> None:
+        self._dev.close()
+
+    @property
+    def is_connected(self) -> bool:
+        return self._dev.is_connected
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        return self._dev.color_intrinsics
+
+    @property
+    def depth_scale(self) -> float:
+        return self._dev.depth_scale
+
+    @property
+    def last_units(self) -> np.ndarray | None:
+        return self._dev.last_units
+
+    @property
+    def camera_info(self) -> dict[str, Any]:
+        return self._dev.camera_info
+
+    def read(self) -> DepthFrame:
+        return self._dev.read_depth()

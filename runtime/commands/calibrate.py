@@ -1,8 +1,17 @@
 """``npmo calibrate handeye --config FILE``: the wrist camera's mount and the grid on the table.
 
 Runs the hand-eye procedure in MuJoCo (``backend: mujoco``) or on the workcell (``backend:
-workcell``: the planned views are listed and the operator must type ``yes`` before the arm moves),
-then writes the calibration file (never over an older one).
+workcell``), then writes the calibration file (never over an older one).
+
+At the workcell, ``--workcell FILE`` names the ``backend: ur3`` runtime config that gives the robot
+(host, TCP offset, timeouts), the camera and the safety limits, the same file ``npmo run`` takes.
+The command connects (under the config's timeouts), reads where the arm is, plans the views, lists
+them and moves only after the operator types ``yes`` at a terminal. Input that is not a terminal
+(a pipe, a file, a service) never confirms: "no terminal: not moving". A calibration sweeps the
+arm through a dozen tilted poses above the table, so the word must come from a person watching
+it (the tests run the command under a pseudo-terminal). After the views the arm returns to its
+start pose (also when a view fails), then the file is written and checked against the workcell
+config's mount and grid tolerances (the check ``npmo run`` makes).
 """
 
 from __future__ import annotations
@@ -26,6 +35,11 @@ def register(sub) -> None:
     h.add_argument("-o", "--output", metavar="FILE.yaml",
                    help="calibration file to write (default <output_dir>/handeye-<UTC time>.yaml); never overwritten")
     h.add_argument("--images", metavar="DIR", help="also save each view's image as PNG in DIR (a new folder)")
+    h.add_argument("--workcell", metavar="FILE", help="backend workcell: the workcell's runtime config (backend: ur3, "
+                                                      "e.g. configs/ur3_sr300.yaml): robot, camera and safety limits")
+    h.add_argument("--color-recording", metavar="NAME.frames",
+                   help="backend workcell with camera.driver: recorded: the colour frames to replay, in view order "
+                        "(the depth comes from camera.recording)")
     h.set_defaults(func=run_handeye_command)
 
 
@@ -39,7 +53,8 @@ def _load(path: str):
 
 
 def confirm_on_terminal(planned) -> bool:
-    """The operator's go-ahead before the real arm moves: the plan is listed, ``yes`` is required."""
+    """The operator's go-ahead before the real arm moves: the plan is listed, ``yes`` is required,
+    typed at a terminal (input that is not a terminal never confirms; end of input or Ctrl-C refuse)."""
     print(f"The arm will move through {len(planned)} views above the board and back:", file=sys.stderr)
     for v in planned:
         p = v.T_base_pad[:3, 3]
@@ -48,12 +63,52 @@ def confirm_on_terminal(planned) -> bool:
     if not sys.stdin.isatty():
         print("no terminal to confirm on: not moving", file=sys.stderr)
         return False
-    return input("Workspace clear, speed limits set, hand on the stop? Type yes to move: ").strip().lower() == "yes"
+    try:
+        answer = input("Workspace clear, speed limits set, hand on the stop? Type yes to move: ")
+    except (EOFError, KeyboardInterrupt):
+        print("", file=sys.stderr)
+        return False
+    return answer.strip().lower() == "yes"
 
 
-def _workcell_rig(config):
-    raise UsageError(f"{config.path}: backend: workcell needs the UR3 (ur-rtde) and wrist-camera drivers, which this build "
-                     "does not have yet; calibrate in simulation with backend: mujoco")
+def _workcell(config, args):
+    """The connected calibration workcell for ``--workcell`` (one-line errors), or a UsageError."""
+    from npmo.drivers.errors import DriverError
+    from npmo.runtime.config import ConfigError
+    from npmo.runtime.workcell_calibration import open_calibration_workcell
+
+    from .run import load_workcell_config
+
+    if not args.workcell:
+        raise UsageError(f"{config.path}: backend: workcell needs --workcell FILE: the workcell's runtime config "
+                         "(backend: ur3, e.g. configs/ur3_sr300.yaml) with its robot, camera and safety limits")
+    wc = load_workcell_config(args.workcell)
+    try:
+        cell = open_calibration_workcell(wc, args.color_recording)
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"npmo calibrate handeye: workcell {wc.source}; connecting to {wc.robot.host} and the {wc.camera.driver} camera",
+          file=sys.stderr, flush=True)
+    try:
+        cell.connect()
+    except DriverError as exc:
+        raise UsageError(f"could not connect: {exc}") from None
+    return wc, cell
+
+
+def _check_for_runtime(wc, output: str) -> str:
+    """Whether ``npmo run`` with ``wc`` will accept the calibration just written (a line to print)."""
+    import dataclasses
+
+    from npmo.calibration.errors import CalibrationError
+    from npmo.runtime.config import ConfigError
+    from npmo.runtime.workcell_config import load_workcell_calibration
+
+    try:
+        load_workcell_calibration(dataclasses.replace(wc, calibration_file=os.path.abspath(output)))
+    except (ConfigError, CalibrationError) as exc:
+        return f"WARNING: npmo run with {wc.source} will refuse this calibration: {exc}"
+    return f"npmo run with {wc.source} accepts it (set its calibration_file to {os.path.abspath(output)})"
 
 
 def _save_images(outcome, folder: str) -> None:
@@ -93,6 +148,9 @@ def run_handeye_command(args: argparse.Namespace) -> int:
     from npmo.calibration.procedure import outcome_to_calibration
 
     config = _load(args.config)
+    if config.backend == "mujoco" and (args.workcell or args.color_recording):
+        raise UsageError(f"{config.path}: backend: mujoco calibrates in simulation; --workcell and --color-recording "
+                         "are for backend: workcell")
     output = args.output or default_output_path(config.output_dir)
     refuse_existing(output, "calibration file")
     refuse_existing(args.images, "image folder")
@@ -111,10 +169,15 @@ def run_handeye_command(args: argparse.Namespace) -> int:
             outcome = run.outcome
             kind = "simulation"
         else:
-            rig = _workcell_rig(config)
             from npmo.calibration.procedure import run_handeye
 
-            outcome = run_handeye(config, rig, confirm=confirm_on_terminal)
+            if args.color_recording and not args.workcell:
+                raise UsageError("--color-recording needs --workcell FILE")
+            wc, cell = _workcell(config, args)
+            try:
+                outcome = run_handeye(config, cell.rig(), confirm=confirm_on_terminal)
+            finally:
+                cell.close()
             run, kind = None, "workcell"
         if args.images:
             _save_images(outcome, args.images)
@@ -132,4 +195,6 @@ def run_handeye_command(args: argparse.Namespace) -> int:
               f"(nominal was {run.nominal_mount_error_mm:.2f} mm, {run.nominal_mount_error_deg:.2f} deg off); grid origin "
               f"{run.workspace_origin_error_mm:.3f} mm, yaw {run.workspace_yaw_error_deg:.4f} deg, height {run.workspace_height_error_mm:+.3f} mm")
     print(f"calibration file: {output}")
+    if kind == "workcell":
+        print(_check_for_runtime(wc, output))
     return 0
