@@ -402,6 +402,13 @@ class RealSenseColorDepthCamera:
         if pipeline is not None:
             _stop(pipeline)
 
+    def __enter__(self) -> "RealSenseColorDepthCamera":
+        self.connect()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
     def _frames(self, timeout_s: float, late: str) -> Any:
         try:
             return self._pipeline.wait_for_frames(max(1, int(round(timeout_s * 1000))))

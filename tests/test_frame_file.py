@@ -310,3 +310,121 @@ def test_npmo_sim_records_frames_and_refuses_an_existing_path(tmp_path, capsys):
     assert main(["sim", "--scenario", str(scenario), "--record-frames", str(tmp_path / "no" / "x.frames")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "x.frames" in err
+
+
+# ---------------------------------------------------------------------------------------------
+# Colour recordings
+
+
+def _rgb(i: int) -> np.ndarray:
+    rng = np.random.default_rng(i)
+    return rng.integers(0, 256, (K.height, K.width, 3)).astype(np.uint8)
+
+
+class _FakeColor:
+    """A ColorCamera serving generated frames (no recording of its own)."""
+
+    def __init__(self, intrinsics=K, distortion=(0.1, -0.05, 0.001, 0.002, 0.01)):
+        from npmo.drivers import ColorFrame
+
+        self.k, self.d, self.n, self.connected, self._frame = intrinsics, distortion, 0, False, ColorFrame
+
+    def connect(self):
+        self.connected = True
+
+    def close(self):
+        self.connected = False
+
+    @property
+    def is_connected(self):
+        return self.connected
+
+    def read(self):
+        self.n += 1
+        return self._frame(_rgb(self.n), 100.0 + self.n, self.k, self.d, np.eye(4) * 1.0)
+
+    def __enter__(self):
+        self.connect()
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def test_colour_recording_round_trip_is_bit_exact_with_intrinsics_and_poses(tmp_path):
+    from npmo.drivers.frame_file import COLOR_FORMAT, ColorFrameReader, RecordingColorCamera
+    from npmo.drivers.recorded_camera import RecordedColorCamera
+
+    path = tmp_path / "views.color.frames"
+    source = _FakeColor()
+    tcp = np.eye(4)
+    tcp[:3, 3] = (0.3, 0.0, 0.2)
+    with RecordingColorCamera(source, path, camera_info=INFO, pose_of_tcp=lambda: tcp) as cam:
+        sent = [cam.read() for _ in range(3)]
+    meta = json.loads((path / "meta.json").read_text())
+    assert meta["format"] == COLOR_FORMAT and meta["kind"] == "color" and meta["size"] == [K.width, K.height]
+    assert meta["distortion"] == {"model": "opencv", "coeffs": list(source.d)} and meta["camera"]["serial"] == "0042"
+    back = ColorFrameReader(path).validate()
+    assert len(back) == 3 and back.info.intrinsics == K
+    np.testing.assert_array_equal(back.T_base_tcp(1), tcp)
+    with RecordedColorCamera(path, at_end="error") as play:
+        for f in sent:
+            g = play.read()
+            np.testing.assert_array_equal(g.image, f.image)  # RGB order kept, lossless
+            assert g.image.dtype == np.uint8 and g.intrinsics == K and g.distortion == source.d
+            assert g.timestamp == f.timestamp
+            np.testing.assert_array_equal(g.T_base_camera, f.T_base_camera)
+        with pytest.raises(DriverError, match="has no more frames"):
+            play.read()
+    import cv2
+
+    on_disk = cv2.imread(str(path / "color_000000.png"), cv2.IMREAD_COLOR)
+    np.testing.assert_array_equal(on_disk[:, :, ::-1], sent[0].image)  # an ordinary RGB PNG
+
+
+def test_a_colour_camera_without_intrinsics_records_null_and_plays_back_none(tmp_path):
+    from npmo.drivers.frame_file import RecordingColorCamera
+    from npmo.drivers.recorded_camera import RecordedColorCamera
+
+    path = tmp_path / "nok.frames"
+    with RecordingColorCamera(_FakeColor(intrinsics=None, distortion=()), path) as cam:
+        cam.read()
+    assert json.loads((path / "meta.json").read_text())["intrinsics"] is None
+    with RecordedColorCamera(path) as play:
+        f = play.read()
+        assert f.intrinsics is None and f.distortion == () and play.read() is f  # hold at the end
+
+
+def test_depth_and_colour_readers_refuse_each_other_in_one_line(tmp_path):
+    from npmo.drivers.frame_file import ColorFrameReader, ColorFrameWriter
+
+    depth = tmp_path / "d.frames"
+    FrameFileWriter(depth, K, SCALE, INFO).close()
+    colour = tmp_path / "c.frames"
+    ColorFrameWriter(colour, K.width, K.height, K).close()
+    with pytest.raises(FrameFileError, match="a colour recording .*not depth frames"):
+        FrameFileReader(colour)
+    with pytest.raises(FrameFileError, match="a depth recording .*not colour frames"):
+        ColorFrameReader(depth)
+    with pytest.raises(FrameFileError, match="exists; choose another recording"):
+        ColorFrameWriter(colour, K.width, K.height)
+
+
+def test_colour_writer_refuses_a_wrong_frame_and_a_changed_camera(tmp_path):
+    from npmo.drivers import ColorFrame
+    from npmo.drivers.frame_file import ColorFrameReader, ColorFrameWriter
+
+    path = tmp_path / "w.frames"
+    with ColorFrameWriter(path, K.width, K.height, K) as w:
+        w.append(ColorFrame(_rgb(0), 1.0, K))
+        with pytest.raises(FrameFileError, match="must be RGB uint8"):
+            w.append(ColorFrame(_rgb(0)[:, :, 0], 2.0, K))
+        with pytest.raises(FrameFileError, match="intrinsics or distortion differ"):
+            w.append(ColorFrame(_rgb(0), 2.0, None))
+    with open(path / "frames.jsonl", "a") as f:
+        f.write('{"index": 1, "timest')  # a writer killed mid-line
+    r = ColorFrameReader(path)
+    assert len(r) == 1 and r.partial_tail
+    (path / "color_000000.png").write_bytes(b"not a png")
+    with pytest.raises(FrameFileError, match="not a readable PNG"):
+        r.frame(0)

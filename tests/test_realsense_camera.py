@@ -311,3 +311,146 @@ def test_recording_a_realsense_is_bit_exact(recording, tmp_path):
     for i in range(2):
         np.testing.assert_array_equal(back.raw(i), source.raw(i + 1))
         assert back.timestamp(i) == pytest.approx(source.timestamp(i + 1), abs=1e-6)
+
+
+# ---------------------------------------------------------------------------------------------
+# Colour and aligned depth from one device (the calibration's camera)
+
+from npmo.drivers import ColorCamera, ColorFrame, DepthCamera  # noqa: E402
+from npmo.drivers.realsense_camera import RealSenseColorDepthCamera, opencv_distortion  # noqa: E402
+
+CK = CameraIntrinsics(48, 36, 44.0, 44.5, 24.1, 17.9)  # the colour stream's: the aligned depth's too
+CCOEFFS = (0.12, -0.25, 0.001, -0.002, 0.1)
+
+
+class FakeRGBDConfig(FakeConfig):
+    def resolve(self) -> FakeDevice:
+        devices = [d for d in self.rs.devices if self.serial in (None, d.get_info(self.rs.camera_info.serial_number))]
+        if not devices:
+            raise RuntimeError("No device connected")
+        for stream, w, h, fmt, fps in self.streams:
+            want = self.rs.format.z16 if stream == self.rs.stream.depth else self.rs.format.rgb8
+            if fmt != want or (w, h, fps) not in devices[0].modes:
+                raise RuntimeError("Couldn't resolve requests")
+        return devices[0]
+
+
+class FakeFrameset:
+    def __init__(self, rs, i: int, aligned: bool = False):
+        self.rs, self.i, self.aligned = rs, i, aligned
+
+    def get_color_frame(self):
+        image = self.rs.colour(self.i)
+        return SimpleNamespace(get_data=lambda: memoryview(image), get_timestamp=lambda: 2000.0 + self.i)
+
+    def get_depth_frame(self):
+        if not self.aligned:
+            raise AssertionError("the depth must be read from the aligned frameset")
+        return FakeDepthFrame(self.rs, self.i)
+
+
+class FakeRGBDPipeline(FakePipeline):
+    def start(self, config):
+        profile = super().start(config)
+        rs = self.rs
+        kc = SimpleNamespace(width=CK.width, height=CK.height, fx=CK.fx, fy=CK.fy, ppx=CK.cx, ppy=CK.cy,
+                             model=rs.color_model, coeffs=list(rs.color_coeffs))
+        kd = profile.get_stream(rs.stream.depth).as_video_stream_profile().get_intrinsics()
+        streams = {rs.stream.color: kc, rs.stream.depth: kd}
+        return SimpleNamespace(get_device=profile.get_device, get_stream=lambda s: SimpleNamespace(
+            as_video_stream_profile=lambda: SimpleNamespace(get_intrinsics=lambda: streams[s])))
+
+    def wait_for_frames(self, timeout_ms: int = 5000):
+        self.rs.waits.append(timeout_ms)
+        if self.rs.stalled or self.next >= len(self.rs.reader):
+            raise RuntimeError(f"Frame didn't arrive within {timeout_ms}")
+        self.next += 1
+        return FakeFrameset(self.rs, self.next - 1)
+
+
+class FakeRGBDRS(FakeRS):
+    def __init__(self, recording, **kw):
+        super().__init__(recording, **kw)
+        self.color_model, self.color_coeffs = self.distortion.brown_conrady, CCOEFFS
+        self.aligned_to: list = []
+
+    def colour(self, i: int) -> np.ndarray:
+        return np.full((CK.height, CK.width, 3), (10 * i, 100, 200), dtype=np.uint8)
+
+    def pipeline(self):
+        return FakeRGBDPipeline(self)
+
+    def config(self):
+        return FakeRGBDConfig(self)
+
+    def align(self, to):
+        self.aligned_to.append(to)
+        return SimpleNamespace(process=lambda frames: FakeFrameset(self, frames.i, aligned=True))
+
+
+def test_colour_and_aligned_depth_share_one_pipeline_and_the_colour_intrinsics(recording):
+    rs = FakeRGBDRS(recording)
+    source = FrameFileReader(recording)
+    dev = RealSenseColorDepthCamera("123456", 48, 36, 30, frame_timeout_s=0.25, rs=rs)
+    assert isinstance(dev.color, ColorCamera) and isinstance(dev.depth, DepthCamera)
+    with dev.color:  # either stream connects the device
+        assert rs.pipelines[0].config.streams == [(rs.stream.color, 48, 36, rs.format.rgb8, 30),
+                                                  (rs.stream.depth, 48, 36, rs.format.z16, 30)]
+        assert rs.aligned_to == [rs.stream.color] and len(rs.pipelines) == 1
+        c = dev.color.read()
+        assert isinstance(c, ColorFrame) and c.image.dtype == np.uint8 and c.image.shape == (36, 48, 3)
+        assert c.intrinsics == CK and c.distortion == CCOEFFS and c.timestamp == pytest.approx(2.001)
+        assert c.image[0, 0].tolist() == [10, 100, 200]
+        d = dev.depth.read()
+        assert d.intrinsics == CK == dev.depth.intrinsics  # depth in the colour optical frame
+        np.testing.assert_allclose(d.depth, source.raw(2) * SCALE, atol=1e-7)
+        assert dev.depth.depth_scale == SCALE and dev.camera_info["depth"] == "aligned to color"
+    assert not dev.is_connected and rs.stops == 1
+    with pytest.raises(NotConnectedError):
+        dev.color.read()
+
+
+@pytest.mark.parametrize("model, coeffs, expected", [
+    ("brown_conrady", CCOEFFS, CCOEFFS),
+    ("inverse_brown_conrady", (0.0,) * 5, ()),
+    ("none", (), ()),
+    ("inverse_brown_conrady", CCOEFFS, None),
+    ("modified_brown_conrady", CCOEFFS, None),
+])
+def test_only_opencv_compatible_distortion_is_passed_on(model, coeffs, expected):
+    assert opencv_distortion(model, coeffs) == expected
+
+
+def test_a_colour_distortion_opencv_cannot_use_reports_no_intrinsics(recording):
+    rs = FakeRGBDRS(recording)
+    rs.color_model = rs.distortion.inverse_brown_conrady
+    with RealSenseColorDepthCamera(None, 48, 36, rs=rs) as dev:
+        f = dev.color.read()
+        assert f.intrinsics is None and f.distortion == ()
+        assert "inverse_brown_conrady" in dev.intrinsics_note and "calibrate" in dev.intrinsics_note
+
+
+def test_colour_errors_are_one_line(recording):
+    rs = FakeRGBDRS(recording, usb="2.1")
+    with pytest.raises(DriverError) as err:
+        RealSenseColorDepthCamera("123456", 1280, 720, 30, rs=rs).connect()
+    assert str(err.value).startswith("RealSense 123456 (Intel RealSense D435) cannot stream colour 1280 x 720 rgb8 and "
+                                     "depth z16 at 30 fps") and "USB 2.1" in str(err.value)
+    rs = FakeRGBDRS(recording)
+    dev = RealSenseColorDepthCamera(None, 48, 36, frame_timeout_s=0.25, rs=rs)
+    dev.connect()
+    rs.stalled = True
+    with pytest.raises(CameraTimeout, match=r"no colour frame within 0.25 s") as e:
+        dev.color.read()
+    assert "\n" not in str(e.value)
+    dev.close()
+    with pytest.raises(DriverError, match="2 RealSense cameras connected"):
+        RealSenseColorDepthCamera(rs=FakeRGBDRS(recording, devices=(("1", "D415"), ("2", "D435")))).connect()
+
+
+def test_colour_only_has_no_depth(recording):
+    rs = FakeRGBDRS(recording)
+    with RealSenseColorDepthCamera(None, 48, 36, with_depth=False, rs=rs) as dev:
+        assert rs.pipelines[0].config.streams == [(rs.stream.color, 48, 36, rs.format.rgb8, 30)]
+        with pytest.raises(DriverError, match="connected without depth"):
+            dev.depth.read()
