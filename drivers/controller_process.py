@@ -60,13 +60,17 @@ def _build(spec: ClientSpec):
 def _serve(conn, spec: ClientSpec) -> None:
     """The child: build the client, answer ``(method, args)`` requests until told to close.
 
-    Ctrl-C at the terminal reaches the whole process group: the child ignores it, so that the
-    parent, which handles it, can still stop the arm through this client. If the parent dies
-    without saying "close" (killed, crashed), the control child stops the arm before it exits.
+    Ctrl-C (and the hang-up of a closed terminal or ssh session) reaches the whole process
+    group: the child ignores both, so that the parent, which handles them, can still stop the arm
+    through this client. If the parent dies without saying "close" (killed, crashed, hung up), the
+    control child stops the arm before it exits. Replies carry the request's number, so a reply
+    the parent stopped waiting for (a watchdog, a Ctrl-C between send and receive) is never taken
+    for the answer to a later call.
     """
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
     if spec.log_path:  # ur_rtde prints reconnect chatter from C++: keep it out of the operator's console
         import os
 
@@ -76,12 +80,12 @@ def _serve(conn, spec: ClientSpec) -> None:
     try:
         client = _build(spec)
     except Exception as exc:  # noqa: BLE001 -- reported to the parent as one line
-        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        conn.send((0, "error", f"{type(exc).__name__}: {exc}"))
         return
-    conn.send(("ok", None))
+    conn.send((0, "ok", None))
     while True:
         try:
-            method, args = conn.recv()
+            seq, method, args = conn.recv()
         except (EOFError, OSError):  # the parent is gone without closing: leave the arm at rest
             if spec.kind == "control":
                 _stop_orphaned(client)
@@ -91,13 +95,13 @@ def _serve(conn, spec: ClientSpec) -> None:
                 result = tuple(getattr(client, name)() for name in spec.snapshot)
             elif method == "close":
                 client.disconnect()
-                conn.send(("ok", None))
+                conn.send((seq, "ok", None))
                 return
             else:
                 result = getattr(client, method)(*args)
-            conn.send(("ok", result))
+            conn.send((seq, "ok", result))
         except Exception as exc:  # noqa: BLE001
-            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+            conn.send((seq, "error", f"{type(exc).__name__}: {exc}"))
 
 
 def _stop_orphaned(client) -> None:
@@ -117,7 +121,8 @@ class ControllerProcess:
 
     def __init__(self, spec: ClientSpec) -> None:
         self.spec = spec
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # kill() runs under it too, from a call's own watchdog
+        self._seq = 0
         self._proc: mp.process.BaseProcess | None = None
         self._conn = None
         self.started_in_s: float | None = None
@@ -146,7 +151,7 @@ class ControllerProcess:
 
     def wait_ready(self, timeout_s: float) -> None:
         try:
-            self._wait(timeout_s, f"connecting the RTDE {self.spec.kind} interface")
+            self._wait(0, timeout_s, f"connecting the RTDE {self.spec.kind} interface")
         except DriverError:
             self.kill()
             raise
@@ -157,18 +162,24 @@ class ControllerProcess:
         with self._lock:
             if not self.alive:
                 raise DriverError(f"the RTDE {self.spec.kind} interface to {self.spec.host} is not running")
+            self._seq += 1
             try:
-                self._conn.send((method, args))
+                self._conn.send((self._seq, method, args))
             except (OSError, BrokenPipeError) as exc:
                 self.kill()
                 raise DriverError(f"the RTDE {self.spec.kind} interface to {self.spec.host} ended: {exc}") from None
-            return self._wait(timeout_s, f"{method}()")
+            return self._wait(self._seq, timeout_s, f"{method}()")
 
-    def _wait(self, timeout_s: float, what: str) -> Any:
+    def _wait(self, seq: int, timeout_s: float, what: str) -> Any:
+        """The reply to request ``seq``; replies to earlier requests nobody waited for are dropped."""
         conn = self._conn
+        deadline = time.monotonic() + timeout_s
         try:
-            ready = conn.poll(timeout_s)
-            reply = conn.recv() if ready else None
+            while True:
+                ready = conn.poll(max(0.0, deadline - time.monotonic()))
+                reply = conn.recv() if ready else None
+                if reply is None or reply[0] == seq:
+                    break
         except (EOFError, OSError):
             code = self._proc.exitcode if self._proc is not None else None
             self.kill()
@@ -178,7 +189,7 @@ class ControllerProcess:
             self.kill()
             raise ControllerTimeout(f"{self.spec.host}: no answer to {what} within {timeout_s:g} s "
                                     f"(RTDE {self.spec.kind} interface stopped)")
-        status, value = reply
+        _, status, value = reply
         if status == "error":
             raise DriverError(f"{self.spec.host}: {what} failed: {value}")
         return value
@@ -192,15 +203,19 @@ class ControllerProcess:
                 pass
         self.kill()
 
-    def kill(self) -> None:
-        proc, conn = self._proc, self._conn
-        self._proc = self._conn = None
+    def kill(self, grace_s: float = 0.3) -> None:
+        """End the child: its pipe is closed first (a control child then stops the arm on its
+        own, if it can still talk), then it is killed if it has not gone within ``grace_s``."""
+        with self._lock:
+            proc, conn = self._proc, self._conn
+            self._proc = self._conn = None
         if conn is not None:
             try:
                 conn.close()
             except OSError:
                 pass
         if proc is not None:
+            proc.join(timeout=grace_s)
             if proc.is_alive():
                 proc.kill()
             proc.join(timeout=2.0)

@@ -56,6 +56,7 @@ _FAULT_BITS = (1 << 8) | (1 << 9)  # violation, fault
 ROBOT_MODE_RUNNING = 7
 RUNTIME_PLAYING = 2
 _MOVING_QD = 1e-3  # rad/s: any joint faster than this is moving
+CLOCK_DRIFT = 1e-3  # s/s the controller's clock may fall behind this machine's before samples count as old
 
 
 @dataclass(frozen=True)
@@ -125,10 +126,10 @@ class URArm(Arm):
         self._receive: ControllerProcess | None = None
         self._control: ControllerProcess | None = None
         self._dashboard = DashboardConnection(settings.host, timeout_s=settings.command_timeout_s)
-        self._stop_requested = threading.Event()
+        self._stops = 0  # stop() calls so far: a move ends STOPPED if one arrives after it began
         self._moving = threading.Event()
         self._last_timestamp: float | None = None
-        self._last_advance = 0.0
+        self._freshest: tuple[float, float] | None = None  # (host minus controller clock, when), freshest sample
         self.connect_seconds: dict[str, float] = {}  # how long each connection took (check-hardware reports it)
         self.controller_info: dict[str, str] = {}
 
@@ -170,7 +171,7 @@ class URArm(Arm):
         self.connect_seconds["control"] = self._control.started_in_s or 0.0
         if not self._control.call("setTcp", pose_vector(s.T_tool0_tcp), timeout_s=s.command_timeout_s):
             raise DriverError(f"{s.host}: the controller refused the TCP offset {pose_vector(s.T_tool0_tcp)}")
-        self._last_timestamp = None
+        self._last_timestamp, self._freshest = None, None
         self._wait_for_fresh_state()
 
     def _wait_for_fresh_state(self) -> None:
@@ -212,30 +213,40 @@ class URArm(Arm):
         if not self.is_connected:
             raise NotConnectedError(f"the UR arm at {self.settings.host} is not connected")
 
-    def _sample(self) -> _Sample:
+    def _sample(self, timeout_s: float | None = None) -> _Sample:
         if self._receive is None:
             raise NotConnectedError(f"the UR arm at {self.settings.host} is not connected")
-        v = self._receive.call("snapshot", timeout_s=self.settings.command_timeout_s)
+        v = self._receive.call("snapshot", timeout_s=timeout_s or self.settings.command_timeout_s)
         connected, ts, tcp, target, q, qd, force, mode, bits, runtime = v
         return _Sample(bool(connected), float(ts), pose_matrix(tcp), pose_matrix(target), np.asarray(q, dtype=float),
                        np.asarray(qd, dtype=float), np.asarray(force, dtype=float)[:3], int(mode), int(bits), int(runtime))
 
-    def _fresh_sample(self) -> _Sample:
-        """A sample that is live: the link is connected and the controller's clock moves."""
-        s = self._sample()
+    def _fresh_sample(self, timeout_s: float | None = None) -> _Sample:
+        """A sample that is live: the link is connected and the sample is no older than
+        ``stale_state_s``. Its age is how far this machine's clock minus the controller's has risen
+        above the smallest such offset seen (the freshest sample), which may creep up by
+        ``CLOCK_DRIFT`` for the two clocks' drift. A changed timestamp alone proves nothing: after a
+        stalled stream the first new sample differs from the last one, and is old."""
+        s = self._sample(timeout_s)
         now = time.monotonic()
         host = self.settings.host
         if not s.connected:
             raise DriverError(f"{host}: the RTDE connection dropped (the client keeps only the last values)")
-        if self._last_timestamp is None or s.timestamp != self._last_timestamp:
-            if self._last_timestamp is not None and s.timestamp < self._last_timestamp:
-                raise DriverError(f"{host}: the controller clock went back from {self._last_timestamp:.3f} s to "
-                                  f"{s.timestamp:.3f} s (a restarted controller?)")
-            self._last_timestamp, self._last_advance = s.timestamp, now
-        elif now - self._last_advance > self.settings.stale_state_s:
-            raise ControllerTimeout(f"{host}: the robot state is stale: the controller timestamp stayed at "
-                                    f"{s.timestamp:.3f} s for {now - self._last_advance:.2f} s "
-                                    f"(limit {self.settings.stale_state_s:g} s)")
+        if self._last_timestamp is not None and s.timestamp < self._last_timestamp:
+            raise DriverError(f"{host}: the controller clock went back from {self._last_timestamp:.3f} s to "
+                              f"{s.timestamp:.3f} s (a restarted controller?)")
+        self._last_timestamp = s.timestamp
+        offset = now - s.timestamp
+        if self._freshest is None:
+            self._freshest = (offset, now)
+            return s
+        best, at = self._freshest
+        age = offset - (best + CLOCK_DRIFT * (now - at))
+        if age <= 0.0:
+            self._freshest = (offset, now)
+        elif age > self.settings.stale_state_s:
+            raise ControllerTimeout(f"{host}: the robot state is stale: the controller's sample (its clock at "
+                                    f"{s.timestamp:.3f} s) is {age:.2f} s old (limit {self.settings.stale_state_s:g} s)")
         return s
 
     def _state_of(self, s: _Sample) -> ArmState:
@@ -270,6 +281,7 @@ class URArm(Arm):
 
     def move_path(self, waypoints: list[Waypoint]) -> MoveResult:
         self._require_connected()
+        stops_before = self._stops  # a stop() from now on (even during the checks) ends this move
         start = self.state()
         check_waypoints(waypoints, self.limits, start_position=start.T_base_tcp[:3, 3])
         if self._path_check is not None:
@@ -283,40 +295,43 @@ class URArm(Arm):
                                   0.0, 0, start)
         except DriverError as exc:
             return self._faulted(f"before moving: {exc}", time.perf_counter(), 0, [])
-        self._stop_requested.clear()
-        return self._watch(waypoints, start)
+        return self._watch(waypoints, start, stops_before)
 
-    def _watch(self, waypoints: list[Waypoint], start: ArmState) -> MoveResult:
+    def _watch(self, waypoints: list[Waypoint], start: ArmState, stops_before: int) -> MoveResult:
         s = self.settings
+        stopped = lambda: self._stops != stops_before  # noqa: E731
         budget = planned_duration(start.T_base_tcp[:3, 3], waypoints) + s.move_timeout_margin_s
         end = np.asarray(waypoints[-1].T_base_tcp, dtype=float)[:3, 3]
         trace: list[tuple] = []
         t0 = time.perf_counter()
         self._moving.set()
         try:
+            if stopped():
+                return self._ended(MoveOutcome.STOPPED, "stop() was called before the path started", t0, 0, trace)
             try:
-                if not self._control.call("moveL", self._encode(waypoints), True,
-                                          timeout_s=max(s.command_timeout_s, s.path_start_timeout_s)):
+                if not self._start_path(waypoints):
                     return self._ended(MoveOutcome.FAULT, "the controller refused the path", t0, 0, trace)
             except DriverError as exc:
                 return self._faulted(f"starting the path: {exc}", t0, 0, trace)
             period, trace_period = 1.0 / s.poll_hz, 1.0 / s.trace_hz
+            # a read that takes longer than a stale state would be is a fault in itself
+            read_timeout = min(s.command_timeout_s, max(0.05, 2.0 * s.stale_state_s))
             next_trace, done, last_motion, previous = t0, 0, t0, start.T_base_tcp[:3, 3]
             while True:
                 time.sleep(period)
                 now = time.perf_counter()
                 try:
-                    sample = self._fresh_sample()
-                    progress = int(self._control.call("getAsyncOperationProgress", timeout_s=s.command_timeout_s))
+                    sample = self._fresh_sample(read_timeout)
+                    progress = int(self._control.call("getAsyncOperationProgress", timeout_s=read_timeout))
                 except DriverError as exc:
                     return self._faulted(f"during the path: {exc}", t0, done, trace)
-                if now >= next_trace:
+                if now >= next_trace and (not trace or sample.timestamp > trace[-1][0]):
                     trace.append((sample.timestamp, sample.target_tcp[:3, 3], sample.T_tcp[:3, 3], sample.q))
                     next_trace = now + trace_period
                 if progress >= 0:
                     done = max(done, min(progress, len(waypoints)))
                 flags = safety_flags(sample.safety_bits)
-                if not flags.ok:
+                if not flags.ok:  # the controller stopped the arm itself; stopL makes sure of the program
                     outcome = MoveOutcome.PROTECTIVE_STOP if flags.protective_stop and not flags.emergency_stop else MoveOutcome.FAULT
                     self._stop_linear_quietly()
                     return self._ended(outcome, f"the controller reports {flags} mid-path", t0, done, trace)
@@ -325,7 +340,7 @@ class URArm(Arm):
                     self._stop_linear_quietly()
                     return self._ended(MoveOutcome.PROTECTIVE_STOP, f"contact force {force:.0f} N above the "
                                        f"{self.limits.max_contact_force:g} N limit: stopped", t0, done, trace)
-                if self._stop_requested.is_set():
+                if stopped():
                     self._stop_linear_quietly()
                     return self._ended(MoveOutcome.STOPPED, "stop() was called", t0, done, trace)
                 if np.any(np.abs(sample.qd) > _MOVING_QD) or np.linalg.norm(sample.T_tcp[:3, 3] - previous) > 1e-5:
@@ -348,40 +363,69 @@ class URArm(Arm):
         finally:
             self._moving.clear()
 
+    def _start_path(self, waypoints: list[Waypoint]) -> bool:
+        """The asynchronous moveL. ur_rtde 1.6.5 re-uploads its control script with each path and
+        can send the path before that script runs, which refuses it with nothing moved: then, and
+        only while the arm is at rest with no safety stop and the script runs again, once more."""
+        s = self.settings
+        timeout = max(s.command_timeout_s, s.path_start_timeout_s)
+        rows = self._encode(waypoints)
+        if self._control.call("moveL", rows, True, timeout_s=timeout):
+            return True
+        deadline = time.monotonic() + s.path_start_timeout_s
+        while time.monotonic() < deadline:
+            state = self._state_of(self._fresh_sample())
+            if not state.safety.ok or state.mode is ArmMode.MOVING:
+                return False
+            if self.program_running():
+                return bool(self._control.call("moveL", rows, True, timeout_s=timeout))
+            time.sleep(0.02)
+        return False
+
     def stop(self) -> None:
-        """Decelerate now. From another thread during a move: the watching loop stops the arm
-        within one poll period and ends the move STOPPED; when idle: ``stopL`` at once."""
-        self._stop_requested.set()
-        if not self._moving.is_set() and self._control is not None and self._control.alive:
+        """Decelerate now (safe from another thread): ``stopL`` at once, queued behind at most one
+        short call on the control link; a move under way, or one being checked, ends STOPPED."""
+        self._stops += 1
+        if self._control is not None and self._control.alive:
             self._stop_linear_quietly()
 
-    def _stop_linear_quietly(self) -> None:
-        """``stopL``; if the control link cannot, the dashboard's ``stop`` ends the program instead."""
+    def _stop_linear_quietly(self, timeout_s: float | None = None) -> bool:
+        """``stopL``; if the control link cannot, the dashboard's ``stop`` ends the program instead.
+        True when one of them confirmed it."""
         s = self.settings
-        try:
-            self._control.call("stopL", float(min(s.stop_deceleration, self.limits.max_tcp_acceleration)),
-                               timeout_s=s.command_timeout_s)
-            return
-        except (DriverError, AttributeError):
-            pass
-        self._dashboard_stop()
-
-    def _dashboard_stop(self) -> None:
-        try:
-            self._dashboard.stop_program()
-        except DriverError:
-            try:  # once more on a new connection: this is the last way to stop the arm
-                self._dashboard.close()
-                self._dashboard.stop_program()
+        control = self._control
+        t = timeout_s or s.command_timeout_s
+        if control is not None and control.alive:
+            try:  # a disconnected client's stopL returns quietly without sending anything: ask first and after
+                if control.call("isConnected", timeout_s=t):
+                    control.call("stopL", float(min(s.stop_deceleration, self.limits.max_tcp_acceleration)), timeout_s=t)
+                    if control.call("isConnected", timeout_s=t):
+                        return True
             except DriverError:
                 pass
+        return self._dashboard_stop()
+
+    def _dashboard_stop(self) -> bool:
+        """The program stopped from the dashboard; True when the controller answered "Stopped"."""
+        for attempt in range(2):  # the second time on a new connection: the last way to stop the arm
+            try:
+                if attempt:
+                    self._dashboard.close()
+                if self._dashboard.stop_program().lower().startswith("stopped"):
+                    return True
+            except DriverError:
+                pass
+        return False
 
     def _faulted(self, reason: str, t0: float, done: int, trace: list) -> MoveResult:
-        """A link failed mid-move: stop the program from the dashboard, drop the links, report."""
-        self._dashboard_stop()
+        """A link failed mid-move: stop the arm (stopL if the control link still answers, else the
+        dashboard), drop the links, report; say so loudly when no stop was confirmed."""
+        confirmed = self._stop_linear_quietly(timeout_s=min(0.5, self.settings.command_timeout_s))
         for link in (self._control, self._receive):
             if link is not None:
                 link.kill()
+        if not confirmed:
+            reason += "; ARM NOT CONFIRMED STOPPED (neither stopL nor the dashboard's stop answered): check the arm"
         return MoveResult(MoveOutcome.FAULT, reason, time.perf_counter() - t0, done, None,
                           *self._trace_summary(trace))
 
@@ -405,7 +449,11 @@ class URArm(Arm):
 
     # -- after a protective stop (the operator's command, after the operator confirmed) -------
     def safety_status(self) -> str:
+        """The dashboard's safety status (e.g. NORMAL, PROTECTIVE_STOP); works without the RTDE links."""
         return self._dashboard.safety_status()
+
+    def robot_mode(self) -> str:
+        return self._dashboard.robot_mode()
 
     def unlock_protective_stop(self) -> str:
         """Unlock, close the popup, build new clients (the script is uploaded again) and poll until

@@ -12,6 +12,7 @@ import argparse
 import importlib
 import sys
 
+from npmo.drivers.errors import DriverError
 from npmo.policies.problem import ProblemError
 from npmo.runtime.commands._common import UsageError
 
@@ -31,7 +32,9 @@ COMMAND_MODULES = (
 
 
 # Errors whose message is meant for the user as it stands.
-USER_ERRORS: tuple[type[BaseException], ...] = (UsageError, ProblemError, FileNotFoundError, IsADirectoryError, PermissionError)
+# DriverError: a hardware fault the command did not handle itself (one line naming the device), never a traceback.
+USER_ERRORS: tuple[type[BaseException], ...] = (UsageError, ProblemError, DriverError, FileNotFoundError, IsADirectoryError,
+                                               PermissionError)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -127,9 +127,14 @@ class CycleParts:
 
 
 class RearrangementCycle:
-    def __init__(self, parts: CycleParts, config: RuntimeConfig, status: Callable[[str], None] | None = None):
+    def __init__(self, parts: CycleParts, config: RuntimeConfig, status: Callable[[str], None] | None = None,
+                 recover_arm_faults: bool = True):
+        """``recover_arm_faults``: a move that ended FAULT (a lost link, a watchdog, a stale state)
+        is recovered automatically (reconnect, home, look again; the simulation) or ends the
+        session for an operator to decide (a real workcell: nothing moves again unasked)."""
         self.p = parts
         self.config = config
+        self.recover_arm_faults = recover_arm_faults
         self.status = status or (lambda line: None)
         self.world = GridWorld(parts.problem)
         self.machine = StateMachine(self._record_transition)
@@ -273,7 +278,9 @@ class RearrangementCycle:
 
     def _move(self, waypoints: list[Waypoint], checked: bool = False) -> MoveResult:
         """Check the path (unless ``_first_acceptable`` just did, from the same state), then move;
-        a refused path is a fault before any motion."""
+        a refused path is a fault before any motion, and so is an abort that came during the checks."""
+        if self._abort.is_set():
+            self._fault("aborted by the operator: arm stopped")
         state = self.p.arm.state()
         if not state.safety.ok:
             self._fault(f"the arm reports a safety stop ({state.safety}) before moving")
@@ -282,6 +289,8 @@ class RearrangementCycle:
                 self.p.checker.check(waypoints, state.T_base_tcp, state.q)
             except PathRejected as exc:
                 self._fault(f"path refused before motion: {exc}")
+        if self._abort.is_set():
+            self._fault("aborted by the operator: arm stopped")
         return self.p.arm.move_path(waypoints)
 
     def _first_acceptable(self, candidates: list[list[Waypoint]]) -> list[Waypoint] | None:
@@ -577,6 +586,8 @@ class RearrangementCycle:
         return next(p for p in pushes if p.waypoints is accepted), True
 
     def _move_failed(self, result: MoveResult, doing: str) -> None:
+        if result.outcome is MoveOutcome.FAULT and not self.recover_arm_faults:
+            self._fault(f"the arm faulted while {doing}: {result.reason}")
         if result.outcome is MoveOutcome.FAULT:
             self._recover_or_fault(f"the arm faulted while {doing}: {result.reason}")
         else:  # a protective or emergency stop, or stop(): an operator must look

@@ -65,10 +65,13 @@ def make_camera(config: RuntimeConfig) -> DepthCamera:
         from npmo.drivers.recorded_camera import RecordedDepthCamera
 
         return RecordedDepthCamera(c.recording, at_end="hold")
-    from npmo.drivers.realsense_camera import RealSenseDepthCamera
+    from npmo.drivers.realsense_camera import RealSenseColorDepthCamera
 
-    return RealSenseDepthCamera(serial=c.serial, width=c.width, height=c.height, fps=c.fps,
-                                frame_timeout_s=c.frame_timeout_s)
+    # Depth aligned to the colour camera: the hand-eye calibration located the colour camera's
+    # optical frame, so the depth must be in that frame, with its intrinsics.
+    device = RealSenseColorDepthCamera(serial=c.serial, width=c.width, height=c.height, fps=c.fps,
+                                       frame_timeout_s=c.frame_timeout_s)
+    return device.depth
 
 
 @dataclass
@@ -87,7 +90,7 @@ class Workcell:
 
     def connect(self) -> None:
         """Arm first, then camera; on any failure both are closed again (nothing half-open)."""
-        try:
+        try:  # BaseException: a Ctrl-C or a camera library's own error must not leave the arm connected
             t0 = time.perf_counter()
             self.arm.connect()
             self.connect_seconds.update(self.arm.connect_seconds)
@@ -95,7 +98,7 @@ class Workcell:
             self.camera.connect()
             self.connect_seconds["camera"] = time.perf_counter() - t1
             self.connect_seconds["total"] = time.perf_counter() - t0
-        except DriverError:
+        except BaseException:
             self.close()
             raise
 
@@ -134,6 +137,18 @@ class Workcell:
                      f"grid origin {np.round(self.workspace.T_base_grid[:3, 3], 4).tolist()} m, "
                      f"{self.workspace.grid_size} x {self.workspace.grid_size} cells of {self.workspace.cell_size * 1e3:.1f} mm")
         return lines
+
+    def not_ready(self) -> list[str]:
+        """Why a run must not start (a safety stop, no control script, the pad outside the box)."""
+        state = self.arm.state()
+        problems = []
+        if not state.safety.ok:
+            problems.append(f"the controller reports a safety stop: {state.safety}")
+        if not self.arm.program_running():
+            problems.append("the control script is not running")
+        if not self.config.safety.inside_box(state.T_base_tcp[:3, 3]):
+            problems.append("the pad is outside the workspace box: jog it inside first")
+        return problems
 
     def first_motion(self, object_height: float) -> list[Waypoint]:
         """The path the session starts with (home), checked here, before the operator is asked."""

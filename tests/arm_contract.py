@@ -83,7 +83,7 @@ def check_stop_from_another_thread(make_arm, reachable_path) -> None:
         timer.start()
         result = arm.move_path(path)
         timer.join()
-        assert result.outcome in (MoveOutcome.STOPPED, MoveOutcome.REACHED)
+        assert result.outcome in (MoveOutcome.STOPPED, MoveOutcome.REACHED), f"{result.outcome}: {result.reason}"
         if result.outcome is MoveOutcome.STOPPED:
             assert result.waypoints_done <= len(path)
 

@@ -149,7 +149,9 @@ def test_a_dropped_connection_mid_path_faults_stops_the_program_and_reconnects(e
         assert "dropped" in result.reason or "stale" in result.reason or "ended" in result.reason, result.reason
         assert time.perf_counter() - t0 < 3.0
         lines = [e.get("line", "") for e in emulator.events(kind="dashboard")]
-        assert any(line.strip() == "stop" for line in lines), lines  # the program was stopped from the dashboard
+        stopl = [e for e in emulator.events(kind="command") if e.get("name") == "stopl"]
+        assert stopl or any(line.strip() == "stop" for line in lines), lines  # stopL if it got through, else the dashboard
+        assert "NOT CONFIRMED" not in result.reason
         assert emulator.wait_for(lambda st: not st["moving"], timeout_s=2.0)
         assert not arm.is_connected
         arm.clear_fault()  # the cycle's RECOVER: new clients in new processes

@@ -39,6 +39,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SQUARE = tuple((a, b) for a in range(4) for b in range(4))
 SCENE = Problem(shapes=[SQUARE], initial=[(20, 20, 0)], target=[(30, 24, 0)])
 PAD_OFFSET_M = 0.12
+CB3 = (3, 15, 7, 106331)  # the workcell's controller (configs/ur3_sr300.yaml): 125 Hz RTDE, lighter to emulate
 
 
 @pytest.fixture(scope="module")
@@ -143,7 +144,7 @@ def motions(emu) -> list[dict]:
 
 
 def test_run_shows_what_it_will_do_and_moves_nothing_without_the_word(dry_run):
-    with EmulatedController(initial_pose=start_pose()) as emu:
+    with EmulatedController(controller_version=CB3, initial_pose=start_pose()) as emu:
         config = write_config(dry_run, emu.host, "refuse.yaml")
         op = Operator("run", "--config", config, "--target", str(dry_run["root"] / "target.yaml"), "--no-record")
         op.expect("Type 'move'", 60)
@@ -157,7 +158,7 @@ def test_run_shows_what_it_will_do_and_moves_nothing_without_the_word(dry_run):
 
 
 def test_run_solves_the_scene_over_the_emulator_with_recorded_frames(dry_run, tmp_path):
-    with EmulatedController(initial_pose=start_pose()) as emu:
+    with EmulatedController(controller_version=CB3, initial_pose=start_pose()) as emu:
         config = write_config(dry_run, emu.host, "solve.yaml", motion={"travel_speed": 0.25})
         record, summary = tmp_path / "run.rrd", tmp_path / "run.json"
         op = Operator("run", "--config", config, "--target", str(dry_run["root"] / "target.yaml"),
@@ -175,7 +176,7 @@ def test_run_solves_the_scene_over_the_emulator_with_recorded_frames(dry_run, tm
 
 
 def test_keyboard_pause_resume_and_abort(dry_run):
-    with EmulatedController(initial_pose=start_pose()) as emu:
+    with EmulatedController(controller_version=CB3, initial_pose=start_pose()) as emu:
         config = write_config(dry_run, emu.host, "keys.yaml")
         op = Operator("run", "--config", config, "--target", str(dry_run["root"] / "target.yaml"), "--no-record")
         op.expect("Type 'move'", 60)
@@ -201,7 +202,7 @@ def test_keyboard_pause_resume_and_abort(dry_run):
 def test_ctrl_c_at_the_terminal_stops_the_arm_and_keeps_the_record(dry_run, tmp_path):
     import signal
 
-    with EmulatedController(initial_pose=start_pose()) as emu:
+    with EmulatedController(controller_version=CB3, initial_pose=start_pose()) as emu:
         config = write_config(dry_run, emu.host, "ctrlc.yaml")
         record = tmp_path / "ctrlc.rrd"
         op = Operator("run", "--config", config, "--target", str(dry_run["root"] / "target.yaml"), "--record", str(record))
@@ -218,7 +219,7 @@ def test_ctrl_c_at_the_terminal_stops_the_arm_and_keeps_the_record(dry_run, tmp_
 
 
 def test_a_protective_stop_is_unlocked_only_after_the_operator_says_so(dry_run, tmp_path):
-    with EmulatedController(initial_pose=start_pose(), unlock_delay_s=0.0) as emu:
+    with EmulatedController(controller_version=CB3, initial_pose=start_pose(), unlock_delay_s=0.0) as emu:
         config = write_config(dry_run, emu.host, "stop.yaml")
         record = tmp_path / "stop.rrd"
         op = Operator("run", "--config", config, "--target", str(dry_run["root"] / "target.yaml"), "--record", str(record))
@@ -242,7 +243,7 @@ def test_a_protective_stop_is_unlocked_only_after_the_operator_says_so(dry_run, 
 
 
 def test_check_hardware_reports_without_moving(dry_run, tmp_path):
-    with EmulatedController(initial_pose=start_pose()) as emu:
+    with EmulatedController(controller_version=CB3, initial_pose=start_pose()) as emu:
         config = write_config(dry_run, emu.host, "check.yaml")
         op = Operator("check-hardware", "--config", config, "--json", str(tmp_path / "hw.json"))
         assert op.finish() == 0, op.output
@@ -251,7 +252,7 @@ def test_check_hardware_reports_without_moving(dry_run, tmp_path):
 
 
 def test_check_hardware_on_a_silent_controller_is_one_line_and_bounded(dry_run):
-    with EmulatedController(initial_pose=start_pose(), silent=True) as emu:
+    with EmulatedController(controller_version=CB3, initial_pose=start_pose(), silent=True) as emu:
         config = write_config(dry_run, emu.host, "silent.yaml", robot={"connect_timeout_s": 1.0, "command_timeout_s": 0.5})
         t0 = time.perf_counter()
         op = Operator("check-hardware", "--config", config)
@@ -261,7 +262,7 @@ def test_check_hardware_on_a_silent_controller_is_one_line_and_bounded(dry_run):
 
 
 def test_capture_target_at_the_workcell_asks_before_going_home(dry_run, tmp_path):
-    with EmulatedController(initial_pose=start_pose()) as emu:
+    with EmulatedController(controller_version=CB3, initial_pose=start_pose()) as emu:
         config = write_config(dry_run, emu.host, "capture.yaml")
         out = tmp_path / "captured.yaml"
         op = Operator("capture-target", "--config", config, "--scenario", str(dry_run["root"] / "target.yaml"),

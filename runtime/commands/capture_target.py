@@ -104,10 +104,10 @@ def _perceive_workcell(problem, config_path: str):
     from npmo.perception.pipeline import PerceptionConfig, Perceiver
     from npmo.runtime.operator_console import confirm
 
-    from .run import CONFIRM_WORD, connect_or_explain, load_workcell_config, open_checked_workcell
+    from .run import CONFIRM_WORD, connect_or_explain, default_client_log, load_workcell_config, open_checked_workcell
 
     config = load_workcell_config(config_path)
-    cell = open_checked_workcell(config)
+    cell = open_checked_workcell(config, default_client_log())
     connect_or_explain(cell)
     try:
         for line in cell.report():
@@ -124,6 +124,15 @@ def _perceive_workcell(problem, config_path: str):
                      f"at {max(w.speed for w in path)} m/s (checked), then the camera looks"]
             if not confirm(lines, CONFIRM_WORD, sys.stdin, sys.stdout):
                 print("npmo capture-target: not confirmed; nothing moved")
+                return None
+            now = cell.arm.state().T_base_tcp[:3, 3]
+            if np.linalg.norm(now - here) > HOME_TOLERANCE_M / 2:  # jogged while the question waited
+                print(f"npmo capture-target: the pad moved {np.linalg.norm(now - here) * 1e3:.1f} mm while waiting for the "
+                      "confirmation; the path shown no longer starts there: nothing moved, run it again")
+                return None
+            problems = cell.not_ready()
+            if problems:
+                print(f"npmo capture-target: not moving: {'; '.join(problems)}")
                 return None
             moved = cell.arm.move_path(path)
             if not moved.reached:

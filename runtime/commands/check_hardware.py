@@ -5,7 +5,8 @@ control: the control script is uploaded, which starts a program but moves nothin
 camera, prints what was found, times a few state reads, and says whether the first motion a run
 would make (home) passes the path checks. Exit 0 when everything answered and the arm is ready to
 move, 1 when it is not (safety stop, script not running, pad outside the box, first motion
-refused), 2 on a config, calibration or connection error.
+refused, the hardware stopped answering during the report), 2 on a config, calibration or
+connection error.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import time
 import numpy as np
 
 from ._common import refuse_existing, write_json
-from .run import add_workcell_options, connect_or_explain, load_workcell_config, open_checked_workcell
+from .run import add_workcell_options, connect_or_explain, default_client_log, load_workcell_config, open_checked_workcell
 
 
 def register(sub) -> None:
@@ -34,7 +35,8 @@ def run(args: argparse.Namespace) -> int:
 
     refuse_existing(args.json)
     config = load_workcell_config(args.config)
-    cell = open_checked_workcell(config)
+    log = default_client_log()
+    cell = open_checked_workcell(config, log)
     print(f"npmo check-hardware: config {config.source}; connecting to {config.robot.host} "
           f"and the {config.camera.driver} camera (no motion)", flush=True)
     connect_or_explain(cell)
@@ -53,12 +55,7 @@ def run(args: argparse.Namespace) -> int:
         ms = np.array(latencies) * 1e3
         print(f"  state read: median {np.median(ms):.2f} ms, p95 {np.percentile(ms, 95):.2f} ms over {len(ms)} reads")
         report["state_read_ms"] = {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95))}
-        if not state.safety.ok:
-            problems.append(f"the controller reports a safety stop: {state.safety}")
-        if not cell.arm.program_running():
-            problems.append("the control script is not running")
-        if not config.safety.inside_box(state.T_base_tcp[:3, 3]):
-            problems.append("the pad is outside the workspace box: jog it inside before a run")
+        problems += cell.not_ready()
         try:
             cell.first_motion(config.scene.object_height_m)
         except PathRejected as exc:
@@ -70,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
     report["problems"] = problems
     for p in problems:
         print(f"  NOT READY: {p}")
-    print(f"npmo check-hardware: {'ready: npmo run would ask to move' if not problems else 'not ready'}")
+    print(f"npmo check-hardware: {'ready: npmo run would ask to move' if not problems else 'not ready'} "
+          f"(ur_rtde's own messages: {log})")
     if args.json:
         write_json(args.json, report, indent=1)
     return 0 if not problems else 1

@@ -130,8 +130,16 @@ def plan_lines(problem, target_path, config, cell, record, first_path) -> list[s
     ]
 
 
+def default_client_log() -> str:
+    """Where ur_rtde's console chatter goes when there is no recording to put it beside."""
+    import tempfile
+
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
+    return os.path.join(tempfile.gettempdir(), f"npmo-ur_rtde-{stamp}-{os.getpid()}.log")
+
+
 def run(args: argparse.Namespace) -> int:
-    from npmo.drivers.errors import PathRejected
+    from npmo.drivers.errors import DriverError, PathRejected
     from npmo.runtime.operator_console import confirm
 
     config = load_workcell_config(args.config)
@@ -141,17 +149,24 @@ def run(args: argparse.Namespace) -> int:
     refuse_existing(args.json)
     if record is not None:
         os.makedirs(os.path.dirname(os.path.abspath(record)), exist_ok=True)
-    cell = open_checked_workcell(config, None if record is None else record + ".ur_rtde.log")
+    cell = open_checked_workcell(config, default_client_log() if record is None else record + ".ur_rtde.log")
     print(f"npmo run: config {config.source}; connecting to {config.robot.host} and the {config.camera.driver} camera",
           flush=True)
     connect_or_explain(cell)
     try:
-        for line in cell.report():
-            print(f"  {line}", flush=True)
         try:
+            for line in cell.report():
+                print(f"  {line}", flush=True)
+            problems = cell.not_ready()
+            if problems:
+                print(f"npmo run: not starting: {'; '.join(problems)}", flush=True)
+                return 1
             first = cell.first_motion(config.scene.object_height_m)
         except PathRejected as exc:
             print(f"npmo run: not starting: the first motion is refused: {exc}", flush=True)
+            return 1
+        except DriverError as exc:
+            print(f"npmo run: not starting: the hardware failed: {exc}", flush=True)
             return 1
         lines = plan_lines(problem, target_path, config, cell, record, first)
         if not confirm(lines, CONFIRM_WORD, sys.stdin, sys.stdout):
@@ -182,7 +197,7 @@ def _run_confirmed(args, config, cell, problem, target_path, record) -> int:
             from npmo.runtime.workcell_session import cycle_parts
 
             cycle = RearrangementCycle(cycle_parts(problem, cell, recorder, seed=attempt), config,
-                                       status=lambda line: print(line, flush=True))
+                                       status=lambda line: print(line, flush=True), recover_arm_faults=False)
             with KeyboardControl(on_pause=cycle.request_pause, on_resume=cycle.resume, on_abort=cycle.request_abort,
                                  input_stream=sys.stdin, output_stream=sys.stdout):
                 result = cycle.run()
@@ -201,32 +216,42 @@ def _run_confirmed(args, config, cell, problem, target_path, record) -> int:
     return {Outcome.SOLVED: 0, Outcome.INTERRUPTED: 130}.get(last.outcome, 1)
 
 
+def _controller_status(cell) -> tuple[str, str]:
+    """(safety status, robot mode) from the dashboard: it answers when the RTDE links are gone."""
+    from npmo.drivers.errors import DriverError
+
+    try:
+        return cell.arm.safety_status(), cell.arm.robot_mode()
+    except DriverError as exc:
+        return f"unknown ({exc})", "unknown"
+
+
 def _resume_after_fault(cell, reason: str) -> bool:
     """The arm is already stopped. Ask the operator; unlock or reconnect only when told to."""
     from npmo.drivers.errors import DriverError
     from npmo.runtime.operator_console import ask
 
-    try:
-        state = cell.arm.state()
-        protective = state.safety.protective_stop
-        detail = cell.arm.safety_status()
-    except DriverError as exc:
-        protective, detail = False, str(exc)
-    if protective:
-        answer = ask(f"protective stop (controller: {detail}). Inspect the workcell and clear the cause. "
-                     "Type 'unlock' to unlock it and go on from home, or 'abort' to end",
-                     ("unlock", "abort"), sys.stdin, sys.stdout)
-        if answer != "unlock":
-            return False
-        try:
-            print(f"npmo run: {cell.arm.unlock_protective_stop()}; the control script runs again", flush=True)
-        except DriverError as exc:
-            print(f"npmo run: could not unlock: {exc}", flush=True)
-            return False
-        return True
-    answer = ask(f"the session ended on a fault: {reason} (controller: {detail}). Type 'retry' to reconnect and go on "
-                 "from home, or 'abort' to end",
-                 ("retry", "abort"), sys.stdin, sys.stdout)
+    safety, mode = _controller_status(cell)
+    print(f"npmo run: the controller reports safety {safety}, robot mode {mode}", flush=True)
+    upper = safety.upper()
+    if "EMERGENCY" in upper or "FAULT" in upper or "VIOLATION" in upper:
+        print("npmo run: an emergency stop or a safety fault: release it at the pendant, power the arm on and "
+              "start npmo run again; nothing is resumed from here", flush=True)
+        return False
+    if "PROTECTIVE" in upper or "SAFEGUARD" in upper:
+        for _ in range(3):
+            answer = ask(f"protective stop ({reason}). Inspect the workcell and clear the cause. Type 'unlock' to "
+                         "unlock it and go on from home, or 'abort' to end", ("unlock", "abort"), sys.stdin, sys.stdout)
+            if answer != "unlock":
+                return False
+            try:
+                print(f"npmo run: {cell.arm.unlock_protective_stop()}; the control script runs again", flush=True)
+                return True
+            except DriverError as exc:  # e.g. within the controller's 5 s after the stop: ask again
+                print(f"npmo run: could not unlock: {exc}", flush=True)
+        return False
+    answer = ask(f"the session ended on a fault: {reason}. Type 'retry' to reconnect and go on from home, or "
+                 "'abort' to end", ("retry", "abort"), sys.stdin, sys.stdout)
     if answer != "retry":
         return False
     try:
