@@ -389,9 +389,9 @@ class URArm(Arm):
         if self._control is not None and self._control.alive:
             self._stop_linear_quietly()
 
-    def _stop_linear_quietly(self, timeout_s: float | None = None) -> bool:
-        """``stopL``; if the control link cannot, the dashboard's ``stop`` ends the program instead.
-        True when one of them confirmed it."""
+    def _stop_linear_quietly(self, timeout_s: float | None = None, fallback: bool = True) -> bool:
+        """``stopL``; if the control link cannot, the dashboard's ``stop`` ends the program instead
+        (unless ``fallback`` is False). True when one of them confirmed it."""
         s = self.settings
         control = self._control
         t = timeout_s or s.command_timeout_s
@@ -403,7 +403,7 @@ class URArm(Arm):
                         return True
             except DriverError:
                 pass
-        return self._dashboard_stop()
+        return self._dashboard_stop() if fallback else False
 
     def _dashboard_stop(self) -> bool:
         """The program stopped from the dashboard; True when the controller answered "Stopped"."""
@@ -418,9 +418,12 @@ class URArm(Arm):
         return False
 
     def _faulted(self, reason: str, t0: float, done: int, trace: list) -> MoveResult:
-        """A link failed mid-move: stop the arm (stopL if the control link still answers, else the
-        dashboard), drop the links, report; say so loudly when no stop was confirmed."""
-        confirmed = self._stop_linear_quietly(timeout_s=min(0.5, self.settings.command_timeout_s))
+        """A link failed mid-move: stopL if the control link still answers, and the dashboard's
+        program stop in any case (after a drop the control client may have reconnected on its own
+        to a script that is not running, where stopL returns quietly having done nothing); drop the
+        links, report; say so loudly when neither was confirmed."""
+        by_stopl = self._stop_linear_quietly(timeout_s=min(0.5, self.settings.command_timeout_s), fallback=False)
+        confirmed = self._dashboard_stop() or by_stopl
         for link in (self._control, self._receive):
             if link is not None:
                 link.kill()

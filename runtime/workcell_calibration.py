@@ -177,12 +177,12 @@ class CalibrationWorkcell:
 
     def connect(self) -> None:
         """Arm first, then the cameras (each under its own timeouts); on failure all are closed."""
-        try:
+        try:  # BaseException: a Ctrl-C or a camera library's own error must not leave the arm connected
             self.arm.connect()
             self.color.connect()
             if self.depth is not None:
                 self.depth.connect()
-        except DriverError:
+        except BaseException:
             self.close()
             raise
 

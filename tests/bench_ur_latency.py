@@ -151,31 +151,24 @@ def bench_faults(progress) -> list[dict]:
     one("RTDE stream stalled at 0.3 s", lambda emu: emu.inject_stall(after_s=0.3))
     one("control script stops answering", lambda emu: emu.inject_script_fault("no_answer"),
         {"command_timeout_s": 0.5, "path_start_timeout_s": 1.0})
-    with EmulatedController(initial_pose=_start(), silent=True) as emu:
-        arm = URArm(_settings(emu.host, connect_timeout_s=1.0), SafetyLimits())
-        t0 = time.perf_counter()
-        try:
-            arm.connect()
-            outcome, reason = "connected", ""
-        except Exception as exc:  # noqa: BLE001
-            outcome, reason = type(exc).__name__, str(exc)
-        out.append({"fault": "silent controller at connect (timeout 1 s)", "outcome": outcome, "reason": reason,
-                    "returned_after_fault_s": round(time.perf_counter() - t0, 3), "arm_at_rest": True,
-                    "program_running": False})
-    progress("silent")
-    with EmulatedController(initial_pose=_start()) as emu:
-        emu.inject_silent(services=("rtde",))
-        arm = URArm(_settings(emu.host, connect_timeout_s=1.0), SafetyLimits())
-        t0 = time.perf_counter()
-        try:
-            arm.connect()
-            outcome, reason = "connected", ""
-        except Exception as exc:  # noqa: BLE001
-            outcome, reason = type(exc).__name__, str(exc)
-        out.append({"fault": "silent RTDE port at connect, dashboard answering (timeout 1 s)", "outcome": outcome,
-                    "reason": reason, "returned_after_fault_s": round(time.perf_counter() - t0, 3),
-                    "arm_at_rest": True, "program_running": False})
-    progress("silent rtde")
+    def connect_to_silence(name: str, **emulator_kw) -> None:
+        with EmulatedController(initial_pose=_start(), **emulator_kw) as emu:
+            if not emulator_kw:
+                emu.inject_silent(services=("rtde",))
+            arm = URArm(_settings(emu.host, connect_timeout_s=1.0), SafetyLimits())
+            t0 = time.perf_counter()
+            try:
+                arm.connect()
+                outcome, reason = "connected", ""
+            except Exception as exc:  # noqa: BLE001
+                outcome, reason = type(exc).__name__, str(exc)
+            out.append({"fault": name, "outcome": outcome, "reason": reason,
+                        "returned_after_fault_s": round(time.perf_counter() - t0, 3), "arm_at_rest": True,
+                        "program_running": False})
+        progress(name)
+
+    connect_to_silence("silent controller at connect (timeout 1 s)", silent=True)
+    connect_to_silence("silent RTDE port at connect, dashboard answering (timeout 1 s)")
     return out
 
 

@@ -324,10 +324,11 @@ def test_control_reconnects_endlessly_after_a_drop(emu):
     proc = _client_subprocess(emu.host, "30")
     assert proc.stdout.readline().strip() == "constructed"
     emu.inject_drop(services=("rtde",))
-    time.sleep(1.0)
-    _finish(proc, 0.1)
-    assert len(emu.events(kind="script_upload")) >= 4
-    assert len(emu.events(kind="rtde_connect")) >= 4
+    try:  # a pass every ~130 ms on an idle machine; allow a loaded one more time
+        _wait(lambda: len(emu.events(kind="script_upload")) >= 4 and len(emu.events(kind="rtde_connect")) >= 4,
+              timeout_s=6.0, interval_s=0.1)
+    finally:
+        _finish(proc, 0.1)
 
 
 def test_rtde_recipes_raw_protocol():
