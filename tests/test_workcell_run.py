@@ -242,6 +242,28 @@ def test_a_protective_stop_is_unlocked_only_after_the_operator_says_so(dry_run, 
     assert os.path.getsize(str(record) + ".ur_rtde.log") >= 0
 
 
+def test_a_dropped_connection_ends_the_session_and_goes_on_only_on_retry(dry_run, tmp_path):
+    with EmulatedController(controller_version=CB3, initial_pose=start_pose()) as emu:
+        config = write_config(dry_run, emu.host, "drop.yaml")
+        record = tmp_path / "drop.rrd"
+        op = Operator("run", "--config", config, "--target", str(dry_run["root"] / "target.yaml"), "--record", str(record))
+        op.expect("Type 'move'", 60)
+        op.type("move")
+        emu.wait_for(lambda s: s["moving"], timeout_s=20.0)  # the first motion, home
+        emu.inject_drop(services=("rtde",))
+        op.expect("Type 'retry'", 30)  # nothing reconnects or moves before the operator says so
+        n = len(motions(emu))
+        time.sleep(0.5)
+        assert len(motions(emu)) == n and not emu.state()["moving"]
+        op.type("retry")
+        code = op.finish()
+        assert code == 0, op.output
+        assert "dropped" in op.output and "solved" in op.output
+    session = read_session(str(record))
+    faults = [t for t in session.transitions if t[2] == "FAULT"]
+    assert faults and "dropped" in faults[0][3] and session.outcome == "solved"
+
+
 def test_check_hardware_reports_without_moving(dry_run, tmp_path):
     with EmulatedController(controller_version=CB3, initial_pose=start_pose()) as emu:
         config = write_config(dry_run, emu.host, "check.yaml")
