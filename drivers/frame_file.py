@@ -28,6 +28,10 @@ none: calibration then measures them) and the ``distortion`` coefficients in Ope
 they are lossless, so a replayed frame is the recorded one bit for bit. The index file, the
 atomic writes and the torn-tail rule are the depth format's. The depth reader refuses a colour
 recording by its format, and the colour reader a depth one.
+
+What the two formats share is written once: the writing rules in ``_RecordingWriter``, the index,
+PNG-header and meta.json checks in ``_RecordingReader`` (and ``_read_index``, ``_load_meta``), the
+pass-through recording in ``_RecordingCamera``; each format's class adds its own meta and pixels.
 """
 
 from __future__ import annotations
@@ -36,10 +40,11 @@ import json
 import math
 import os
 import struct
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Iterator, Self
 
 import numpy as np
 
@@ -120,11 +125,104 @@ def check_new_recording(path: str | os.PathLike) -> None:
         raise FrameFileError(f"{p}: the folder {parent} does not exist")
 
 
-class FrameFileWriter:
+class _RecordingWriter:
+    """What both writers share (the format's writing rules, in one place): a new directory
+    (nothing is overwritten), ``meta.json`` written first and atomically, each frame's PNG written
+    under a temporary name and renamed into place before its line is appended and flushed
+    (``fsync``: each also synced to disk), and the index file's life (``closed``, ``close``, a
+    context manager). A subclass checks what it is given, builds the meta and encodes a frame."""
+
+    path: Path
+    fsync: bool
+    _png_prefix: str  # frame n is PREFIX_00000n.png
+
+    def _create(self, meta: dict[str, Any]) -> None:
+        """Make the directory, write ``meta`` and open the empty index."""
+        try:
+            self.path.mkdir(parents=False)
+        except FileExistsError:
+            raise FrameFileError(f"{self.path} exists; choose another recording (nothing is overwritten)") from None
+        except OSError as exc:
+            raise FrameFileError(f"{self.path}: cannot create the recording: {exc.strerror or exc}") from None
+        self._write_atomic(self.path / META, (json.dumps(meta, indent=1) + "\n").encode())
+        self._index = open(self.path / INDEX, "x", encoding="utf-8")
+        self.count = 0
+
+    @property
+    def closed(self) -> bool:
+        return self._index.closed
+
+    def _check_open(self) -> None:
+        if self.closed:
+            raise FrameFileError(f"{self.path}: the recording is closed")
+
+    def _write_atomic(self, target: Path, data: bytes) -> None:
+        tmp = target.with_name(target.name + ".tmp")
+        with open(tmp, "xb") as f:
+            f.write(data)
+            if self.fsync:
+                f.flush()
+                os.fsync(f.fileno())
+        os.replace(tmp, target)
+
+    def _write_frame(self, pixels: np.ndarray, timestamp: float, T_base_camera: np.ndarray | None,
+                     T_base_tcp: np.ndarray | None, extra: dict[str, Any] | None = None) -> int:
+        """Frame ``count``: ``pixels`` (as OpenCV writes them) as its PNG, renamed into place, then
+        its line (``extra`` keys last) appended and flushed; returns its index."""
+        import cv2
+
+        index = self.count
+        name = f"{self._png_prefix}_{index:06d}.png"
+        tmp = self.path / (name + ".tmp.png")
+        if not cv2.imwrite(str(tmp), pixels):
+            raise FrameFileError(f"{tmp}: OpenCV could not write the PNG")
+        if self.fsync:
+            fd = os.open(tmp, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        os.replace(tmp, self.path / name)
+        line: dict[str, Any] = {"index": index, "timestamp": float(timestamp), "file": name}
+        for key, T in (("T_base_camera", T_base_camera), ("T_base_tcp", T_base_tcp)):
+            pose = _pose_json(T, f"{self.path}: frame {index} {key}")
+            if pose is not None:
+                line[key] = pose
+        line.update(extra or {})
+        self._index.write(json.dumps(line) + "\n")
+        self._index.flush()
+        if self.fsync:
+            os.fsync(self._index.fileno())
+        self.count += 1
+        return index
+
+    def close(self) -> None:
+        if not self._index.closed:
+            self._index.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _utc_now() -> str:
+    return datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
+def _camera_json(camera_info: dict[str, Any] | None) -> dict[str, Any]:
+    """meta.json's ``camera``: model, serial and source always there (null when not known)."""
+    return {"model": None, "serial": None, "source": None, **(camera_info or {})}
+
+
+class FrameFileWriter(_RecordingWriter):
     """Writes a new recording, one frame at a time (``append``), flushed after each frame.
 
     The directory must not exist (nothing is overwritten); ``meta.json`` is written at once, so an
     empty recording is still a valid one."""
+
+    _png_prefix = "depth"
 
     def __init__(self, path: str | os.PathLike, intrinsics: CameraIntrinsics, depth_scale: float,
                  camera_info: dict[str, Any] | None = None, distortion: Distortion = Distortion(),
@@ -136,38 +234,15 @@ class FrameFileWriter:
         self.intrinsics = intrinsics
         self.depth_scale = float(depth_scale)
         self.fsync = fsync
-        try:
-            self.path.mkdir(parents=False)
-        except FileExistsError:
-            raise FrameFileError(f"{self.path} exists; choose another recording (nothing is overwritten)") from None
-        except OSError as exc:
-            raise FrameFileError(f"{self.path}: cannot create the recording: {exc.strerror or exc}") from None
-        info = {"model": None, "serial": None, "source": None, **(camera_info or {})}
-        meta = {
+        self._create({
             "format": FORMAT,
-            "created_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ"),
-            "camera": info,
+            "created_utc": _utc_now(),
+            "camera": _camera_json(camera_info),
             "intrinsics": _intrinsics_json(intrinsics),
             "distortion": {"model": distortion.model, "coeffs": [float(c) for c in distortion.coeffs]},
             "depth_scale": self.depth_scale,
             "depth_units": "uint16 PNG, metres = value * depth_scale, 0 = invalid",
-        }
-        self._write_atomic(self.path / META, (json.dumps(meta, indent=1) + "\n").encode())
-        self._index = open(self.path / INDEX, "x", encoding="utf-8")
-        self.count = 0
-
-    @property
-    def closed(self) -> bool:
-        return self._index.closed
-
-    def _write_atomic(self, target: Path, data: bytes) -> None:
-        tmp = target.with_name(target.name + ".tmp")
-        with open(tmp, "xb") as f:
-            f.write(data)
-            if self.fsync:
-                f.flush()
-                os.fsync(f.fileno())
-        os.replace(tmp, target)
+        })
 
     def append(self, frame: DepthFrame, T_base_tcp: np.ndarray | None = None) -> int:
         """Add one frame (depth in metres) and return its index."""
@@ -183,52 +258,13 @@ class FrameFileWriter:
     def append_units(self, units: np.ndarray, dropped: int, timestamp: float, T_base_camera: np.ndarray | None = None,
                      T_base_tcp: np.ndarray | None = None) -> int:
         """Add one frame of raw uint16 units (what a camera delivered) and return its index."""
-        import cv2
-
-        if self.closed:
-            raise FrameFileError(f"{self.path}: the recording is closed")
+        self._check_open()
         k = self.intrinsics
         units = np.asarray(units)
         if units.dtype != np.uint16 or units.shape != (k.height, k.width):
             raise FrameFileError(f"{self.path}: frame {self.count} must be uint16 {k.height} x {k.width}, "
                                  f"got {units.dtype} {units.shape}")
-        index = self.count
-        name = f"depth_{index:06d}.png"
-        tmp = self.path / (name + ".tmp.png")
-        if not cv2.imwrite(str(tmp), units):
-            raise FrameFileError(f"{tmp}: OpenCV could not write the PNG")
-        if self.fsync:
-            fd = os.open(tmp, os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
-        os.replace(tmp, self.path / name)
-        line: dict[str, Any] = {"index": index, "timestamp": float(timestamp), "file": name}
-        pose = _pose_json(T_base_camera, f"{self.path}: frame {index} T_base_camera")
-        if pose is not None:
-            line["T_base_camera"] = pose
-        tcp = _pose_json(T_base_tcp, f"{self.path}: frame {index} T_base_tcp")
-        if tcp is not None:
-            line["T_base_tcp"] = tcp
-        if dropped:
-            line["invalid_written"] = dropped
-        self._index.write(json.dumps(line) + "\n")
-        self._index.flush()
-        if self.fsync:
-            os.fsync(self._index.fileno())
-        self.count += 1
-        return index
-
-    def close(self) -> None:
-        if not self._index.closed:
-            self._index.close()
-
-    def __enter__(self) -> "FrameFileWriter":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+        return self._write_frame(units, timestamp, T_base_camera, T_base_tcp, {"invalid_written": dropped} if dropped else None)
 
 
 def _number(d: dict, key: str, where: str, positive: bool = False) -> float:
@@ -315,40 +351,108 @@ def _read_index(path: Path) -> tuple[list[_Entry], bool]:
     return entries, partial_tail
 
 
-class FrameFileReader:
+def _load_meta(path: Path, name: str, kind: str, other_format: str, other_kind: str) -> tuple[Path, dict]:
+    """``path``'s meta.json as a mapping, for a reader of ``name`` (``kind`` frames); a recording of
+    ``other_format`` (``other_kind``) is refused by name. Its own format the reader checks."""
+    meta_path = path / META
+    if not path.is_dir():
+        raise FrameFileError(f"{path}: no such {name} (expected a directory with {META})")
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise FrameFileError(f"{meta_path}: missing (not a {name})") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise FrameFileError(f"{meta_path}: not readable JSON: {exc}") from None
+    if not isinstance(meta, dict):
+        raise FrameFileError(f"{meta_path}: expected a JSON object")
+    if meta.get("format") == other_format:
+        raise FrameFileError(f"{meta_path}: a {other_kind} recording ({other_format}), not {kind} frames")
+    return meta_path, meta
+
+
+def _camera(meta: dict, meta_path: Path) -> dict[str, Any]:
+    camera = meta.get("camera", {})
+    if not isinstance(camera, dict):
+        raise FrameFileError(f"{meta_path}: camera must be a mapping, got {type(camera).__name__}")
+    return camera
+
+
+class _RecordingReader(ABC):
+    """What both readers share: ``frames.jsonl``'s entries (a torn last line dropped and reported
+    in ``partial_tail``), each frame's PNG found and its header read with one-line errors,
+    ``validate``, indexing and iteration. A subclass reads meta.json (with :func:`_load_meta`),
+    says what a frame's PNG must be (``_check_png``) and decodes a frame (``frame``)."""
+
+    path: Path
+    _entries: list[_Entry]
+    partial_tail: bool  # the last line was torn (a writer killed mid-line) and dropped
+
+    def _read_entries(self) -> None:
+        self._entries, self.partial_tail = _read_index(self.path)
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def T_base_tcp(self, i: int) -> np.ndarray | None:
+        return self._entries[i].T_base_tcp
+
+    def _png(self, i: int) -> Path:
+        if not 0 <= i < len(self._entries):
+            raise FrameFileError(f"{self.path}: no frame {i} (the recording holds {len(self._entries)})")
+        return self.path / self._entries[i].file
+
+    def _header(self, i: int) -> tuple[Path, int, int, int, int]:
+        """Frame ``i``'s PNG and its (width, height, bit depth, colour type), not decoded."""
+        png = self._png(i)
+        try:
+            return (png, *_png_header(png))
+        except FileNotFoundError:
+            raise FrameFileError(f"{png}: missing (frame {i} of {self.path / INDEX})") from None
+        except (OSError, ValueError) as exc:
+            raise FrameFileError(f"{png}: frame {i} is not a readable PNG ({exc})") from None
+
+    @abstractmethod
+    def _check_png(self, i: int) -> Path:
+        """Frame ``i``'s PNG, its header checked against the recording's size and pixel format."""
+
+    def validate(self) -> Self:
+        """Check every frame's PNG header (present, the recording's size and pixel format) without decoding."""
+        for i in range(len(self._entries)):
+            self._check_png(i)
+        return self
+
+    @abstractmethod
+    def frame(self, i: int) -> Any:
+        """Frame ``i``, decoded (its PNG checked first)."""
+
+    def __getitem__(self, i: int) -> Any:
+        return self.frame(i)
+
+    def __iter__(self) -> Iterator[Any]:
+        for i in range(len(self._entries)):
+            yield self.frame(i)
+
+
+class FrameFileReader(_RecordingReader):
     """A recording opened for reading: ``meta.json`` and ``frames.jsonl`` are checked at once, each
-    PNG when read (or all by ``validate()``). Iterates :class:`DepthFrame` in metres."""
+    PNG when read (or all by ``validate()``, 16-bit grayscale of the intrinsics' size). Iterates
+    :class:`DepthFrame` in metres."""
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
-        meta_path = self.path / META
-        if not self.path.is_dir():
-            raise FrameFileError(f"{self.path}: no such depth-frame recording (expected a directory with {META})")
-        try:
-            meta = json.loads(meta_path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise FrameFileError(f"{meta_path}: missing (not a depth-frame recording)") from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise FrameFileError(f"{meta_path}: not readable JSON: {exc}") from None
-        if not isinstance(meta, dict):
-            raise FrameFileError(f"{meta_path}: expected a JSON object")
-        if meta.get("format") == COLOR_FORMAT:
-            raise FrameFileError(f"{meta_path}: a colour recording ({COLOR_FORMAT}), not depth frames")
+        meta_path, meta = _load_meta(self.path, "depth-frame recording", "depth", COLOR_FORMAT, "colour")
         if meta.get("format") != FORMAT:
             raise FrameFileError(f"{meta_path}: format is {meta.get('format')!r}, this reader reads {FORMAT!r}")
         intrinsics = _check_intrinsics(meta.get("intrinsics"), str(meta_path))
         scale = _number(meta, "depth_scale", str(meta_path), positive=True)
-        camera = meta.get("camera", {})
-        if not isinstance(camera, dict):
-            raise FrameFileError(f"{meta_path}: camera must be a mapping, got {type(camera).__name__}")
+        camera = _camera(meta, meta_path)
         dist = meta.get("distortion", {"model": "none", "coeffs": []})
         if (not isinstance(dist, dict) or not isinstance(dist.get("model"), str) or not isinstance(dist.get("coeffs"), list)
                 or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in dist["coeffs"])):
             raise FrameFileError(f"{meta_path}: distortion must be {{model: name, coeffs: [numbers]}}, got {dist!r}")
         self.info = FrameRecordInfo(intrinsics, scale, camera, Distortion(dist["model"], tuple(float(c) for c in dist["coeffs"])),
                                     str(meta.get("created_utc", "")))
-        self.partial_tail = False  # the last line was torn (a writer killed mid-line) and dropped
-        self._entries = self._read_index()
+        self._read_entries()
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
@@ -358,51 +462,23 @@ class FrameFileReader:
     def depth_scale(self) -> float:
         return self.info.depth_scale
 
-    def _read_index(self) -> list[_Entry]:
-        entries, self.partial_tail = _read_index(self.path)
-        return entries
-
-    def __len__(self) -> int:
-        return len(self._entries)
-
     def timestamp(self, i: int) -> float:
         return self._entries[i].timestamp
 
-    def T_base_tcp(self, i: int) -> np.ndarray | None:
-        return self._entries[i].T_base_tcp
-
-    def _png(self, i: int) -> tuple[_Entry, Path]:
-        if not 0 <= i < len(self._entries):
-            raise FrameFileError(f"{self.path}: no frame {i} (the recording holds {len(self._entries)})")
-        e = self._entries[i]
-        return e, self.path / e.file
-
-    def _check_png(self, i: int) -> None:
-        e, png = self._png(i)
+    def _check_png(self, i: int) -> Path:
+        png, w, h, bits, colour = self._header(i)
         k = self.intrinsics
-        try:
-            w, h, bits, colour = _png_header(png)
-        except FileNotFoundError:
-            raise FrameFileError(f"{png}: missing (frame {i} of {self.path / INDEX})") from None
-        except (OSError, ValueError) as exc:
-            raise FrameFileError(f"{png}: frame {i} is not a readable PNG ({exc})") from None
         if (w, h) != (k.width, k.height):
             raise FrameFileError(f"{png}: frame {i} is {w} x {h}, the intrinsics in {META} say {k.width} x {k.height}")
         if bits != 16 or colour != 0:
             raise FrameFileError(f"{png}: frame {i} must be a 16-bit grayscale PNG (bit depth {bits}, colour type {colour})")
-
-    def validate(self) -> "FrameFileReader":
-        """Check every frame's PNG (present, 16-bit grayscale, the intrinsics' size) without decoding."""
-        for i in range(len(self._entries)):
-            self._check_png(i)
-        return self
+        return png
 
     def raw(self, i: int) -> np.ndarray:
         """Frame ``i``'s raw depth units (uint16, 0 = invalid), as recorded."""
         import cv2
 
-        self._check_png(i)
-        _, png = self._png(i)
+        png = self._check_png(i)
         units = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
         if units is None or units.dtype != np.uint16 or units.shape != (self.intrinsics.height, self.intrinsics.width):
             raise FrameFileError(f"{png}: frame {i} does not decode to a uint16 "
@@ -414,20 +490,41 @@ class FrameFileReader:
         e = self._entries[i]
         return DepthFrame(units_to_metres(units, self.depth_scale), self.intrinsics, e.timestamp, e.T_base_camera)
 
-    def __getitem__(self, i: int) -> DepthFrame:
-        return self.frame(i)
-
-    def __iter__(self) -> Iterator[DepthFrame]:
-        for i in range(len(self._entries)):
-            yield self.frame(i)
-
 
 def read_frame_file(path: str | os.PathLike) -> list[DepthFrame]:
     """Every frame of a recording, in metres (the whole file checked)."""
     return list(FrameFileReader(path).validate())
 
 
-class RecordingDepthCamera(DepthCamera):
+class _RecordingCamera:
+    """What both recording wrappers share: the wrapped camera's connection, closed together with
+    the recording's writer, and the arm pose for each frame's line."""
+
+    camera: Any
+    writer: Any
+    pose_of_tcp: Callable[[], np.ndarray | None] | None
+
+    def close(self) -> None:
+        try:
+            self.camera.close()
+        finally:
+            if self.writer is not None:
+                self.writer.close()
+
+    @property
+    def is_connected(self) -> bool:
+        return self.camera.is_connected
+
+    def _tcp(self) -> np.ndarray | None:
+        return self.pose_of_tcp() if self.pose_of_tcp is not None else None
+
+
+def _info_of(camera: Any, camera_info: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The camera_info a recording's meta.json gets: the one given, else the camera's own (if any)."""
+    return camera_info if camera_info is not None else getattr(camera, "camera_info", None)
+
+
+class RecordingDepthCamera(_RecordingCamera, DepthCamera):
     """Passes another camera's frames on unchanged and appends each to a recording.
 
     ``writer`` is an open :class:`FrameFileWriter`; or use :meth:`to_path` when the recording's
@@ -459,8 +556,8 @@ class RecordingDepthCamera(DepthCamera):
             scale = depth_scale if depth_scale is not None else getattr(cam, "depth_scale", None)
             if scale is None:
                 raise FrameFileError(f"{path}: the camera reports no depth_scale; pass one")
-            info = camera_info if camera_info is not None else getattr(cam, "camera_info", None)
-            return FrameFileWriter(path, cam.intrinsics, scale, info, getattr(cam, "distortion", None) or Distortion())
+            return FrameFileWriter(path, cam.intrinsics, scale, _info_of(cam, camera_info),
+                                   getattr(cam, "distortion", None) or Distortion())
 
         return cls(camera, None, pose_of_tcp, make)
 
@@ -473,17 +570,6 @@ class RecordingDepthCamera(DepthCamera):
                 self.camera.close()
                 raise
 
-    def close(self) -> None:
-        try:
-            self.camera.close()
-        finally:
-            if self.writer is not None:
-                self.writer.close()
-
-    @property
-    def is_connected(self) -> bool:
-        return self.camera.is_connected
-
     @property
     def intrinsics(self) -> CameraIntrinsics:
         return self.camera.intrinsics
@@ -492,7 +578,7 @@ class RecordingDepthCamera(DepthCamera):
         if self.writer is None:
             raise NotConnectedError("the recording camera is not connected; call connect() first")
         frame = self.camera.read()
-        tcp = self.pose_of_tcp() if self.pose_of_tcp is not None else None
+        tcp = self._tcp()
         raw = getattr(self.camera, "last_units", None)
         if raw is not None and getattr(self.camera, "depth_scale", None) == self.writer.depth_scale:
             self.writer.append_units(raw, 0, frame.timestamp, frame.T_base_camera, tcp)
@@ -517,10 +603,12 @@ class ColorRecordInfo:
     created_utc: str = ""
 
 
-class ColorFrameWriter:
+class ColorFrameWriter(_RecordingWriter):
     """Writes a new colour recording, one RGB uint8 frame at a time, flushed after each (the
-    depth writer's rules: a new directory, meta.json first, each PNG renamed into place before
-    its line is appended)."""
+    depth writer's rules, :class:`_RecordingWriter`: a new directory, meta.json first, each PNG
+    renamed into place before its line is appended)."""
+
+    _png_prefix = "color"
 
     def __init__(self, path: str | os.PathLike, width: int, height: int, intrinsics: CameraIntrinsics | None = None,
                  distortion: tuple[float, ...] = (), camera_info: dict[str, Any] | None = None, fsync: bool = False):
@@ -536,93 +624,39 @@ class ColorFrameWriter:
         self.intrinsics = intrinsics
         self.distortion = tuple(float(c) for c in distortion)
         self.fsync = fsync
-        try:
-            self.path.mkdir(parents=False)
-        except FileExistsError:
-            raise FrameFileError(f"{self.path} exists; choose another recording (nothing is overwritten)") from None
-        except OSError as exc:
-            raise FrameFileError(f"{self.path}: cannot create the recording: {exc.strerror or exc}") from None
-        meta = {
+        self._create({
             "format": COLOR_FORMAT,
             "kind": "color",
-            "created_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ"),
-            "camera": {"model": None, "serial": None, "source": None, **(camera_info or {})},
+            "created_utc": _utc_now(),
+            "camera": _camera_json(camera_info),
             "size": [self.width, self.height],
             "intrinsics": None if intrinsics is None else _intrinsics_json(intrinsics),
             "distortion": {"model": "opencv", "coeffs": list(self.distortion)},
             "pixels": "8-bit RGB PNG",
-        }
-        tmp = self.path / (META + ".tmp")
-        tmp.write_bytes((json.dumps(meta, indent=1) + "\n").encode())
-        os.replace(tmp, self.path / META)
-        self._index = open(self.path / INDEX, "x", encoding="utf-8")
-        self.count = 0
-
-    @property
-    def closed(self) -> bool:
-        return self._index.closed
+        })
 
     def append(self, frame: ColorFrame, T_base_tcp: np.ndarray | None = None) -> int:
         """Add one frame and return its index. Its intrinsics must be the recording's (a camera
         does not change them mid-recording; a change would make the playback lie)."""
-        import cv2
-
-        if self.closed:
-            raise FrameFileError(f"{self.path}: the recording is closed")
+        self._check_open()
         image = np.asarray(frame.image)
         if image.dtype != np.uint8 or image.shape != (self.height, self.width, 3):
             raise FrameFileError(f"{self.path}: frame {self.count} must be RGB uint8 {self.height} x {self.width} x 3, "
                                  f"got {image.dtype} {image.shape}")
         if frame.intrinsics != self.intrinsics or tuple(frame.distortion) != self.distortion:
             raise FrameFileError(f"{self.path}: frame {self.count}'s intrinsics or distortion differ from the recording's")
-        index = self.count
-        name = f"color_{index:06d}.png"
-        tmp = self.path / (name + ".tmp.png")
-        if not cv2.imwrite(str(tmp), np.ascontiguousarray(image[:, :, ::-1])):  # OpenCV writes BGR as an RGB PNG
-            raise FrameFileError(f"{tmp}: OpenCV could not write the PNG")
-        os.replace(tmp, self.path / name)
-        line: dict[str, Any] = {"index": index, "timestamp": float(frame.timestamp), "file": name}
-        for key, T in (("T_base_camera", frame.T_base_camera), ("T_base_tcp", T_base_tcp)):
-            pose = _pose_json(T, f"{self.path}: frame {index} {key}")
-            if pose is not None:
-                line[key] = pose
-        self._index.write(json.dumps(line) + "\n")
-        self._index.flush()
-        if self.fsync:
-            os.fsync(self._index.fileno())
-        self.count += 1
-        return index
-
-    def close(self) -> None:
-        if not self._index.closed:
-            self._index.close()
-
-    def __enter__(self) -> "ColorFrameWriter":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+        bgr = np.ascontiguousarray(image[:, :, ::-1])  # OpenCV writes BGR as an RGB PNG
+        return self._write_frame(bgr, frame.timestamp, frame.T_base_camera, T_base_tcp)
 
 
-class ColorFrameReader:
+class ColorFrameReader(_RecordingReader):
     """A colour recording opened for reading (meta.json and frames.jsonl checked at once, each PNG
-    when read); iterates :class:`ColorFrame` with the recorded intrinsics, timestamps and poses."""
+    when read, 8-bit RGB of the recording's size); iterates :class:`ColorFrame` with the recorded
+    intrinsics, timestamps and poses."""
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
-        meta_path = self.path / META
-        if not self.path.is_dir():
-            raise FrameFileError(f"{self.path}: no such colour recording (expected a directory with {META})")
-        try:
-            meta = json.loads(meta_path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise FrameFileError(f"{meta_path}: missing (not a colour recording)") from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise FrameFileError(f"{meta_path}: not readable JSON: {exc}") from None
-        if not isinstance(meta, dict):
-            raise FrameFileError(f"{meta_path}: expected a JSON object")
-        if meta.get("format") == FORMAT:
-            raise FrameFileError(f"{meta_path}: a depth recording ({FORMAT}), not colour frames")
+        meta_path, meta = _load_meta(self.path, "colour recording", "colour", FORMAT, "depth")
         if meta.get("format") != COLOR_FORMAT or meta.get("kind") != "color":
             raise FrameFileError(f"{meta_path}: format is {meta.get('format')!r}, this reader reads {COLOR_FORMAT!r}")
         size = meta.get("size")
@@ -639,48 +673,23 @@ class ColorFrameReader:
                 or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in dist["coeffs"])):
             raise FrameFileError(f"{meta_path}: distortion must be {{model: opencv, coeffs: [0, 4, 5, 8, 12 or 14 "
                                  f"numbers]}}, got {dist!r}")
-        camera = meta.get("camera", {})
-        if not isinstance(camera, dict):
-            raise FrameFileError(f"{meta_path}: camera must be a mapping, got {type(camera).__name__}")
+        camera = _camera(meta, meta_path)
         self.info = ColorRecordInfo(size[0], size[1], intrinsics, tuple(float(c) for c in dist["coeffs"]), camera,
                                     str(meta.get("created_utc", "")))
-        self._entries, self.partial_tail = _read_index(self.path)
+        self._read_entries()
 
-    def __len__(self) -> int:
-        return len(self._entries)
-
-    def T_base_tcp(self, i: int) -> np.ndarray | None:
-        return self._entries[i].T_base_tcp
-
-    def _png(self, i: int) -> Path:
-        if not 0 <= i < len(self._entries):
-            raise FrameFileError(f"{self.path}: no frame {i} (the recording holds {len(self._entries)})")
-        return self.path / self._entries[i].file
-
-    def _check_png(self, i: int) -> None:
-        png = self._png(i)
-        try:
-            w, h, bits, colour = _png_header(png)
-        except FileNotFoundError:
-            raise FrameFileError(f"{png}: missing (frame {i} of {self.path / INDEX})") from None
-        except (OSError, ValueError) as exc:
-            raise FrameFileError(f"{png}: frame {i} is not a readable PNG ({exc})") from None
+    def _check_png(self, i: int) -> Path:
+        png, w, h, bits, colour = self._header(i)
         if (w, h) != (self.info.width, self.info.height):
             raise FrameFileError(f"{png}: frame {i} is {w} x {h}, {META} says {self.info.width} x {self.info.height}")
         if bits != 8 or colour != 2:
             raise FrameFileError(f"{png}: frame {i} must be an 8-bit RGB PNG (bit depth {bits}, colour type {colour})")
-
-    def validate(self) -> "ColorFrameReader":
-        """Check every frame's PNG header (present, 8-bit RGB, the recording's size) without decoding."""
-        for i in range(len(self._entries)):
-            self._check_png(i)
-        return self
+        return png
 
     def frame(self, i: int) -> ColorFrame:
         import cv2
 
-        self._check_png(i)
-        png = self._png(i)
+        png = self._check_png(i)
         bgr = cv2.imread(str(png), cv2.IMREAD_COLOR)
         if bgr is None or bgr.shape != (self.info.height, self.info.width, 3):
             raise FrameFileError(f"{png}: frame {i} does not decode to an RGB {self.info.height} x {self.info.width} image")
@@ -688,15 +697,8 @@ class ColorFrameReader:
         return ColorFrame(np.ascontiguousarray(bgr[:, :, ::-1]), e.timestamp, self.info.intrinsics, self.info.distortion,
                           e.T_base_camera)
 
-    def __getitem__(self, i: int) -> ColorFrame:
-        return self.frame(i)
 
-    def __iter__(self) -> Iterator[ColorFrame]:
-        for i in range(len(self._entries)):
-            yield self.frame(i)
-
-
-class RecordingColorCamera(ColorCamera):
+class RecordingColorCamera(_RecordingCamera, ColorCamera):
     """Passes another colour camera's frames on unchanged and appends each to a new colour
     recording at ``path``, created at the first frame (a :class:`ColorCamera` tells its size and
     intrinsics only with its frames). ``pose_of_tcp``, when given, supplies T_base_tcp for each line."""
@@ -712,22 +714,11 @@ class RecordingColorCamera(ColorCamera):
     def connect(self) -> None:
         self.camera.connect()
 
-    def close(self) -> None:
-        try:
-            self.camera.close()
-        finally:
-            if self.writer is not None:
-                self.writer.close()
-
-    @property
-    def is_connected(self) -> bool:
-        return self.camera.is_connected
-
     def read(self) -> ColorFrame:
         frame = self.camera.read()
         if self.writer is None:
             h, w = frame.image.shape[:2]
-            info = self.camera_info if self.camera_info is not None else getattr(self.camera, "camera_info", None)
-            self.writer = ColorFrameWriter(self.path, w, h, frame.intrinsics, frame.distortion, info)
-        self.writer.append(frame, self.pose_of_tcp() if self.pose_of_tcp is not None else None)
+            self.writer = ColorFrameWriter(self.path, w, h, frame.intrinsics, frame.distortion,
+                                           _info_of(self.camera, self.camera_info))
+        self.writer.append(frame, self._tcp())
         return frame

@@ -26,12 +26,16 @@ are passed on as they are; all-zero coefficients of any model are no distortion.
 with non-zero coefficients (``inverse_brown_conrady`` describes undistortion, ``modified_brown_conrady``
 differs from OpenCV's) cannot be used by OpenCV as it stands: such a stream reports no intrinsics
 (``intrinsics_note`` says why), and the calibration then measures them (``camera.intrinsics: calibrate``).
+
+Both cameras are a ``_RealSensePipeline``: finding the device, starting the pipeline and its
+one-line errors, waiting for framesets and checking z16 frames live there, once.
 """
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -87,7 +91,141 @@ def _enum_name(value: Any) -> str:
     return str(getattr(value, "name", None) or value).split(".")[-1]
 
 
-class RealSenseDepthCamera(DepthCamera):
+def _camera_intrinsics(k: Any) -> CameraIntrinsics:
+    """A stream profile's ``rs.intrinsics`` as CameraIntrinsics."""
+    return CameraIntrinsics(int(k.width), int(k.height), float(k.fx), float(k.fy), float(k.ppx), float(k.ppy))
+
+
+def _distortion(k: Any) -> Distortion:
+    """A stream profile's distortion as it says it (librealsense's model and coefficient order)."""
+    return Distortion(_enum_name(k.model), tuple(float(c) for c in k.coeffs))
+
+
+class _RealSensePipeline(ABC):
+    """One RealSense device in one pipeline: what both cameras share.
+
+    Finding the device, starting its streams and the one-line errors of that (:meth:`_start`),
+    waiting for a frameset (:meth:`_frames`), the z16 depth frame checks (:meth:`_depth_frame`),
+    the connection state and close. A subclass says what it streams and reads the started profile
+    in :meth:`_configure`; :meth:`_first_frame` waits for the first frameset."""
+
+    def __init__(self, serial: str | None, width: int, height: int, fps: int, frame_timeout_s: float,
+                 start_timeout_s: float, rs: Any):
+        if width < 1 or height < 1 or fps < 1 or frame_timeout_s <= 0 or start_timeout_s <= 0:
+            raise ValueError("width, height, fps and the timeouts must be positive")
+        self.serial = serial
+        self.width, self.height, self.fps = int(width), int(height), int(fps)
+        self.frame_timeout_s, self.start_timeout_s = float(frame_timeout_s), float(start_timeout_s)
+        self._rs = rs
+        self._pipeline: Any = None
+        self._device: RealSenseDevice | None = None
+        self._depth_scale: float | None = None
+        self.last_units: np.ndarray | None = None  # the raw z16 image of the last depth read
+
+    def _module(self) -> Any:
+        if self._rs is None:
+            self._rs = load_pyrealsense2()
+        return self._rs
+
+    @property
+    def _who(self) -> str:
+        return f"RealSense {self.serial}" if self.serial else "RealSense camera"
+
+    def _start(self, streams: list[tuple[str, str]], mode: str) -> None:
+        """Find the camera, start ``streams`` ((``rs.stream``, ``rs.format``) names, each at the
+        asked size and rate; ``mode`` describes them for the error lines), read the started profile
+        (:meth:`_configure`) and wait for a first frameset (idempotent). A failure after the start
+        stops the pipeline; every error is one line naming the device."""
+        if self._pipeline is not None:
+            return
+        rs = self._module()
+        device = _select_device(rs, self.serial, self._who)
+        who = f"RealSense {device}"
+        pipeline, config = rs.pipeline(), rs.config()
+        config.enable_device(device.serial)
+        for stream, fmt in streams:
+            config.enable_stream(getattr(rs.stream, stream), self.width, self.height, getattr(rs.format, fmt), self.fps)
+        if not config.can_resolve(rs.pipeline_wrapper(pipeline)):
+            raise DriverError(f"{who} cannot stream {mode}" + self._modes_note(rs, device.serial)
+                              + (f" (USB {device.usb}: a USB 2 link offers fewer modes)" if device.usb.startswith("2") else ""))
+        try:
+            profile = pipeline.start(config)
+        except RuntimeError as exc:
+            raise DriverError(f"{who}: could not start {mode}: {_one_line(exc)}") from None
+        try:
+            self._configure(rs, profile, who)
+            self._device, self._pipeline = device, pipeline
+            self._first_frame(who)
+        except BaseException as exc:
+            self._pipeline = None
+            _stop(pipeline)
+            if isinstance(exc, RuntimeError) and not isinstance(exc, DriverError):
+                raise DriverError(f"{who}: {_one_line(exc)}") from None
+            raise
+
+    def _modes_note(self, rs: Any, serial: str) -> str:
+        """What a "cannot stream" line adds about the modes the device does have ("" for nothing)."""
+        return ""
+
+    @abstractmethod
+    def _configure(self, rs: Any, profile: Any, who: str) -> None:
+        """Take what the started ``profile`` says (intrinsics, depth scale); raise to refuse it."""
+
+    @abstractmethod
+    def _first_frame(self, who: str) -> None:
+        """Wait (``start_timeout_s``) for the first frameset after the start."""
+
+    @abstractmethod
+    def connect(self) -> None: ...
+
+    def close(self) -> None:
+        pipeline, self._pipeline = self._pipeline, None
+        if pipeline is not None:
+            _stop(pipeline)
+
+    def __enter__(self) -> Self:
+        self.connect()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def is_connected(self) -> bool:
+        return self._pipeline is not None
+
+    def _need(self) -> None:
+        if self._pipeline is None:
+            raise NotConnectedError(f"{self._who} is not connected; call connect() first")
+
+    @property
+    def device(self) -> RealSenseDevice:
+        self._need()
+        assert self._device is not None
+        return self._device
+
+    def _frames(self, timeout_s: float, late: str) -> Any:
+        """The next frameset; ``late`` (the librealsense reason added) when none comes within ``timeout_s``."""
+        try:
+            return self._pipeline.wait_for_frames(max(1, int(round(timeout_s * 1000))))
+        except RuntimeError as exc:
+            raise CameraTimeout(f"{late} (librealsense: {_one_line(exc)})") from None
+
+    def _depth_frame(self, depth: Any, k: CameraIntrinsics, what: str) -> DepthFrame:
+        """A z16 depth frame (``what`` names it in the error line) as metres with the intrinsics
+        ``k``, its units kept in ``last_units``."""
+        if not depth:
+            raise DriverError(f"{self._who}: a frameset without a depth frame")
+        units = np.asanyarray(depth.get_data())
+        assert self._depth_scale is not None
+        if units.dtype != np.uint16 or units.shape != (k.height, k.width):
+            raise DriverError(f"{self._who}: {what} is {units.dtype} {units.shape}, expected uint16 ({k.height}, {k.width})")
+        units = np.array(units, copy=True)  # the frame's buffer returns to librealsense's pool
+        self.last_units = units
+        return DepthFrame(units_to_metres(units, self._depth_scale), k, float(depth.get_timestamp()) / 1000.0)
+
+
+class RealSenseDepthCamera(_RealSensePipeline, DepthCamera):
     """The depth stream of one RealSense camera (``serial`` None: the only one connected).
 
     ``frame_timeout_s`` bounds each read; ``start_timeout_s`` bounds the wait for the first frame
@@ -95,26 +233,11 @@ class RealSenseDepthCamera(DepthCamera):
 
     def __init__(self, serial: str | None = None, width: int = 640, height: int = 480, fps: int = 30,
                  frame_timeout_s: float = 1.0, start_timeout_s: float = 5.0, rs: Any = None):
-        if width < 1 or height < 1 or fps < 1 or frame_timeout_s <= 0 or start_timeout_s <= 0:
-            raise ValueError("width, height, fps and the timeouts must be positive")
-        self.serial = serial
-        self.width, self.height, self.fps = int(width), int(height), int(fps)
-        self.frame_timeout_s = float(frame_timeout_s)
-        self.start_timeout_s = float(start_timeout_s)
-        self._rs = rs
-        self._pipeline: Any = None
+        super().__init__(serial, width, height, fps, frame_timeout_s, start_timeout_s, rs)
         self._intrinsics: CameraIntrinsics | None = None
         self._distortion = Distortion()
-        self._depth_scale: float | None = None
-        self._device: RealSenseDevice | None = None
         self.timestamp_domain = ""
-        self.last_units: np.ndarray | None = None  # the raw z16 image of the last read
         self.last_frame_number: int | None = None
-
-    def _module(self) -> Any:
-        if self._rs is None:
-            self._rs = load_pyrealsense2()
-        return self._rs
 
     @staticmethod
     def list_devices(rs: Any = None) -> list[RealSenseDevice]:
@@ -122,48 +245,23 @@ class RealSenseDepthCamera(DepthCamera):
         rs = rs if rs is not None else load_pyrealsense2()
         return [_device(rs, dev) for dev in rs.context().query_devices()]
 
-    @property
-    def _who(self) -> str:
-        return f"RealSense {self.serial}" if self.serial else "RealSense camera"
-
     def connect(self) -> None:
         """Find the camera, start its depth stream and wait for a first frame (idempotent)."""
-        if self._pipeline is not None:
-            return
-        rs = self._module()
-        device = _select_device(rs, self.serial, self._who)
-        who = f"RealSense {device}"
+        self._start([("depth", "z16")], f"depth {self.width} x {self.height} z16 at {self.fps} fps")
 
-        pipeline = rs.pipeline()
-        config = rs.config()
-        config.enable_device(device.serial)
-        config.enable_stream(rs.stream.depth, self.width, self.height, rs.format.z16, self.fps)
-        mode = f"depth {self.width} x {self.height} z16 at {self.fps} fps"
-        if not config.can_resolve(rs.pipeline_wrapper(pipeline)):
-            modes = self._depth_modes(rs, device.serial)
-            raise DriverError(f"{who} cannot stream {mode}" + (f"; its depth modes: {modes}" if modes else "")
-                              + (f" (USB {device.usb}: a USB 2 link offers fewer modes)" if device.usb.startswith("2") else ""))
-        try:
-            profile = pipeline.start(config)
-        except RuntimeError as exc:
-            raise DriverError(f"{who}: could not start {mode}: {_one_line(exc)}") from None
-        try:
-            self._depth_scale = float(profile.get_device().first_depth_sensor().get_depth_scale())
-            stream = profile.get_stream(rs.stream.depth).as_video_stream_profile()
-            k = stream.get_intrinsics()
-            self._intrinsics = CameraIntrinsics(int(k.width), int(k.height), float(k.fx), float(k.fy), float(k.ppx), float(k.ppy))
-            self._distortion = Distortion(_enum_name(k.model), tuple(float(c) for c in k.coeffs))
-            if (k.width, k.height) != (self.width, self.height):
-                raise DriverError(f"{who} streams {k.width} x {k.height}, not the {self.width} x {self.height} asked for")
-            self._device = device
-            self._pipeline = pipeline
-            self._read(self.start_timeout_s, f"{who} started but sent no depth frame within {self.start_timeout_s:g} s")
-        except BaseException as exc:
-            self._pipeline = None
-            _stop(pipeline)
-            if isinstance(exc, RuntimeError) and not isinstance(exc, DriverError):
-                raise DriverError(f"{who}: {_one_line(exc)}") from None
-            raise
+    def _modes_note(self, rs: Any, serial: str) -> str:
+        modes = self._depth_modes(rs, serial)
+        return f"; its depth modes: {modes}" if modes else ""
+
+    def _configure(self, rs: Any, profile: Any, who: str) -> None:
+        self._depth_scale = float(profile.get_device().first_depth_sensor().get_depth_scale())
+        k = profile.get_stream(rs.stream.depth).as_video_stream_profile().get_intrinsics()
+        self._intrinsics, self._distortion = _camera_intrinsics(k), _distortion(k)
+        if (k.width, k.height) != (self.width, self.height):
+            raise DriverError(f"{who} streams {k.width} x {k.height}, not the {self.width} x {self.height} asked for")
+
+    def _first_frame(self, who: str) -> None:
+        self._read(self.start_timeout_s, f"{who} started but sent no depth frame within {self.start_timeout_s:g} s")
 
     @staticmethod
     def _depth_modes(rs: Any, serial: str) -> str:
@@ -178,19 +276,6 @@ class RealSenseDepthCamera(DepthCamera):
         except (RuntimeError, StopIteration, AttributeError):
             return ""
         return ", ".join(f"{w} x {h} @ {'/'.join(map(str, sorted(f)))}" for (w, h), f in sorted(modes.items(), reverse=True))
-
-    def close(self) -> None:
-        pipeline, self._pipeline = self._pipeline, None
-        if pipeline is not None:
-            _stop(pipeline)
-
-    @property
-    def is_connected(self) -> bool:
-        return self._pipeline is not None
-
-    def _need(self) -> None:
-        if self._pipeline is None:
-            raise NotConnectedError(f"{self._who} is not connected; call connect() first")
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
@@ -211,12 +296,6 @@ class RealSenseDepthCamera(DepthCamera):
         return self._distortion
 
     @property
-    def device(self) -> RealSenseDevice:
-        self._need()
-        assert self._device is not None
-        return self._device
-
-    @property
     def camera_info(self) -> dict[str, Any]:
         """What a recording's meta.json says of this camera."""
         d = self.device
@@ -228,26 +307,15 @@ class RealSenseDepthCamera(DepthCamera):
         return self._read(self.frame_timeout_s, f"{self._who}: no depth frame within {self.frame_timeout_s:g} s")
 
     def _read(self, timeout_s: float, late: str) -> DepthFrame:
-        try:
-            frames = self._pipeline.wait_for_frames(max(1, int(round(timeout_s * 1000))))
-        except RuntimeError as exc:
-            raise CameraTimeout(f"{late} (librealsense: {_one_line(exc)})") from None
-        depth = frames.get_depth_frame()
-        if not depth:
-            raise DriverError(f"{self._who}: a frameset without a depth frame")
-        units = np.asanyarray(depth.get_data())
-        k = self._intrinsics
-        assert k is not None and self._depth_scale is not None
-        if units.dtype != np.uint16 or units.shape != (k.height, k.width):
-            raise DriverError(f"{self._who}: depth frame is {units.dtype} {units.shape}, expected uint16 ({k.height}, {k.width})")
-        units = np.array(units, copy=True)  # the frame's buffer returns to librealsense's pool
-        self.last_units = units
+        depth = self._frames(timeout_s, late).get_depth_frame()
+        assert self._intrinsics is not None
+        frame = self._depth_frame(depth, self._intrinsics, "depth frame")
         self.last_frame_number = int(depth.get_frame_number())
         try:
             self.timestamp_domain = _enum_name(depth.get_frame_timestamp_domain())
         except (AttributeError, RuntimeError):
             pass
-        return DepthFrame(units_to_metres(units, self._depth_scale), k, float(depth.get_timestamp()) / 1000.0)
+        return frame
 
 
 def _select_device(rs: Any, serial: str | None, who: str) -> RealSenseDevice:
@@ -283,7 +351,7 @@ def opencv_distortion(model: str, coeffs: tuple[float, ...]) -> tuple[float, ...
     return None
 
 
-class RealSenseColorDepthCamera:
+class RealSenseColorDepthCamera(_RealSensePipeline):
     """Colour and (``with_depth``) aligned depth from one RealSense, in one pipeline.
 
     ``color`` and ``depth`` are the two streams as a :class:`ColorCamera` and a
@@ -294,42 +362,15 @@ class RealSenseColorDepthCamera:
 
     def __init__(self, serial: str | None = None, width: int = 640, height: int = 480, fps: int = 30,
                  with_depth: bool = True, frame_timeout_s: float = 1.0, start_timeout_s: float = 5.0, rs: Any = None):
-        if width < 1 or height < 1 or fps < 1 or frame_timeout_s <= 0 or start_timeout_s <= 0:
-            raise ValueError("width, height, fps and the timeouts must be positive")
-        self.serial = serial
-        self.width, self.height, self.fps = int(width), int(height), int(fps)
+        super().__init__(serial, width, height, fps, frame_timeout_s, start_timeout_s, rs)
         self.with_depth = bool(with_depth)
-        self.frame_timeout_s, self.start_timeout_s = float(frame_timeout_s), float(start_timeout_s)
-        self._rs = rs
-        self._pipeline: Any = None
         self._align: Any = None
-        self._device: RealSenseDevice | None = None
         self._color_k: CameraIntrinsics | None = None
         self.color_distortion = Distortion()  # as the stream profile says (librealsense's model and order)
         self.intrinsics_note = ""  # why the colour frames carry no intrinsics, when they do not
         self._opencv: tuple[float, ...] | None = ()
-        self._depth_scale: float | None = None
-        self.last_units: np.ndarray | None = None
         self.color = _ColorStream(self)
         self.depth = _AlignedDepthStream(self)
-
-    @property
-    def _who(self) -> str:
-        return f"RealSense {self.serial}" if self.serial else "RealSense camera"
-
-    @property
-    def is_connected(self) -> bool:
-        return self._pipeline is not None
-
-    def _need(self) -> None:
-        if self._pipeline is None:
-            raise NotConnectedError(f"{self._who} is not connected; call connect() first")
-
-    @property
-    def device(self) -> RealSenseDevice:
-        self._need()
-        assert self._device is not None
-        return self._device
 
     @property
     def color_intrinsics(self) -> CameraIntrinsics:
@@ -353,67 +394,28 @@ class RealSenseColorDepthCamera:
 
     def connect(self) -> None:
         """Find the camera, start colour (and depth) and wait for a first frameset (idempotent)."""
-        if self._pipeline is not None:
-            return
-        if self._rs is None:
-            self._rs = load_pyrealsense2()
-        rs = self._rs
-        device = _select_device(rs, self.serial, self._who)
-        who = f"RealSense {device}"
-        pipeline, config = rs.pipeline(), rs.config()
-        config.enable_device(device.serial)
-        config.enable_stream(rs.stream.color, self.width, self.height, rs.format.rgb8, self.fps)
-        mode = f"colour {self.width} x {self.height} rgb8"
+        streams, mode = [("color", "rgb8")], f"colour {self.width} x {self.height} rgb8"
         if self.with_depth:
-            config.enable_stream(rs.stream.depth, self.width, self.height, rs.format.z16, self.fps)
+            streams.append(("depth", "z16"))
             mode += " and depth z16"
-        mode += f" at {self.fps} fps"
-        if not config.can_resolve(rs.pipeline_wrapper(pipeline)):
-            raise DriverError(f"{who} cannot stream {mode}" + (f" (USB {device.usb}: a USB 2 link offers fewer modes)"
-                                                                if device.usb.startswith("2") else ""))
-        try:
-            profile = pipeline.start(config)
-        except RuntimeError as exc:
-            raise DriverError(f"{who}: could not start {mode}: {_one_line(exc)}") from None
-        try:
-            k = profile.get_stream(rs.stream.color).as_video_stream_profile().get_intrinsics()
-            if (k.width, k.height) != (self.width, self.height):
-                raise DriverError(f"{who} streams colour {k.width} x {k.height}, not the {self.width} x {self.height} asked for")
-            self._color_k = CameraIntrinsics(int(k.width), int(k.height), float(k.fx), float(k.fy), float(k.ppx), float(k.ppy))
-            self.color_distortion = Distortion(_enum_name(k.model), tuple(float(c) for c in k.coeffs))
-            self._opencv = opencv_distortion(self.color_distortion.model, self.color_distortion.coeffs)
-            self.intrinsics_note = "" if self._opencv is not None else (
-                f"the colour stream's {self.color_distortion.model} distortion has no OpenCV equal: no intrinsics "
-                "reported (calibrate them: camera.intrinsics: calibrate)")
-            if self.with_depth:
-                self._depth_scale = float(profile.get_device().first_depth_sensor().get_depth_scale())
-                self._align = rs.align(rs.stream.color)
-            self._device, self._pipeline = device, pipeline
-            self._frames(self.start_timeout_s, f"{who} started but sent no frames within {self.start_timeout_s:g} s")
-        except BaseException as exc:
-            self._pipeline = None
-            _stop(pipeline)
-            if isinstance(exc, RuntimeError) and not isinstance(exc, DriverError):
-                raise DriverError(f"{who}: {_one_line(exc)}") from None
-            raise
+        self._start(streams, mode + f" at {self.fps} fps")
 
-    def close(self) -> None:
-        pipeline, self._pipeline = self._pipeline, None
-        if pipeline is not None:
-            _stop(pipeline)
+    def _configure(self, rs: Any, profile: Any, who: str) -> None:
+        k = profile.get_stream(rs.stream.color).as_video_stream_profile().get_intrinsics()
+        if (k.width, k.height) != (self.width, self.height):
+            raise DriverError(f"{who} streams colour {k.width} x {k.height}, not the {self.width} x {self.height} asked for")
+        self._color_k = _camera_intrinsics(k)
+        self.color_distortion = _distortion(k)
+        self._opencv = opencv_distortion(self.color_distortion.model, self.color_distortion.coeffs)
+        self.intrinsics_note = "" if self._opencv is not None else (
+            f"the colour stream's {self.color_distortion.model} distortion has no OpenCV equal: no intrinsics "
+            "reported (calibrate them: camera.intrinsics: calibrate)")
+        if self.with_depth:
+            self._depth_scale = float(profile.get_device().first_depth_sensor().get_depth_scale())
+            self._align = rs.align(rs.stream.color)
 
-    def __enter__(self) -> "RealSenseColorDepthCamera":
-        self.connect()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def _frames(self, timeout_s: float, late: str) -> Any:
-        try:
-            return self._pipeline.wait_for_frames(max(1, int(round(timeout_s * 1000))))
-        except RuntimeError as exc:
-            raise CameraTimeout(f"{late} (librealsense: {_one_line(exc)})") from None
+    def _first_frame(self, who: str) -> None:
+        self._frames(self.start_timeout_s, f"{who} started but sent no frames within {self.start_timeout_s:g} s")
 
     def read_color(self) -> ColorFrame:
         self._need()
@@ -439,21 +441,13 @@ class RealSenseColorDepthCamera:
             aligned = self._align.process(frames)
         except RuntimeError as exc:
             raise DriverError(f"{self._who}: aligning depth to colour failed: {_one_line(exc)}") from None
-        depth = aligned.get_depth_frame()
-        if not depth:
-            raise DriverError(f"{self._who}: a frameset without a depth frame")
-        units = np.asanyarray(depth.get_data())
-        k = self._color_k
-        assert k is not None and self._depth_scale is not None
-        if units.dtype != np.uint16 or units.shape != (k.height, k.width):
-            raise DriverError(f"{self._who}: aligned depth is {units.dtype} {units.shape}, expected uint16 ({k.height}, {k.width})")
-        units = np.array(units, copy=True)
-        self.last_units = units
-        return DepthFrame(units_to_metres(units, self._depth_scale), k, float(depth.get_timestamp()) / 1000.0)
+        assert self._color_k is not None
+        return self._depth_frame(aligned.get_depth_frame(), self._color_k, "aligned depth")
 
 
-class _ColorStream(ColorCamera):
-    """The device's colour stream as a ColorCamera."""
+class _DeviceStream:
+    """One stream of a :class:`RealSenseColorDepthCamera` as a camera of its own: connect, close,
+    the connection state and camera_info are the device's."""
 
     def __init__(self, device: RealSenseColorDepthCamera):
         self._dev = device
@@ -472,25 +466,16 @@ class _ColorStream(ColorCamera):
     def camera_info(self) -> dict[str, Any]:
         return self._dev.camera_info
 
+
+class _ColorStream(_DeviceStream, ColorCamera):
+    """The device's colour stream as a ColorCamera."""
+
     def read(self) -> ColorFrame:
         return self._dev.read_color()
 
 
-class _AlignedDepthStream(DepthCamera):
+class _AlignedDepthStream(_DeviceStream, DepthCamera):
     """The device's depth, aligned to colour, as a DepthCamera (colour intrinsics)."""
-
-    def __init__(self, device: RealSenseColorDepthCamera):
-        self._dev = device
-
-    def connect(self) -> None:
-        self._dev.connect()
-
-    def close(self) -> None:
-        self._dev.close()
-
-    @property
-    def is_connected(self) -> bool:
-        return self._dev.is_connected
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
@@ -503,10 +488,6 @@ class _AlignedDepthStream(DepthCamera):
     @property
     def last_units(self) -> np.ndarray | None:
         return self._dev.last_units
-
-    @property
-    def camera_info(self) -> dict[str, Any]:
-        return self._dev.camera_info
 
     def read(self) -> DepthFrame:
         return self._dev.read_depth()
