@@ -13,10 +13,6 @@ one, to the simulation's accuracy. Only loopback addresses are contacted.
 from __future__ import annotations
 
 import os
-import pty
-import subprocess
-import sys
-import threading
 import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -30,6 +26,7 @@ from npmo.calibration.handeye_config import parse_config  # noqa: E402
 from npmo.calibration.transforms import pose_difference  # noqa: E402
 from npmo.drivers.frame_file import ColorFrameReader, FrameFileReader, RecordingColorCamera, RecordingDepthCamera  # noqa: E402
 from npmo.runtime.config import load_config as load_runtime_config  # noqa: E402
+from cli_operator import Operator  # noqa: E402
 from ur_emulator import EmulatedController  # noqa: E402
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -105,69 +102,9 @@ def write_workcell(sim, host: str, name: str, **changes) -> str:
     return str(path)
 
 
-class Terminal:
-    """The command in its own process with a pseudo-terminal as stdin (an operator at a terminal),
-    or a pipe (``tty=False``); stdout and stderr are read together."""
-
-    def __init__(self, *args: str, tty: bool = True) -> None:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        self.master = None
-        if tty:
-            self.master, slave = pty.openpty()
-            stdin = slave
-        else:
-            stdin = subprocess.PIPE
-        self.proc = subprocess.Popen([sys.executable, "-m", "npmo.runtime.cli", *args], cwd=REPO, env=env, stdin=stdin,
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
-        if tty:
-            os.close(slave)
-            threading.Thread(target=self._drain_echo, daemon=True).start()
-        self.output = ""
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _drain_echo(self) -> None:
-        while True:
-            try:
-                if not os.read(self.master, 4096):
-                    return
-            except OSError:
-                return
-
-    def _read(self) -> None:
-        while True:
-            chunk = os.read(self.proc.stdout.fileno(), 4096)
-            if not chunk:
-                return
-            self.output += chunk.decode(errors="replace")
-
-    def expect(self, text: str, timeout_s: float = 90.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while text not in self.output:
-            if time.monotonic() > deadline or self.proc.poll() is not None:
-                time.sleep(0.3)
-                if text in self.output:
-                    return
-                raise AssertionError(f"never printed {text!r}; output:\n{self.output}")
-            time.sleep(0.02)
-
-    def type(self, line: str) -> None:
-        if self.master is not None:
-            os.write(self.master, line.encode() + b"\n")
-        else:
-            self.proc.stdin.write(line.encode() + b"\n")
-            self.proc.stdin.flush()
-
-    def finish(self, timeout_s: float = 180.0) -> int:
-        if self.master is None and self.proc.stdin:
-            try:
-                self.proc.stdin.close()
-            except OSError:
-                pass
-        code = self.proc.wait(timeout_s)
-        time.sleep(0.1)
-        if self.master is not None:
-            os.close(self.master)
-        return code
+def Terminal(*args: str, tty: bool = True) -> Operator:
+    """The command with a pseudo-terminal as stdin (the calibration confirms only at a terminal)."""
+    return Operator(*args, tty=tty)
 
 
 def motions(emu, state: str = "start") -> list[dict]:

@@ -14,9 +14,6 @@ from __future__ import annotations
 import datetime as dt
 import json
 import os
-import subprocess
-import sys
-import threading
 import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -33,9 +30,9 @@ from npmo.policies.instance_files import write_instances  # noqa: E402
 from npmo.policies.problem import Problem  # noqa: E402
 from npmo.runtime.config import load_config, parse_config  # noqa: E402
 from npmo.runtime.replay import read_session  # noqa: E402
+from cli_operator import Operator  # noqa: E402
 from ur_emulator import EmulatedController  # noqa: E402
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SQUARE = tuple((a, b) for a in range(4) for b in range(4))
 SCENE = Problem(shapes=[SQUARE], initial=[(20, 20, 0)], target=[(30, 24, 0)])
 PAD_OFFSET_M = 0.12
@@ -95,48 +92,6 @@ def start_pose(offset_xy=(-0.03, 0.02)) -> np.ndarray:
     t[:3, :3] = tool_down_rotation(0.0)
     t[:3, 3] = (0.31 + offset_xy[0], offset_xy[1], 0.28 + PAD_OFFSET_M)
     return t
-
-
-class Operator:
-    """The command in its own process; the test reads what it prints and types at its prompts."""
-
-    def __init__(self, *args: str) -> None:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen([sys.executable, "-m", "npmo.runtime.cli", *args], cwd=REPO, env=env,
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     start_new_session=True)  # its own process group, as at a terminal
-        self.output = ""
-        self._lock = threading.Lock()
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        while True:
-            chunk = os.read(self.proc.stdout.fileno(), 4096)
-            if not chunk:
-                return
-            with self._lock:
-                self.output += chunk.decode(errors="replace")
-
-    def expect(self, text: str, timeout_s: float = 60.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while text not in self.output:
-            if time.monotonic() > deadline or self.proc.poll() is not None and text not in self.output:
-                time.sleep(0.2)
-                raise AssertionError(f"never printed {text!r}; output:\n{self.output}")
-            time.sleep(0.02)
-
-    def type(self, line: str) -> None:
-        self.proc.stdin.write(line.encode() + b"\n")
-        self.proc.stdin.flush()
-
-    def finish(self, timeout_s: float = 120.0) -> int:
-        try:
-            self.proc.stdin.close()
-        except OSError:
-            pass
-        code = self.proc.wait(timeout_s)
-        time.sleep(0.1)
-        return code
 
 
 def motions(emu) -> list[dict]:
