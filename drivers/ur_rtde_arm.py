@@ -165,8 +165,14 @@ class URArm(Arm):
         self._receive.launch()
         self._control.launch()
         t0 = time.monotonic()
-        self._receive.wait_ready(s.connect_timeout_s)
-        self._control.wait_ready(max(0.05, s.connect_timeout_s - (time.monotonic() - t0)))
+        try:
+            self._receive.wait_ready(s.connect_timeout_s)
+            self._control.wait_ready(max(0.05, s.connect_timeout_s - (time.monotonic() - t0)))
+        except DriverError:  # nothing to stop yet: end both children at once
+            for link in (self._receive, self._control):
+                link.kill(grace_s=0.0)
+            self._receive = self._control = None
+            raise
         self.connect_seconds["receive"] = self._receive.started_in_s or 0.0
         self.connect_seconds["control"] = self._control.started_in_s or 0.0
         if not self._control.call("setTcp", pose_vector(s.T_tool0_tcp), timeout_s=s.command_timeout_s):
@@ -418,15 +424,17 @@ class URArm(Arm):
         return False
 
     def _faulted(self, reason: str, t0: float, done: int, trace: list) -> MoveResult:
-        """A link failed mid-move: stopL if the control link still answers, and the dashboard's
-        program stop in any case (after a drop the control client may have reconnected on its own
-        to a script that is not running, where stopL returns quietly having done nothing); drop the
-        links, report; say so loudly when neither was confirmed."""
-        by_stopl = self._stop_linear_quietly(timeout_s=min(0.5, self.settings.command_timeout_s), fallback=False)
-        confirmed = self._dashboard_stop() or by_stopl
+        """A link failed mid-move: the dashboard's program stop, else stopL if the control link
+        still answers (after a drop the control client may have reconnected on its own to a script
+        that is not running, where stopL returns quietly having done nothing: the dashboard's
+        "Stopped" is the confirmation to trust); drop the links, report; say so loudly when neither
+        was confirmed."""
+        confirmed = self._dashboard_stop()  # first: one line on its own socket, the quickest stop there is
+        if not confirmed:
+            confirmed = self._stop_linear_quietly(timeout_s=min(0.5, self.settings.command_timeout_s), fallback=False)
         for link in (self._control, self._receive):
-            if link is not None:
-                link.kill()
+            if link is not None:  # unconfirmed: give the control child the moment it needs to stop the arm itself
+                link.kill(grace_s=0.0 if confirmed else 0.3)
         if not confirmed:
             reason += "; ARM NOT CONFIRMED STOPPED (neither stopL nor the dashboard's stop answered): check the arm"
         return MoveResult(MoveOutcome.FAULT, reason, time.perf_counter() - t0, done, None,
