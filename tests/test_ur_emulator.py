@@ -318,15 +318,18 @@ def test_script_that_stops_answering(emu):
     assert emu.state()["program_running"]
 
 
-def test_control_reconnects_endlessly_after_a_drop(emu):
-    """ur_rtde 1.6.5 trap: after one RTDE drop the control interface's receive thread never
-    clears its reconnect flag: it reconnects, stops and re-uploads the script again and again."""
+def test_control_reconnects_and_reuploads_by_itself_after_a_drop(emu):
+    """ur_rtde 1.6.5: after an RTDE drop the control interface reconnects on its own and uploads
+    its script again, behind its user's back (the backend never relies on it: it builds new
+    clients in new processes)."""
     proc = _client_subprocess(emu.host, "30")
     assert proc.stdout.readline().strip() == "constructed"
+    before = len(emu.events(kind="script_upload")), len(emu.events(kind="rtde_connect"))
     emu.inject_drop(services=("rtde",))
-    try:  # a pass every ~130 ms on an idle machine; allow a loaded one more time
-        _wait(lambda: len(emu.events(kind="script_upload")) >= 4 and len(emu.events(kind="rtde_connect")) >= 4,
+    try:
+        _wait(lambda: len(emu.events(kind="script_upload")) > before[0] and len(emu.events(kind="rtde_connect")) > before[1],
               timeout_s=6.0, interval_s=0.1)
+        _wait(lambda: emu.state()["program_running"], timeout_s=3.0)
     finally:
         _finish(proc, 0.1)
 

@@ -91,7 +91,11 @@ ur_rtde 1.6.5 behaviours these tests pin down
     * moveL(path) stops the script, re-uploads it with the path injected (6 significant digits)
       and sends move_path; reuploadScript() returns before the program runs; a command sent
       while the program is not running returns False at once.
-    * After one RTDE drop RTDEControlInterface reconnects in an endless loop; a receive getter
+    * After one RTDE drop RTDEControlInterface reconnects by itself and re-uploads its script
+      (with the program starting the instant it is uploaded, as this emulator once did, that
+      reconnect repeated endlessly and the client once crashed: a started script read the
+      stop_script the client had not cleared yet; a real controller's compile time, emulated by
+      SCRIPT_START_DELAY_S, hides that race, so do not build on either); a receive getter
       for a variable outside the recipe raises; DashboardClient.isConnected() stays True after
       the server closed.
 """

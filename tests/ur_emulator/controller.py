@@ -39,6 +39,7 @@ from .motion import LinearSegment, Motion
 ROBOT_MODE_POWER_OFF = 3
 ROBOT_MODE_IDLE = 5
 ROBOT_MODE_RUNNING = 7
+SCRIPT_START_DELAY_S = 0.03  # s from an upload to the program running (a real controller compiles it first)
 ROBOT_MODE_NAMES = {-1: "NO_CONTROLLER", 0: "DISCONNECTED", 1: "CONFIRM_SAFETY", 2: "BOOTING", 3: "POWER_OFF",
                     4: "POWER_ON", 5: "IDLE", 6: "BACKDRIVE", 7: "RUNNING", 8: "UPDATING_FIRMWARE"}
 SAFETY_MODE_NORMAL = 1
@@ -395,6 +396,11 @@ class Controller:
         self.scripts: list[str] = []
         # faults
         self._timers: list[tuple[float, str, dict]] = []
+        # A real controller compiles an uploaded script before it runs (tens of ms for ur_rtde's
+        # 42 kB one). Starting at once would read a command register the client has not cleared yet
+        # (its stop_script, sent just before the upload on the RTDE socket) and stop itself again.
+        self.script_start_delay_s = SCRIPT_START_DELAY_S
+        self._pending_script: tuple[float, str] | None = None
         self._pstop_fraction: float | None = None
         self._pstop_armed_motion: Motion | None = None
         self.script_fault: str | None = None  # "no_answer" | "no_start"
@@ -482,6 +488,16 @@ class Controller:
         if self.script_fault == "no_start":
             self.log("program", state="not started", reason="fault no_start")
             return
+        if self.script_start_delay_s > 0:
+            self._pending_script = (self.now() + self.script_start_delay_s, text)
+            return
+        self._start_program(text)
+
+    def _start_program(self, text: str) -> None:
+        self._pending_script = None
+        if self.safety_mode != SAFETY_MODE_NORMAL or self.robot_mode != ROBOT_MODE_RUNNING:
+            self.log("program", state="not started", reason=SAFETY_MODE_NAMES.get(self.safety_mode, "robot not running"))
+            return
         self.program = ScriptProgram(self, text)
         if self.script_fault == "no_answer":
             self.program.hung = True
@@ -489,6 +505,7 @@ class Controller:
         self.log("program", state="started")
 
     def end_program(self, reason: str, deceleration: float = PROGRAM_END_DECELERATION) -> None:
+        self._pending_script = None  # a script still compiling never starts
         if self.program is None and not self.opaque_program and self.runtime_state == RUNTIME_STOPPED:
             return
         self.program = None
@@ -588,6 +605,8 @@ class Controller:
     def tick(self) -> None:
         with self.lock:
             t = self.now()
+            if self._pending_script is not None and self._pending_script[0] <= t:
+                self._start_program(self._pending_script[1])
             if self._timers:
                 due = [x for x in self._timers if x[0] <= t]
                 self._timers = [x for x in self._timers if x[0] > t]
