@@ -193,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"| {'call':66s} | n | median ms | p95 ms | max ms |")
     print(f"|{'-' * 68}|---|---|---|---|")
     for name, r in rows.items():
-        print(f"| {name:66s} | {r['n']} | {r['median_ms']:.2f} | {r['p95_ms']:.2f} | {r['max_ms']:.2f} |")
+        print(f"| {name:66s} | {r['n']} | {r['median_ms']:.3f} | {r['p95_ms']:.3f} | {r['max_ms']:.3f} |")
     print("\n| fault injected mid-path | outcome | returned after (s) | arm at rest | script running | reason |")
     print("|---|---|---|---|---|---|")
     for f in faults:
