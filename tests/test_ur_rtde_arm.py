@@ -252,3 +252,15 @@ def test_the_arm_stops_when_the_runtime_process_is_killed_mid_move(emulator, tmp
     assert time.perf_counter() - t0 < 1.0
     assert st["tcp_pose"][0] < 0.31 + 0.09  # halted well before the path's end
     assert any(e.get("name") == "stopl" for e in emulator.events(kind="command"))
+
+
+def test_a_contact_force_over_the_limit_stops_the_arm(emulator):
+    """A collision shows as TCP force before the controller's own limit trips: the backend stops."""
+    limits = SafetyLimits(max_contact_force=60.0)
+    with URArm(make_settings(emulator.host), limits) as arm:
+        emulator.inject_contact_force(80.0, after_s=0.3)
+        result = arm.move_path(line_path(arm.state(), dx=0.08, speed=0.05))
+        assert result.outcome is MoveOutcome.PROTECTIVE_STOP and "contact force 80 N above the 60 N limit" in result.reason
+        st = emulator.wait_for(lambda s: not s["moving"], timeout_s=2.0)
+        assert st["tcp_pose"][0] < 0.31 + 0.05  # stopped part-way
+        assert any(e.get("name") == "stopl" for e in emulator.events(kind="command"))

@@ -80,6 +80,8 @@ Faults (each observable through the real clients; ``emu.inject(kind, **kw)`` is 
     * ``EmulatedController(silent=True)`` / ``inject_silent()``: connections accepted, never
       answered (the ur_rtde constructors then block).
     * ``inject_stall(duration_s=0.4)``: RTDE data packages stop, sockets stay open.
+    * ``inject_contact_force(80.0, after_s=0.3)``: actual_TCP_force reads 80 N along base z (the
+      emulated arm does not react; the client must).
     * ``inject_script_fault("no_start")`` (uploaded scripts never run) or ``("no_answer")`` (the
       script stops acknowledging commands); ``clear_faults()``.
 

@@ -379,6 +379,7 @@ class Controller:
         self.qd = np.zeros(6)
         self.tcp_pose = pose
         self.tcp_speed = np.zeros(6)
+        self.tcp_force = np.zeros(6)  # N, N m at the TCP: zero but for an injected contact
         self._history: list[tuple[float, np.ndarray]] = []
         self.motion: Motion | None = None
         self.motion_owner: str | None = None
@@ -700,6 +701,7 @@ def _v(x) -> list[float]:
 _OUTPUT_GETTERS = {
     "timestamp": lambda c: c.now(),
     "actual_TCP_pose": lambda c: _v(c.actual_pose()),
+    "actual_TCP_force": lambda c: _v(c.tcp_force),
     "target_TCP_pose": lambda c: _v(c.tcp_pose),
     "actual_TCP_speed": lambda c: _v(c.tcp_speed),
     "target_TCP_speed": lambda c: _v(c.tcp_speed),

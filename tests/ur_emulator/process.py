@@ -14,10 +14,12 @@ import traceback
 
 from .hosts import check_loopback, pick_loopback_host
 
-INJECTIONS = ("protective_stop", "drop", "silent", "stall", "script_fault", "clear")
+INJECTIONS = ("protective_stop", "drop", "silent", "stall", "script_fault", "contact", "clear")
 
 
 def _child_main(conn, host: str, options: dict) -> None:
+    import numpy as np
+
     from .controller import Controller
     from .dashboard_server import DashboardServer
     from .rtde_server import RTDEServer
@@ -64,7 +66,11 @@ def _child_main(conn, host: str, options: dict) -> None:
         if on and duration_s:
             ctl.schedule(duration_s, "stall", on=False)
 
-    ctl.hooks.update({"drop": drop, "stall": stall, "silent": set_silent})
+    def contact(newtons: float = 0.0) -> None:
+        ctl.tcp_force = np.array([0.0, 0.0, float(newtons), 0.0, 0.0, 0.0])
+        ctl.log("fault", fault="contact", newtons=float(newtons))
+
+    ctl.hooks.update({"drop": drop, "stall": stall, "silent": set_silent, "contact": contact})
     if options.get("silent"):
         set_silent(True)
     stop = threading.Event()
@@ -316,6 +322,11 @@ class EmulatedController:
         if mode not in ("no_answer", "no_start"):
             raise ValueError("mode is 'no_answer' or 'no_start'")
         self.inject("script_fault", mode=mode)
+
+    def inject_contact_force(self, newtons: float, after_s: float = 0.0) -> None:
+        """The TCP force reads ``newtons`` along base z (as a collision would show it), now or after
+        ``after_s``; 0 ends it. The emulated arm itself does not react: the client must."""
+        self.inject("contact", newtons=float(newtons), after_s=after_s)
 
     def clear_faults(self) -> None:
         """Script faults, stall and silence off (a protective stop is unlocked from the dashboard)."""
