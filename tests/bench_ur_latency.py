@@ -149,6 +149,7 @@ def bench_faults(progress) -> list[dict]:
     one("protective stop at 40 % of the path", lambda emu: emu.inject_protective_stop(at_fraction=0.4))
     one("RTDE connection dropped at 0.3 s", lambda emu: emu.inject_drop(services=("rtde",), after_s=0.3))
     one("RTDE stream stalled at 0.3 s", lambda emu: emu.inject_stall(after_s=0.3))
+    one("contact force 80 N (limit 60 N) at 0.3 s", lambda emu: emu.inject_contact_force(80.0, after_s=0.3))
     one("control script stops answering", lambda emu: emu.inject_script_fault("no_answer"),
         {"command_timeout_s": 0.5, "path_start_timeout_s": 1.0})
     def connect_to_silence(name: str, **emulator_kw) -> None:
