@@ -25,7 +25,6 @@ from typing import Any
 from .errors import ControllerTimeout, DriverError
 
 KINDS = ("receive", "control")
-RECEIVE_PORT = 30004
 ORPHAN_STOP_DECELERATION = 1.0  # m/s^2: stopL when the parent died mid-move (a UR3 safe value)
 
 

@@ -93,9 +93,6 @@ class DashboardConnection:
     def safety_status(self) -> str:
         return self.command("safetystatus").removeprefix("Safetystatus:").strip()
 
-    def program_state(self) -> str:
-        return self.command("programState")
-
     def stop_program(self) -> str:
         return self.command("stop")
 
@@ -105,10 +102,3 @@ class DashboardConnection:
 
     def close_safety_popup(self) -> str:
         return self.command("close safety popup")
-
-    def is_in_remote_control(self) -> bool | None:
-        """True/False on e-Series; None where the controller does not know the command (CB3)."""
-        answer = self.command("is in remote control").lower()
-        if answer in ("true", "false"):
-            return answer == "true"
-        return None

@@ -28,7 +28,6 @@ controller's TCP is set at connect to ``T_tool0_tcp`` (the pad), so every pose h
 from __future__ import annotations
 
 import math
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -127,7 +126,6 @@ class URArm(Arm):
         self._control: ControllerProcess | None = None
         self._dashboard = DashboardConnection(settings.host, timeout_s=settings.command_timeout_s)
         self._stops = 0  # stop() calls so far: a move ends STOPPED if one arrives after it began
-        self._moving = threading.Event()
         self._last_timestamp: float | None = None
         self._freshest: tuple[float, float] | None = None  # (host minus controller clock, when), freshest sample
         self.connect_seconds: dict[str, float] = {}  # how long each connection took (check-hardware reports it)
@@ -141,7 +139,6 @@ class URArm(Arm):
     def connect(self) -> None:
         if self.is_connected:
             return
-        s = self.settings
         try:
             t0 = time.perf_counter()
             self._dashboard.connect()
@@ -310,64 +307,60 @@ class URArm(Arm):
         end = np.asarray(waypoints[-1].T_base_tcp, dtype=float)[:3, 3]
         trace: list[tuple] = []
         t0 = time.perf_counter()
-        self._moving.set()
+        if stopped():
+            return self._ended(MoveOutcome.STOPPED, "stop() was called before the path started", t0, 0, trace)
         try:
-            if stopped():
-                return self._ended(MoveOutcome.STOPPED, "stop() was called before the path started", t0, 0, trace)
+            if not self._start_path(waypoints):
+                return self._ended(MoveOutcome.FAULT, "the controller refused the path", t0, 0, trace)
+        except DriverError as exc:
+            return self._faulted(f"starting the path: {exc}", t0, 0, trace)
+        period, trace_period = 1.0 / s.poll_hz, 1.0 / s.trace_hz
+        # a read that takes longer than a stale state would be is a fault in itself
+        read_timeout = min(s.command_timeout_s, max(0.05, 2.0 * s.stale_state_s))
+        next_trace, done, last_motion, previous = t0, 0, t0, start.T_base_tcp[:3, 3]
+        while True:
+            time.sleep(period)
+            now = time.perf_counter()
             try:
-                if not self._start_path(waypoints):
-                    return self._ended(MoveOutcome.FAULT, "the controller refused the path", t0, 0, trace)
+                sample = self._fresh_sample(read_timeout)
+                progress = int(self._control.call("getAsyncOperationProgress", timeout_s=read_timeout))
             except DriverError as exc:
-                return self._faulted(f"starting the path: {exc}", t0, 0, trace)
-            period, trace_period = 1.0 / s.poll_hz, 1.0 / s.trace_hz
-            # a read that takes longer than a stale state would be is a fault in itself
-            read_timeout = min(s.command_timeout_s, max(0.05, 2.0 * s.stale_state_s))
-            next_trace, done, last_motion, previous = t0, 0, t0, start.T_base_tcp[:3, 3]
-            while True:
-                time.sleep(period)
-                now = time.perf_counter()
-                try:
-                    sample = self._fresh_sample(read_timeout)
-                    progress = int(self._control.call("getAsyncOperationProgress", timeout_s=read_timeout))
-                except DriverError as exc:
-                    return self._faulted(f"during the path: {exc}", t0, done, trace)
-                if now >= next_trace and (not trace or sample.timestamp > trace[-1][0]):
-                    trace.append((sample.timestamp, sample.target_tcp[:3, 3], sample.T_tcp[:3, 3], sample.q))
-                    next_trace = now + trace_period
-                if progress >= 0:
-                    done = max(done, min(progress, len(waypoints)))
-                flags = safety_flags(sample.safety_bits)
-                if not flags.ok:  # the controller stopped the arm itself; stopL makes sure of the program
-                    outcome = MoveOutcome.PROTECTIVE_STOP if flags.protective_stop and not flags.emergency_stop else MoveOutcome.FAULT
-                    self._stop_linear_quietly()
-                    return self._ended(outcome, f"the controller reports {flags} mid-path", t0, done, trace)
-                force = float(np.linalg.norm(sample.force))
-                if force > self.limits.max_contact_force:
-                    self._stop_linear_quietly()
-                    return self._ended(MoveOutcome.PROTECTIVE_STOP, f"contact force {force:.0f} N above the "
-                                       f"{self.limits.max_contact_force:g} N limit: stopped", t0, done, trace)
-                if stopped():
-                    self._stop_linear_quietly()
-                    return self._ended(MoveOutcome.STOPPED, "stop() was called", t0, done, trace)
-                if np.any(np.abs(sample.qd) > _MOVING_QD) or np.linalg.norm(sample.T_tcp[:3, 3] - previous) > 1e-5:
-                    last_motion = now
-                previous = sample.T_tcp[:3, 3]
-                distance = float(np.linalg.norm(sample.T_tcp[:3, 3] - end))
-                if progress < 0 and distance <= s.reach_tolerance_m and now - last_motion > 2 * period:
-                    return self._ended(MoveOutcome.REACHED, "path done", t0, len(waypoints), trace)
-                if progress < 0 and now - last_motion > 0.5 and now - t0 > 0.5:
-                    if sample.runtime_state != RUNTIME_PLAYING:
-                        return self._ended(MoveOutcome.FAULT, "the control script stopped mid-path "
-                                           f"(runtime state {sample.runtime_state}), {distance * 1e3:.1f} mm short",
-                                           t0, done, trace)
-                    return self._ended(MoveOutcome.FAULT, f"the controller ended the path {distance * 1e3:.1f} mm "
-                                       "from its last waypoint", t0, done, trace)
-                if now - t0 > budget:
-                    self._stop_linear_quietly()
-                    return self._ended(MoveOutcome.FAULT, f"the path ran past its {budget:.1f} s budget: stopped",
+                return self._faulted(f"during the path: {exc}", t0, done, trace)
+            if now >= next_trace and (not trace or sample.timestamp > trace[-1][0]):
+                trace.append((sample.timestamp, sample.target_tcp[:3, 3], sample.T_tcp[:3, 3], sample.q))
+                next_trace = now + trace_period
+            if progress >= 0:
+                done = max(done, min(progress, len(waypoints)))
+            flags = safety_flags(sample.safety_bits)
+            if not flags.ok:  # the controller stopped the arm itself; stopL makes sure of the program
+                outcome = MoveOutcome.PROTECTIVE_STOP if flags.protective_stop and not flags.emergency_stop else MoveOutcome.FAULT
+                self._stop_linear_quietly()
+                return self._ended(outcome, f"the controller reports {flags} mid-path", t0, done, trace)
+            force = float(np.linalg.norm(sample.force))
+            if force > self.limits.max_contact_force:
+                self._stop_linear_quietly()
+                return self._ended(MoveOutcome.PROTECTIVE_STOP, f"contact force {force:.0f} N above the "
+                                   f"{self.limits.max_contact_force:g} N limit: stopped", t0, done, trace)
+            if stopped():
+                self._stop_linear_quietly()
+                return self._ended(MoveOutcome.STOPPED, "stop() was called", t0, done, trace)
+            if np.any(np.abs(sample.qd) > _MOVING_QD) or np.linalg.norm(sample.T_tcp[:3, 3] - previous) > 1e-5:
+                last_motion = now
+            previous = sample.T_tcp[:3, 3]
+            distance = float(np.linalg.norm(sample.T_tcp[:3, 3] - end))
+            if progress < 0 and distance <= s.reach_tolerance_m and now - last_motion > 2 * period:
+                return self._ended(MoveOutcome.REACHED, "path done", t0, len(waypoints), trace)
+            if progress < 0 and now - last_motion > 0.5 and now - t0 > 0.5:
+                if sample.runtime_state != RUNTIME_PLAYING:
+                    return self._ended(MoveOutcome.FAULT, "the control script stopped mid-path "
+                                       f"(runtime state {sample.runtime_state}), {distance * 1e3:.1f} mm short",
                                        t0, done, trace)
-        finally:
-            self._moving.clear()
+                return self._ended(MoveOutcome.FAULT, f"the controller ended the path {distance * 1e3:.1f} mm "
+                                   "from its last waypoint", t0, done, trace)
+            if now - t0 > budget:
+                self._stop_linear_quietly()
+                return self._ended(MoveOutcome.FAULT, f"the path ran past its {budget:.1f} s budget: stopped",
+                                   t0, done, trace)
 
     def _start_path(self, waypoints: list[Waypoint]) -> bool:
         """The asynchronous moveL. ur_rtde 1.6.5 re-uploads its control script with each path and

@@ -176,10 +176,6 @@ class RearrangementCycle:
         self._stop_arm()
         self._resume.set()
 
-    @property
-    def abort_requested(self) -> bool:
-        return self._abort.is_set()
-
     # -- the run ----------------------------------------------------------------------------
     def run(self) -> SessionResult:
         t0 = time.perf_counter()
@@ -279,8 +275,6 @@ class RearrangementCycle:
     def _move(self, waypoints: list[Waypoint], checked: bool = False) -> MoveResult:
         """Check the path (unless ``_first_acceptable`` just did, from the same state), then move;
         a refused path is a fault before any motion, and so is an abort that came during the checks."""
-        if self._abort.is_set():
-            self._fault("aborted by the operator: arm stopped")
         state = self.p.arm.state()
         if not state.safety.ok:
             self._fault(f"the arm reports a safety stop ({state.safety}) before moving")

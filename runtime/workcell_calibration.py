@@ -21,7 +21,6 @@ path per view.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,7 +33,7 @@ from npmo.calibration.transforms import invert, make_pose, pose_difference
 from npmo.drivers.errors import DriverError, PathRejected
 from npmo.drivers.interfaces import ColorCamera, DepthCamera
 from npmo.drivers.limits import SafetyLimits, check_waypoints
-from npmo.drivers.types import MoveOutcome, Waypoint
+from npmo.drivers.types import Waypoint
 from npmo.drivers.ur_rtde_arm import URArm
 
 from .config import ConfigError, RuntimeConfig
@@ -119,17 +118,8 @@ class WorkcellCalibrationRig:
     def move_pad(self, T_base_pad: np.ndarray, speed: float) -> float:
         what = self._what(T_base_pad)
         path = [Waypoint(np.asarray(T_base_pad, dtype=float), speed=speed, acceleration=MOVE_ACCELERATION)]
-        try:
-            before = self.arm.state().T_base_tcp
+        try:  # a path refused at start while the script restarts is retried by URArm itself
             result = self.arm.move_path(path)
-            if self._refused_at_rest(result, before):
-                # ur_rtde 1.6.5 re-uploads its script for every path and may send the path before
-                # the new script runs: the controller refuses it and nothing moves. The same
-                # (checked, confirmed) path once more, after the script is up again.
-                deadline = time.monotonic() + 2.0
-                while not self.arm.program_running() and time.monotonic() < deadline:
-                    time.sleep(0.05)
-                result = self.arm.move_path(path)
         except PathRejected as exc:
             raise CalibrationError(f"{what}: the arm refused the move: {exc}") from None
         except DriverError as exc:
@@ -139,14 +129,6 @@ class WorkcellCalibrationRig:
         if what.startswith("view"):
             self._views_moved += 1
         return float(result.duration_s)
-
-    @staticmethod
-    def _refused_at_rest(result, before: np.ndarray) -> bool:
-        """The controller refused the path before any motion, and the arm is safe where it was."""
-        final = result.final_state
-        return (result.outcome is MoveOutcome.FAULT and result.waypoints_done == 0 and "refused the path" in result.reason
-                and final is not None and final.safety.ok
-                and float(np.linalg.norm(final.T_base_tcp[:3, 3] - before[:3, 3])) < 1e-3)
 
     def capture(self) -> tuple[np.ndarray, CameraModel | None]:
         try:

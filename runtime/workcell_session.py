@@ -16,9 +16,7 @@ import numpy as np
 
 from npmo.calibration.calibration_file import Calibration
 from npmo.calibration.tool import ToolSpec
-from npmo.drivers.errors import DriverError
 from npmo.drivers.interfaces import DepthCamera
-from npmo.drivers.limits import check_waypoints
 from npmo.drivers.types import ArmState, Waypoint
 from npmo.drivers.ur_rtde_arm import URArm, URSettings
 from npmo.perception.camera_pose import CameraPoseFromArm
@@ -154,8 +152,7 @@ class Workcell:
         """The path the session starts with (home), checked here, before the operator is asked."""
         state = self.arm.state()
         path = home_path(self.config.motion, state.T_base_tcp, object_height)
-        check_waypoints(path, self.config.safety, start_position=state.T_base_tcp[:3, 3])
-        self.checker.check(path, state.T_base_tcp, state.q)
+        self.checker.check(path, state.T_base_tcp, state.q)  # limits, tool down, IK every centimetre
         return path
 
 

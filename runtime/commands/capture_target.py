@@ -36,8 +36,6 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
-
     from npmo.policies.instance_files import read_instances, write_instances
 
     if not args.output.lower().endswith((".yaml", ".yml")):

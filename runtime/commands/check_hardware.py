@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
         latencies = []
         for _ in range(max(1, args.reads)):
             t0 = time.perf_counter()
-            state = cell.arm.state()
+            cell.arm.state()
             latencies.append(time.perf_counter() - t0)
         ms = np.array(latencies) * 1e3
         print(f"  state read: median {np.median(ms):.2f} ms, p95 {np.percentile(ms, 95):.2f} ms over {len(ms)} reads")

@@ -113,7 +113,7 @@ def _record_path(args, config) -> str | None:
     return os.path.normpath(os.path.join(folder, f"run-{stamp}.rrd"))
 
 
-def plan_lines(problem, target_path, config, cell, record, first_path) -> list[str]:
+def plan_lines(problem, target_path, config, record, first_path) -> list[str]:
     s, m = config.safety, config.motion
     home = first_path[-1].T_base_tcp[:3, 3]
     return [
@@ -168,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
         except DriverError as exc:
             print(f"npmo run: not starting: the hardware failed: {exc}", flush=True)
             return 1
-        lines = plan_lines(problem, target_path, config, cell, record, first)
+        lines = plan_lines(problem, target_path, config, record, first)
         if not confirm(lines, CONFIRM_WORD, sys.stdin, sys.stdout):
             print("npmo run: not confirmed; nothing moved", flush=True)
             return 1
@@ -181,10 +181,10 @@ def _run_confirmed(args, config, cell, problem, target_path, record) -> int:
     from npmo.runtime.cycle import Outcome, RearrangementCycle
     from npmo.runtime.operator_console import KeyboardControl
     from npmo.runtime.recording import SessionRecorder
+    from npmo.runtime.workcell_session import cycle_parts
 
     recorder = None
-    if record is not None:
-        os.makedirs(os.path.dirname(os.path.abspath(record)), exist_ok=True)
+    if record is not None:  # its folder was made before connecting
         info = {"backend": "ur3", "host": config.robot.host, "camera": config.camera.driver, "target": target_path,
                 "objects": problem.num_objects, "planner": config.planner.name, "config": config.source,
                 "calibration": cell.calibration.path, "settings": config.to_dict()}
@@ -194,8 +194,6 @@ def _run_confirmed(args, config, cell, problem, target_path, record) -> int:
     sessions = []
     try:
         for attempt in range(MAX_RESUMES + 1):
-            from npmo.runtime.workcell_session import cycle_parts
-
             cycle = RearrangementCycle(cycle_parts(problem, cell, recorder, seed=attempt), config,
                                        status=lambda line: print(line, flush=True), recover_arm_faults=False)
             with KeyboardControl(on_pause=cycle.request_pause, on_resume=cycle.resume, on_abort=cycle.request_abort,
