@@ -396,7 +396,7 @@ def home_configuration(tool: ToolSpec | None = None) -> np.ndarray:
 
 HOME_PAD_POSITION = (0.37, 0.0, 0.25)
 # An elbow-up, wrist-down seed near home (pan = pi faces base +x: at q = 0 the arm points to -x).
-_HOME_SEED = (math.pi, -1.3, 1.0, -1.27, -math.pi / 2, -math.pi / 2)
+HOME_SEED = (math.pi, -1.3, 1.0, -1.27, -math.pi / 2, -math.pi / 2)
 
 
 @lru_cache(maxsize=8)
@@ -405,7 +405,7 @@ def _home_configuration(tool: ToolSpec) -> np.ndarray:
     target = np.eye(4)
     target[:3, :3] = tool_down_rotation(0.0)
     target[:3, 3] = HOME_PAD_POSITION
-    res = ik.solve(target, np.array(_HOME_SEED), max_iterations=300, tolerance=1e-6)
+    res = ik.solve(target, np.array(HOME_SEED), max_iterations=300, tolerance=1e-6)
     if not res.converged:
         raise RuntimeError("home configuration: IK did not converge")
     q = res.q

@@ -1,8 +1,8 @@
 """Pose helpers (UR pose vectors, axis-angle) and a cheap joint tracker for actual_q.
 
 The joint tracker keeps ``q`` consistent with the flange pose by a few damped-least-squares
-steps per control tick on the UR3 model of ``npmo.calibration.robot_model`` (pinocchio, a few
-microseconds per step). Without pinocchio / the URDF, ``q`` is simply held.
+steps per control tick on the UR3 model of ``npmo.calibration.robot_model`` (about 20 us per
+step). Without pinocchio / the URDF, ``q`` is simply held.
 """
 
 from __future__ import annotations
@@ -11,10 +11,11 @@ import math
 
 import numpy as np
 
-# elbow-up, wrist-down seed in front of the base (robot_model's home seed)
-HOME_SEED = (math.pi, -1.3, 1.0, -1.27, -math.pi / 2, -math.pi / 2)
+from npmo.calibration.robot_model import HOME_SEED  # the elbow-up, wrist-down seed near home; re-exported
 
 
+# Axis-angle by hand, not scipy's Rotation: these run several times per control tick (500 Hz),
+# and measured here Rotation.from_matrix(...).as_rotvec() takes about 115 us against 24 us.
 def rotvec_to_matrix(r) -> np.ndarray:
     r = np.asarray(r, dtype=float)
     th = float(np.linalg.norm(r))
@@ -74,29 +75,17 @@ def as_pose(p) -> np.ndarray:
 
 
 class JointTracker:
-    """UR3 joints following a flange pose (damped least squares on pinocchio's model)."""
+    """UR3 joints following a flange pose: damped least squares on the project's own UR3 model
+    (``UR3Kinematics``: tool0 in the controller's base frame, as the backend and perception use)."""
 
     def __init__(self) -> None:
-        import pinocchio as pin
+        from npmo.calibration.robot_model import UR3Kinematics
 
-        from npmo.calibration.robot_model import T_BASE_BASE_LINK, ur3_urdf_path
-
-        self._pin = pin
-        self._R = T_BASE_BASE_LINK[:3, :3]
-        self._T = T_BASE_BASE_LINK
-        self.model = pin.buildModelFromUrdf(str(ur3_urdf_path()))
-        self.data = self.model.createData()
-        self._fid = self.model.getFrameId("tool0")
-
-    def fk(self, q) -> np.ndarray:
-        pin = self._pin
-        pin.forwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
-        m = pin.updateFramePlacement(self.model, self.data, self._fid)
-        return self._T @ m.homogeneous
+        self._kin = UR3Kinematics(collision="capsules")  # no collision queries here: the cheapest model
+        self.fk = self._kin.fk
 
     def step(self, q, T_target, iterations: int = 1, damping: float = 1e-3) -> tuple[np.ndarray, float]:
         """``iterations`` DLS steps from ``q`` toward ``T_target`` (flange); returns (q, position error)."""
-        pin = self._pin
         q = np.asarray(q, dtype=float).copy()
         err = float("inf")
         for _ in range(iterations):
@@ -107,8 +96,7 @@ class JointTracker:
             err = float(np.linalg.norm(dp))
             if err < 1e-7 and np.linalg.norm(dr) < 1e-6:
                 break
-            J = pin.computeFrameJacobian(self.model, self.data, q, self._fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-            J = np.vstack([self._R @ J[:3], self._R @ J[3:]])
+            J = self._kin.jacobian(q)
             dq = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), e)
             q += dq
         return q, err
