@@ -21,28 +21,15 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from npmo.calibration.tool import tool_down_rotation  # noqa: E402
 from npmo.drivers.limits import SafetyLimits  # noqa: E402
 from npmo.drivers.types import Waypoint  # noqa: E402
 from npmo.drivers.ur_rtde_arm import URArm, URSettings  # noqa: E402
+from test_ur_rtde_arm import START, make_settings  # noqa: E402  (the backend tests' arm and pose)
 from ur_emulator import EmulatedController  # noqa: E402
-
-PAD = 0.12
-
-
-def _start() -> np.ndarray:
-    t = np.eye(4)
-    t[:3, :3] = tool_down_rotation(0.0)
-    t[:3, 3] = (0.31, 0.0, 0.18 + PAD)
-    return t
 
 
 def _settings(host: str, **kw) -> URSettings:
-    off = np.eye(4)
-    off[2, 3] = PAD
-    options = dict(host=host, T_tool0_tcp=off, connect_timeout_s=10.0, command_timeout_s=1.0, stale_state_s=0.15)
-    options.update(kw)
-    return URSettings(**options)
+    return make_settings(host, **{"stale_state_s": 0.15, **kw})
 
 
 def _path(arm: URArm, dx: float, speed: float = 0.1) -> list[Waypoint]:
@@ -68,7 +55,7 @@ def _timed(fn, n: int) -> list[float]:
 
 def bench_commands(n: int, progress) -> dict:
     rows: dict[str, dict] = {}
-    with EmulatedController(initial_pose=_start(), unlock_delay_s=0.0) as emu:
+    with EmulatedController(initial_pose=START, unlock_delay_s=0.0) as emu:
         connects = []
         for _ in range(3):
             arm = URArm(_settings(emu.host), SafetyLimits())
@@ -131,7 +118,7 @@ def bench_faults(progress) -> list[dict]:
     out = []
 
     def one(name: str, inject, settings_kw=None):
-        with EmulatedController(initial_pose=_start(), unlock_delay_s=0.0) as emu:
+        with EmulatedController(initial_pose=START, unlock_delay_s=0.0) as emu:
             with URArm(_settings(emu.host, **(settings_kw or {})), SafetyLimits()) as arm:
                 path = _path(arm, 0.08, speed=0.05)
                 t_start = emu.state()["t"]  # the emulator's clock, as its event log
@@ -153,7 +140,7 @@ def bench_faults(progress) -> list[dict]:
     one("control script stops answering", lambda emu: emu.inject_script_fault("no_answer"),
         {"command_timeout_s": 0.5, "path_start_timeout_s": 1.0})
     def connect_to_silence(name: str, **emulator_kw) -> None:
-        with EmulatedController(initial_pose=_start(), **emulator_kw) as emu:
+        with EmulatedController(initial_pose=START, **emulator_kw) as emu:
             if not emulator_kw:
                 emu.inject_silent(services=("rtde",))
             arm = URArm(_settings(emu.host, connect_timeout_s=1.0), SafetyLimits())
