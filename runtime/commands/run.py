@@ -34,8 +34,8 @@ def register(sub) -> None:
                                    "camera, show what was found and what will happen, ask the operator to type "
                                    f"'{CONFIRM_WORD}', then run the perceive-plan-push cycle until the target is reached.")
     add_workcell_options(p)
-    p.add_argument("--target", metavar="FILE", help="target scenario (.yaml, e.g. from npmo capture-target); "
-                                                   "default: the config's target_file")
+    p.add_argument("--target", metavar="FILE", required=True,
+                   help="target scenario (.yaml, e.g. from npmo capture-target --config)")
     p.add_argument("--index", type=int, default=0, help="instance within the target file (default 0)")
     p.add_argument("--record", metavar="FILE.rrd", help="record the session here (default: "
                                                       "recordings/run-<UTC time>.rrd beside the config; never overwritten)")
@@ -84,9 +84,7 @@ def connect_or_explain(cell) -> None:
 def _load_target(args, config):
     from npmo.policies.instance_files import InstanceFileError, read_instances
 
-    path = args.target or getattr(config, "target_file", None)
-    if not path:
-        raise UsageError(f"{config.source}: no target: give --target FILE (a scenario, e.g. from npmo capture-target)")
+    path = args.target
     try:
         problems = read_instances(path)
     except InstanceFileError as exc:
