@@ -13,6 +13,19 @@ from dataclasses import dataclass
 import numpy as np
 
 
+# The wrist camera's mount by drawing: its optical frame 6 cm beside the pad axis along tool0 x, at
+# the flange, looking along tool0 z (the simulated mount, and the nominal value a workcell's
+# hand-eye calibration is checked against). The one place this number lives.
+CAMERA_OFFSET_XYZ_M: tuple[float, float, float] = (0.06, 0.0, 0.0)
+
+
+def nominal_camera_mount() -> np.ndarray:
+    """``T_tool0_camera`` by drawing (see :data:`CAMERA_OFFSET_XYZ_M`)."""
+    t = np.eye(4)
+    t[:3, 3] = CAMERA_OFFSET_XYZ_M
+    return t
+
+
 @dataclass(frozen=True)
 class ToolSpec:
     rod_length: float = 0.12  # m, flange to pad face

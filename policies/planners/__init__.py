@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Callable
 
 from .base import Budget, Planner, RandomPlanner
-from .greedy import GreedyKPlanner, GreedyPlanner
+from .greedy import DEFAULT_K as DEFAULT_GREEDY_K, GreedyKPlanner, GreedyPlanner
 from .mcts import MCTSConfig, MCTSPlanner, network_mcts
 from .network_policy import network_policy
 
@@ -56,4 +56,4 @@ def make_planner(name: str, budget: Budget = Budget(), **options) -> Planner:
     return factory(budget=budget, **options)
 
 
-__all__ = ["Budget", "Planner", "PLANNERS", "make_planner", "UnknownPlannerError"]
+__all__ = ["Budget", "DEFAULT_GREEDY_K", "Planner", "PLANNERS", "make_planner", "UnknownPlannerError"]

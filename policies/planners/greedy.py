@@ -78,12 +78,15 @@ class GreedyPlanner(SeededPlanner):
         return None if world is None else greedy_action(world, state, self.rng)
 
 
+DEFAULT_K = 10  # greedy-k's randomized runs per plan: the one default every command and config uses
+
+
 class GreedyKPlanner(SeededPlanner):
-    """Best of k randomized greedy episodes simulated ahead (k = 10 by default)."""
+    """Best of k randomized greedy episodes simulated ahead (:data:`DEFAULT_K` by default)."""
 
     name = "greedy-k"
 
-    def __init__(self, k: int = 10, budget: Budget = Budget()):
+    def __init__(self, k: int = DEFAULT_K, budget: Budget = Budget()):
         if k < 1:
             raise ValueError("greedy-k needs k >= 1")
         super().__init__(budget)
