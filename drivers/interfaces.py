@@ -41,6 +41,11 @@ class Arm(ABC):
     def stop(self) -> None:
         """Decelerate to a halt now (safe to call from another thread, or when idle)."""
 
+    def clear_fault(self) -> None:
+        """Clear a controller fault so the arm can move again (the cycle's RECOVER calls it after
+        stopping the arm). Never unlocks a protective or emergency stop: that is the operator's.
+        By default nothing to clear; a backend whose faults need clearing overrides it."""
+
     def __enter__(self) -> "Arm":
         self.connect()
         return self

@@ -168,14 +168,14 @@ def _camera_offset(yaw: float, camera_in_pad_xy: tuple[float, float]) -> np.ndar
     return tool_down_rotation(yaw)[:2, :2] @ np.asarray(camera_in_pad_xy, dtype=float)
 
 
-def look_path(motion: MotionSettings, attempt: int, toward_xy: np.ndarray | None = None,
-              camera_in_pad_xy: tuple[float, float] = (0.06, 0.0)) -> list[Waypoint]:
+def look_path(motion: MotionSettings, attempt: int, toward_xy: np.ndarray | None = None, *,
+              camera_in_pad_xy: tuple[float, float]) -> list[Waypoint]:
     """Where to look from on the ``attempt``-th try (0: home). Later tries turn the wrist a
     quarter turn one way, back, the other way, back (the tool hangs beside the camera and hides
     what lies behind it), and move the camera, from where it is at home, by the relook offset:
     toward ``toward_xy`` (base frame; where a missing object was expected: a wall or a neighbour
     hid it) when given, else around a circle of 8 directions in turn. ``camera_in_pad_xy``: the
-    camera's offset from the pad axis in the tool frame (the mount). The pad stays within
+    camera's offset from the pad axis in the tool frame (the mount's calibration). The pad stays within
     ``LOOK_MAX_RADIUS_M`` of the base axis (reach at looking height); the camera still sees the
     whole grid."""
     home = np.asarray(motion.home_position_m, dtype=float)
@@ -194,7 +194,7 @@ def look_path(motion: MotionSettings, attempt: int, toward_xy: np.ndarray | None
     return [Waypoint(pad_target((pad_xy[0], pad_xy[1], home[2]), yaw), motion.travel_speed, motion.acceleration)]
 
 
-def look_above_path(motion: MotionSettings, xy: np.ndarray, camera_in_pad_xy: tuple[float, float] = (0.06, 0.0)) -> list[Waypoint]:
+def look_above_path(motion: MotionSettings, xy: np.ndarray, camera_in_pad_xy: tuple[float, float]) -> list[Waypoint]:
     """Put the camera straight above ``xy`` (base frame) at looking height: nothing standing beside
     a low object hides it from there. Of the four quarter-turn yaws, the one whose pad position is
     nearest home (and within reach, ``LOOK_MAX_RADIUS_M``)."""

@@ -49,6 +49,7 @@ TRANSITIONS: dict[Phase, frozenset[Phase]] = {
     P.FAULT: frozenset(),
 }
 TERMINAL = frozenset({P.DONE, P.FAULT})
+PAUSABLE = frozenset({P.HOME, P.PERCEIVE, P.PLAN, P.VERIFY})  # an operator's pause takes hold before these
 
 
 class IllegalTransition(RuntimeError):
@@ -62,6 +63,14 @@ class Transition:
     target: Phase
     reason: str
     wall_time: float
+
+
+@dataclass(frozen=True)
+class Next:
+    """The transition a phase of the cycle leads to, with its reason (what its handler returns)."""
+
+    phase: Phase
+    reason: str
 
 
 class StateMachine:

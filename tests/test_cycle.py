@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import pytest
 
+from npmo.calibration.tool import CAMERA_OFFSET_XYZ_M
 from npmo.calibration.workspace import Workspace
 from npmo.drivers import ArmMode, ArmState, CameraIntrinsics, DepthFrame, MoveOutcome, MoveResult, SafetyFlags, SafetyLimits
 from npmo.drivers.interfaces import Arm, DepthCamera
@@ -41,7 +42,7 @@ class FakeWorld:
         self.pushes = 0
 
     def push_done(self) -> None:
-        predicted = self.cycle._action[3].poses
+        predicted = self.cycle._action.predicted.poses
         self.poses = [tuple(int(v) for v in p) for p in predicted]
         if self.pushes in self.disturb:
             i, dx, dy, dr = self.disturb[self.pushes]
@@ -170,15 +171,17 @@ def checker():
     return PathChecker(SafetyLimits())
 
 
-def make_cycle(checker, config: RuntimeConfig = RuntimeConfig(), problem: Problem = PROBLEM, planner: str = "greedy"):
+def make_cycle(checker, config: RuntimeConfig = RuntimeConfig(), problem: Problem = PROBLEM, planner: str = "greedy",
+               recording: bool = True):
     world = FakeWorld(problem)
     arm = FakeArm(world)
     perceiver = FakePerceiver(world, problem)
-    recorder = FakeRecorder()
+    recorder = FakeRecorder() if recording else None
     plan = make_planner(planner)
     plan.reset(GridWorld(problem), seed=0)
     parts = CycleParts(problem=problem, workspace=Workspace(), arm=arm, camera=FakeCamera(), camera_pose=lambda q: np.eye(4),
-                       perceiver=perceiver, planner=plan, object_height=0.015, checker=checker, recorder=recorder)
+                       perceiver=perceiver, planner=plan, object_height=0.015, checker=checker, recorder=recorder,
+                       camera_in_pad_xy=CAMERA_OFFSET_XYZ_M[:2])
     cycle = RearrangementCycle(parts, config)
     world.cycle = cycle
     return cycle, world, arm, perceiver, recorder
@@ -213,6 +216,15 @@ def test_closed_loop_solves_with_the_planners_steps_and_only_table_transitions(c
     assert all(set(c.timings) >= {"plan", "execute", "perceive"} for c in result.cycles)
 
 
+def test_without_a_recorder_the_same_session_runs_and_no_record_stage_is_counted(checker):
+    recorded, *_ = make_cycle(checker)
+    unrecorded, *_ = make_cycle(checker, recording=False)
+    a, b = recorded.run(), unrecorded.run()
+    assert b.outcome is Outcome.SOLVED and b.pushes == a.pushes
+    assert [t.reason for t in b.transitions] == [t.reason for t in a.transitions]
+    assert all("record" in c.timings for c in a.cycles) and not any("record" in c.timings for c in b.cycles)
+
+
 def test_a_disturbed_push_is_a_counted_mismatch_and_the_next_plan_starts_from_what_was_seen(checker):
     cycle, world, arm, perceiver, _ = make_cycle(checker)
     world.disturb = {0: (2, 3, 0, 0)}  # the first push also nudges object 2 three cells
@@ -225,7 +237,7 @@ def test_a_disturbed_push_is_a_counted_mismatch_and_the_next_plan_starts_from_wh
 
 
 def test_consecutive_mismatches_stop_in_fault(checker):
-    config = replace(RuntimeConfig(), cycle=CycleSettings(max_consecutive_mismatches=2))
+    config = RuntimeConfig().replace(cycle=CycleSettings(max_consecutive_mismatches=2))
     cycle, world, arm, _, _ = make_cycle(checker, config)
     world.disturb = {0: (2, 1, 0, 0), 1: (2, 0, 1, 0), 2: (2, 1, 0, 0)}
     result = cycle.run()
@@ -249,7 +261,7 @@ def test_a_rotation_that_looks_the_same_is_not_a_mismatch(checker):
 
 
 def test_blind_perception_looks_again_from_other_viewpoints_then_recovers_then_faults(checker):
-    config = replace(RuntimeConfig(), perception=PerceptionSettings(max_attempts=3), cycle=CycleSettings(max_recoveries=1))
+    config = RuntimeConfig().replace(perception=PerceptionSettings(max_attempts=3), cycle=CycleSettings(max_recoveries=1))
     cycle, world, arm, perceiver, _ = make_cycle(checker, config)
     perceiver.blind = True
     result = cycle.run()
@@ -262,7 +274,7 @@ def test_blind_perception_looks_again_from_other_viewpoints_then_recovers_then_f
 
 def test_a_path_the_checker_refuses_is_a_fault_and_never_reaches_the_arm(checker):
     tight = SafetyLimits(workspace_min=(0.15, -0.30, 0.05), workspace_max=(0.58, 0.30, 0.40))  # no pressing allowed
-    cycle, world, arm, _, _ = make_cycle(PathChecker(tight), replace(RuntimeConfig(), safety=tight))
+    cycle, world, arm, _, _ = make_cycle(PathChecker(tight), RuntimeConfig().replace(safety=tight))
     result = cycle.run()
     assert result.outcome is Outcome.FAULT and "path refused before motion" in result.reason
     assert result.pushes == 0
@@ -334,7 +346,7 @@ def test_abort_between_pushes_ends_before_the_next_push(checker):
 
 
 def test_cycle_limit_faults(checker):
-    config = replace(RuntimeConfig(), cycle=CycleSettings(max_cycles=1))
+    config = RuntimeConfig().replace(cycle=CycleSettings(max_cycles=1))
     cycle, *_ = make_cycle(checker, config)
     result = cycle.run()
     assert result.outcome is Outcome.FAULT and "limit of 1 cycles" in result.reason and result.pushes == 1
@@ -416,4 +428,4 @@ def test_a_small_blob_beside_an_object_is_tolerated_a_large_one_is_not(checker, 
     perceiver.perceive = with_blob
     result = cycle.run()
     assert (result.outcome is Outcome.SOLVED) is solved
-    assert (cycle.doubts_settled > 0) is solved
+    assert (cycle.counts.doubts_settled > 0) is solved

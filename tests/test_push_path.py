@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from npmo.calibration.tool import CAMERA_OFFSET_XYZ_M
 from npmo.calibration.workspace import Workspace, object_pose_in_base
 from npmo.drivers import PathRejected, SafetyLimits, Waypoint
 from npmo.runtime.config import MotionSettings
@@ -15,6 +16,7 @@ from npmo.runtime.push_path import home_path, look_path, plan_push, press_point
 
 WS = Workspace()
 MOTION = MotionSettings()
+MOUNT = CAMERA_OFFSET_XYZ_M[:2]  # the camera beside the pad axis, tool frame
 H = 0.015
 
 
@@ -102,16 +104,16 @@ def test_home_path_lifts_straight_up_keeping_the_yaw_first():
     assert len(home_path(MOTION, high, H)) == 1
 
 
-def _camera_xy(wp, mount=(0.06, 0.0)):
+def _camera_xy(wp, mount=MOUNT):
     r = wp.T_base_tcp[:2, :2]
     return wp.T_base_tcp[:2, 3] + r @ np.array(mount)
 
 
 def test_relooks_turn_the_wrist_and_move_the_camera_around_home_or_toward_what_was_missed():
-    home = look_path(MOTION, 0)[0]
+    home = look_path(MOTION, 0, camera_in_pad_xy=MOUNT)[0]
     np.testing.assert_allclose(home.T_base_tcp[:3, 3], MOTION.home_position_m)
     cam_home = _camera_xy(home)
-    looks = [look_path(MOTION, k)[0] for k in range(1, 9)]
+    looks = [look_path(MOTION, k, camera_in_pad_xy=MOUNT)[0] for k in range(1, 9)]
     yaws = {round(math.degrees(math.atan2(w.T_base_tcp[1, 0], w.T_base_tcp[0, 0]))) for w in looks}
     assert yaws == {90, -90, 0}  # the tool beside the camera hides a different side each time
     moved = np.array([_camera_xy(w) - cam_home for w in looks])
@@ -120,17 +122,17 @@ def test_relooks_turn_the_wrist_and_move_the_camera_around_home_or_toward_what_w
     assert all(np.linalg.norm(w.T_base_tcp[:2, 3]) <= 0.38 + 1e-9 for w in looks)
     assert all(w.T_base_tcp[2, 3] == pytest.approx(MOTION.home_position_m[2]) for w in looks)
     target = cam_home + (0.0, -0.2)
-    toward = _camera_xy(look_path(MOTION, 2, toward_xy=target)[0]) - cam_home
+    toward = _camera_xy(look_path(MOTION, 2, toward_xy=target, camera_in_pad_xy=MOUNT)[0]) - cam_home
     np.testing.assert_allclose(toward, (0.0, -MOTION.relook_offset_m), atol=1e-9)
 
 
 def test_every_relook_is_reachable(checker):
     start, q = _home_state(checker)
     for k in range(9):
-        checker.check(look_path(MOTION, k), start, q)
+        checker.check(look_path(MOTION, k, camera_in_pad_xy=MOUNT), start, q)
     for corner in [(0.2, -0.14), (0.5, 0.14), (0.5, -0.14), (0.22, 0.14)]:
         for k in range(1, 4):
-            checker.check(look_path(MOTION, k, np.array(corner)), start, q)
+            checker.check(look_path(MOTION, k, np.array(corner), camera_in_pad_xy=MOUNT), start, q)
 
 
 @pytest.fixture(scope="module")

@@ -256,3 +256,16 @@ def test_depth_points_are_subsampled_valid_and_in_the_base_frame():
     assert np.allclose(p[:, 2], 0.0, atol=1e-6)  # 0.5 m straight down from 0.5 m: the table
     centre = depth_points(np.full((1, 1), 0.5, np.float32), 600.0, 600.0, 0.0, 0.0, T_BASE_CAM)
     assert np.allclose(centre, [[0.37, 0.0, 0.0]])
+
+
+def test_the_session_recorder_and_the_null_recorder_have_the_cycles_recorder_methods():
+    import inspect
+
+    from npmo.runtime.session_log import NullRecorder, Recorder
+
+    methods = [n for n, v in vars(Recorder).items() if callable(v) and not n.startswith("_")]
+    assert {"start_cycle", "transition", "depth", "layouts", "action", "motion", "timings", "summary"} <= set(methods)
+    for cls in (SessionRecorder, NullRecorder):
+        for name in methods:
+            assert inspect.signature(getattr(cls, name)) == inspect.signature(getattr(Recorder, name)), (cls, name)
+    assert isinstance(NullRecorder(), Recorder)

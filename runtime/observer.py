@@ -1,0 +1,260 @@
+"""Looking at the table, and every decision about looking again.
+
+:meth:`Observer.look` reads a frame where the arm is and perceives it, then, in this order:
+- objects not seen (a wall or a neighbour hid them from here) are looked at from straight above
+  where they were expected (:meth:`Observer._look_closer`);
+- blocking doubts the cycle can settle itself are settled (:meth:`Observer._settle_doubts`);
+- an object seen with low confidence somewhere it was not expected fails the look;
+- a good look is taken as the truth (:meth:`Observer._accept`): twins (identical shapes) keep the
+  identities the plan expects (:func:`keep_identities`), and the layout is compared with the
+  prediction.
+A failed look is counted; the cycle then looks again from another viewpoint of the relook pattern
+(:meth:`Observer.move_to_look_again`), toward where the missing objects were expected, until
+``perception.max_attempts`` looks in a row failed.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from typing import cast
+
+import numpy as np
+
+from npmo.calibration.workspace import object_pose_in_base
+from npmo.drivers.types import MoveResult
+from npmo.perception.result import DiagnosticKind, PerceptionResult
+from npmo.policies.footprint import ROTATION_BINS
+from npmo.policies.grid_world import GridWorld
+from npmo.policies.problem import ProblemError
+
+from .config import RuntimeConfig
+from .cycle_parts import CycleParts
+from .mover import Mover, Refused
+from .push_path import look_above_path, look_path
+from .session_log import Pose, SessionCounts, SessionLog
+
+BLOB_TOLERANCE_CELLS = 12  # an unexplained blob this small touching an object is that object's edge
+RELOOK_CANDIDATES = 8  # viewpoints of the relook pattern offered to the path check after a failed look
+
+
+@dataclass(frozen=True)
+class Seen:
+    """A good look: the ``layout`` taken as the truth, and how it differs from the prediction
+    (``mismatch``; None when it agrees, or when nothing was predicted)."""
+
+    layout: list[Pose]
+    mismatch: str | None
+
+
+@dataclass(frozen=True)
+class LookFailed:
+    """A look perception cannot be trusted with: ``attempts`` in a row so far; ``exhausted`` when
+    that reached ``perception.max_attempts`` (the count then starts again)."""
+
+    problem: str
+    attempts: int
+    exhausted: bool
+
+
+def pose(p) -> Pose:
+    return (int(p[0]), int(p[1]), int(p[2]))
+
+
+def same_pose(seen, want, equivalent_rotations) -> bool:
+    """The same pose, or the same cell at a rotation that looks the same (a symmetric body)."""
+    return pose(seen) == pose(want) or (pose(seen)[:2] == pose(want)[:2] and int(want[2]) in equivalent_rotations)
+
+
+def _prior(reference: list[Pose] | None) -> list[Pose | None] | None:
+    """The poses expected, as the perceiver's prior (whose list may also hold unknown poses)."""
+    return cast("list[Pose | None] | None", reference)
+
+
+def keep_identities(shapes, poses: list[Pose], reference: list[Pose]) -> list[Pose]:
+    """Objects of identical shape cannot be told apart by looking: among each such group, give
+    the seen poses to the objects whose expected poses they are nearest (a tracker's choice;
+    perception's own assignment of twins is arbitrary)."""
+    from scipy.optimize import linear_sum_assignment
+
+    def distance(seen: Pose, want: Pose) -> int:
+        turn = min((seen[2] - want[2]) % ROTATION_BINS, (want[2] - seen[2]) % ROTATION_BINS)
+        return abs(seen[0] - want[0]) + abs(seen[1] - want[1]) + turn
+
+    groups: dict[tuple, list[int]] = {}
+    for i, shape in enumerate(shapes):
+        groups.setdefault(tuple(sorted(map(tuple, shape))), []).append(i)
+    out = list(poses)
+    for members in groups.values():
+        if len(members) < 2:
+            continue
+        cost = np.array([[distance(poses[j], reference[i]) for j in members] for i in members], dtype=float)
+        rows, cols = linear_sum_assignment(cost)
+        for r, c in zip(rows, cols):
+            out[members[r]] = poses[members[c]]
+    return out
+
+
+class Observer:
+    """What was seen and what is expected, and how to look (again)."""
+
+    def __init__(self, parts: CycleParts, config: RuntimeConfig, world: GridWorld, mover: Mover, log: SessionLog,
+                 counts: SessionCounts):
+        self.p, self.config, self.world, self.mover, self.log, self.counts = parts, config, world, mover, log, counts
+        self.layout: list[Pose] | None = None  # the last layout seen (a good look)
+        self.predicted: np.ndarray | None = None  # the plan's prediction, until a look checks it
+        self._missing_xy: np.ndarray | None = None  # where the objects a failed look missed were expected
+        self._target_grid = world.state_from_poses(parts.problem.target).grid.copy()
+
+    def reference(self) -> list[Pose] | None:
+        """Where the objects should be: the plan's prediction, else the last layout seen."""
+        poses = self.predicted if self.predicted is not None else self.layout
+        return None if poses is None else [pose(p) for p in poses]
+
+    def expected_xy(self, objects: list[int]) -> np.ndarray:
+        """Base-frame xy of where ``objects`` (one or more) should be: the prediction, else the last
+        layout seen, else (before the first complete look) the scenario's initial poses. Only ever a
+        hint of where to point the camera: what is taken as the layout is always what a frame showed."""
+        poses = self.reference() or [pose(p) for p in self.p.problem.initial]
+        points = [object_pose_in_base(self.p.workspace, self.p.problem.shapes[i], poses[i])[:2, 3] for i in objects]
+        return np.mean(points, axis=0)
+
+    # -- looking again ------------------------------------------------------------------------
+    def move_to_look_again(self) -> MoveResult | Refused:
+        """To the next viewpoint of the relook pattern the arm can reach from here (toward where
+        the missed objects were expected); when none passes the check, the last one, which the
+        check before motion then refuses."""
+        candidates = []
+        for _ in range(RELOOK_CANDIDATES):
+            self.counts.relooks += 1
+            candidates.append(look_path(self.config.motion, self.counts.relooks, self._missing_xy,
+                                        camera_in_pad_xy=self.p.camera_in_pad_xy))
+        path = self.mover.first_acceptable(candidates)
+        return self.mover.move(candidates[-1]) if path is None else self.mover.move(path, checked=True)
+
+    # -- looking --------------------------------------------------------------------------------
+    def look(self) -> Seen | LookFailed | Refused:
+        """Look from where the arm is (and closer, where objects were missed); a good look is
+        taken as the layout. ``Refused``: a look from above was refused before motion."""
+        reference = self.reference()
+        result = self._read(reference)
+        if not result.ok:
+            closer = self._look_closer(result, reference)
+            if isinstance(closer, Refused):
+                return closer
+            result = closer
+        if not result.ok:
+            result = self._settle_doubts(result, reference)
+        low = [o.name for i, o in enumerate(result.objects) if o.pose is not None
+               and o.confidence < self.config.perception.min_confidence
+               and (reference is None or pose(o.pose) != reference[i])]
+        if result.ok and not low:
+            self.counts.failed_looks = 0
+            return self._accept(result)
+        return self._failed(result, low)
+
+    def _read(self, reference: list[Pose] | None) -> PerceptionResult:
+        """A frame from where the arm is, perceived (timed as "perceive") and recorded."""
+        t0 = time.perf_counter()
+        q = self.p.arm.state().q
+        frame = self.p.camera.read()
+        t_base_cam = self.p.camera_pose(q)
+        result = self.p.perceiver.perceive(frame, t_base_cam, prior=_prior(reference))
+        self.log.add_time("perceive", time.perf_counter() - t0)
+        self.log.depth(frame, t_base_cam)
+        predicted = self.world.state_from_poses(self.predicted).grid if self.predicted is not None else None
+        self.log.layouts(self._target_grid, result.occupancy, predicted)
+        return result
+
+    def _failed(self, result: PerceptionResult, low: list[str]) -> LookFailed:
+        self.counts.failed_looks += 1
+        blocking = [f"{d.kind.value}: {d.message}" for d in result.diagnostics if d.blocking]
+        if low:
+            blocking.append(f"low confidence: {', '.join(low)}")
+        missing = [i for i, o in enumerate(result.objects) if o.pose is None]
+        self._missing_xy = self.expected_xy(missing) if missing else None
+        attempts = self.counts.failed_looks
+        exhausted = attempts >= self.config.perception.max_attempts
+        if exhausted:
+            self.counts.failed_looks = 0
+        return LookFailed("; ".join(blocking) or "incomplete layout", attempts, exhausted)
+
+    def _look_closer(self, result: PerceptionResult, reference: list[Pose] | None) -> PerceptionResult | Refused:
+        """When the only trouble is objects not seen (a wall or a neighbour hid them from here), look
+        at each from straight above where it was expected and take it from that frame; the whole
+        layout is then checked for overlaps. Returns the completed result, or ``result`` unchanged."""
+        blocking = [d for d in result.diagnostics if d.blocking]
+        missing = [i for i, o in enumerate(result.objects) if o.pose is None]
+        if not missing or any(d.kind is not DiagnosticKind.MISSING for d in blocking):
+            return result
+        objects = list(result.objects)
+        for i in missing:
+            above = look_above_path(self.config.motion, self.expected_xy([i]), self.p.camera_in_pad_xy)
+            path = self.mover.first_acceptable([above])
+            if path is None:
+                return result
+            moved = self.mover.move(path, checked=True)
+            if isinstance(moved, Refused):
+                return moved
+            if not moved.reached:
+                return result
+            frame = self.p.camera.read()
+            closer = self.p.perceiver.perceive(frame, self.p.camera_pose(self.p.arm.state().q), prior=_prior(reference))
+            if closer.objects[i].pose is None:
+                return result
+            objects[i] = closer.objects[i]
+        poses = [o.pose for o in objects]
+        try:
+            self.world.state_from_poses(poses)
+        except ProblemError:
+            return result
+        kept = tuple(d for d in result.diagnostics if d.kind is not DiagnosticKind.MISSING)
+        return replace(result, objects=tuple(objects), diagnostics=kept, layout=self.p.problem.with_initial(poses))
+
+    def _settle_doubts(self, result: PerceptionResult, reference: list[Pose] | None) -> PerceptionResult:
+        """Blocking doubts the cycle can settle itself, when the layout is otherwise complete:
+        a split of touching objects perception was unsure of, when its best split is the one the
+        plan predicted (the expectation breaks the tie); and a small unexplained blob touching an
+        object (its edge a millimetre off the cells after a push), up to ``BLOB_TOLERANCE_CELLS``.
+        Anything else stays blocking. Returns the result with those doubts made non-blocking."""
+        if result.layout is None:
+            return result
+        names = self.p.problem.names
+        settled = []
+        for d in result.diagnostics:
+            if not d.blocking:
+                settled.append(d)
+                continue
+            if d.kind is DiagnosticKind.UNEXPECTED_BLOB and d.objects and len(d.cells) <= BLOB_TOLERANCE_CELLS:
+                settled.append(replace(d, blocking=False, message=d.message + " (tolerated: beside an object)"))
+                continue
+            if d.kind is DiagnosticKind.MERGED and reference is not None:
+                idx = [names.index(n) for n in d.objects if n in names]
+                agree = all(same_pose(result.objects[i].pose, reference[i], result.objects[i].equivalent_rotations)
+                            for i in idx)
+                if idx and agree:
+                    settled.append(replace(d, blocking=False, message=d.message + " (settled: the predicted split)"))
+                    continue
+            return result
+        self.counts.doubts_settled += sum(1 for a, b in zip(result.diagnostics, settled) if a.blocking and not b.blocking)
+        return replace(result, diagnostics=tuple(settled))
+
+    def _accept(self, result: PerceptionResult) -> Seen:
+        """Take the seen layout as the truth, noting why it differs from the prediction, if it does."""
+        poses = [pose(o.pose) for o in result.objects]
+        reference = self.reference()
+        if reference is not None:
+            poses = keep_identities(self.p.problem.shapes, poses, reference)
+        mismatch = None
+        if self.predicted is not None and reference is not None:
+            wrong = []
+            for i, (seen, want) in enumerate(zip(poses, reference)):
+                if same_pose(seen, want, result.objects[i].equivalent_rotations):
+                    poses[i] = want  # indistinguishable rotations: keep the planned one
+                    continue
+                wrong.append(f"{self.p.problem.names[i]} at {list(seen)}, predicted {list(want)}")
+            if wrong:
+                mismatch = "; ".join(wrong)
+        self.layout = poses
+        self.predicted = None
+        return Seen(poses, mismatch)
