@@ -1,7 +1,8 @@
-"""The hand-eye calibration's configuration file (YAML), validated into typed settings at load time.
+"""The hand-eye calibration's configuration file (YAML): its schema and the settings built from it.
 
-An unknown key, a wrong type or an out-of-range value is a :class:`ConfigError` whose one-line
-message names the file and the key (``configs/calibration-sim.yaml: views.count: ...``).
+The file's sections are strict models (:mod:`npmo.schema`) with ranges and units on their fields;
+every mistake is reported at once, each a line naming the file and the key
+(``configs/calibration-sim.yaml: views.count: expected an integer in [6, 60], got 3``).
 See ``configs/calibration-sim.yaml`` for every key with its meaning.
 """
 
@@ -9,8 +10,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
+from pydantic import Field, field_validator, model_validator
+
+from npmo.schema import Int, Schema, SchemaError, Text, parse_assignments, read_yaml, set_dotted, validate, vector
 
 from .board import DICTIONARIES, BoardSpec
 from .handeye import MIN_VIEWS, SolverSettings
@@ -19,9 +24,13 @@ from .transforms import make_pose, pose_from_xyz_rpy
 from .view_planning import ViewPlanSettings
 from .workspace import Workspace
 
+_SOLVER = SolverSettings()
+_VIEWS = ViewPlanSettings()
+_SEED_MAX = 2**31
 
-class ConfigError(ValueError):
-    """A bad calibration configuration; the message is one line naming the file and the key."""
+
+class ConfigError(SchemaError):
+    """A bad calibration configuration: one line per mistake, naming the file and the key."""
 
 
 @dataclass(frozen=True)
@@ -57,199 +66,172 @@ class HandEyeConfig:
         return self.nominal_workspace.T_base_grid @ self.placement.T_grid_board(self.board)
 
 
-class _Section:
-    def __init__(self, data, path: str, prefix: str):
-        self.path, self.prefix = path, prefix
-        if not isinstance(data, dict):
-            raise self.error("", f"expected a mapping, got {type(data).__name__}")
-        self.data = data
-        self.used: set[str] = set()
-
-    def error(self, key: str, message: str) -> ConfigError:
-        name = f"{self.prefix}{key}" if key else (self.prefix.rstrip(".") or "top level")
-        return ConfigError(f"{self.path}: {name}: {message}")
-
-    def has(self, key: str) -> bool:
-        return key in self.data
-
-    def section(self, key: str, required: bool = True) -> "_Section | None":
-        self.used.add(key)
-        if key not in self.data:
-            if required:
-                raise self.error(key, "missing")
-            return None
-        return _Section(self.data[key], self.path, f"{self.prefix}{key}.")
-
-    def _get(self, key, default):
-        self.used.add(key)
-        if key not in self.data:
-            if default is _REQUIRED:
-                raise self.error(key, "missing")
-            return default, False
-        return self.data[key], True
-
-    def number(self, key, default=None, lo=-math.inf, hi=math.inf, lo_open=False, integer=False):
-        value, given = self._get(key, default)
-        if not given:
-            return value
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or (integer and not isinstance(value, int)):
-            raise self.error(key, f"expected {'an integer' if integer else 'a number'}, got {value!r}")
-        if not math.isfinite(value) or value < lo or value > hi or (lo_open and value == lo):
-            bound = f"({lo:g}, {hi:g}]" if lo_open else f"[{lo:g}, {hi:g}]"
-            raise self.error(key, f"{value!r} is outside {bound}")
-        return int(value) if integer else float(value)
-
-    def vector(self, key, n, default=None, lo=-math.inf, hi=math.inf, integer=False, increasing=False):
-        value, given = self._get(key, default)
-        if not given:
-            return value
-        if not isinstance(value, (list, tuple)) or len(value) != n:
-            raise self.error(key, f"expected a list of {n} numbers, got {value!r}")
-        out = []
-        for v in value:
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
-                raise self.error(key, f"expected a list of {n} {'integers' if integer else 'numbers'}, got {value!r}")
-            if not math.isfinite(v) or v < lo or v > hi:
-                raise self.error(key, f"{v!r} is outside [{lo:g}, {hi:g}]")
-            out.append(int(v) if integer else float(v))
-        if increasing and any(b < a for a, b in zip(out, out[1:])):
-            raise self.error(key, f"expected [low, high], got {value!r}")
-        return tuple(out)
-
-    def choice(self, key, options, default=None):
-        value, given = self._get(key, default)
-        if given and value not in options:
-            raise self.error(key, f"{value!r} is not one of {', '.join(map(str, options))}")
-        return value
-
-    def flag(self, key, default=None):
-        value, given = self._get(key, default)
-        if given and not isinstance(value, bool):
-            raise self.error(key, f"expected true or false, got {value!r}")
-        return value
-
-    def text(self, key, default=None):
-        value, given = self._get(key, default)
-        if given and (not isinstance(value, str) or not value.strip()):
-            raise self.error(key, f"expected a non-empty string, got {value!r}")
-        return value
-
-    def finish(self) -> None:
-        unknown = sorted(set(map(str, self.data)) - self.used)
-        if unknown:
-            raise self.error(unknown[0], f"unknown key (known: {', '.join(sorted(self.used))})")
+# -- the file's schema ----------------------------------------------------------------------------
 
 
-_REQUIRED = object()
+class BoardSection(Schema):
+    """The ChArUco board and where it lies in the grid."""
+
+    squares: vector(2, int, ge=3, le=40) = Field(description="squares along x and y")  # type: ignore[valid-type]
+    square_length_m: float = Field(ge=0.005, le=0.2, description="m")
+    marker_length_m: float = Field(ge=0.002, le=0.2, description="m, smaller than square_length_m")
+    dictionary: Literal[*DICTIONARIES] = Field("DICT_4X4_50", description="the ArUco dictionary")  # type: ignore[valid-type]
+    thickness_m: float = Field(0.003, ge=0.0, le=0.05, description="m")
+    origin_in_grid_m: vector(2, ge=-1.0, le=1.0) = Field(description="m: the board's origin in the grid frame")  # type: ignore[valid-type]
+    yaw_in_grid_deg: float = Field(0.0, ge=-180.0, le=180.0, description="degrees")
+
+    @model_validator(mode="after")
+    def _marker_inside_square(self) -> "BoardSection":
+        if self.marker_length_m >= self.square_length_m:
+            raise _problem(f"{self.marker_length_m} must be smaller than square_length_m ({self.square_length_m})",
+                           "marker_length_m")
+        return self
 
 
-def load_config(path: str) -> HandEyeConfig:
-    """Read and validate a calibration configuration file."""
-    import yaml
+class WorkspaceSection(Schema):
+    """Where the grid should lie: the calibration's starting guess."""
 
+    cell_size_m: float = Field(gt=0.0, le=0.05, description="m")
+    grid_size: Int = Field(ge=2, le=1024, description="cells per side")
+    nominal_origin_m: vector(3, ge=-1.5, le=1.5) = Field(description="m, base frame")  # type: ignore[valid-type]
+    nominal_yaw_deg: float = Field(0.0, ge=-180.0, le=180.0, description="degrees")
+
+
+class CameraSection(Schema):
+    """The camera on the flange: the drawing's mount and how intrinsics are found."""
+
+    nominal_mount_xyz_m: vector(3, ge=-0.3, le=0.3) = Field(description="m: T_tool0_camera's translation by drawing")  # type: ignore[valid-type]
+    nominal_mount_rpy_deg: vector(3, ge=-180, le=180) = Field((0.0, 0.0, 0.0), description="degrees")  # type: ignore[valid-type]
+    intrinsics: Literal["camera", "calibrate"] = Field("camera", description="the camera's own, or calibrated from the views")
+    distortion_terms: Literal[0, 4, 5] = Field(5, description="distortion coefficients calibrated")
+    nominal_fovy_deg: float = Field(54.0, ge=10.0, le=150.0, description="degrees")
+
+
+def _increasing(value: tuple[float, float]) -> tuple[float, float]:
+    if value[1] < value[0]:
+        raise _problem(f"expected [low, high], got {list(value)}")
+    return value
+
+
+class ViewsSection(Schema):
+    """The planned views above the board."""
+
+    count: Int = Field(_VIEWS.count, ge=MIN_VIEWS, le=60, description="views")
+    distance_m: vector(2, ge=0.1, le=1.5) = Field(_VIEWS.distance_m, description="m, [low, high]: camera to the board's centre")  # type: ignore[valid-type]
+    tilt_deg: vector(2, ge=0.0, le=60.0) = Field(_VIEWS.tilt_deg, description="degrees, [low, high]: from the board's normal")  # type: ignore[valid-type]
+    roll_deg: float = Field(_VIEWS.roll_deg, ge=0.0, le=180.0, description="degrees +- about the optical axis")
+    look_at_jitter_m: float = Field(_VIEWS.look_at_jitter_m, ge=0.0, le=0.2, description="m")
+    margin_px: float = Field(_VIEWS.margin_px, ge=0.0, le=200.0, description="px the board keeps from the image border")
+    pad_clearance_m: float = Field(_VIEWS.pad_clearance_m, ge=0.02, le=0.5, description="m the pad stays above the board")
+    candidates: Int = Field(_VIEWS.candidates, ge=20, le=20000, description="candidate views drawn")
+    speed_m_s: float = Field(_VIEWS.speed_m_s, gt=0.0, le=0.25, description="m/s")
+    seed: Int = Field(_VIEWS.seed, ge=0, le=_SEED_MAX, description="the view plan's seed")
+    min_corner_fraction: float = Field(0.9, ge=0.1, le=1.0, description="share of the board's corners a view must detect")
+
+    _low_high = field_validator("distance_m", "tilt_deg")(_increasing)
+
+
+class SolverSection(Schema):
+    """The solver's acceptance thresholds (calibration.handeye.SolverSettings)."""
+
+    min_views: Int = Field(_SOLVER.min_views, ge=MIN_VIEWS, le=60, description="views")
+    min_rotation_deg: float = Field(_SOLVER.min_rotation_deg, ge=1.0, le=90.0, description="degrees")
+    min_axis_spread: float = Field(_SOLVER.min_axis_spread, ge=0.001, le=0.5, description="eigenvalue ratio")
+    outlier_px: float = Field(_SOLVER.outlier_px, ge=0.1, le=50.0, description="px")
+    max_median_px: float = Field(_SOLVER.max_median_px, ge=0.05, le=10.0, description="px")
+    max_translation_std_mm: float = Field(_SOLVER.max_translation_std_mm, ge=0.01, le=20.0, description="mm")
+    max_rotation_std_deg: float = Field(_SOLVER.max_rotation_std_deg, ge=0.001, le=5.0, description="degrees")
+
+
+class SimulationSection(Schema):
+    """backend mujoco: the simulated truth calibration must find."""
+
+    true_mount_xyz_m: vector(3, ge=-0.3, le=0.3) = Field(description="m")  # type: ignore[valid-type]
+    true_mount_rpy_deg: vector(3, ge=-180, le=180) = Field((0.0, 0.0, 0.0), description="degrees")  # type: ignore[valid-type]
+    board_offset_m: vector(2, ge=-0.05, le=0.05) = Field((0.0, 0.0), description="m: the board's real place vs its configured one")  # type: ignore[valid-type]
+    board_yaw_offset_deg: float = Field(0.0, ge=-10.0, le=10.0, description="degrees")
+    pixel_noise_levels: float = Field(2.0, ge=0.0, le=30.0, description="grey levels")
+    joint_noise_rad: float = Field(5e-5, ge=0.0, le=0.01, description="rad")
+    depth_noise: bool = Field(True, description="the depth camera's noise model")
+    seed: Int = Field(0, ge=0, le=_SEED_MAX, description="the simulation's seed")
+
+
+class HandEyeFile(Schema):
+    """A hand-eye calibration configuration file."""
+
+    backend: Literal["mujoco", "workcell"] = Field(description="mujoco (simulation) or workcell (the real UR3)")
+    output_dir: Text = Field("calibrations", description="where calibration files are written")
+    board: BoardSection = Field(description="the ChArUco board")
+    workspace: WorkspaceSection = Field(description="the grid's nominal place")
+    camera: CameraSection = Field(description="the camera's nominal mount")
+    views: ViewsSection = Field(description="the view plan")
+    solver: SolverSection = SolverSection()
+    simulation: SimulationSection | None = None
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "HandEyeFile":
+        if self.views.count < self.solver.min_views:
+            raise _problem(f"{self.views.count} is below solver.min_views ({self.solver.min_views})", "views.count")
+        if self.simulation is not None and self.backend != "mujoco":
+            raise _problem("only for backend: mujoco", "simulation")
+        if self.simulation is None and self.backend == "mujoco":
+            raise _problem("missing (backend: mujoco needs the simulated camera's true mount)", "simulation")
+        return self
+
+
+def _problem(message: str, key: str | None = None):
+    from npmo.schema import problem
+
+    return problem(message, key)
+
+
+# -- reading --------------------------------------------------------------------------------------
+
+
+def load_config(path: str, settings: list[str] = ()) -> HandEyeConfig:
+    """Read and validate a calibration configuration file, with ``--set``'s ``settings`` applied."""
     try:
-        with open(path) as f:
-            data = yaml.load(f, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{path}: not valid YAML{where}") from None
-    if data is None:
-        raise ConfigError(f"{path}: the file is empty")
-    return parse_config(data, path)
+        data = read_yaml(path)
+        if data is None:
+            raise SchemaError(f"{path}: the file is empty")
+        config = parse_config(data, path)
+        if settings:
+            data = set_dotted(data, parse_assignments(list(settings), "--set"), "--set")
+            config = parse_config(data, path, source="--set")
+    except SchemaError as exc:
+        raise ConfigError(exc.lines) from None
+    return config
 
 
-def parse_config(data, path: str = "<config>") -> HandEyeConfig:
-    top = _Section(data, path, "")
-    backend = top.choice("backend", ("mujoco", "workcell"), _REQUIRED)
-    output_dir = top.text("output_dir", "calibrations")
-
-    b = top.section("board")
-    squares = b.vector("squares", 2, _REQUIRED, lo=3, hi=40, integer=True)
-    square = b.number("square_length_m", _REQUIRED, lo=0.005, hi=0.2)
-    marker = b.number("marker_length_m", _REQUIRED, lo=0.002, hi=0.2)
-    if marker >= square:
-        raise b.error("marker_length_m", f"{marker} must be smaller than square_length_m ({square})")
-    dictionary = b.choice("dictionary", DICTIONARIES, "DICT_4X4_50")
-    thickness = b.number("thickness_m", 0.003, lo=0.0, hi=0.05)
+def parse_config(data, path: str = "<config>", source: str | None = None) -> HandEyeConfig:
+    """The settings of already-parsed YAML; errors name ``source`` (by default ``path``)."""
     try:
-        board = BoardSpec(squares[0], squares[1], square, marker, dictionary, thickness)
+        f = validate(HandEyeFile, data, path if source is None else source, top="keys")
+    except SchemaError as exc:
+        raise ConfigError(exc.lines) from None
+    b, w, cam, v = f.board, f.workspace, f.camera, f.views
+    try:
+        board = BoardSpec(b.squares[0], b.squares[1], b.square_length_m, b.marker_length_m, b.dictionary, b.thickness_m)
     except ValueError as exc:
-        raise b.error("squares", str(exc)) from None
-    origin = b.vector("origin_in_grid_m", 2, _REQUIRED, lo=-1.0, hi=1.0)
-    yaw = math.radians(b.number("yaw_in_grid_deg", 0.0, lo=-180.0, hi=180.0))
-    b.finish()
-    placement = BoardPlacement(origin[0], origin[1], yaw)
+        raise ConfigError(f"{path if source is None else source}: board.squares: {exc}") from None
+    c, s = math.cos(math.radians(w.nominal_yaw_deg)), math.sin(math.radians(w.nominal_yaw_deg))
+    nominal_ws = Workspace(make_pose([[c, -s, 0], [s, c, 0], [0, 0, 1]], w.nominal_origin_m), w.cell_size_m, w.grid_size)
+    views = ViewPlanSettings(count=v.count, distance_m=v.distance_m, tilt_deg=v.tilt_deg, roll_deg=v.roll_deg,
+                             look_at_jitter_m=v.look_at_jitter_m, margin_px=v.margin_px, pad_clearance_m=v.pad_clearance_m,
+                             candidates=v.candidates, speed_m_s=v.speed_m_s, seed=v.seed)
+    return HandEyeConfig(
+        path, f.backend, f.output_dir, board, BoardPlacement(b.origin_in_grid_m[0], b.origin_in_grid_m[1],
+                                                             math.radians(b.yaw_in_grid_deg)),
+        nominal_ws, pose_from_xyz_rpy(cam.nominal_mount_xyz_m, np.radians(cam.nominal_mount_rpy_deg)), cam.intrinsics,
+        cam.distortion_terms, cam.nominal_fovy_deg, views, v.min_corner_fraction,
+        SolverSettings(**dict(f.solver)), _simulation(f.simulation), dict(data))
 
-    w = top.section("workspace")
-    cell = w.number("cell_size_m", _REQUIRED, lo=0.0, hi=0.05, lo_open=True)
-    grid = w.number("grid_size", _REQUIRED, lo=2, hi=1024, integer=True)
-    w_origin = w.vector("nominal_origin_m", 3, _REQUIRED, lo=-1.5, hi=1.5)
-    w_yaw = math.radians(w.number("nominal_yaw_deg", 0.0, lo=-180.0, hi=180.0))
-    w.finish()
-    c, s = math.cos(w_yaw), math.sin(w_yaw)
-    nominal_ws = Workspace(make_pose([[c, -s, 0], [s, c, 0], [0, 0, 1]], w_origin), cell, grid)
 
-    cam = top.section("camera")
-    mount = pose_from_xyz_rpy(cam.vector("nominal_mount_xyz_m", 3, _REQUIRED, lo=-0.3, hi=0.3),
-                              np.radians(cam.vector("nominal_mount_rpy_deg", 3, (0.0, 0.0, 0.0), lo=-180, hi=180)))
-    intrinsics = cam.choice("intrinsics", ("camera", "calibrate"), "camera")
-    distortion_terms = cam.choice("distortion_terms", (0, 4, 5), 5)
-    fovy = cam.number("nominal_fovy_deg", 54.0, lo=10.0, hi=150.0)
-    cam.finish()
-
-    v = top.section("views")
-    vs = ViewPlanSettings(
-        count=v.number("count", 12, lo=MIN_VIEWS, hi=60, integer=True),
-        distance_m=v.vector("distance_m", 2, (0.28, 0.40), lo=0.1, hi=1.5, increasing=True),
-        tilt_deg=v.vector("tilt_deg", 2, (12.0, 32.0), lo=0.0, hi=60.0, increasing=True),
-        roll_deg=v.number("roll_deg", 50.0, lo=0.0, hi=180.0),
-        look_at_jitter_m=v.number("look_at_jitter_m", 0.025, lo=0.0, hi=0.2),
-        margin_px=v.number("margin_px", 35.0, lo=0.0, hi=200.0),
-        pad_clearance_m=v.number("pad_clearance_m", 0.08, lo=0.02, hi=0.5),
-        candidates=v.number("candidates", 400, lo=20, hi=20000, integer=True),
-        speed_m_s=v.number("speed_m_s", 0.15, lo=0.0, hi=0.25, lo_open=True),
-        seed=v.number("seed", 0, lo=0, hi=2**31, integer=True),
-    )
-    min_corner_fraction = v.number("min_corner_fraction", 0.9, lo=0.1, hi=1.0)
-    v.finish()
-
-    so = top.section("solver", required=False)
-    if so is not None:
-        solver = SolverSettings(
-            min_views=so.number("min_views", MIN_VIEWS, lo=MIN_VIEWS, hi=60, integer=True),
-            min_rotation_deg=so.number("min_rotation_deg", 10.0, lo=1.0, hi=90.0),
-            min_axis_spread=so.number("min_axis_spread", 0.05, lo=0.001, hi=0.5),
-            outlier_px=so.number("outlier_px", 2.0, lo=0.1, hi=50.0),
-            max_median_px=so.number("max_median_px", 1.0, lo=0.05, hi=10.0),
-            max_translation_std_mm=so.number("max_translation_std_mm", 0.5, lo=0.01, hi=20.0),
-            max_rotation_std_deg=so.number("max_rotation_std_deg", 0.1, lo=0.001, hi=5.0),
-        )
-        so.finish()
-    else:
-        solver = SolverSettings()
-    if vs.count < solver.min_views:
-        raise top.error("views.count", f"{vs.count} is below solver.min_views ({solver.min_views})")
-
-    sim = None
-    si = top.section("simulation", required=False)
-    if si is not None:
-        if backend != "mujoco":
-            raise si.error("", "only for backend: mujoco")
-        true_mount = pose_from_xyz_rpy(si.vector("true_mount_xyz_m", 3, _REQUIRED, lo=-0.3, hi=0.3),
-                                       np.radians(si.vector("true_mount_rpy_deg", 3, (0.0, 0.0, 0.0), lo=-180, hi=180)))
-        sim = SimulationSettings(
-            true_mount=true_mount,
-            board_offset_m=si.vector("board_offset_m", 2, (0.0, 0.0), lo=-0.05, hi=0.05),
-            board_yaw_offset_rad=math.radians(si.number("board_yaw_offset_deg", 0.0, lo=-10.0, hi=10.0)),
-            pixel_noise_levels=si.number("pixel_noise_levels", 2.0, lo=0.0, hi=30.0),
-            joint_noise_rad=si.number("joint_noise_rad", 5e-5, lo=0.0, hi=0.01),
-            depth_noise=si.flag("depth_noise", True),
-            seed=si.number("seed", 0, lo=0, hi=2**31, integer=True),
-        )
-        si.finish()
-    elif backend == "mujoco":
-        raise top.error("simulation", "missing (backend: mujoco needs the simulated camera's true mount)")
-    top.finish()
-    return HandEyeConfig(path, backend, output_dir, board, placement, nominal_ws, mount, intrinsics, distortion_terms, fovy, vs,
-                         min_corner_fraction, solver, sim, dict(data))
+def _simulation(si: SimulationSection | None) -> SimulationSettings | None:
+    if si is None:
+        return None
+    return SimulationSettings(
+        true_mount=pose_from_xyz_rpy(si.true_mount_xyz_m, np.radians(si.true_mount_rpy_deg)),
+        board_offset_m=si.board_offset_m, board_yaw_offset_rad=math.radians(si.board_yaw_offset_deg),
+        pixel_noise_levels=si.pixel_noise_levels, joint_noise_rad=si.joint_noise_rad, depth_noise=si.depth_noise,
+        seed=si.seed)

@@ -12,6 +12,38 @@ perception:
   max_attempts: 3                # consecutive failed perceptions (blocking diagnostics) before FAULT, >= 1
   min_confidence: 0.05           # an object estimate below this counts as a failed perception, in [0, 1] (a perfect
                                  # fit of a thin bar can score 0.1-0.3: its next-best pose is close)
+  pipeline:                      # overrides of perception.pipeline.PerceptionConfig; null: perception's value for
+                                 # the scene's heights (PerceptionConfig.for_object_height), shown for 15 mm objects
+    top_fraction: null           # perception's value: 0.5; a cell is on top of something above this share of high points, in (0, 1]
+    min_top_points: null         # perception's value: 2; points for a cell's top, >= 1
+    blob_min_area: null          # perception's value: 2.0; cells: unexplained regions this big are reported as blobs, > 0
+    low_confidence: null         # perception's value: 0.3; an estimate below this is reported as doubtful, in [0, 1]
+    plane_max_tilt_deg: null     # perception's value: 2.0; degrees the fitted table may differ from the calibrated one, in (0, 90]
+    plane_max_offset_m: null     # perception's value: 0.005; m the fitted table may lie off the calibrated one, in (0, 0.1]
+    edge_cells: null             # perception's value: 0.2; cells the height map drops beside an edge, in [0, 5]
+    free_margin_m: null          # perception's value: 0.00375; m beyond a top's height a pixel saw no top (a quarter of the object's height), in (0, 0.1]
+  matching:                      # overrides of perception.matching.MatchConfig (fitting objects to segments); null: its value
+    area_tol_frac: null          # perception's value: 0.2; a segment is a candidate for an object when their areas differ by at most area_tol_frac * area + area_tol_cells, >= 0
+    area_tol_cells: null         # perception's value: 1.5; cells, >= 0
+    accept_frac: null            # perception's value: 0.04; a one-object fit is accepted when its mismatch <= accept_frac * area + accept_cells, >= 0
+    accept_cells: null           # perception's value: 1.0; cells, >= 0
+    unobserved_weight: null      # perception's value: 0.4; share a body over unobserved cells costs, in [0, 1]
+    hidden_weight: null          # perception's value: 0.0; the same where its top would be hidden, in [0, 1]
+    subset_frac: null            # perception's value: 0.08; objects sharing a segment: their areas sum to its own within subset_frac * area + subset_cells, >= 0
+    subset_cells: null           # perception's value: 2.0; cells, >= 0
+    subsets_tried: null          # perception's value: 8; object subsets tried per segment, >= 1
+    joint_candidates: null       # perception's value: 256; per object in a shared segment, its best poses considered, >= 1
+    joint_slack_cells: null      # perception's value: 3.0; cells: poses this near its best change, >= 0
+    joint_slack_frac: null       # perception's value: 0.15; or this share of its area, >= 0
+    joint_beam: null             # perception's value: 64; the joint fit's beam width, >= 1
+    joint_rotations_per_cell: null # perception's value: 3; rotations kept per cell, >= 1
+    joint_anchor_candidates: null # perception's value: 8; anchor poses tried, >= 1
+    containment: null            # perception's value: 0.8; inside a residual region: this share of the seen model must be explained, in [0, 1]
+    min_visible: null            # perception's value: 0.4; and at least this share of the body seen, in [0, 1]
+    rotation_weight: null        # perception's value: 0.25; cost per rotation bin away from the expected one, >= 0
+    rotation_cap_bins: null      # perception's value: 2; rotation bins that cost is capped at, >= 0
+    prior_weight: null           # perception's value: 0.05; cost per cell of distance from the prior pose, >= 0
+    residual_min_cell: null      # perception's value: 0.5; a residual cell is one explained by less, in [0, 1]
 
 motion:
   home_position_m: [0.31, 0.0, 0.30] # m, base frame: the pad's pose for looking (the camera sees the grid), inside safety's box

@@ -28,6 +28,7 @@ COMMAND_MODULES = (
     "replay",
     "run",
     "check_hardware",
+    "config",
 )
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -135,23 +136,63 @@ def _raw():
 
 
 @pytest.mark.parametrize("mutate, key, words", [
-    (lambda d: d["views"].__setitem__("cuont", 3), "views.cuont", "unknown key"),
-    (lambda d: d["views"].__setitem__("count", "twelve"), "views.count", "expected an integer"),
-    (lambda d: d["views"].__setitem__("count", 3), "views.count", "outside"),
-    (lambda d: d["board"].__setitem__("marker_length_m", 0.05), "board.marker_length_m", "smaller"),
-    (lambda d: d["camera"].__setitem__("intrinsics", "guess"), "camera.intrinsics", "not one of"),
-    (lambda d: d.pop("board"), "board", "missing"),
-    (lambda d: d["simulation"].__setitem__("pixel_noise_levels", -1), "simulation.pixel_noise_levels", "outside"),
-    (lambda d: d["views"].__setitem__("tilt_deg", [30, 10]), "views.tilt_deg", "low, high"),
-    (lambda d: d.__setitem__("backend", "ur5"), "backend", "not one of"),
+    (lambda d: d["views"].__setitem__("cuont", 3), "views.cuont", "unknown key (known: candidates, count,"),
+    (lambda d: d["views"].__setitem__("count", "twelve"), "views.count", "expected an integer in [6, 60], got 'twelve'"),
+    (lambda d: d["views"].__setitem__("count", 3), "views.count", "expected an integer in [6, 60], got 3"),
+    (lambda d: d["views"].__setitem__("count", 7), "views.count", "7 is below solver.min_views (8)"),
+    (lambda d: d["board"].__setitem__("marker_length_m", 0.05), "board.marker_length_m", "must be smaller than square_length_m"),
+    (lambda d: d["camera"].__setitem__("intrinsics", "guess"), "camera.intrinsics", "expected one of camera, calibrate, got 'guess'"),
+    (lambda d: d.pop("board"), "board", "missing (the ChArUco board)"),
+    (lambda d: d["simulation"].__setitem__("pixel_noise_levels", -1), "simulation.pixel_noise_levels",
+     "expected a number in [0, 30], got -1"),
+    (lambda d: d["views"].__setitem__("tilt_deg", [30, 10]), "views.tilt_deg", "expected [low, high], got [30.0, 10.0]"),
+    (lambda d: d.__setitem__("backend", "ur5"), "backend", "expected one of mujoco, workcell, got 'ur5'"),
+    (lambda d: d.__setitem__("backend", "workcell"), "simulation", "only for backend: mujoco"),
+    (lambda d: d.pop("simulation"), "simulation", "missing (backend: mujoco needs"),
+    (lambda d: d["simulation"].__setitem__("depth_noise", 1), "simulation.depth_noise", "expected true or false, got 1"),
+    (lambda d: d["board"].__setitem__("squares", [5, 2.5]), "board.squares", "expected a list of 2 integers in [3, 40]"),
 ])
 def test_config_errors_name_the_file_and_the_key(mutate, key, words):
     d = _raw()
+    d.setdefault("solver", {})["min_views"] = 8
     mutate(d)
     with pytest.raises(ConfigError) as info:
         parse_config(d, "cal.yaml")
     msg = str(info.value)
-    assert msg.startswith(f"cal.yaml: {key}:") and words in msg and "\n" not in msg
+    assert msg.startswith(f"cal.yaml: {key}:") and words in msg and "\n" not in msg, msg
+
+
+def test_every_config_error_is_reported_at_once():
+    d = _raw()
+    d["views"]["count"] = "twelve"
+    d["camera"]["intrinsics"] = "guess"
+    d["solver"] = {"outlier_px": 0}
+    with pytest.raises(ConfigError) as info:
+        parse_config(d, "cal.yaml")
+    assert [line.split(": ")[1] for line in str(info.value).splitlines()] == [
+        "camera.intrinsics", "views.count", "solver.outlier_px"]
+
+
+def test_exponent_numbers_and_duplicate_keys(tmp_path):
+    """``5e-5`` is a number (PyYAML alone reads it as a string); a key given twice is refused, named."""
+    text = CONFIG.read_text()
+    assert "joint_noise_rad:" in text
+    exp = tmp_path / "exp.yaml"
+    exp.write_text(re.sub(r"joint_noise_rad: \S+", "joint_noise_rad: 5e-5", text))
+    assert load_config(str(exp)).simulation.joint_noise_rad == 5e-5
+    twice = tmp_path / "twice.yaml"
+    twice.write_text(text.replace("views:\n", "views:\n  count: 12\n  count: 13\n", 1))
+    with pytest.raises(ConfigError) as info:
+        load_config(str(twice))
+    line = text[: text.index("views:\n")].count("\n") + 3
+    assert str(info.value) == f"{twice}: line {line}: duplicate key 'count'"
+
+
+def test_set_overrides_a_calibration_key(tmp_path):
+    c = load_config(str(CONFIG), ["views.count=14", "simulation.seed=3", "solver.max_median_px=2e-1"])
+    assert (c.views.count, c.simulation.seed, c.solver.max_median_px) == (14, 3, 0.2) and c.path == str(CONFIG)
+    with pytest.raises(ConfigError, match=r"^--set: views\.count: expected an integer in \[6, 60\], got 99$"):
+        load_config(str(CONFIG), ["views.count=99"])
 
 
 def test_committed_config_loads():

@@ -6,12 +6,12 @@ import datetime as dt
 import math
 import os
 import re
-from dataclasses import fields, is_dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from pydantic import ValidationError
 
 from npmo.calibration.calibration_file import Calibration, write_calibration
 from npmo.calibration.detection import CameraModel
@@ -20,9 +20,9 @@ from npmo.calibration.tool import ToolSpec
 from npmo.calibration.transforms import pose_from_xyz_rpy
 from npmo.calibration.workspace import Workspace
 from npmo.drivers.limits import SafetyLimits
-from npmo.runtime.config import (_CHOICES, _RANGES, BACKEND_KEYS, DEFAULT_CONFIG_PATH, CameraSettings, ConfigError,
-                                 MotionSettings, PlannerSettings, RobotSettings, RuntimeConfig, load_config,
-                                 parse_config)
+from npmo.runtime.config import (BACKEND_KEYS, DEFAULT_CONFIG_PATH, CameraSettings, ConfigError, MotionSettings,
+                                 PlannerSettings, RobotSettings, RuntimeConfig, load_config, parse_config)
+from npmo.schema import Schema
 from npmo.runtime.workcell_config import check_calibration_fits, load_workcell_calibration
 
 UR3_CONFIG_PATH = Path(__file__).resolve().parents[1] / "configs" / "ur3_sr300.yaml"
@@ -45,7 +45,7 @@ def _error(path) -> str:
 
 def test_defaults_file_matches_the_dataclass_defaults():
     config = load_config(DEFAULT_CONFIG_PATH)
-    assert config == RuntimeConfig(source=str(DEFAULT_CONFIG_PATH))
+    assert config == RuntimeConfig()
     assert config.source == str(DEFAULT_CONFIG_PATH)
 
 
@@ -55,19 +55,20 @@ def test_shipped_file_shows_every_key_of_its_backend(path):
     config = load_config(path)
     assert "source" not in data
     assert set(data) == set(config.to_dict())  # every key of the backend, none of the other's
-    hints = {f.name: f for f in fields(RuntimeConfig)}
     for name, value in config.to_dict().items():
+        assert name in RuntimeConfig.model_fields
         if isinstance(value, dict):
             section = getattr(config, name)
-            assert is_dataclass(section) and set(data[name]) == {g.name for g in fields(section)}, name
-        assert name in hints
+            keys = type(section).model_fields if isinstance(section, Schema) else value
+            assert set(data[name]) == set(keys), name
 
 
-def test_every_range_and_choice_names_a_real_key():
-    defaults = {**RuntimeConfig().to_dict(), **load_config(UR3_CONFIG_PATH).to_dict()}
-    for key in [*_RANGES, *_CHOICES]:
-        section, name = key.split(".")
-        assert name in defaults[section], key
+def test_every_setting_says_what_it_is():
+    """Each field of every section carries a description (its unit, its meaning): the JSON schema shows it."""
+    config = load_config(UR3_CONFIG_PATH)
+    for name in ("planner", "perception", "motion", "cycle", "robot", "camera", "mount", "workspace", "scene"):
+        for key, field in type(getattr(config, name)).model_fields.items():
+            assert field.description, f"{name}.{key}"
 
 
 @pytest.mark.parametrize("path", [DEFAULT_CONFIG_PATH, UR3_CONFIG_PATH], ids=["sim", "ur3"])
@@ -113,7 +114,7 @@ def test_round_trip_through_to_dict(tmp_path):
 
 
 def test_config_is_frozen():
-    with pytest.raises(AttributeError):
+    with pytest.raises(ValidationError, match="frozen"):
         RuntimeConfig().motion.slide_speed = 1.0
 
 
@@ -173,7 +174,7 @@ BAD = [
     ("sim:\n  depth_noise: 'yes'\n", "sim.depth_noise", "expected true or false, got 'yes'"),
     ("sim:\n  camera_seed: 1.5\n", "sim.camera_seed", "an integer"),
     ("backend: ur5\n", "backend", "unknown backend 'ur5' (known: sim, ur3)"),
-    ("backend: ur3\n", "robot.host", "required for backend ur3 (the UR controller's IPv4 address or hostname)"),
+    ("backend: ur3\ncalibration_file: c.yaml\n", "robot.host", "required for backend ur3 (the UR controller's IPv4 address or hostname)"),
     ("backend: [sim]\n", "backend", "unknown backend"),
     ("motion:\n  travel_speed: 0.3\n", "motion.travel_speed", "above safety.max_tcp_speed (0.25 m/s)"),
     ("motion:\n  lift_speed: 0.2\nsafety:\n  max_tcp_speed: 0.18\n", "motion.lift_speed", "above safety.max_tcp_speed"),
@@ -498,3 +499,140 @@ def test_check_calibration_fits_names_the_file_it_was_given(tmp_path):
     check_calibration_fits(_calibration(), config)
     with pytest.raises(CalibrationError, match=r"^<calibration>: camera.T_tool0_camera: "):
         check_calibration_fits(_calibration(mount_xyz=(0.0, 0.0, 0.0)), config)
+
+
+# ---------------------------------------------------------------------------------------------
+# Every error at once, --set, the JSON schema, perception's settings
+
+def test_every_mistake_of_a_file_is_reported_at_once(tmp_path):
+    path = _write(tmp_path, "planner:\n  k: 0\nmotion:\n  slide_speed: fast\ncycle:\n  max_cycles: 2.5\n  maxcycles: 3\n")
+    with pytest.raises(ConfigError) as exc:
+        load_config(path)
+    assert str(exc.value).splitlines() == [
+        f"{path}: planner.k: expected an integer >= 1, got 0",
+        f"{path}: motion.slide_speed: expected a number > 0, got 'fast'",
+        f"{path}: cycle.max_cycles: expected an integer >= 1, got 2.5",
+        f"{path}: cycle.maxcycles: unknown key (known: max_consecutive_mismatches, max_cycles, max_recoveries)",
+    ]
+    assert exc.value.lines == str(exc.value).splitlines()
+
+
+def test_every_safety_disagreement_is_reported_at_once(tmp_path):
+    path = _write(tmp_path, "motion:\n  travel_speed: 0.3\n  acceleration: 2.0\n  home_position_m: [0.31, 0.0, 0.5]\n")
+    lines = str(pytest.raises(ConfigError, load_config, path).value).splitlines()
+    assert [line.split(": ")[1] for line in lines] == ["motion.travel_speed", "motion.acceleration", "motion.home_position_m"]
+
+
+def test_set_overrides_any_key_through_the_schema(tmp_path):
+    from npmo.runtime.config import apply_overrides
+
+    config = apply_overrides(RuntimeConfig(), ["planner.name=greedy-k", "planner.k=3", "motion.home_position_m=[0.3, 0, 0.2]",
+                                               "sim.realtime=true", "planner.budget_seconds=null"])
+    assert config.planner == PlannerSettings(name="greedy-k", k=3, budget_seconds=None) and config.sim.realtime
+    assert config.motion.home_position_m == (0.3, 0.0, 0.2) and config.source == "<defaults>"
+    with pytest.raises(ConfigError) as exc:
+        apply_overrides(RuntimeConfig(), ["planner.nam=mcts", "motion.slide_speed=fast", "planner"])
+    assert str(exc.value).splitlines() == [
+        "--set: planner: expected dotted.key=value (e.g. motion.slide_speed=0.04)"]
+    with pytest.raises(ConfigError, match=r"^--set: motion\.travel_speed: 0.3 m/s is above safety.max_tcp_speed"):
+        apply_overrides(RuntimeConfig(), ["motion.travel_speed=0.3"])
+    with pytest.raises(ConfigError) as exc:
+        apply_overrides(RuntimeConfig(), ["planner.nam=mcts", "motion.slide_speed=fast"])
+    assert len(str(exc.value).splitlines()) == 2 and "--set: planner.nam: unknown key" in str(exc.value)
+
+
+def _sim_args(*argv):
+    from npmo.runtime.cli import build_parser
+
+    return build_parser().parse_args(["sim", "--objects", "3", *argv])
+
+
+def test_sim_flags_and_set_are_validated_updates(tmp_path):
+    from npmo.runtime.commands.sim import load_runtime_config
+
+    config = load_runtime_config(_sim_args("--set", "motion.slide_speed=0.04", "--set", "cycle.max_cycles=7",
+                                           "--planner", "greedy", "--budget-seconds", "2", "--realtime"))
+    assert (config.motion.slide_speed, config.cycle.max_cycles) == (0.04, 7)
+    assert (config.planner.name, config.planner.budget_seconds, config.sim.realtime) == ("greedy", 2.0, True)
+    assert config.source == str(DEFAULT_CONFIG_PATH)
+
+
+@pytest.mark.parametrize("setting, phrase", [
+    ("motion.slide_sped=0.04", "--set: motion.slide_sped: unknown key"),
+    ("motion.slide_speed=fast", "--set: motion.slide_speed: expected a number > 0, got 'fast'"),
+    ("slide_speed", "--set: slide_speed: expected dotted.key=value"),
+])
+def test_a_bad_set_is_one_line_and_exit_2(capsys, setting, phrase):
+    from npmo.runtime.cli import main
+
+    assert main(["sim", "--objects", "3", "--set", setting]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and phrase in err and "Traceback" not in err, err
+
+
+def test_a_bad_budget_flag_names_the_file_and_the_key(capsys):
+    from npmo.runtime.cli import main
+
+    assert main(["sim", "--objects", "3", "--budget-seconds", "-1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"npmo sim: error: {DEFAULT_CONFIG_PATH}: planner.budget_seconds: expected a number > 0 or null, got -1.0"
+
+
+def test_config_schema_command_writes_a_json_schema_the_shipped_files_satisfy(tmp_path, capsys):
+    import json
+
+    import jsonschema
+
+    from npmo.runtime.cli import main
+
+    out = tmp_path / "runtime.schema.json"
+    assert main(["config", "schema", "-o", str(out)]) == 0
+    schema = json.loads(out.read_text())
+    jsonschema.Draft202012Validator.check_schema(schema)
+    for path in (DEFAULT_CONFIG_PATH, UR3_CONFIG_PATH):
+        jsonschema.validate(yaml.safe_load(path.read_text()), schema)
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate({"motion": {"slide_speed": -1}}, schema)
+    assert schema["$defs"]["MotionSettings"]["properties"]["slide_speed"]["exclusiveMinimum"] == 0
+    capsys.readouterr()
+    before = out.read_bytes()
+    assert main(["config", "schema", "-o", str(out)]) == 2
+    assert "exists" in capsys.readouterr().err and out.read_bytes() == before
+
+
+def test_perception_and_matching_settings_from_yaml(tmp_path):
+    from npmo.perception.pipeline import PerceptionConfig
+    from npmo.runtime.config import perception_config
+
+    derived = PerceptionConfig.for_object_height(0.02, 0.05)
+    assert perception_config(RuntimeConfig(), 0.02, 0.05) == derived
+    path = _write(tmp_path, "perception:\n  pipeline:\n    top_fraction: 0.6\n    free_margin_m: 0.004\n"
+                            "  matching:\n    joint_beam: 32\n    prior_weight: 0.1\n")
+    config = load_config(path)
+    got = perception_config(config, 0.02, 0.05)
+    assert (got.top_fraction, got.free_margin_m, got.match.joint_beam, got.match.prior_weight) == (0.6, 0.004, 32, 0.1)
+    assert got.height == derived.height and got.plane == derived.plane and got.match.subsets_tried == derived.match.subsets_tried
+    assert load_config(_write(tmp_path, yaml.safe_dump(config.to_dict()), "again.yaml")) == config
+    message = _error(_write(tmp_path, "perception:\n  matching:\n    joint_bem: 32\n", "bad.yaml"))
+    assert "perception.matching.joint_bem: unknown key" in message
+    assert "in (0, 1]" in _error(_write(tmp_path, "perception:\n  pipeline:\n    top_fraction: 2\n", "bad2.yaml"))
+
+
+def test_perception_overrides_name_real_fields_and_the_documented_values_are_perceptions():
+    """Each key is a field of perception's dataclasses, and configs/sim.yaml's comment shows its value."""
+    from npmo.perception.pipeline import PerceptionConfig
+    from npmo.runtime.config import MatchingOverrides, PipelineOverrides
+
+    derived = PerceptionConfig.for_object_height(0.015, 0.05)
+    text = DEFAULT_CONFIG_PATH.read_text()
+    for model, values in ((PipelineOverrides, derived), (MatchingOverrides, derived.match)):
+        for key in model.model_fields:
+            assert re.search(rf"^\s+{key}: null\s+# perception's value: {re.escape(repr(getattr(values, key)))};", text, re.M), key
+
+
+def test_defaults_are_the_named_constants():
+    from npmo.calibration.tool import CAMERA_OFFSET_XYZ_M
+    from npmo.policies.planners import DEFAULT_GREEDY_K
+
+    assert RuntimeConfig().planner.k == DEFAULT_GREEDY_K
+    assert parse_config(UR3_MINIMAL).mount.nominal_xyz_m == CAMERA_OFFSET_XYZ_M

@@ -1,4 +1,4 @@
-"""Helpers shared by the subcommands: instance loading, planner options, progress bars."""
+"""Helpers shared by the subcommands: configs and their ``--set`` overrides, planner options, progress bars."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import argparse
 import os
 import sys
 
-from npmo.policies.planners import PLANNERS, Budget, UnknownPlannerError, make_planner
+from npmo.policies.planners import DEFAULT_GREEDY_K, PLANNERS, Budget, UnknownPlannerError, make_planner
 
 
 class UsageError(Exception):
@@ -37,9 +37,49 @@ def positive_int(text: str) -> int:
     return value
 
 
+def add_set_option(parser: argparse.ArgumentParser) -> None:
+    """``--set KEY=VALUE`` (repeatable) beside a command's ``--config``."""
+    parser.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
+                        help="override a key of --config, e.g. --set motion.slide_speed=0.04 (a dotted key, the value "
+                             "read as YAML; repeatable; checked like the file)")
+
+
+def load_runtime_config(path, settings: list[str] = ()):
+    """The runtime config in ``path`` with ``--set``'s ``settings`` applied, or a UsageError with every problem."""
+    from npmo.runtime.config import ConfigError, apply_overrides, load_config
+
+    try:
+        config = load_config(path)
+        return apply_overrides(config, list(settings)) if settings else config
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def with_flags(config, flags: dict):
+    """``config`` with a command's own flags set (``{dotted.key: value}``), checked like the file
+    (the errors name it), or a UsageError."""
+    from npmo.runtime.config import ConfigError, with_settings
+
+    try:
+        return with_settings(config, flags) if flags else config
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def load_handeye_config(path: str, settings: list[str] = ()):
+    """The hand-eye calibration config in ``path`` with ``--set``'s ``settings``, or a UsageError."""
+    from npmo.calibration.handeye_config import ConfigError, load_config
+
+    try:
+        return load_config(path, list(settings))
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def add_planner_options(parser: argparse.ArgumentParser, default: str = "mcts") -> None:
     parser.add_argument("--planner", default=default, choices=sorted(PLANNERS), help=f"planner to use (default {default})")
-    parser.add_argument("--k", type=positive_int, default=10, help="greedy-k: randomized greedy runs per plan (default 10)")
+    parser.add_argument("--k", type=positive_int, default=DEFAULT_GREEDY_K,
+                        help=f"greedy-k: randomized greedy runs per plan (default {DEFAULT_GREEDY_K})")
     parser.add_argument("--budget-seconds", type=float, default=None, help="look-ahead time limit per decision (default: the planner's own; the MCTS planners 1 s, 5x while no solution is known at the start of an episode)")
 
 

@@ -20,7 +20,7 @@ import argparse
 import os
 import sys
 
-from ._common import UsageError, progress_bar, refuse_existing
+from ._common import UsageError, add_set_option, load_handeye_config, progress_bar, refuse_existing
 
 
 def register(sub) -> None:
@@ -32,6 +32,7 @@ def register(sub) -> None:
                         description="Plan views above the ChArUco board, capture and detect it, solve the camera's mount on the "
                                     "flange and the board's (and grid's) place on the table, and write a calibration file.")
     h.add_argument("--config", required=True, metavar="FILE", help="calibration configuration (YAML, e.g. configs/calibration-sim.yaml)")
+    add_set_option(h)
     h.add_argument("-o", "--output", metavar="FILE.yaml",
                    help="calibration file to write (default <output_dir>/handeye-<UTC time>.yaml); never overwritten")
     h.add_argument("--images", metavar="DIR", help="also save each view's image as PNG in DIR (a new folder)")
@@ -41,15 +42,6 @@ def register(sub) -> None:
                    help="backend workcell with camera.driver: recorded: the colour frames to replay, in view order "
                         "(the depth comes from camera.recording)")
     h.set_defaults(func=run_handeye_command)
-
-
-def _load(path: str):
-    from npmo.calibration.handeye_config import ConfigError, load_config
-
-    try:
-        return load_config(path)
-    except ConfigError as exc:
-        raise UsageError(str(exc)) from None
 
 
 def confirm_on_terminal(planned) -> bool:
@@ -98,14 +90,12 @@ def _workcell(config, args):
 
 def _check_for_runtime(wc, output: str) -> str:
     """Whether ``npmo run`` with ``wc`` will accept the calibration just written (a line to print)."""
-    import dataclasses
-
     from npmo.calibration.errors import CalibrationError
     from npmo.runtime.config import ConfigError
     from npmo.runtime.workcell_config import load_workcell_calibration
 
     try:
-        load_workcell_calibration(dataclasses.replace(wc, calibration_file=os.path.abspath(output)))
+        load_workcell_calibration(wc.replace(calibration_file=os.path.abspath(output)))
     except (ConfigError, CalibrationError) as exc:
         return f"WARNING: npmo run with {wc.source} will refuse this calibration: {exc}"
     return f"npmo run with {wc.source} accepts it (set its calibration_file to {os.path.abspath(output)})"
@@ -147,7 +137,7 @@ def run_handeye_command(args: argparse.Namespace) -> int:
     from npmo.calibration.errors import CalibrationError
     from npmo.calibration.procedure import outcome_to_calibration
 
-    config = _load(args.config)
+    config = load_handeye_config(args.config, args.set)
     if config.backend == "mujoco" and (args.workcell or args.color_recording):
         raise UsageError(f"{config.path}: backend: mujoco calibrates in simulation; --workcell and --color-recording "
                          "are for backend: workcell")

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import UsageError, refuse_existing, write_json
+from ._common import UsageError, add_set_option, refuse_existing, write_json
 
 
 def register(sub) -> None:
@@ -27,6 +27,7 @@ def register(sub) -> None:
     p.add_argument("--backend", choices=("sim",), default="sim", help="camera and arm: sim (MuJoCo; default)")
     p.add_argument("--config", metavar="FILE", help="perceive at the real workcell of this config (backend ur3) "
                                                    "instead of in simulation; asks before the arm moves")
+    add_set_option(p)
     p.add_argument("--layout", choices=("initial", "target"), default="initial",
                    help="sim: which of the scenario's layouts stands on the simulated table (default initial)")
     p.add_argument("--seed", type=int, default=0, help="sim: depth noise seed (default 0)")
@@ -47,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"{args.scenario}: no instance {args.index} (the file holds {len(problems)})")
     problem = problems[args.index]
     if args.config:
-        result = _perceive_workcell(problem, args.config)
+        result = _perceive_workcell(problem, args.config, args.set)
         if result is None:
             return 1
     else:
@@ -91,7 +92,7 @@ def _perceive_sim(problem, layout: str, seed: int, noise: bool):
 HOME_TOLERANCE_M = 0.005
 
 
-def _perceive_workcell(problem, config_path: str):
+def _perceive_workcell(problem, config_path: str, settings: list[str] = ()):
     """One look from home at the real workcell (None when the operator did not confirm a needed move)."""
     import sys
 
@@ -104,7 +105,7 @@ def _perceive_workcell(problem, config_path: str):
 
     from .run import CONFIRM_WORD, connect_or_explain, default_client_log, load_workcell_config, open_checked_workcell
 
-    config = load_workcell_config(config_path)
+    config = load_workcell_config(config_path, settings)
     cell = open_checked_workcell(config, default_client_log())
     connect_or_explain(cell)
     try:

@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     from npmo.drivers.errors import DriverError, PathRejected
 
     refuse_existing(args.json)
-    config = load_workcell_config(args.config)
+    config = load_workcell_config(args.config, args.set)
     log = default_client_log()
     cell = open_checked_workcell(config, log)
     print(f"npmo check-hardware: config {config.source}; connecting to {config.robot.host} "

@@ -22,7 +22,7 @@ import datetime as _dt
 import os
 import sys
 
-from ._common import UsageError, refuse_existing, write_json
+from ._common import UsageError, add_set_option, load_runtime_config, refuse_existing, write_json
 
 CONFIRM_WORD = "move"
 MAX_RESUMES = 5  # unlocks and retries per session
@@ -46,15 +46,11 @@ def register(sub) -> None:
 
 def add_workcell_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", required=True, metavar="FILE", help="the workcell config (e.g. configs/ur3_sr300.yaml)")
+    add_set_option(p)
 
 
-def load_workcell_config(path: str):
-    from npmo.runtime.config import ConfigError, load_config
-
-    try:
-        config = load_config(path)
-    except ConfigError as exc:
-        raise UsageError(str(exc)) from None
+def load_workcell_config(path: str, settings: list[str] = ()):
+    config = load_runtime_config(path, settings)
     if config.backend != "ur3":
         raise UsageError(f"{path}: backend: {config.backend!r} is not a real workcell (want ur3; the dry run is npmo sim)")
     return config
@@ -140,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
     from npmo.drivers.errors import DriverError, PathRejected
     from npmo.runtime.operator_console import confirm
 
-    config = load_workcell_config(args.config)
+    config = load_workcell_config(args.config, args.set)
     problem, target_path = _load_target(args, config)
     record = _record_path(args, config)
     refuse_existing(record, "recording")

@@ -11,7 +11,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ._common import UsageError, positive_int, refuse_existing, write_json
+from ._common import UsageError, add_set_option, positive_int, refuse_existing, with_flags, write_json
+from ._common import load_runtime_config as load_config_file
 
 
 def register(sub) -> None:
@@ -26,6 +27,7 @@ def register(sub) -> None:
     p.add_argument("--index", type=int, default=0, help="instance within --scenario (default 0)")
     p.add_argument("--seed", type=int, default=1, help="generator seed with --objects (default 1)")
     p.add_argument("--config", metavar="FILE", help="runtime config (default: the repository's configs/sim.yaml)")
+    add_set_option(p)
     p.add_argument("--planner", choices=sorted(PLANNERS), help="planner (default: the config's)")
     p.add_argument("--budget-seconds", type=float, help="planner time per decision (default: the config's)")
     p.add_argument("--record", metavar="FILE.rrd", help="record the session to this rerun file (never overwritten)")
@@ -39,25 +41,18 @@ def register(sub) -> None:
 
 
 def load_runtime_config(args: argparse.Namespace):
-    from npmo.runtime.config import DEFAULT_CONFIG_PATH, ConfigError, load_config, parse_config
+    from npmo.runtime.config import DEFAULT_CONFIG_PATH
 
-    try:
-        config = load_config(args.config or DEFAULT_CONFIG_PATH)
-        if config.backend != "sim":
-            raise UsageError(f"{config.source}: backend: {config.backend!r} is a real workcell; a dry run needs a "
-                             "backend: sim config (configs/sim.yaml), and the workcell is run with npmo run")
-        overrides = {}
-        if args.planner:
-            overrides["name"] = args.planner
-        if args.budget_seconds is not None:
-            overrides["budget_seconds"] = args.budget_seconds
-        data = config.to_dict()
-        data["planner"].update(overrides)
-        if args.realtime:
-            data["sim"]["realtime"] = True
-        return parse_config(data, source=config.source)
-    except ConfigError as exc:
-        raise UsageError(str(exc)) from None
+    config = load_config_file(args.config or DEFAULT_CONFIG_PATH, args.set)
+    if config.backend != "sim":
+        raise UsageError(f"{config.source}: backend: {config.backend!r} is a real workcell; a dry run needs a "
+                         "backend: sim config (configs/sim.yaml), and the workcell is run with npmo run")
+    flags: dict = {"planner.name": args.planner} if args.planner else {}
+    if args.budget_seconds is not None:
+        flags["planner.budget_seconds"] = args.budget_seconds
+    if args.realtime:
+        flags["sim.realtime"] = True
+    return with_flags(config, flags)
 
 
 def load_scenario(args: argparse.Namespace):

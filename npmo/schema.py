@@ -1,0 +1,416 @@
+"""One way to read a YAML file into typed settings: the loader, the strict model base, the errors.
+
+Every file kind npmo reads (the runtime config, the hand-eye config, the calibration file, the
+scenarios) declares its schema as pydantic models on :class:`Schema` beside its owner, with ranges
+and units on the fields, and reads its file through :func:`read_yaml` and :func:`validate`.
+
+- :class:`StrictLoader` is PyYAML's safe loader (the C one where PyYAML has it: scenario files
+  are large) that refuses a key given twice in one mapping, naming the key and the line, and reads
+  ``5e-5`` and ``1e3`` as numbers (YAML 1.2; PyYAML's YAML 1.1 rules read them as strings).
+- :class:`Schema` models are strict (no ``"3"`` for 3, no ``1`` for ``true``), frozen and refuse
+  unknown keys. Two conveniences the YAML needs: a list is accepted for a tuple, and an integral
+  float (``3.0``) for an integer.
+- :func:`validate` reports every error of a file at once, one line each,
+  ``FILE: dotted.key: expected a number > 0, got 'fast'``: the message says what the field takes
+  (type, range, choices), read from the field itself, and the value given. A validator with its
+  own message raises :func:`problem`.
+
+This module imports no npmo folder: every folder may import it.
+"""
+
+from __future__ import annotations
+
+import collections.abc
+import math
+import re
+import types
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Callable, Literal
+
+import annotated_types
+import yaml
+from pydantic import BaseModel, BeforeValidator, ConfigDict, ValidationError
+from pydantic.fields import FieldInfo
+from pydantic_core import PydanticCustomError, core_schema
+
+# The error type of a validator's own message (see problem()).
+OWN_MESSAGE = "npmo"
+
+
+class SchemaError(ValueError):
+    """A bad file: one line per problem, each ``{file}: {dotted.key}: {what is wrong}``."""
+
+    def __init__(self, lines: str | list[str]):
+        self.lines = [lines] if isinstance(lines, str) else list(lines)
+        super().__init__("\n".join(self.lines))
+
+
+def problem(message: str, key: str | None = None) -> PydanticCustomError:
+    """An error whose message is ``message`` as it stands (raise it from a validator); a model's
+    validator names the field it is about with ``key``."""
+    return PydanticCustomError(OWN_MESSAGE, "{message}", {"message": message, "key": key})
+
+
+# -- the loader ---------------------------------------------------------------------------------
+
+_YAML_12_EXPONENT = re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$")
+
+
+class StrictLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
+    """The safe loader refusing a key given twice in one mapping and reading ``5e-5`` as a float."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen = set()
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                if not isinstance(key, collections.abc.Hashable):
+                    continue  # the base class refuses it ("found unhashable key")
+                if key in seen:
+                    raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
+                seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
+StrictLoader.add_implicit_resolver("tag:yaml.org,2002:float", _YAML_12_EXPONENT, list("-+0123456789"))
+
+
+def yaml_problem(exc: yaml.YAMLError) -> str:
+    """``line 3: not valid YAML (expected ',' or ']')``; a duplicate key reads ``line 3: duplicate key 'x'``."""
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    where = f"line {mark.line + 1}: " if mark is not None else ""
+    what = getattr(exc, "problem", None) or getattr(exc, "context", None) or ""
+    if what.startswith("duplicate key"):
+        return where + what
+    return f"{where}not valid YAML" + (f" ({what})" if what else "")
+
+
+def parse_yaml(text: str | bytes, source: str):
+    """The YAML document in ``text`` (None for an empty one); :class:`SchemaError` for bad YAML."""
+    try:
+        return yaml.load(text, Loader=StrictLoader)  # noqa: S506 - a safe loader
+    except yaml.YAMLError as exc:
+        raise SchemaError(f"{source}: {yaml_problem(exc)}") from None
+    except RecursionError:
+        raise SchemaError(f"{source}: not valid YAML (nested too deeply)") from None
+
+
+def read_yaml(path, source: str | None = None):
+    """The YAML document in the file ``path``; :class:`SchemaError` naming it for what cannot be read."""
+    source = str(path) if source is None else source
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SchemaError(f"{source}: no such file") from None
+    except UnicodeDecodeError:
+        raise SchemaError(f"{source}: not UTF-8 text") from None
+    except OSError as exc:
+        raise SchemaError(f"{source}: cannot read: {exc.strerror or exc}") from None
+    return parse_yaml(text, source)
+
+
+# -- the model base and its field types ---------------------------------------------------------
+
+
+class Schema(BaseModel):
+    """A strict, frozen settings model refusing unknown keys."""
+
+    model_config = ConfigDict(strict=True, extra="forbid", frozen=True, allow_inf_nan=False)
+
+    def to_dict(self) -> dict:
+        """Every setting as plain YAML-able values (lists for tuples)."""
+        return {name: plain(getattr(self, name)) for name in type(self).model_fields}
+
+    def replace(self, **changes) -> typing.Self:
+        """A copy with ``changes`` (values or section objects), validated like a file's."""
+        return type(self).model_validate({**dict(self), **changes})
+
+
+def plain(value):
+    """Models, dataclasses and tuples as dicts and lists, for YAML and JSON."""
+    import dataclasses
+
+    if isinstance(value, Schema):
+        return value.to_dict()
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, (tuple, list)):
+        return [plain(v) for v in value]
+    return value
+
+
+def _list_as_tuple(value):
+    return tuple(value) if isinstance(value, list) else value
+
+
+def _integral_as_int(value):
+    if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+        return int(value)
+    return value
+
+
+def _not_blank(value):
+    if isinstance(value, str) and not value.strip():
+        raise ValueError("blank")
+    return value
+
+
+Int = Annotated[int, BeforeValidator(_integral_as_int)]
+"""An integer; ``3.0`` is 3 (YAML writes what a person typed)."""
+Text = Annotated[str, BeforeValidator(_not_blank)]
+"""A non-empty string, not only spaces."""
+
+
+@dataclass(frozen=True)
+class Via:
+    """``Annotated[T, Via(Model, build)]``: a field of a plain type ``T`` (a value class another
+    folder owns), read as ``Model`` (its schema: ranges, units) and built with ``build``; an instance
+    of ``T`` is accepted as it stands. ``build``'s ValueError is the field's error."""
+
+    model: type[Schema]
+    build: Callable[[Any], Any]
+
+    def __get_pydantic_core_schema__(self, source, handler):
+        def as_model_input(value):
+            return self.model.model_validate(plain(value)) if isinstance(value, source) else value
+
+        def build(model):
+            try:
+                return self.build(model)
+            except ValueError as exc:
+                raise problem(str(exc)) from None
+
+        return core_schema.chain_schema([
+            core_schema.no_info_before_validator_function(as_model_input, handler.generate_schema(self.model)),
+            core_schema.no_info_plain_validator_function(build)])
+
+
+def vector(n: int, item: type = float, **bounds) -> Any:
+    """A tuple of ``n`` numbers (a YAML list), each within ``bounds`` (``ge``, ``le``, ``gt``, ``lt``)."""
+    from pydantic import Field
+
+    element = Annotated[item, Field(**bounds)] if bounds else item
+    if item is int:
+        element = Annotated[element, BeforeValidator(_integral_as_int)]
+    return Annotated[tuple[(element,) * n], BeforeValidator(_list_as_tuple)]  # type: ignore[misc]
+
+
+# -- errors -------------------------------------------------------------------------------------
+
+
+def validate(model: type[Schema], data, source: str, top: str = "sections"):
+    """``data`` (parsed YAML) as ``model``; :class:`SchemaError` with every problem, one line each."""
+    if not isinstance(data, dict):
+        raise SchemaError(f"{source}: top level: expected a mapping of {top}, got {kind(data)}")
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise SchemaError(error_lines(exc, model, data, source)) from None
+
+
+def error_lines(exc: ValidationError, model: type[BaseModel], data, source: str) -> list[str]:
+    """One line per error of ``exc``, once per key, in the file's order."""
+    lines: list[str] = []
+    for error in exc.errors(include_url=False):
+        line = f"{source}: {_message(error, model, data)}"
+        if line not in lines:
+            lines.append(line)
+    return lines
+
+
+def _message(error, model: type[BaseModel], data) -> str:
+    """``dotted.key: what is wrong`` for one pydantic error."""
+    loc = [part for part in error["loc"] if not (isinstance(part, str) and "[" in part)]  # union/function tags
+    owner, field, depth = _field_at(model, loc)
+    named = field is not None or error["type"] == "extra_forbidden"  # loc[depth] is the key meant
+    key = ".".join(str(p) for p in loc[: depth + 1 if named else depth]) or "top level"
+    value = _value_at(data, loc[: depth + 1 if named else depth])
+    if error["type"] == OWN_MESSAGE:
+        inner = error["ctx"].get("key")
+        if inner:
+            key = inner if key == "top level" else f"{key}.{inner}"
+        return f"{key}: {error['ctx']['message']}"
+    if error["type"] == "extra_forbidden":
+        return f"{key}: unknown key (known: {', '.join(sorted(owner.model_fields))})"
+    inside = len(loc) > depth + 1  # an item of the field's value: the message is about the whole value
+    if error["type"] == "missing" and not inside:
+        return f"{key}: missing" + (f" ({field.description})" if field is not None and field.description else "")
+    if field is None or _section_type(field) is not None:
+        return f"{key}: expected a mapping of keys, got {kind(value)}"
+    return f"{key}: expected {expected(field, value)}, got {value!r}"
+
+
+def _field_at(model: type[BaseModel], loc: list) -> tuple[type[BaseModel], FieldInfo | None, int]:
+    """The deepest model along ``loc``, the field of it ``loc`` names (None: the model itself) and
+    how many parts of ``loc`` lead to that model."""
+    owner, depth = model, 0
+    while depth < len(loc):
+        field = owner.model_fields.get(loc[depth]) if isinstance(loc[depth], str) else None
+        if field is None:
+            return owner, None, depth
+        inner = _section_type(field)
+        if inner is None or depth + 1 == len(loc):
+            return owner, field, depth
+        owner, depth = inner, depth + 1
+    return owner, None, depth
+
+
+def _section_type(field: FieldInfo) -> type[BaseModel] | None:
+    """The model a field holds (a section), or None."""
+    inner, metadata, _ = _strip(field.annotation)
+    metadata = [*metadata, *field.metadata]
+    via = [m.model for m in metadata if isinstance(m, Via)]
+    if via:
+        return via[0]
+    return inner if isinstance(inner, type) and issubclass(inner, BaseModel) else None
+
+
+def _value_at(data, loc: list):
+    for part in loc:
+        if isinstance(data, dict) and part in data:
+            data = data[part]
+        elif isinstance(data, (list, tuple)) and isinstance(part, int) and part < len(data):
+            data = data[part]
+        else:
+            return None
+    return data
+
+
+def _strip(annotation) -> tuple[Any, list, bool]:
+    """``annotation`` without ``| None`` and ``Annotated``: (type, its metadata, optional)."""
+    metadata: list = []
+    optional = False
+    while True:
+        if typing.get_origin(annotation) is Annotated:
+            annotation, *extra = typing.get_args(annotation)
+            metadata.extend(extra)
+        elif typing.get_origin(annotation) in (typing.Union, types.UnionType) and type(None) in typing.get_args(annotation):
+            optional = True
+            (annotation,) = [a for a in typing.get_args(annotation) if a is not type(None)]
+        else:
+            return annotation, metadata, optional
+
+
+def _flatten(metadata: list) -> list:
+    out = []
+    for m in metadata:
+        out.extend(_flatten(list(m.metadata)) if isinstance(m, FieldInfo) else [m])
+    return out
+
+
+def bounds_text(metadata: list) -> str:
+    """`` > 0``, `` >= 1``, `` in (0, 0.01]``, or "" without bounds."""
+    low = high = None
+    for m in _flatten(metadata):
+        if isinstance(m, annotated_types.Gt):
+            low = ("(", m.gt)
+        elif isinstance(m, annotated_types.Ge):
+            low = ("[", m.ge)
+        elif isinstance(m, annotated_types.Lt):
+            high = (")", m.lt)
+        elif isinstance(m, annotated_types.Le):
+            high = ("]", m.le)
+    if low and high:
+        return f" in {low[0]}{low[1]:g}, {high[1]:g}{high[0]}"
+    if low:
+        return f" {'>' if low[0] == '(' else '>='} {low[1]:g}"
+    if high:
+        return f" {'<' if high[0] == ')' else '<='} {high[1]:g}"
+    return ""
+
+
+def expected(field: FieldInfo, value) -> str:
+    """What ``field`` takes, in words: ``a number > 0``, ``a list of 3 numbers in [-1, 1] or null``."""
+    annotation, metadata, optional = _strip(field.annotation)
+    text = _describe(annotation, [*metadata, *field.metadata], value)
+    return text + (" or null" if optional else "")
+
+
+def _describe(annotation, metadata: list, value) -> str:
+    if annotation is bool:
+        return "true or false"
+    if annotation is str:
+        return "a non-empty string" + (" (quote a number meant as text)" if is_number(value) else "")
+    if annotation is int:
+        return f"an integer{bounds_text(metadata)}"
+    if annotation is float:
+        return f"a number{bounds_text(metadata)}"
+    if typing.get_origin(annotation) is Literal:
+        choices = typing.get_args(annotation)
+        if all(isinstance(c, int) for c in choices) and not (is_number(value) and float(value).is_integer()):
+            return "an integer"
+        return f"one of {', '.join(map(str, choices))}"
+    if typing.get_origin(annotation) is tuple:
+        items = typing.get_args(annotation)
+        item, item_meta, _ = _strip(items[0])
+        noun = "integers" if item is int else "numbers"
+        return f"a list of {len(items)} {noun}{bounds_text(item_meta)}"
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return "a mapping of keys"
+    return getattr(annotation, "__name__", str(annotation))
+
+
+def file_schema(model: type[BaseModel], title: str | None = None) -> dict:
+    """The JSON schema (draft 2020-12) of a file that ``model`` reads, for editors."""
+    from pydantic import TypeAdapter
+
+    schema = TypeAdapter(model).json_schema(mode="validation")
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", **schema, **({"title": title} if title else {})}
+
+
+def parse_assignments(assignments: list[str], source: str) -> dict[str, Any]:
+    """``{dotted.key: value}`` from ``["dotted.key=value", ...]`` (``--set``), each value read as YAML
+    (``0.1``, ``true``, ``null``, ``[0.3, 0, 0.2]``); :class:`SchemaError` for a malformed one."""
+    values: dict[str, Any] = {}
+    problems = []
+    for text in assignments:
+        key, sep, raw = text.partition("=")
+        key = key.strip()
+        if not sep or not all(key.split(".")):
+            problems.append(f"{source}: {text}: expected dotted.key=value (e.g. motion.slide_speed=0.04)")
+            continue
+        try:
+            values[key] = parse_yaml(raw, f"{source}: {key}")
+        except SchemaError as exc:
+            problems.extend(exc.lines)
+    if problems:
+        raise SchemaError(problems)
+    return values
+
+
+def set_dotted(data: dict, values: dict[str, Any], source: str) -> dict:
+    """A copy of ``data`` (nested mappings) with each ``dotted.key: value`` of ``values`` set (a
+    section left out is created); :class:`SchemaError` where a key's section is not a mapping."""
+    import copy
+
+    out = copy.deepcopy(data)
+    problems = []
+    for key, value in values.items():
+        parts = key.split(".")
+        holder = out
+        for depth, part in enumerate(parts[:-1]):
+            if holder.get(part) is None:
+                holder[part] = {}
+            if not isinstance(holder[part], dict):
+                problems.append(f"{source}: {'.'.join(parts[: depth + 1])}: not a section (set {key} as a whole)")
+                break
+            holder = holder[part]
+        else:
+            holder[parts[-1]] = value
+    if problems:
+        raise SchemaError(problems)
+    return out
+
+
+def is_number(value) -> bool:
+    """A finite int or float, not a bool."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def kind(value) -> str:
+    """``a list``, ``a string``, or the value itself, for ``got ...``."""
+    return {list: "a list", str: "a string"}.get(type(value), repr(value))
