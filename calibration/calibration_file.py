@@ -36,8 +36,12 @@ import datetime as _dt
 import math
 import os
 from dataclasses import dataclass, field
+from typing import Annotated, Literal
 
 import numpy as np
+from pydantic import AfterValidator, ConfigDict, Field, field_validator, model_validator
+
+from npmo.schema import Int, Schema, SchemaError, Text, problem, read_yaml, validate, vector
 
 from .detection import CameraModel
 from .errors import CalibrationError
@@ -131,143 +135,165 @@ def default_output_path(output_dir: str, now: _dt.datetime | None = None) -> str
 
 
 # ---------------------------------------------------------------------------------------------
-# Reading and checking
+# Reading and checking: the file's schema (npmo.schema), every mistake reported at once
 
 
-class _Checker:
-    def __init__(self, path: str):
-        self.path = path
+def _pose(value) -> np.ndarray:
+    try:
+        t = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise problem("expected a 4 x 4 matrix of numbers") from None
+    if t.shape != (4, 4) or not is_rigid(t, atol=1e-5):
+        raise problem("not a 4 x 4 rigid transform")
+    return t
 
-    def fail(self, key: str, message: str) -> CalibrationError:
-        return CalibrationError(f"{self.path}: {key}: {message}")
 
-    def section(self, data, key: str) -> dict:
-        v = data.get(key) if isinstance(data, dict) else None
-        if not isinstance(v, dict):
-            raise self.fail(key, "missing" if v is None else "expected a mapping")
-        return v
+Pose = Annotated[object, AfterValidator(_pose)]
+_FINITE_COEFFICIENT = 50.0
 
-    def number(self, data: dict, key: str, name: str, lo=-math.inf, hi=math.inf, integer=False):
-        if key not in data or data[key] is None:
-            raise self.fail(name, "missing")
-        v = data[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
-            raise self.fail(name, f"expected {'an integer' if integer else 'a number'}, got {v!r}")
-        if not math.isfinite(v) or not lo <= v <= hi:
-            raise self.fail(name, f"{v!r} is implausible (expected within [{lo:g}, {hi:g}])")
-        return v
 
-    def pose(self, data: dict, key: str, name: str) -> np.ndarray:
-        v = data.get(key)
-        if v is None:
-            raise self.fail(name, "missing")
+class IntrinsicsSection(Schema):
+    width: Int = Field(ge=16, le=20000, description="px")
+    height: Int = Field(ge=16, le=20000, description="px")
+    fx: float = Field(description="px, within [0.1, 20] x width")
+    fy: float = Field(description="px, within [0.1, 20] x height, fx / fy in (0.8, 1.25)")
+    cx: float = Field(description="px, within [0, width]")
+    cy: float = Field(description="px, within [0, height]")
+    distortion: list[Annotated[float, Field(gt=-_FINITE_COEFFICIENT, lt=_FINITE_COEFFICIENT)]] = Field(
+        [], description="0, 4, 5 or 8 coefficients")
+
+    @model_validator(mode="after")
+    def _plausible(self) -> "IntrinsicsSection":
+        w, h = self.width, self.height
+        for key, v, lo, hi in (("fx", self.fx, 0.1 * w, 20.0 * w), ("fy", self.fy, 0.1 * h, 20.0 * h),
+                               ("cx", self.cx, 0.0, float(w)), ("cy", self.cy, 0.0, float(h))):
+            if not lo <= v <= hi:
+                raise problem(f"{v!r} is implausible (expected within [{lo:g}, {hi:g}])", key)
+        if not 0.8 < self.fx / self.fy < 1.25:
+            raise problem(f"fx / fy = {self.fx / self.fy:.3f}: implausible pixels", "fy")
+        if len(self.distortion) not in (0, 4, 5, 8):
+            raise problem("expected 0, 4, 5 or 8 finite coefficients", "distortion")
+        return self
+
+
+class CameraSection(Schema):
+    T_tool0_camera: Pose = Field(description="the camera's pose in the flange frame")
+    intrinsics: IntrinsicsSection
+    intrinsics_source: Literal["camera", "calibrate"]
+
+    @field_validator("T_tool0_camera")
+    @classmethod
+    def _on_the_flange(cls, X: np.ndarray) -> np.ndarray:
+        if np.linalg.norm(X[:3, 3]) > MAX_MOUNT_OFFSET_M:
+            raise problem(f"the camera is {np.linalg.norm(X[:3, 3]):.3f} m from the flange; implausible "
+                          f"(more than {MAX_MOUNT_OFFSET_M} m)")
+        return X
+
+
+class WorkspaceSection(Schema):
+    T_base_grid: Pose = Field(description="the grid's pose in the base frame")
+    cell_size_m: float = Field(ge=1e-4, le=0.05, description="m")
+    grid_size: Int = Field(ge=2, le=1024, description="cells per side")
+    T_base_board: Pose = Field(description="the board's pose in the base frame")
+    table_normal: vector(3) | None = Field(None, description="unit vector, base frame; null without depth")  # type: ignore[valid-type]
+    table_height_m: float | None = Field(None, ge=-MAX_TABLE_HEIGHT_M, le=MAX_TABLE_HEIGHT_M, description="m")
+
+    @model_validator(mode="after")
+    def _plausible(self) -> "WorkspaceSection":
+        T = self.T_base_grid
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, T[2, 2]))))
+        if tilt > MAX_GRID_TILT_DEG:
+            raise problem(f"the grid is tilted {tilt:.1f} degrees from the base's xy plane (at most {MAX_GRID_TILT_DEG:g})",
+                          "T_base_grid")
+        if abs(T[2, 3]) > MAX_TABLE_HEIGHT_M:
+            raise problem(f"the grid lies {T[2, 3]:.3f} m from the base's z = 0 (at most {MAX_TABLE_HEIGHT_M})", "T_base_grid")
+        centre = self.workspace().grid_to_base(np.array([self.workspace().side_m / 2, self.workspace().side_m / 2, 0.0]))
+        if np.linalg.norm(centre[:2]) > MAX_GRID_DISTANCE_M:
+            raise problem(f"the grid's centre is {np.linalg.norm(centre[:2]):.2f} m from the base: out of reach", "T_base_grid")
+        n = self.table_normal
+        if n is not None:
+            if abs(np.linalg.norm(n) - 1) > 1e-3 or n[2] < math.cos(math.radians(MAX_GRID_TILT_DEG)):
+                raise problem("expected a unit vector within a few degrees of vertical", "table_normal")
+            if self.table_height_m is None:
+                raise problem("missing", "table_height_m")
+        elif self.table_height_m is not None:
+            raise problem("given without workspace.table_normal", "table_height_m")
+        return self
+
+    def workspace(self) -> Workspace:
+        return Workspace(self.T_base_grid, float(self.cell_size_m), int(self.grid_size))
+
+
+class ReprojectionSection(Schema):
+    model_config = ConfigDict(extra="allow")  # rms, max: diagnostics
+    median: float = Field(ge=0, description=f"px, at most {MAX_MEDIAN_REPROJECTION_PX} for a trustworthy calibration")
+
+    @field_validator("median")
+    @classmethod
+    def _trustworthy(cls, median: float) -> float:
+        if median > MAX_MEDIAN_REPROJECTION_PX:
+            raise problem(f"{median:.2f} px: too large for a trustworthy calibration (at most {MAX_MEDIAN_REPROJECTION_PX})")
+        return median
+
+
+class ViewResidual(Schema):
+    model_config = ConfigDict(extra="allow")  # view, corners, max_px, board offsets: diagnostics
+    rms_px: float = Field(ge=0, description="px")
+
+
+class ResidualsSection(Schema):
+    model_config = ConfigDict(extra="allow")  # mount_std, method, methods, dropped_views: diagnostics
+    reprojection_px: ReprojectionSection
+    per_view: list[ViewResidual] = Field(min_length=MIN_VIEWS, description=f"at least {MIN_VIEWS} views' residuals")
+
+
+class CalibrationFile(Schema):
+    """A calibration file (format npmo-handeye/1)."""
+
+    format: Literal["npmo-handeye/1"]
+    created: Text = Field(description="UTC, ISO 8601")
+    source: dict = Field(description="kind, images (where the images came from), config, views")
+    camera: CameraSection
+    workspace: WorkspaceSection
+    residuals: ResidualsSection
+
+    @field_validator("created")
+    @classmethod
+    def _a_past_time(cls, text: str) -> str:
         try:
-            t = np.asarray(v, dtype=float)
-        except (TypeError, ValueError):
-            raise self.fail(name, "expected a 4 x 4 matrix of numbers") from None
-        if t.shape != (4, 4) or not is_rigid(t, atol=1e-5):
-            raise self.fail(name, "not a 4 x 4 rigid transform")
-        return t
+            created = _dt.datetime.fromisoformat(text)
+        except ValueError:
+            raise problem(f"not an ISO 8601 date: {text!r}") from None
+        if created.tzinfo is None:
+            raise problem("needs a time zone (UTC)")
+        if created > _dt.datetime.now(_dt.timezone.utc) + _dt.timedelta(days=1):
+            raise problem(f"{text} lies in the future")
+        return text
+
+    @field_validator("source")
+    @classmethod
+    def _says_where(cls, source: dict) -> dict:
+        if not source.get("kind") or not source.get("images"):
+            raise problem("missing its kind or where the images came from")
+        return source
 
 
 def load_calibration(path: str) -> Calibration:
-    """Read a calibration file and check it is complete and plausible."""
-    import yaml
-
-    ck = _Checker(path)
+    """Read a calibration file and check it is complete and plausible (every problem at once)."""
+    if not os.path.exists(path):
+        raise CalibrationError(f"{path}: no such calibration file")
     try:
-        with open(path) as f:
-            data = yaml.load(f, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
-    except FileNotFoundError:
-        raise CalibrationError(f"{path}: no such calibration file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CalibrationError(f"{path}: cannot be read ({type(exc).__name__})") from None
-    except yaml.YAMLError:
-        raise CalibrationError(f"{path}: not valid YAML") from None
-    if not isinstance(data, dict):
-        raise CalibrationError(f"{path}: not a calibration file (expected a mapping)")
-    if data.get("format") != FORMAT:
-        raise ck.fail("format", f"expected {FORMAT!r}, got {data.get('format')!r}")
-    created_text = data.get("created")
-    try:
-        created = _dt.datetime.fromisoformat(str(created_text))
-    except ValueError:
-        raise ck.fail("created", f"not an ISO 8601 date: {created_text!r}") from None
-    if created.tzinfo is None:
-        raise ck.fail("created", "needs a time zone (UTC)")
-    if created > _dt.datetime.now(_dt.timezone.utc) + _dt.timedelta(days=1):
-        raise ck.fail("created", f"{created_text} lies in the future")
-    source = data.get("source")
-    if not isinstance(source, dict) or not source.get("kind") or not source.get("images"):
-        raise ck.fail("source", "missing its kind or where the images came from")
-
-    cam = ck.section(data, "camera")
-    X = ck.pose(cam, "T_tool0_camera", "camera.T_tool0_camera")
-    if np.linalg.norm(X[:3, 3]) > MAX_MOUNT_OFFSET_M:
-        raise ck.fail("camera.T_tool0_camera", f"the camera is {np.linalg.norm(X[:3, 3]):.3f} m from the flange; implausible "
-                      f"(more than {MAX_MOUNT_OFFSET_M} m)")
-    intr = cam.get("intrinsics")
-    if not isinstance(intr, dict):
-        raise ck.fail("camera.intrinsics", "missing")
-    w = ck.number(intr, "width", "camera.intrinsics.width", 16, 20000, integer=True)
-    h = ck.number(intr, "height", "camera.intrinsics.height", 16, 20000, integer=True)
-    fx = ck.number(intr, "fx", "camera.intrinsics.fx", 0.1 * w, 20.0 * w)
-    fy = ck.number(intr, "fy", "camera.intrinsics.fy", 0.1 * h, 20.0 * h)
-    if not 0.8 < fx / fy < 1.25:
-        raise ck.fail("camera.intrinsics.fy", f"fx / fy = {fx / fy:.3f}: implausible pixels")
-    cx = ck.number(intr, "cx", "camera.intrinsics.cx", 0.0, float(w))
-    cy = ck.number(intr, "cy", "camera.intrinsics.cy", 0.0, float(h))
-    dist = intr.get("distortion", [])
-    if not isinstance(dist, list) or len(dist) not in (0, 4, 5, 8) or not all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and abs(v) < 50 for v in dist):
-        raise ck.fail("camera.intrinsics.distortion", "expected 0, 4, 5 or 8 finite coefficients")
-    source_kind = cam.get("intrinsics_source")
-    if source_kind not in ("camera", "calibrate"):
-        raise ck.fail("camera.intrinsics_source", f"expected camera or calibrate, got {source_kind!r}")
-    camera = CameraModel(int(w), int(h), float(fx), float(fy), float(cx), float(cy), tuple(float(v) for v in dist))
-
-    wsd = ck.section(data, "workspace")
-    T_bg = ck.pose(wsd, "T_base_grid", "workspace.T_base_grid")
-    cell = ck.number(wsd, "cell_size_m", "workspace.cell_size_m", 1e-4, 0.05)
-    grid = ck.number(wsd, "grid_size", "workspace.grid_size", 2, 1024, integer=True)
-    tilt = math.degrees(math.acos(max(-1.0, min(1.0, T_bg[2, 2]))))
-    if tilt > MAX_GRID_TILT_DEG:
-        raise ck.fail("workspace.T_base_grid", f"the grid is tilted {tilt:.1f} degrees from the base's xy plane (at most "
-                      f"{MAX_GRID_TILT_DEG:g})")
-    if abs(T_bg[2, 3]) > MAX_TABLE_HEIGHT_M:
-        raise ck.fail("workspace.T_base_grid", f"the grid lies {T_bg[2, 3]:.3f} m from the base's z = 0 (at most {MAX_TABLE_HEIGHT_M})")
-    workspace = Workspace(T_bg, float(cell), int(grid))
-    centre = workspace.grid_to_base(np.array([workspace.side_m / 2, workspace.side_m / 2, 0.0]))
-    if np.linalg.norm(centre[:2]) > MAX_GRID_DISTANCE_M:
-        raise ck.fail("workspace.T_base_grid", f"the grid's centre is {np.linalg.norm(centre[:2]):.2f} m from the base: out of reach")
-    T_bb = ck.pose(wsd, "T_base_board", "workspace.T_base_board")
-    normal = wsd.get("table_normal")
-    table_h = wsd.get("table_height_m")
-    if normal is not None:
-        n = np.asarray(normal, dtype=float) if isinstance(normal, list) and len(normal) == 3 else None
-        if n is None or not np.all(np.isfinite(n)) or abs(np.linalg.norm(n) - 1) > 1e-3 or n[2] < math.cos(math.radians(MAX_GRID_TILT_DEG)):
-            raise ck.fail("workspace.table_normal", "expected a unit vector within a few degrees of vertical")
-        table_h = ck.number(wsd, "table_height_m", "workspace.table_height_m", -MAX_TABLE_HEIGHT_M, MAX_TABLE_HEIGHT_M)
-        normal = n
-    elif table_h is not None:
-        raise ck.fail("workspace.table_height_m", "given without workspace.table_normal")
-
-    res = ck.section(data, "residuals")
-    rp = res.get("reprojection_px")
-    if not isinstance(rp, dict):
-        raise ck.fail("residuals.reprojection_px", "missing")
-    median = ck.number(rp, "median", "residuals.reprojection_px.median", 0.0, math.inf)
-    if median > MAX_MEDIAN_REPROJECTION_PX:
-        raise ck.fail("residuals.reprojection_px.median", f"{median:.2f} px: too large for a trustworthy calibration "
-                      f"(at most {MAX_MEDIAN_REPROJECTION_PX})")
-    per_view = res.get("per_view")
-    if not isinstance(per_view, list) or len(per_view) < MIN_VIEWS:
-        raise ck.fail("residuals.per_view", f"expected at least {MIN_VIEWS} views' residuals")
-    for k, v in enumerate(per_view):
-        if not isinstance(v, dict) or not isinstance(v.get("rms_px"), (int, float)):
-            raise ck.fail(f"residuals.per_view[{k}]", "expected a mapping with rms_px")
-    return Calibration(X, camera, source_kind, workspace, T_bb, normal, None if table_h is None else float(table_h), res, created,
-                       source, path)
+        data = read_yaml(path)
+        if not isinstance(data, dict):
+            raise SchemaError(f"{path}: not a calibration file (expected a mapping)")
+        f = validate(CalibrationFile, data, path)
+    except SchemaError as exc:
+        raise CalibrationError(str(exc)) from None
+    intr, ws = f.camera.intrinsics, f.workspace
+    camera = CameraModel(intr.width, intr.height, intr.fx, intr.fy, intr.cx, intr.cy, tuple(intr.distortion))
+    normal = None if ws.table_normal is None else np.asarray(ws.table_normal, dtype=float)
+    return Calibration(f.camera.T_tool0_camera, camera, f.camera.intrinsics_source, ws.workspace(), ws.T_base_board, normal,
+                       ws.table_height_m, data["residuals"], _dt.datetime.fromisoformat(f.created), f.source, path)
 
 
 def require_calibration(path: str | None) -> Calibration:

@@ -227,7 +227,7 @@ def _message(error, model: type[BaseModel], data) -> str:
     loc = [part for part in error["loc"] if not (isinstance(part, str) and "[" in part)]  # union/function tags
     owner, field, depth = _field_at(model, loc)
     named = field is not None or error["type"] == "extra_forbidden"  # loc[depth] is the key meant
-    key = ".".join(str(p) for p in loc[: depth + 1 if named else depth]) or "top level"
+    key = _dotted(loc[: depth + 1 if named else depth]) or "top level"
     value = _value_at(data, loc[: depth + 1 if named else depth])
     if error["type"] == OWN_MESSAGE:
         inner = error["ctx"].get("key")
@@ -241,7 +241,7 @@ def _message(error, model: type[BaseModel], data) -> str:
         return f"{key}: missing" + (f" ({field.description})" if field is not None and field.description else "")
     if field is None or _section_type(field) is not None:
         return f"{key}: expected a mapping of keys, got {kind(value)}"
-    return f"{key}: expected {expected(field, value)}, got {value!r}"
+    return f"{key}: expected {expected(field, value)}, got {_shown(value)}"
 
 
 def _field_at(model: type[BaseModel], loc: list) -> tuple[type[BaseModel], FieldInfo | None, int]:
@@ -253,9 +253,12 @@ def _field_at(model: type[BaseModel], loc: list) -> tuple[type[BaseModel], Field
         if field is None:
             return owner, None, depth
         inner = _section_type(field)
+        step = 1
+        if inner is None and _item_model(field) is not None and depth + 2 < len(loc) and isinstance(loc[depth + 1], int):
+            inner, step = _item_model(field), 2  # an item of a list of mappings: key[k].field
         if inner is None or depth + 1 == len(loc):
             return owner, field, depth
-        owner, depth = inner, depth + 1
+        owner, depth = inner, depth + step
     return owner, None, depth
 
 
@@ -267,6 +270,20 @@ def _section_type(field: FieldInfo) -> type[BaseModel] | None:
     if via:
         return via[0]
     return inner if isinstance(inner, type) and issubclass(inner, BaseModel) else None
+
+
+def _item_model(field: FieldInfo) -> type[BaseModel] | None:
+    annotation = _strip(field.annotation)[0]
+    if typing.get_origin(annotation) is list:
+        item = _strip(typing.get_args(annotation)[0])[0]
+        if isinstance(item, type) and issubclass(item, BaseModel):
+            return item
+    return None
+
+
+def _dotted(parts: list) -> str:
+    """``residuals.per_view[2].rms_px``"""
+    return "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in parts).lstrip(".")
 
 
 def _value_at(data, loc: list):
@@ -350,7 +367,17 @@ def _describe(annotation, metadata: list, value) -> str:
         noun = "integers" if item is int else "numbers"
         return f"a list of {len(items)} {noun}{bounds_text(item_meta)}"
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):
-        return "a mapping of keys"
+        required = [k for k, f in annotation.model_fields.items() if f.is_required()]
+        return "a mapping of keys" + (f" (with {', '.join(required)})" if required else "")
+    if typing.get_origin(annotation) is list:
+        item, item_meta, _ = _strip(typing.get_args(annotation)[0])
+        shortest = [m.min_length for m in _flatten(metadata) if isinstance(m, annotated_types.MinLen)]
+        if isinstance(item, type) and issubclass(item, BaseModel):
+            required = [k for k, f in item.model_fields.items() if f.is_required()]
+            what = "mappings" + (f" with {', '.join(required)}" if required else "")
+        else:
+            what = _describe(item, item_meta, None).replace("a number", "numbers").replace("an integer", "integers")
+        return f"a list of {what}" + (f" (at least {shortest[0]})" if shortest else "")
     return getattr(annotation, "__name__", str(annotation))
 
 
@@ -404,6 +431,14 @@ def set_dotted(data: dict, values: dict[str, Any], source: str) -> dict:
     if problems:
         raise SchemaError(problems)
     return out
+
+
+_LONGEST_VALUE = 80  # characters of a bad value shown in a message
+
+
+def _shown(value) -> str:
+    text = repr(value)
+    return text if len(text) <= _LONGEST_VALUE else text[: _LONGEST_VALUE - 5] + " ...]"[: 5 if isinstance(value, list) else 4]
 
 
 def is_number(value) -> bool:

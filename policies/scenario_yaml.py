@@ -58,40 +58,18 @@ from .instance_errors import (
     read_bytes,
     write_new_file,
 )
+from npmo.schema import StrictLoader
+
 from .problem import DEFAULT_CELL_SIZE_M, DEFAULT_GRID_SIZE, Problem
 
 __all__ = ["read_scenario", "write_scenario", "InstanceFileError"]
 
-_BaseLoader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 _BaseDumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 
 SCENARIO_KEYS = ("grid_size", "cell_size", "walls", "objects", "expert_actions")
 OBJECT_KEYS = ("name", "rect", "cells", "initial", "target", "slot")
 WALL_RECT_KEYS = ("from", "to")
 _LINE_WIDTH = 100
-
-
-class _Loader(_BaseLoader):
-    """The safe loader, refusing a key given twice in one mapping (PyYAML keeps the last)."""
-
-    def construct_mapping(self, node, deep=False):
-        if isinstance(node, yaml.MappingNode):
-            seen = {}
-            for key_node, _ in node.value:
-                if key_node.tag == "tag:yaml.org,2002:merge":
-                    continue
-                key = self.construct_object(key_node, deep=True)
-                try:
-                    hash(key)
-                except TypeError:
-                    continue  # the base constructor reports unhashable keys
-                if key in seen:
-                    mark = key_node.start_mark
-                    raise yaml.constructor.ConstructorError(
-                        None, None, f"key {key!r} given twice in one mapping", mark
-                    )
-                seen[key] = True
-        return super().construct_mapping(node, deep=deep)
 
 
 # -- reading -------------------------------------------------------------------------------------
@@ -208,12 +186,7 @@ class _Reader:
         )
 
     def cell_size(self, value, k: int) -> float:
-        number = value
-        if isinstance(value, str):  # YAML 1.1 reads 1e-3 (no dot) as a string
-            try:
-                number = float(value)
-            except ValueError:
-                number = None
+        number = value  # the loader reads 1e-3 (no dot) as a number
         if isinstance(number, bool) or not isinstance(number, (int, float)) or not math.isfinite(number) or number <= 0:
             raise self.error(f"'cell_size': expected a positive number of metres, got {_type_name(value)}", k)
         return number
@@ -322,7 +295,7 @@ def _parse(path, data: bytes):
     if not data.strip():
         raise InstanceFileError(path, "empty file (no scenario)")
     try:
-        return yaml.load(data, Loader=_Loader)  # noqa: S506 - _Loader is a safe loader
+        return yaml.load(data, Loader=StrictLoader)  # noqa: S506 - a safe loader
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""

@@ -489,7 +489,11 @@ def test_a_missing_or_invalid_calibration_is_refused(tmp_path):
     assert "no such calibration file" in _cal_error(config)
     (tmp_path / "broken.yaml").write_text("format: other\n")
     broken = load_config(_ur3(tmp_path, {"calibration_file": "broken.yaml"}, "b.yaml"))
-    assert "format" in _cal_error(broken)
+    with pytest.raises(CalibrationError) as exc:
+        load_workcell_calibration(broken)
+    lines = str(exc.value).splitlines()  # every mistake at once, one line each
+    assert lines[0] == f"{broken.calibration_file}: format: expected one of npmo-handeye/1, got 'other'"
+    assert [line.split(": ")[1] for line in lines[1:]] == ["created", "source", "camera", "workspace", "residuals"]
     with pytest.raises(ConfigError, match=r"^<defaults>: calibration_file: backend sim has no workcell calibration$"):
         load_workcell_calibration(RuntimeConfig())
 
@@ -636,3 +640,36 @@ def test_defaults_are_the_named_constants():
 
     assert RuntimeConfig().planner.k == DEFAULT_GREEDY_K
     assert parse_config(UR3_MINIMAL).mount.nominal_xyz_m == CAMERA_OFFSET_XYZ_M
+
+
+def test_a_calibration_file_reports_every_mistake_and_refuses_a_duplicate_key(tmp_path):
+    from npmo.calibration.calibration_file import load_calibration
+
+    path = str(tmp_path / "cal.yaml")
+    write_calibration(path, _calibration())
+    data = yaml.safe_load(open(path))
+    data["camera"]["intrinsics"]["width"] = 8
+    data["residuals"]["per_view"][2]["rms_px"] = "low"
+    data["workspace"]["grid_size"] = 64.5
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    with pytest.raises(CalibrationError) as exc:
+        load_calibration(str(bad))
+    assert str(exc.value).splitlines() == [
+        f"{bad}: camera.intrinsics.width: expected an integer in [16, 20000], got 8",
+        f"{bad}: workspace.grid_size: expected an integer in [2, 1024], got 64.5",
+        f"{bad}: residuals.per_view[2].rms_px: expected a number >= 0, got 'low'"]
+    text = Path(path).read_text()
+    twice = tmp_path / "twice.yaml"
+    twice.write_text(text.replace("  grid_size: 64\n", "  grid_size: 64\n  grid_size: 48\n"))
+    line = text[: text.index("  grid_size: 64\n")].count("\n") + 2
+    with pytest.raises(CalibrationError, match=rf"^{re.escape(str(twice))}: line {line}: duplicate key 'grid_size'$"):
+        load_calibration(str(twice))
+    exponent = tmp_path / "exponent.yaml"
+    exponent.write_text(text.replace("cell_size_m: 0.0045", "cell_size_m: 45e-4"))
+    assert load_calibration(str(exponent)).workspace.cell_size == 0.0045
+
+
+def test_a_duplicate_key_in_a_runtime_config_names_it_and_its_line(tmp_path):
+    path = _write(tmp_path, "planner:\n  name: mcts\nmotion:\n  slide_speed: 0.05\n\n  slide_speed: 0.04\n")
+    assert _error(path) == f"{path}: line 6: duplicate key 'slide_speed'"

@@ -504,8 +504,8 @@ def test_yaml_missing_objects_and_empty_lists(tmp_path):
         ("objects: [\n", "not valid YAML"),
         ("a: 1\n  b: 2\n", "not valid YAML"),
         ("objects: []\n---\nobjects: []\n", "not valid YAML"),
-        ("grid_size: 64\ngrid_size: 32\n" + GOOD_OBJECTS, "key 'grid_size' given twice"),
-        (GOOD_OBJECTS.replace("    target: [40, 40, 0]\n", "    target: [40, 40, 0]\n    target: [41, 41, 0]\n"), "key 'target' given twice"),
+        ("grid_size: 64\ngrid_size: 32\n" + GOOD_OBJECTS, "duplicate key 'grid_size'"),
+        (GOOD_OBJECTS.replace("    target: [40, 40, 0]\n", "    target: [40, 40, 0]\n    target: [41, 41, 0]\n"), "duplicate key 'target'"),
     ],
 )
 def test_malformed_yaml_files(tmp_path, content, expected):
