@@ -264,6 +264,7 @@ def solve_hand_eye(views: list[View], camera: CameraModel, settings: SolverSetti
     best = ranked[0]
     dropped: list[tuple[int, str]] = []
     X0 = best.T_tool0_camera
+    assert X0 is not None  # ranked holds only the methods that gave an estimate
     Y0 = mean_pose(_board_poses(X0, views))
     while True:
         X, Y, cam, t_std, r_std = _refine(X0, Y0, views, camera, refine_intrinsics)

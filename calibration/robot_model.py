@@ -70,7 +70,7 @@ def ur3_package_root() -> Path:
         dist = importlib.metadata.distribution("example-robot-data")
         for f in dist.files or ():
             if str(f).replace("\\", "/").endswith(str(_URDF_RELATIVE)):
-                urdf = Path(dist.locate_file(f)).resolve()
+                urdf = Path(str(dist.locate_file(f))).resolve()
                 candidates.append(urdf.parents[len(_URDF_RELATIVE.parts) - 1])
                 break
     except importlib.metadata.PackageNotFoundError:

@@ -97,7 +97,7 @@ def object_pose_in_base(workspace: Workspace, shape, pose, height: float = 0.0) 
     c = workspace.cell_size
     yaw = 2.0 * math.pi * r / ROTATION_BINS
     t_grid_obj = np.eye(4)
-    t_grid_obj[:3, :3] = [[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]]
+    t_grid_obj[:3, :3] = np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0.0, 0.0, 1.0]])
     t_grid_obj[:3, 3] = ((x + du) * c, (y + dv) * c, height)
     return workspace.T_base_grid @ t_grid_obj
 

@@ -20,6 +20,7 @@ import multiprocessing as mp
 import threading
 import time
 from dataclasses import dataclass
+from multiprocessing.connection import Connection
 from typing import Any
 
 from .errors import ControllerTimeout, DriverError
@@ -123,7 +124,7 @@ class ControllerProcess:
         self._lock = threading.RLock()  # kill() runs under it too, from a call's own watchdog
         self._seq = 0
         self._proc: mp.process.BaseProcess | None = None
-        self._conn = None
+        self._conn: Connection | None = None
         self.started_in_s: float | None = None
         self._t_launch = 0.0
 
@@ -159,11 +160,12 @@ class ControllerProcess:
     def call(self, method: str, *args: Any, timeout_s: float) -> Any:
         """``client.method(*args)`` in the child; ControllerTimeout (child killed) past ``timeout_s``."""
         with self._lock:
-            if not self.alive:
+            conn = self._conn
+            if not self.alive or conn is None:
                 raise DriverError(f"the RTDE {self.spec.kind} interface to {self.spec.host} is not running")
             self._seq += 1
             try:
-                self._conn.send((self._seq, method, args))
+                conn.send((self._seq, method, args))
             except (OSError, BrokenPipeError) as exc:
                 self.kill()
                 raise DriverError(f"the RTDE {self.spec.kind} interface to {self.spec.host} ended: {exc}") from None
@@ -172,6 +174,8 @@ class ControllerProcess:
     def _wait(self, seq: int, timeout_s: float, what: str) -> Any:
         """The reply to request ``seq``; replies to earlier requests nobody waited for are dropped."""
         conn = self._conn
+        if conn is None:
+            raise DriverError(f"the RTDE {self.spec.kind} interface to {self.spec.host} is not running")
         deadline = time.monotonic() + timeout_s
         try:
             while True:

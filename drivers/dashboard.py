@@ -32,15 +32,15 @@ class DashboardConnection:
         if self._sock is not None:
             return
         try:
-            self._sock = socket.create_connection((self.host, self.port), timeout=self.timeout_s)
+            sock = socket.create_connection((self.host, self.port), timeout=self.timeout_s)
         except socket.timeout:
             raise ControllerTimeout(f"{self.host}:{self.port}: the dashboard server did not accept within "
                                     f"{self.timeout_s:g} s") from None
         except OSError as exc:
             raise DriverError(f"{self.host}:{self.port}: cannot reach the dashboard server ({exc.strerror or exc})") from None
-        self._buffer = b""
+        self._sock, self._buffer = sock, b""
         try:
-            self.greeting = self._read_line("the greeting")
+            self.greeting = self._read_line(sock, "the greeting")
         except DriverError:
             self.close()
             raise
@@ -53,22 +53,29 @@ class DashboardConnection:
             except OSError:
                 pass
 
+    def _connected_socket(self) -> socket.socket:
+        """The open connection, connecting first when there is none."""
+        if self._sock is None:
+            self.connect()
+        if self._sock is None:  # connect() either opens it or raises
+            raise DriverError(f"{self.host}:{self.port}: the dashboard connection did not open")
+        return self._sock
+
     def command(self, text: str) -> str:
         """Send one command, return the controller's one-line answer (ControllerTimeout past the limit)."""
         with self._lock:
-            if self._sock is None:
-                self.connect()
+            sock = self._connected_socket()
             try:
-                self._sock.sendall(text.encode() + b"\n")
+                sock.sendall(text.encode() + b"\n")
             except OSError as exc:
                 self.close()
                 raise DriverError(f"{self.host}:{self.port}: dashboard connection lost sending {text!r} ({exc})") from None
-            return self._read_line(repr(text))
+            return self._read_line(sock, repr(text))
 
-    def _read_line(self, what: str) -> str:
+    def _read_line(self, sock: socket.socket, what: str) -> str:
         while b"\n" not in self._buffer:
             try:
-                chunk = self._sock.recv(4096)
+                chunk = sock.recv(4096)
             except socket.timeout:
                 self.close()
                 raise ControllerTimeout(f"{self.host}:{self.port}: no dashboard answer to {what} within "

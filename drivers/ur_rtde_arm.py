@@ -216,6 +216,12 @@ class URArm(Arm):
         if not self.is_connected:
             raise NotConnectedError(f"the UR arm at {self.settings.host} is not connected")
 
+    def _control_link(self) -> ControllerProcess:
+        """The control client's process; NotConnectedError when there is none."""
+        if self._control is None:
+            raise NotConnectedError(f"the UR arm at {self.settings.host} is not connected")
+        return self._control
+
     def _sample(self, timeout_s: float | None = None) -> _Sample:
         if self._receive is None:
             raise NotConnectedError(f"the UR arm at {self.settings.host} is not connected")
@@ -268,7 +274,7 @@ class URArm(Arm):
 
     def program_running(self) -> bool:
         self._require_connected()
-        return bool(self._control.call("isProgramRunning", timeout_s=self.settings.command_timeout_s))
+        return bool(self._control_link().call("isProgramRunning", timeout_s=self.settings.command_timeout_s))
 
     # -- motion -------------------------------------------------------------------------------
     def _encode(self, waypoints: list[Waypoint]) -> list[list[float]]:
@@ -323,7 +329,7 @@ class URArm(Arm):
             now = time.perf_counter()
             try:
                 sample = self._fresh_sample(read_timeout)
-                progress = int(self._control.call("getAsyncOperationProgress", timeout_s=read_timeout))
+                progress = int(self._control_link().call("getAsyncOperationProgress", timeout_s=read_timeout))
             except DriverError as exc:
                 return self._faulted(f"during the path: {exc}", t0, done, trace)
             if now >= next_trace and (not trace or sample.timestamp > trace[-1][0]):
@@ -369,7 +375,7 @@ class URArm(Arm):
         s = self.settings
         timeout = max(s.command_timeout_s, s.path_start_timeout_s)
         rows = self._encode(waypoints)
-        if self._control.call("moveL", rows, True, timeout_s=timeout):
+        if self._control_link().call("moveL", rows, True, timeout_s=timeout):
             return True
         deadline = time.monotonic() + s.path_start_timeout_s
         while time.monotonic() < deadline:
@@ -377,7 +383,7 @@ class URArm(Arm):
             if not state.safety.ok or state.mode is ArmMode.MOVING:
                 return False
             if self.program_running():
-                return bool(self._control.call("moveL", rows, True, timeout_s=timeout))
+                return bool(self._control_link().call("moveL", rows, True, timeout_s=timeout))
             time.sleep(0.02)
         return False
 

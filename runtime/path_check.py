@@ -32,7 +32,7 @@ def densify(start: np.ndarray, waypoints: list[Waypoint], step_m: float) -> list
     for k, wp in enumerate(waypoints):
         p1, yaw1 = wp.T_base_tcp[:3, 3], _yaw_of(wp.T_base_tcp)
         turn = (yaw1 - yaw0 + math.pi) % (2 * math.pi) - math.pi
-        n = max(1, int(math.ceil(max(np.linalg.norm(p1 - p0) / step_m, abs(turn) / 0.2))))
+        n = max(1, int(math.ceil(max(float(np.linalg.norm(p1 - p0)) / step_m, abs(turn) / 0.2))))
         for s in np.linspace(1.0 / n, 1.0, n):
             out.append((k, pad_target(p0 + s * (p1 - p0), yaw0 + s * turn)))
         p0, yaw0 = p1, yaw1

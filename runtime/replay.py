@@ -36,7 +36,7 @@ class RecordingError(ValueError):
 @dataclass
 class SessionLog:
     path: str
-    session_info: dict = field(default_factory=dict)
+    session_info: dict | None = None  # None: the file holds no session information
     cycles: int = 0  # cycles started
     cycle_numbers: list[int] = field(default_factory=list)
     transitions: list[tuple[int | None, str, str, str]] = field(default_factory=list)  # (cycle, source, target, reason)
@@ -90,7 +90,7 @@ def format_session(log: SessionLog) -> str:
              f"INCOMPLETE: the file ends without a summary after {_cycles(log.cycles)} (crashed or interrupted)")]
     if log.truncated:
         lines.append("  (its last message was cut short; read up to the one before)")
-    for key, value in log.session_info.items():
+    for key, value in (log.session_info or {}).items():
         lines.append(f"  {key}: {_text(value)}")
     by_cycle: dict[int | None, list] = {}
     for t in log.transitions:
@@ -199,8 +199,9 @@ def _session_log(path: str, batches) -> SessionLog:
         elif entity == "/session/error" and values.get("TextLog:text") is not None:
             log.errors.append(values["TextLog:text"])
         elif entity == "/cycle/transitions" and values.get("TextLog:text") is not None:
-            m = _TRANSITION.match(values["TextLog:text"])
-            log.transitions.append((cycle, *m.groups()) if m else (cycle, "?", "?", values["TextLog:text"]))
+            text = str(values["TextLog:text"])
+            m = _TRANSITION.match(text)
+            log.transitions.append((cycle, m.group(1), m.group(2), m.group(3)) if m else (cycle, "?", "?", text))
         elif entity == "/action" and values.get("TextLog:text") is not None:
             log.actions.append((cycle, values["TextLog:text"]))
         elif entity.startswith("/timings/") and values.get("Scalars:scalars") is not None:

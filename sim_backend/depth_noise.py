@@ -27,7 +27,7 @@ class DepthNoise:
     def apply(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Noisy float32 copy of a planar depth image (metres); 0 marks invalid pixels."""
         z = np.asarray(depth, dtype=np.float32)
-        out = z.copy()
+        out: np.ndarray = z.copy()
         valid = (z >= self.min_range_m) & (z <= self.max_range_m)
         if self.enabled:
             sigma = self.sigma_base_m + self.sigma_per_m2 * z * z

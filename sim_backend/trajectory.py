@@ -33,8 +33,8 @@ def rotation_to_quat(r: np.ndarray) -> np.ndarray:
     else:
         s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
         q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-    q = np.array(q)
-    return q / np.linalg.norm(q)
+    quaternion = np.array(q)
+    return quaternion / np.linalg.norm(quaternion)
 
 
 def quat_to_rotation(q: np.ndarray) -> np.ndarray:
