@@ -49,7 +49,7 @@ from typing import Any, Callable, Iterator, Self
 import numpy as np
 
 from .errors import DriverError, NotConnectedError
-from .interfaces import ColorCamera, DepthCamera
+from .interfaces import Camera, ColorCamera, DepthCamera
 from .types import CameraIntrinsics, ColorFrame, DepthFrame
 
 FORMAT = "npmo-depth-frames/1"
@@ -519,9 +519,9 @@ class _RecordingCamera:
         return self.pose_of_tcp() if self.pose_of_tcp is not None else None
 
 
-def _info_of(camera: Any, camera_info: dict[str, Any] | None) -> dict[str, Any] | None:
+def _info_of(camera: Camera, camera_info: dict[str, Any] | None) -> dict[str, Any] | None:
     """The camera_info a recording's meta.json gets: the one given, else the camera's own (if any)."""
-    return camera_info if camera_info is not None else getattr(camera, "camera_info", None)
+    return camera_info if camera_info is not None else camera.camera_info
 
 
 class RecordingDepthCamera(_RecordingCamera, DepthCamera):
@@ -529,9 +529,11 @@ class RecordingDepthCamera(_RecordingCamera, DepthCamera):
 
     ``writer`` is an open :class:`FrameFileWriter`; or use :meth:`to_path` when the recording's
     intrinsics are known only once the camera is connected (a real camera). ``pose_of_tcp``, when
-    given, supplies the arm's T_base_tcp at each read for the frame's line. A camera that exposes
-    ``last_units`` (the raw z16 image of its last read) and the recording's ``depth_scale`` is
+    given, supplies the arm's T_base_tcp at each read for the frame's line. A camera that keeps
+    ``last_units`` (the raw z16 image of its last read) in the recording's ``depth_scale`` is
     recorded from those units, exactly as it sent them."""
+
+    camera: DepthCamera
 
     def __init__(self, camera: DepthCamera, writer: FrameFileWriter | None = None,
                  pose_of_tcp: Callable[[], np.ndarray | None] | None = None,
@@ -553,11 +555,11 @@ class RecordingDepthCamera(_RecordingCamera, DepthCamera):
         check_new_recording(path)
 
         def make(cam: DepthCamera) -> FrameFileWriter:
-            scale = depth_scale if depth_scale is not None else getattr(cam, "depth_scale", None)
+            scale = depth_scale if depth_scale is not None else cam.depth_scale
             if scale is None:
                 raise FrameFileError(f"{path}: the camera reports no depth_scale; pass one")
             return FrameFileWriter(path, cam.intrinsics, scale, _info_of(cam, camera_info),
-                                   getattr(cam, "distortion", None) or Distortion())
+                                   cam.distortion or Distortion())
 
         return cls(camera, None, pose_of_tcp, make)
 
@@ -579,8 +581,8 @@ class RecordingDepthCamera(_RecordingCamera, DepthCamera):
             raise NotConnectedError("the recording camera is not connected; call connect() first")
         frame = self.camera.read()
         tcp = self._tcp()
-        raw = getattr(self.camera, "last_units", None)
-        if raw is not None and getattr(self.camera, "depth_scale", None) == self.writer.depth_scale:
+        raw = self.camera.last_units
+        if raw is not None and self.camera.depth_scale == self.writer.depth_scale:
             self.writer.append_units(raw, 0, frame.timestamp, frame.T_base_camera, tcp)
         else:
             self.writer.append(frame, tcp)
@@ -707,9 +709,14 @@ class RecordingColorCamera(_RecordingCamera, ColorCamera):
                  pose_of_tcp: Callable[[], np.ndarray | None] | None = None):
         check_new_recording(path)
         self.camera, self.path = camera, Path(path)
-        self.camera_info = camera_info
+        self._camera_info = camera_info
         self.pose_of_tcp = pose_of_tcp
         self.writer: ColorFrameWriter | None = None
+
+    @property
+    def camera_info(self) -> dict[str, Any] | None:
+        """The camera_info given for the recording (the wrapped camera's own is read at the first frame)."""
+        return self._camera_info
 
     def connect(self) -> None:
         self.camera.connect()
@@ -719,6 +726,6 @@ class RecordingColorCamera(_RecordingCamera, ColorCamera):
         if self.writer is None:
             h, w = frame.image.shape[:2]
             self.writer = ColorFrameWriter(self.path, w, h, frame.intrinsics, frame.distortion,
-                                           _info_of(self.camera, self.camera_info))
+                                           _info_of(self.camera, self._camera_info))
         self.writer.append(frame, self._tcp())
         return frame

@@ -8,8 +8,14 @@ context managers they always stop the arm and disconnect, whatever happened insi
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING, Any, Self
+
+import numpy as np
 
 from .types import ArmState, CameraIntrinsics, ColorFrame, DepthFrame, MoveResult, Waypoint
+
+if TYPE_CHECKING:  # frame_file imports this module
+    from .frame_file import Distortion
 
 
 class Arm(ABC):
@@ -59,7 +65,9 @@ class Arm(ABC):
 
 
 class Camera(ABC):
-    """What every camera backend shares: connect, close, and a context manager that always closes."""
+    """What every camera backend shares: connect, close, and a context manager that always closes.
+
+    Optional capability, with its default: :attr:`camera_info`."""
 
     @abstractmethod
     def connect(self) -> None: ...
@@ -71,15 +79,24 @@ class Camera(ABC):
     @abstractmethod
     def is_connected(self) -> bool: ...
 
-    def __enter__(self):
+    @property
+    def camera_info(self) -> dict[str, Any] | None:
+        """What a recording's meta.json says of this camera (model, serial, source, ...); None
+        (the default) for a camera that says nothing of itself."""
+        return None
+
+    def __enter__(self) -> Self:
         self.connect()
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 
 class DepthCamera(Camera):
+    """A depth camera. Optional capabilities, each with a default a camera without it keeps:
+    :meth:`peek`, :attr:`depth_scale`, :attr:`distortion`, :attr:`last_units`."""
+
     @property
     @abstractmethod
     def intrinsics(self) -> CameraIntrinsics: ...
@@ -87,6 +104,28 @@ class DepthCamera(Camera):
     @abstractmethod
     def read(self) -> DepthFrame:
         """One depth frame (float32 metres, 0 = invalid) with intrinsics and timestamp."""
+
+    def peek(self) -> DepthFrame | None:
+        """The frame :meth:`read` would return next, without using it up (a report that must not
+        shift a recording's playback); None (the default) where the camera cannot (a live one)."""
+        return None
+
+    @property
+    def depth_scale(self) -> float | None:
+        """Metres per raw depth unit, where the camera delivers units (a RealSense's z16, a
+        recording's PNGs); None (the default) for a camera that delivers metres only."""
+        return None
+
+    @property
+    def distortion(self) -> Distortion | None:
+        """The lens distortion as the camera states it; None (the default): not stated."""
+        return None
+
+    @property
+    def last_units(self) -> np.ndarray | None:
+        """The raw units (in :attr:`depth_scale`) of the last frame read, so a recording can keep
+        them exactly; None (the default) for a camera that keeps none."""
+        return None
 
 
 class ColorCamera(Camera):

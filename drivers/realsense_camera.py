@@ -120,7 +120,12 @@ class _RealSensePipeline(ABC):
         self._pipeline: Any = None
         self._device: RealSenseDevice | None = None
         self._depth_scale: float | None = None
-        self.last_units: np.ndarray | None = None  # the raw z16 image of the last depth read
+        self._last_units: np.ndarray | None = None
+
+    @property
+    def last_units(self) -> np.ndarray | None:
+        """The raw z16 image of the last depth read (None before the first)."""
+        return self._last_units
 
     def _module(self) -> Any:
         if self._rs is None:
@@ -221,7 +226,7 @@ class _RealSensePipeline(ABC):
         if units.dtype != np.uint16 or units.shape != (k.height, k.width):
             raise DriverError(f"{self._who}: {what} is {units.dtype} {units.shape}, expected uint16 ({k.height}, {k.width})")
         units = np.array(units, copy=True)  # the frame's buffer returns to librealsense's pool
-        self.last_units = units
+        self._last_units = units
         return DepthFrame(units_to_metres(units, self._depth_scale), k, float(depth.get_timestamp()) / 1000.0)
 
 

@@ -25,7 +25,8 @@ from npmo.policies.generator import generate_problems
 from npmo.policies.grid_world import GridWorld
 
 from .config import RuntimeConfig
-from .sim_session import make_config_planner, run_sim_session
+from .assembly import make_config_planner
+from .sim_session import run_sim_session
 
 STAGES = ("perceive", "plan", "execute", "record")
 

@@ -1,11 +1,12 @@
 """A dry run in the MuJoCo workcell: the scenario's initial layout on the simulated table, the
 same cycle a real workcell runs, and the ground truth read back at the end.
 
-``run_sim_session(problem, config)`` builds the workcell, the simulated arm and depth camera, the
-perceiver and the planner from the config, runs :class:`~npmo.runtime.cycle.RearrangementCycle`
-(recording to rerun when asked) and checks the result against the simulation itself: a scene is
-solved when every object's footprint, read from MuJoCo, is a target footprint of its shape (to
-the cell; identical shapes may trade places, since nobody can tell them apart).
+``run_sim_session(problem, config)`` builds the workcell and the simulated arm and depth camera,
+has :func:`~npmo.runtime.assembly.assemble_cycle` add the perceiver and the config's planner,
+runs :class:`~npmo.runtime.cycle.RearrangementCycle` (recording to rerun when asked) and checks
+the result against the simulation itself: a scene is solved when every object's footprint, read
+from MuJoCo, is a target footprint of its shape (to the cell; identical shapes may trade places,
+since nobody can tell them apart).
 """
 
 from __future__ import annotations
@@ -14,19 +15,17 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import Callable
 
-from npmo.perception.camera_pose import CameraPoseFromArm
-from npmo.perception.pipeline import PerceptionConfig, Perceiver
+from npmo.drivers.interfaces import DepthCamera
 from npmo.policies.footprint import footprint_cells
-from npmo.policies.grid_world import GridWorld
-from npmo.policies.planners import Budget, make_planner
 from npmo.policies.problem import Problem
 from npmo.sim_backend.depth_noise import DepthNoise
 from npmo.sim_backend.sim_arm import SimArm, SimArmConfig
 from npmo.sim_backend.sim_camera import SimDepthCamera
 from npmo.sim_backend.workcell import SimWorkcell
 
+from .assembly import Backends, assemble_cycle
 from .config import RuntimeConfig
-from .cycle import CycleParts, RearrangementCycle, SessionResult
+from .cycle import RearrangementCycle, SessionResult
 from .path_check import PathChecker
 
 
@@ -41,11 +40,6 @@ class SimSessionResult:
     def to_json(self) -> dict:
         return {**self.session.to_json(), "ground_truth_at_target": self.at_target, "off_target": self.off_target,
                 "build_seconds": round(self.build_seconds, 3), "sim_seconds": round(self.sim_seconds, 3)}
-
-
-def make_config_planner(config: RuntimeConfig):
-    options = {"k": config.planner.k} if config.planner.name == "greedy-k" else {}
-    return make_planner(config.planner.name, Budget(seconds=config.planner.budget_seconds), **options)
 
 
 def ground_truth_at_target(cell: SimWorkcell, problem: Problem) -> tuple[bool, list[str]]:
@@ -89,21 +83,16 @@ def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None 
                                    cell_size=cell.workspace.cell_size, grid_size=cell.workspace.grid_size)
     arm = SimArm(cell, limits=config.safety, config=SimArmConfig(realtime=config.sim.realtime))
     noise = DepthNoise(enabled=config.sim.depth_noise)
-    camera = SimDepthCamera(cell, noise, seed=config.sim.camera_seed)
+    camera: DepthCamera = SimDepthCamera(cell, noise, seed=config.sim.camera_seed)
     if record_frames is not None:  # the noise model's depth unit: its frames are recorded exactly
         writer = FrameFileWriter(record_frames, camera.intrinsics, noise.depth_unit_m,
                                  {"model": "MuJoCo wrist_camera", "serial": None, "source": "sim",
                                   "depth_noise": noise.enabled, "timestamp_domain": "sim_time"})
         camera = RecordingDepthCamera(camera, writer, pose_of_tcp=lambda: arm.state().T_base_tcp)
-    planner = make_config_planner(config)
-    planner.reset(GridWorld(problem), seed=config.planner.seed + seed)
-    parts = CycleParts(
-        problem=problem, workspace=cell.workspace, arm=arm, camera=camera,
-        camera_pose=CameraPoseFromArm(cell.config.T_tool0_camera), perceiver=Perceiver(problem, cell.workspace,
-                            PerceptionConfig.for_object_height(cell.config.object_height, cell.config.wall_height)),
-        planner=planner, object_height=cell.config.object_height, checker=PathChecker(config.safety, cell.tool),
-        recorder=recorder, camera_in_pad_xy=tuple(cell.config.T_tool0_camera[:2, 3]),
-    )
+    backends = Backends(arm=arm, camera=camera, workspace=cell.workspace, T_tool0_camera=cell.config.T_tool0_camera,
+                        checker=PathChecker(config.safety, cell.tool), object_height=cell.config.object_height,
+                        wall_height=cell.config.wall_height)
+    parts = assemble_cycle(problem, backends, config, recorder, seed=seed)
     build_s = time.perf_counter() - t0
     sim_t0 = cell.time
     try:

@@ -3,8 +3,10 @@ cycle the dry run runs.
 
 ``open_workcell(config)`` builds the backends from a validated ``backend: ur3`` config and its
 calibration file without touching the network; ``Workcell.connect()`` connects (every call
-under a watchdog) and ``Workcell.report()`` says what was found. ``cycle_parts`` assembles the
-cycle's parts exactly as :mod:`~npmo.runtime.sim_session` does for MuJoCo, so both run one loop.
+under a watchdog) and ``Workcell.report()`` says what was found. ``cycle_parts`` hands the
+workcell's backends to :func:`~npmo.runtime.assembly.assemble_cycle`, as
+:mod:`~npmo.runtime.sim_session` does MuJoCo's, so both run one loop. Nothing here imports the
+simulator.
 """
 
 from __future__ import annotations
@@ -19,17 +21,14 @@ from npmo.calibration.tool import ToolSpec
 from npmo.drivers.interfaces import DepthCamera
 from npmo.drivers.types import ArmState, Waypoint
 from npmo.drivers.ur_rtde_arm import URArm, URSettings
-from npmo.perception.camera_pose import CameraPoseFromArm
-from npmo.perception.pipeline import PerceptionConfig, Perceiver
-from npmo.policies.grid_world import GridWorld
 from npmo.policies.problem import Problem
 
+from .assembly import Backends, assemble_cycle
 from .config import ConfigError, RuntimeConfig
 from .cycle import CycleParts
 from .path_check import PathChecker
 from .push_path import home_path
 from .recording import SessionRecorder
-from .sim_session import make_config_planner
 from .workcell_config import load_workcell_calibration
 
 
@@ -121,8 +120,9 @@ class Workcell:
         inside = cfg.safety.inside_box(p)
         lines.append(f"pad {'inside' if inside else 'OUTSIDE'} the workspace box {list(cfg.safety.workspace_min)}.."
                      f"{list(cfg.safety.workspace_max)} m")
-        peek = getattr(self.camera, "peek", None)  # a recording is not advanced by a report
-        frame = peek() if callable(peek) else self.camera.read()
+        frame = self.camera.peek()  # a recording is not advanced by a report
+        if frame is None:  # a live camera: its next frame
+            frame = self.camera.read()
         k = frame.intrinsics
         valid = frame.depth > 0
         median = float(np.median(frame.depth[valid])) if valid.any() else float("nan")
@@ -170,15 +170,8 @@ def open_workcell(config: RuntimeConfig, client_log_path: str | None = None) -> 
 
 def cycle_parts(problem: Problem, cell: Workcell, recorder: SessionRecorder | None, seed: int = 0) -> CycleParts:
     """The cycle's parts at the workcell (the planner reset on ``problem``)."""
-    config = cell.config
-    scene = config.scene
-    planner = make_config_planner(config)
-    planner.reset(GridWorld(problem), seed=config.planner.seed + seed)
-    return CycleParts(
-        problem=problem, workspace=cell.workspace, arm=cell.arm, camera=cell.camera,
-        camera_pose=CameraPoseFromArm(cell.calibration.T_tool0_camera),
-        perceiver=Perceiver(problem, cell.workspace, PerceptionConfig.for_object_height(scene.object_height_m,
-                                                                                        scene.wall_height_m)),
-        planner=planner, object_height=scene.object_height_m, checker=cell.checker, recorder=recorder,
-        camera_in_pad_xy=tuple(cell.calibration.T_tool0_camera[:2, 3]),
-    )
+    scene = cell.config.scene
+    backends = Backends(arm=cell.arm, camera=cell.camera, workspace=cell.workspace,
+                        T_tool0_camera=cell.calibration.T_tool0_camera, checker=cell.checker,
+                        object_height=scene.object_height_m, wall_height=scene.wall_height_m)
+    return assemble_cycle(problem, backends, cell.config, recorder, seed=seed)

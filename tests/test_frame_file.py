@@ -14,6 +14,7 @@ import pytest  # noqa: E402
 from npmo.drivers import CameraIntrinsics, DepthFrame, DriverError  # noqa: E402
 from npmo.drivers.frame_file import (FORMAT, Distortion, FrameFileError, FrameFileReader, FrameFileWriter,  # noqa: E402
                                      RecordingDepthCamera, read_frame_file)
+from npmo.drivers.interfaces import ColorCamera, DepthCamera  # noqa: E402
 from npmo.drivers.recorded_camera import RecordedDepthCamera  # noqa: E402
 
 K = CameraIntrinsics(32, 24, 30.0, 31.0, 15.5, 11.5)
@@ -256,6 +257,51 @@ def test_recording_camera_passes_frames_on_and_records_them(tmp_path):
         np.testing.assert_array_equal(back.raw(i), FrameFileReader(source).raw(i))  # re-recording is lossless
 
 
+
+class _Connection:
+    """A fake camera's connection: a flag that connect and close set."""
+
+    connected = False
+
+    def connect(self):
+        self.connected = True
+
+    def close(self):
+        self.connected = False
+
+    @property
+    def is_connected(self):
+        return self.connected
+
+
+class _MetresOnly(_Connection, DepthCamera):
+    """A depth camera declaring none of the optional capabilities (metres only, nothing to say of itself)."""
+
+    def __init__(self, frames):
+        self.frames = list(frames)
+
+    @property
+    def intrinsics(self):
+        return K
+
+    def read(self):
+        return self.frames.pop(0)
+
+
+def test_a_camera_without_the_optional_capabilities_has_their_defaults(tmp_path):
+    frame = DepthFrame(np.full((K.height, K.width), 0.5, np.float32), K, 1.0)
+    cam = _MetresOnly([frame])
+    assert cam.peek() is None and cam.depth_scale is None and cam.distortion is None and cam.last_units is None
+    assert cam.camera_info is None
+    with pytest.raises(FrameFileError, match="reports no depth_scale"):
+        RecordingDepthCamera.to_path(cam, tmp_path / "a.frames").connect()
+    with RecordingDepthCamera.to_path(_MetresOnly([frame]), tmp_path / "b.frames", depth_scale=SCALE) as rec:
+        assert rec.peek() is None  # a recording wrapper never peeks: every frame it passes on is recorded
+        rec.read()
+    back = FrameFileReader(tmp_path / "b.frames")
+    assert back.info.distortion == Distortion() and len(back) == 1
+
+
 # --- the dry run ------------------------------------------------------------------------------
 
 def test_sim_camera_frames_record_exactly(tmp_path):
@@ -321,34 +367,17 @@ def _rgb(i: int) -> np.ndarray:
     return rng.integers(0, 256, (K.height, K.width, 3)).astype(np.uint8)
 
 
-class _FakeColor:
-    """A ColorCamera serving generated frames (no recording of its own)."""
+class _FakeColor(_Connection, ColorCamera):
+    """A ColorCamera serving generated frames (no recording of its own, no camera_info)."""
 
     def __init__(self, intrinsics=K, distortion=(0.1, -0.05, 0.001, 0.002, 0.01)):
         from npmo.drivers import ColorFrame
 
-        self.k, self.d, self.n, self.connected, self._frame = intrinsics, distortion, 0, False, ColorFrame
-
-    def connect(self):
-        self.connected = True
-
-    def close(self):
-        self.connected = False
-
-    @property
-    def is_connected(self):
-        return self.connected
+        self.k, self.d, self.n, self._frame = intrinsics, distortion, 0, ColorFrame
 
     def read(self):
         self.n += 1
         return self._frame(_rgb(self.n), 100.0 + self.n, self.k, self.d, np.eye(4) * 1.0)
-
-    def __enter__(self):
-        self.connect()
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
 def test_colour_recording_round_trip_is_bit_exact_with_intrinsics_and_poses(tmp_path):

@@ -20,7 +20,7 @@ def register(what) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from npmo.perception.bench import format_perception_bench, plot_noise_sweep, run_perception_bench
+    from npmo.runtime.perception_bench import format_perception_bench, plot_noise_sweep, run_perception_bench
 
     refuse_existing(args.json)
     refuse_existing(args.plot)
