@@ -36,7 +36,7 @@ import datetime as _dt
 import math
 import os
 from dataclasses import dataclass, field
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import AfterValidator, ConfigDict, Field, field_validator, model_validator
@@ -148,7 +148,7 @@ def _pose(value) -> np.ndarray:
     return t
 
 
-Pose = Annotated[object, AfterValidator(_pose)]
+Pose = Annotated[Any, AfterValidator(_pose)]
 _FINITE_COEFFICIENT = 50.0
 
 

@@ -9,6 +9,7 @@ See ``configs/calibration-sim.yaml`` for every key with its meaning.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -188,7 +189,7 @@ def _problem(message: str, key: str | None = None):
 # -- reading --------------------------------------------------------------------------------------
 
 
-def load_config(path: str, settings: list[str] = ()) -> HandEyeConfig:
+def load_config(path: str, settings: Sequence[str] = ()) -> HandEyeConfig:
     """Read and validate a calibration configuration file, with ``--set``'s ``settings`` applied."""
     try:
         data = read_yaml(path)
@@ -215,7 +216,7 @@ def parse_config(data, path: str = "<config>", source: str | None = None) -> Han
     except ValueError as exc:
         raise ConfigError(f"{path if source is None else source}: board.squares: {exc}") from None
     c, s = math.cos(math.radians(w.nominal_yaw_deg)), math.sin(math.radians(w.nominal_yaw_deg))
-    nominal_ws = Workspace(make_pose([[c, -s, 0], [s, c, 0], [0, 0, 1]], w.nominal_origin_m), w.cell_size_m, w.grid_size)
+    nominal_ws = Workspace(make_pose(np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]), w.nominal_origin_m), w.cell_size_m, w.grid_size)
     views = ViewPlanSettings(count=v.count, distance_m=v.distance_m, tilt_deg=v.tilt_deg, roll_deg=v.roll_deg,
                              look_at_jitter_m=v.look_at_jitter_m, margin_px=v.margin_px, pad_clearance_m=v.pad_clearance_m,
                              candidates=v.candidates, speed_m_s=v.speed_m_s, seed=v.seed)

@@ -1,12 +1,14 @@
 # The runtime in the simulated workcell (npmo.runtime.config). Every key is shown with its default;
-# any key or section may be left out. SI units: metres, radians, seconds.
+# any key or section may be left out. SI units: metres, radians, seconds. Every mistake is reported at
+# once, one line each; `npmo config schema -o FILE` writes the JSON schema (for an editor), and any
+# key can be overridden on the command line: `npmo sim --set motion.slide_speed=0.04`.
 backend: sim                     # sim (MuJoCo); ur3 is the real workcell (configs/ur3_sr300.yaml, npmo run)
 
 planner:
   name: mcts                     # a planner of npmo.policies.planners.PLANNERS (mcts, greedy, greedy-k, ...)
   budget_seconds: 1.0            # s per decision, > 0; null: the planner's own default
   seed: 0                        # planner seed, >= 0
-  k: 10                          # greedy-k only: randomized greedy runs per plan, >= 1
+  k: 10                          # greedy-k only: randomized greedy runs per plan, >= 1 (DEFAULT_GREEDY_K)
 
 perception:
   max_attempts: 3                # consecutive failed perceptions (blocking diagnostics) before FAULT, >= 1

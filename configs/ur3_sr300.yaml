@@ -39,6 +39,7 @@ calibration_file: ../calibrations/handeye-ur3.yaml # required: the hand-eye and 
 mount:                           # the camera mount's drawing values, T_tool0_camera (optical frame: x right, y down,
                                  # z forward): the calibration must agree within the tolerances
   nominal_xyz_m: [0.06, 0.0, 0.0] # m, each in [-0.25, 0.25]: 6 cm beside the pad axis along tool0 x, at the flange
+                                 # (default calibration.tool.CAMERA_OFFSET_XYZ_M)
   nominal_rpy_deg: [0.0, 0.0, 0.0] # degrees, each in [-180, 180]: fixed-axis roll, pitch, yaw (looking along tool0 z)
   tolerance_m: 0.02              # m, in (0, 0.1]: the calibrated mount's distance from the nominal one
   tolerance_deg: 5.0             # degrees, in (0, 45]: the calibrated mount's rotation from the nominal one
@@ -60,7 +61,7 @@ planner:
   name: mcts                     # a planner of npmo.policies.planners.PLANNERS (mcts, greedy, greedy-k, ...)
   budget_seconds: 1.0            # s per decision, > 0; null: the planner's own default
   seed: 0                        # planner seed, >= 0
-  k: 10                          # greedy-k only: randomized greedy runs per plan, >= 1
+  k: 10                          # greedy-k only: randomized greedy runs per plan, >= 1 (DEFAULT_GREEDY_K)
 
 perception:
   max_attempts: 3                # consecutive failed perceptions (blocking diagnostics) before FAULT, >= 1

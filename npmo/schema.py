@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import collections.abc
 import math
+import os
 import re
 import types
 import typing
@@ -31,7 +32,7 @@ from typing import Annotated, Any, Callable, Literal
 
 import annotated_types
 import yaml
-from pydantic import BaseModel, BeforeValidator, ConfigDict, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, GetCoreSchemaHandler, ValidationError
 from pydantic.fields import FieldInfo
 from pydantic_core import PydanticCustomError, core_schema
 
@@ -42,7 +43,7 @@ OWN_MESSAGE = "npmo"
 class SchemaError(ValueError):
     """A bad file: one line per problem, each ``{file}: {dotted.key}: {what is wrong}``."""
 
-    def __init__(self, lines: str | list[str]):
+    def __init__(self, lines: str | list[str]) -> None:
         self.lines = [lines] if isinstance(lines, str) else list(lines)
         super().__init__("\n".join(self.lines))
 
@@ -61,9 +62,9 @@ _YAML_12_EXPONENT = re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0
 class StrictLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
     """The safe loader refusing a key given twice in one mapping and reading ``5e-5`` as a float."""
 
-    def construct_mapping(self, node, deep=False):
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
         if isinstance(node, yaml.MappingNode):
-            seen = set()
+            seen: set[Any] = set()
             for key_node, _ in node.value:
                 if key_node.tag == "tag:yaml.org,2002:merge":
                     continue
@@ -73,7 +74,8 @@ class StrictLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: igno
                 if key in seen:
                     raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
                 seen.add(key)
-        return super().construct_mapping(node, deep)
+        mapping: dict[Any, Any] = super().construct_mapping(node, deep)
+        return mapping
 
 
 StrictLoader.add_implicit_resolver("tag:yaml.org,2002:float", _YAML_12_EXPONENT, list("-+0123456789"))
@@ -89,7 +91,7 @@ def yaml_problem(exc: yaml.YAMLError) -> str:
     return f"{where}not valid YAML" + (f" ({what})" if what else "")
 
 
-def parse_yaml(text: str | bytes, source: str):
+def parse_yaml(text: str | bytes, source: str) -> Any:
     """The YAML document in ``text`` (None for an empty one); :class:`SchemaError` for bad YAML."""
     try:
         return yaml.load(text, Loader=StrictLoader)  # noqa: S506 - a safe loader
@@ -99,7 +101,7 @@ def parse_yaml(text: str | bytes, source: str):
         raise SchemaError(f"{source}: not valid YAML (nested too deeply)") from None
 
 
-def read_yaml(path, source: str | None = None):
+def read_yaml(path: str | os.PathLike[str], source: str | None = None) -> Any:
     """The YAML document in the file ``path``; :class:`SchemaError` naming it for what cannot be read."""
     source = str(path) if source is None else source
     try:
@@ -113,6 +115,8 @@ def read_yaml(path, source: str | None = None):
     return parse_yaml(text, source)
 
 
+S = typing.TypeVar("S", bound="Schema")
+
 # -- the model base and its field types ---------------------------------------------------------
 
 
@@ -121,16 +125,16 @@ class Schema(BaseModel):
 
     model_config = ConfigDict(strict=True, extra="forbid", frozen=True, allow_inf_nan=False)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """Every setting as plain YAML-able values (lists for tuples)."""
         return {name: plain(getattr(self, name)) for name in type(self).model_fields}
 
-    def replace(self, **changes) -> typing.Self:
+    def replace(self, **changes: Any) -> typing.Self:
         """A copy with ``changes`` (values or section objects), validated like a file's."""
         return type(self).model_validate({**dict(self), **changes})
 
 
-def plain(value):
+def plain(value: Any) -> Any:
     """Models, dataclasses and tuples as dicts and lists, for YAML and JSON."""
     import dataclasses
 
@@ -143,17 +147,17 @@ def plain(value):
     return value
 
 
-def _list_as_tuple(value):
+def _list_as_tuple(value: Any) -> Any:
     return tuple(value) if isinstance(value, list) else value
 
 
-def _integral_as_int(value):
+def _integral_as_int(value: Any) -> Any:
     if isinstance(value, float) and math.isfinite(value) and value.is_integer():
         return int(value)
     return value
 
 
-def _not_blank(value):
+def _not_blank(value: Any) -> Any:
     if isinstance(value, str) and not value.strip():
         raise ValueError("blank")
     return value
@@ -163,6 +167,8 @@ Int = Annotated[int, BeforeValidator(_integral_as_int)]
 """An integer; ``3.0`` is 3 (YAML writes what a person typed)."""
 Text = Annotated[str, BeforeValidator(_not_blank)]
 """A non-empty string, not only spaces."""
+Vec3 = Annotated[tuple[float, float, float], BeforeValidator(_list_as_tuple)]
+"""Three numbers (a YAML list), e.g. a position."""
 
 
 @dataclass(frozen=True)
@@ -174,11 +180,11 @@ class Via:
     model: type[Schema]
     build: Callable[[Any], Any]
 
-    def __get_pydantic_core_schema__(self, source, handler):
-        def as_model_input(value):
+    def __get_pydantic_core_schema__(self, source: type, handler: GetCoreSchemaHandler) -> core_schema.CoreSchema:
+        def as_model_input(value: Any) -> Any:
             return self.model.model_validate(plain(value)) if isinstance(value, source) else value
 
-        def build(model):
+        def build(model: Any) -> Any:
             try:
                 return self.build(model)
             except ValueError as exc:
@@ -189,7 +195,7 @@ class Via:
             core_schema.no_info_plain_validator_function(build)])
 
 
-def vector(n: int, item: type = float, **bounds) -> Any:
+def vector(n: int, item: type = float, **bounds: Any) -> Any:
     """A tuple of ``n`` numbers (a YAML list), each within ``bounds`` (``ge``, ``le``, ``gt``, ``lt``)."""
     from pydantic import Field
 
@@ -202,7 +208,7 @@ def vector(n: int, item: type = float, **bounds) -> Any:
 # -- errors -------------------------------------------------------------------------------------
 
 
-def validate(model: type[Schema], data, source: str, top: str = "sections"):
+def validate(model: type[S], data: Any, source: str, top: str = "sections") -> S:
     """``data`` (parsed YAML) as ``model``; :class:`SchemaError` with every problem, one line each."""
     if not isinstance(data, dict):
         raise SchemaError(f"{source}: top level: expected a mapping of {top}, got {kind(data)}")
@@ -212,7 +218,7 @@ def validate(model: type[Schema], data, source: str, top: str = "sections"):
         raise SchemaError(error_lines(exc, model, data, source)) from None
 
 
-def error_lines(exc: ValidationError, model: type[BaseModel], data, source: str) -> list[str]:
+def error_lines(exc: ValidationError, model: type[BaseModel], data: Any, source: str) -> list[str]:
     """One line per error of ``exc``, once per key, in the file's order."""
     lines: list[str] = []
     for error in exc.errors(include_url=False):
@@ -222,7 +228,7 @@ def error_lines(exc: ValidationError, model: type[BaseModel], data, source: str)
     return lines
 
 
-def _message(error, model: type[BaseModel], data) -> str:
+def _message(error: Any, model: type[BaseModel], data: Any) -> str:
     """``dotted.key: what is wrong`` for one pydantic error."""
     loc = [part for part in error["loc"] if not (isinstance(part, str) and "[" in part)]  # union/function tags
     owner, field, depth = _field_at(model, loc)
@@ -244,7 +250,7 @@ def _message(error, model: type[BaseModel], data) -> str:
     return f"{key}: expected {expected(field, value)}, got {_shown(value)}"
 
 
-def _field_at(model: type[BaseModel], loc: list) -> tuple[type[BaseModel], FieldInfo | None, int]:
+def _field_at(model: type[BaseModel], loc: list[Any]) -> tuple[type[BaseModel], FieldInfo | None, int]:
     """The deepest model along ``loc``, the field of it ``loc`` names (None: the model itself) and
     how many parts of ``loc`` lead to that model."""
     owner, depth = model, 0
@@ -281,12 +287,12 @@ def _item_model(field: FieldInfo) -> type[BaseModel] | None:
     return None
 
 
-def _dotted(parts: list) -> str:
+def _dotted(parts: list[Any]) -> str:
     """``residuals.per_view[2].rms_px``"""
     return "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in parts).lstrip(".")
 
 
-def _value_at(data, loc: list):
+def _value_at(data: Any, loc: list[Any]) -> Any:
     for part in loc:
         if isinstance(data, dict) and part in data:
             data = data[part]
@@ -297,9 +303,9 @@ def _value_at(data, loc: list):
     return data
 
 
-def _strip(annotation) -> tuple[Any, list, bool]:
+def _strip(annotation: Any) -> tuple[Any, list[Any], bool]:
     """``annotation`` without ``| None`` and ``Annotated``: (type, its metadata, optional)."""
-    metadata: list = []
+    metadata: list[Any] = []
     optional = False
     while True:
         if typing.get_origin(annotation) is Annotated:
@@ -312,16 +318,17 @@ def _strip(annotation) -> tuple[Any, list, bool]:
             return annotation, metadata, optional
 
 
-def _flatten(metadata: list) -> list:
-    out = []
+def _flatten(metadata: list[Any]) -> list[Any]:
+    out: list[Any] = []
     for m in metadata:
         out.extend(_flatten(list(m.metadata)) if isinstance(m, FieldInfo) else [m])
     return out
 
 
-def bounds_text(metadata: list) -> str:
+def bounds_text(metadata: list[Any]) -> str:
     """`` > 0``, `` >= 1``, `` in (0, 0.01]``, or "" without bounds."""
-    low = high = None
+    low: tuple[str, Any] | None = None
+    high: tuple[str, Any] | None = None
     for m in _flatten(metadata):
         if isinstance(m, annotated_types.Gt):
             low = ("(", m.gt)
@@ -340,14 +347,14 @@ def bounds_text(metadata: list) -> str:
     return ""
 
 
-def expected(field: FieldInfo, value) -> str:
+def expected(field: FieldInfo, value: Any) -> str:
     """What ``field`` takes, in words: ``a number > 0``, ``a list of 3 numbers in [-1, 1] or null``."""
     annotation, metadata, optional = _strip(field.annotation)
     text = _describe(annotation, [*metadata, *field.metadata], value)
     return text + (" or null" if optional else "")
 
 
-def _describe(annotation, metadata: list, value) -> str:
+def _describe(annotation: Any, metadata: list[Any], value: Any) -> str:
     if annotation is bool:
         return "true or false"
     if annotation is str:
@@ -381,7 +388,7 @@ def _describe(annotation, metadata: list, value) -> str:
     return getattr(annotation, "__name__", str(annotation))
 
 
-def file_schema(model: type[BaseModel], title: str | None = None) -> dict:
+def file_schema(model: type[BaseModel], title: str | None = None) -> dict[str, Any]:
     """The JSON schema (draft 2020-12) of a file that ``model`` reads, for editors."""
     from pydantic import TypeAdapter
 
@@ -389,11 +396,11 @@ def file_schema(model: type[BaseModel], title: str | None = None) -> dict:
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", **schema, **({"title": title} if title else {})}
 
 
-def parse_assignments(assignments: list[str], source: str) -> dict[str, Any]:
+def parse_assignments(assignments: typing.Sequence[str], source: str) -> dict[str, Any]:
     """``{dotted.key: value}`` from ``["dotted.key=value", ...]`` (``--set``), each value read as YAML
     (``0.1``, ``true``, ``null``, ``[0.3, 0, 0.2]``); :class:`SchemaError` for a malformed one."""
     values: dict[str, Any] = {}
-    problems = []
+    problems: list[str] = []
     for text in assignments:
         key, sep, raw = text.partition("=")
         key = key.strip()
@@ -409,13 +416,13 @@ def parse_assignments(assignments: list[str], source: str) -> dict[str, Any]:
     return values
 
 
-def set_dotted(data: dict, values: dict[str, Any], source: str) -> dict:
+def set_dotted(data: dict[str, Any], values: dict[str, Any], source: str) -> dict[str, Any]:
     """A copy of ``data`` (nested mappings) with each ``dotted.key: value`` of ``values`` set (a
     section left out is created); :class:`SchemaError` where a key's section is not a mapping."""
     import copy
 
     out = copy.deepcopy(data)
-    problems = []
+    problems: list[str] = []
     for key, value in values.items():
         parts = key.split(".")
         holder = out
@@ -436,16 +443,20 @@ def set_dotted(data: dict, values: dict[str, Any], source: str) -> dict:
 _LONGEST_VALUE = 80  # characters of a bad value shown in a message
 
 
-def _shown(value) -> str:
+def _shown(value: Any) -> str:
     text = repr(value)
-    return text if len(text) <= _LONGEST_VALUE else text[: _LONGEST_VALUE - 5] + " ...]"[: 5 if isinstance(value, list) else 4]
+    if len(text) <= _LONGEST_VALUE:
+        return text
+    return text[: _LONGEST_VALUE - 5] + (" ...]" if isinstance(value, list) else " ...")
 
 
-def is_number(value) -> bool:
+def is_number(value: Any) -> bool:
     """A finite int or float, not a bool."""
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def kind(value) -> str:
+def kind(value: Any) -> str:
     """``a list``, ``a string``, or the value itself, for ``got ...``."""
-    return {list: "a list", str: "a string"}.get(type(value), repr(value))
+    if isinstance(value, list):
+        return "a list"
+    return "a string" if isinstance(value, str) else repr(value)

@@ -27,11 +27,12 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
-from typing import Annotated, Literal
+from collections.abc import Sequence
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, PrivateAttr, field_validator
 
-from npmo.schema import (Int, Schema, SchemaError, Text, Via, file_schema, parse_assignments, read_yaml, set_dotted,
+from npmo.schema import (Int, Schema, SchemaError, Text, Vec3, Via, file_schema, parse_assignments, read_yaml, set_dotted,
                          validate, vector)
 
 from ..calibration.tool import CAMERA_OFFSET_XYZ_M, ToolSpec
@@ -86,7 +87,7 @@ class PerceptionSettings(Schema):
                                         description="overrides of perception.matching.MatchConfig")
 
 
-Position = vector(3)
+Position = Vec3
 
 
 class MotionSettings(Schema):
@@ -221,7 +222,8 @@ class RuntimeConfig(Schema):
     planner: PlannerSettings = Field(default_factory=PlannerSettings)
     perception: PerceptionSettings = PerceptionSettings()
     motion: MotionSettings = MotionSettings()
-    safety: Annotated[SafetyLimits, Via(SafetySettings, lambda s: SafetyLimits(**dict(s)))] = SafetyLimits()
+    safety: Annotated[SafetyLimits, Via(SafetySettings, lambda s: SafetyLimits(**dict(s)))] = Field(
+        SafetyLimits(), description="npmo.drivers.limits.SafetyLimits: every path is checked against these")
     cycle: CycleSettings = CycleSettings()
     # Backend sim only (null for ur3).
     sim: SimSettings | None = SimSettings()
@@ -238,17 +240,17 @@ class RuntimeConfig(Schema):
     def source(self) -> str:
         return self._source
 
-    def __eq__(self, other) -> bool:  # two files that say the same are equal
-        return type(other) is type(self) and self.to_dict() == other.to_dict()
+    def __eq__(self, other: object) -> bool:  # two files that say the same are equal
+        return isinstance(other, RuntimeConfig) and type(other) is type(self) and self.to_dict() == other.to_dict()
 
     __hash__ = None  # type: ignore[assignment]
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """Every setting of the backend as plain YAML-able values (lists for tuples), without the
         other backend's sections: ``parse_config(config.to_dict()) == config``."""
         return {k: v for k, v in super().to_dict().items() if v is not None}
 
-    def replace(self, **changes) -> "RuntimeConfig":
+    def replace(self, **changes: Any) -> "RuntimeConfig":
         return _with_source(super().replace(**changes), self.source)
 
 
@@ -257,7 +259,7 @@ def _with_source(config: RuntimeConfig, source: str) -> RuntimeConfig:
     return config
 
 
-def load_config(path: str | os.PathLike) -> RuntimeConfig:
+def load_config(path: str | os.PathLike[str]) -> RuntimeConfig:
     """Read and validate a runtime configuration file; an empty file gives the defaults."""
     try:
         data = read_yaml(path)
@@ -266,7 +268,7 @@ def load_config(path: str | os.PathLike) -> RuntimeConfig:
     return parse_config({} if data is None else data, str(path))
 
 
-def parse_config(data, source: str = "<dict>", base_dir: str | os.PathLike | None = None) -> RuntimeConfig:
+def parse_config(data: Any, source: str = "<dict>", base_dir: str | os.PathLike[str] | None = None) -> RuntimeConfig:
     """Validate already-parsed YAML (a mapping, as :meth:`RuntimeConfig.to_dict` gives) into a config.
 
     Relative paths resolve against ``base_dir``, by default the directory of ``source`` (the
@@ -288,7 +290,7 @@ def parse_config(data, source: str = "<dict>", base_dir: str | os.PathLike | Non
     return _with_source(config, source)
 
 
-def _with_backend_sections(data):
+def _with_backend_sections(data: Any) -> Any:
     """``data`` with a section written empty (``motion:``) as one without keys, and for ur3 its own
     sections present (a left-out ``camera`` takes the defaults) and no ``sim``."""
     if not isinstance(data, dict):
@@ -308,7 +310,7 @@ def _resolve_paths(config: RuntimeConfig, base_dir: Path) -> RuntimeConfig:
     def absolute(path: str | None) -> str | None:
         return None if path is None else os.path.abspath(base_dir / os.path.expanduser(path))
 
-    changes = {}
+    changes: dict[str, Any] = {}
     for key in _PATH_KEYS:
         section, _, name = key.rpartition(".")
         if not section:
@@ -319,7 +321,7 @@ def _resolve_paths(config: RuntimeConfig, base_dir: Path) -> RuntimeConfig:
     return config.replace(**changes)
 
 
-def apply_overrides(config: RuntimeConfig, settings: list[str], source: str = "--set") -> RuntimeConfig:
+def apply_overrides(config: RuntimeConfig, settings: Sequence[str], source: str = "--set") -> RuntimeConfig:
     """``config`` with each ``dotted.key=value`` of ``settings`` (``--set``; the value a YAML scalar or
     list) set; :class:`ConfigError` naming ``source`` and the key for a bad key or value."""
     try:
@@ -329,7 +331,7 @@ def apply_overrides(config: RuntimeConfig, settings: list[str], source: str = "-
     return with_settings(config, values, source)
 
 
-def with_settings(config: RuntimeConfig, values: dict, source: str | None = None) -> RuntimeConfig:
+def with_settings(config: RuntimeConfig, values: dict[str, Any], source: str | None = None) -> RuntimeConfig:
     """``config`` with each ``dotted.key: value`` of ``values`` set, validated and cross-checked as a
     file's would be (errors name ``source``, by default the config's file); relative paths among
     the values are relative to the current directory."""
@@ -341,6 +343,6 @@ def with_settings(config: RuntimeConfig, values: dict, source: str | None = None
     return _with_source(parse_config(data, source, base_dir=Path.cwd()), config.source)
 
 
-def json_schema() -> dict:
+def json_schema() -> dict[str, Any]:
     """The JSON schema of a runtime config file, for editors (``npmo config schema``)."""
     return file_schema(RuntimeConfig, "npmo runtime config")

@@ -22,7 +22,7 @@ SLOWEST_RTDE_HZ = 125
 MOTION_SPEEDS = ("travel_speed", "descend_speed", "slide_speed", "lift_speed")
 
 
-def backend_problems(data, source: str) -> list[str]:
+def backend_problems(data: object, source: str) -> list[str]:
     """An unknown backend, a section of the other backend, a required key left out."""
     from .config import _REQUIRED, BACKEND_KEYS, BACKENDS
 
@@ -67,6 +67,7 @@ def cross_check(config: RuntimeConfig, source: str) -> list[str]:
 
 def _ur3_problems(config: RuntimeConfig) -> list[str]:
     r, c, m, s, sc = config.robot, config.camera, config.motion, config.safety, config.scene
+    assert r is not None and c is not None and sc is not None  # parse_config fills a ur3 config's sections
     problems = []
     if r.stop_deceleration < m.acceleration:
         problems.append(f"robot.stop_deceleration: {r.stop_deceleration:g} m/s^2 is below motion.acceleration "

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from collections.abc import Sequence
 
 from npmo.policies.planners import DEFAULT_GREEDY_K, PLANNERS, Budget, UnknownPlannerError, make_planner
 
@@ -44,7 +45,7 @@ def add_set_option(parser: argparse.ArgumentParser) -> None:
                              "read as YAML; repeatable; checked like the file)")
 
 
-def load_runtime_config(path, settings: list[str] = ()):
+def load_runtime_config(path, settings: Sequence[str] = ()):
     """The runtime config in ``path`` with ``--set``'s ``settings`` applied, or a UsageError with every problem."""
     from npmo.runtime.config import ConfigError, apply_overrides, load_config
 
@@ -66,7 +67,7 @@ def with_flags(config, flags: dict):
         raise UsageError(str(exc)) from None
 
 
-def load_handeye_config(path: str, settings: list[str] = ()):
+def load_handeye_config(path: str, settings: Sequence[str] = ()):
     """The hand-eye calibration config in ``path`` with ``--set``'s ``settings``, or a UsageError."""
     from npmo.calibration.handeye_config import ConfigError, load_config
 
