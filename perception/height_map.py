@@ -32,7 +32,7 @@ import numpy as np
 
 from npmo.drivers.types import CameraIntrinsics
 
-from .kernels import affine_image, bin_flat_points, median_step
+from .kernels import BinLimits, GridProjection, PixelHeights, affine_image, bin_flat_points, median_step
 from .table_plane import PlaneFitConfig, TablePlane, fit_table_plane
 
 
@@ -206,10 +206,10 @@ def build_height_map(depth: np.ndarray, intr: CameraIntrinsics, T_grid_cam: np.n
     ax, bx, cx = coefs(rot[0] * inv_c, t[0] * inv_c + cfg.pad)
     ay, by, cy = coefs(rot[1] * inv_c, t[1] * inv_c + cfg.pad)
     nw = np.zeros(e * e, dtype=np.bool_) if near_walls is None else np.ascontiguousarray(near_walls, dtype=np.bool_).ravel()
-    low, top_only, tall_count, hsum = bin_flat_points(h, z, ax, bx, cx, ay, by, cy, e, lim, np.float32(cfg.top_height_m),
-                                                      np.float32(cfg.wall_face_m), nw)
-    top_count = top_only + tall_count
-    counts = low + top_count
+    bins = bin_flat_points(PixelHeights(h, z), GridProjection(ax, bx, cx, ay, by, cy, e),
+                           BinLimits(lim, np.float32(cfg.top_height_m), np.float32(cfg.wall_face_m), nw))
+    top_count = bins.top + bins.tall
+    counts = bins.low + top_count
     shape = (e, e)
     return HeightMap(counts.reshape(shape).astype(np.float32), top_count.reshape(shape).astype(np.float32),
-                     cfg.pad, grid_size, plane, cfg.min_points, _hsum=hsum)
+                     cfg.pad, grid_size, plane, cfg.min_points, _hsum=bins.height_sum)

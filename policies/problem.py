@@ -7,6 +7,7 @@ with a message naming the object and what is wrong; readers prefix the file and 
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -152,3 +153,14 @@ class Problem:
             self.shapes, tuple(tuple(int(v) for v in p) for p in poses), self.target, self.walls,
             self.grid_size, self.cell_size, self.names, self.slots, (),
         )
+
+    def with_checked_initial(self, poses) -> "Problem":
+        """``with_initial`` for poses the caller has already checked against this problem (footprints
+        inside the grid, off the walls and each other: perception checks them on arrays, with
+        ``with_initial``'s messages). Nothing is validated again: the shapes, walls and
+        targets were when this problem was built, so only the initial poses (and no expert actions)
+        differ."""
+        layout = copy.copy(self)
+        object.__setattr__(layout, "initial", tuple((int(x), int(y), int(r)) for x, y, r in poses))
+        object.__setattr__(layout, "expert_actions", ())
+        return layout

@@ -14,7 +14,8 @@ from npmo.perception.camera_pose import CameraPoseFromArm  # noqa: E402
 from npmo.perception.evaluation import congruent, score_layout  # noqa: E402
 from npmo.perception.height_map import (OBJECT_HEIGHT_M, WALL_HEIGHT_M, build_height_map, camera_to_grid,  # noqa: E402
                                         deproject)
-from npmo.perception.kernels import bin_flat_points  # noqa: E402
+from npmo.perception.kernels import BinLimits, GridProjection, PixelHeights, bin_flat_points  # noqa: E402
+from npmo.perception.layout import checked_layout  # noqa: E402
 from npmo.perception.pipeline import PerceptionConfig, Perceiver  # noqa: E402
 from npmo.perception.result import DiagnosticKind  # noqa: E402
 from npmo.perception.templates import shape_templates  # noqa: E402
@@ -151,10 +152,10 @@ def test_pixels_beside_dropped_ones_are_flat_but_not_one_between_two():
     z[5, 3] = z[7, 3] = 0.0  # pixel (6, 3) between two dropped ones
     h[z == 0] = 0.4  # an invalid pixel's height is the camera's (depth 0)
     idx, zero = np.arange(n, dtype=np.float32), np.zeros(n, np.float32)
-    low, top, _tall, _hsum = bin_flat_points(h, z, idx, zero, np.float32(0.5), zero, idx, np.float32(0.5), n,
-                                             np.float32(0.003), np.float32(0.0075), np.float32(0.0325),
-                                             np.zeros(n * n, np.bool_))  # pixel (r, c) -> cell (r, c)
-    top, low = top.reshape(n, n), low.reshape(n, n)
+    bins = bin_flat_points(PixelHeights(h, z), GridProjection(idx, zero, np.float32(0.5), zero, idx, np.float32(0.5), n),
+                           BinLimits(np.float32(0.003), np.float32(0.0075), np.float32(0.0325),
+                                     np.zeros(n * n, np.bool_)))  # pixel (r, c) -> cell (r, c)
+    top, low = bins.top.reshape(n, n), bins.low.reshape(n, n)
     assert top[1, :6].all() and top[3, :6].all(), "top pixels beside the dropped row"
     assert top[6, 3] == 0 and top[6, 2] == 1 and top[6, 4] == 1
     assert not top[:, 6].any() and not low[:, 7].any(), "the edge is still steep"
@@ -287,8 +288,8 @@ def test_layout_check_matches_the_problems_own_validation():
         except ProblemError as exc:
             errors += 1
             with pytest.raises(ProblemError) as got:
-                perceiver._layout(poses)
+                checked_layout(perceiver.scene, poses)
             assert str(got.value) == str(exc)
         else:
-            assert perceiver._layout(poses) == want
+            assert checked_layout(perceiver.scene, poses) == want
     assert errors == 4

@@ -1,0 +1,184 @@
+"""Fitted poses to what perception hands the runtime (``PerceptionResult``): per object its grid
+pose, confidence and residual; the layout when every object is placed validly; the occupancy grid;
+and a diagnostic for everything it could not explain, in this order: per object (missing, off the
+grid, low confidence), touching objects, unexplained blobs, identical shapes, the table plane, an
+invalid layout."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from npmo.policies.problem import Pose, ProblemError
+
+from .config import PerceptionConfig
+from .evidence import FrameEvidence
+from .fitting import FittedPoses
+from .layout import checked_layout
+from .matching import Fit
+from .result import Diagnostic, DiagnosticKind, ObjectEstimate, PerceptionResult
+from .scene_model import Expectation, SceneModel
+from .segmentation import Segmentation
+
+MISSING_OCCLUDED_SHARE = 0.5  # a missing object is "occluded or off the workspace" when this share of its area is unobserved
+CONFIDENCE_MARGIN_CELLS = 2.0  # a best pose this much mismatch (cells) better than the next is fully confident
+COVERED_CELL_MIN = 0.5  # a body's cell counts for the segment under it when covered more than this
+
+
+def report(scene: SceneModel, evidence: FrameEvidence, segmentation: Segmentation, fitted: FittedPoses,
+           expectation: Expectation, config: PerceptionConfig, cell_size: float) -> PerceptionResult:
+    height_map = evidence.height_map
+    unobserved = int(np.sum(~height_map.grid_view(height_map.observed) & ~height_map.grid_view(scene.walls)))
+    objects: list[ObjectEstimate] = []
+    poses: list[Pose | None] = []
+    diagnostics: list[Diagnostic] = []
+    for i in range(scene.num_objects):
+        fit = fitted.fits.get(i)
+        if fit is None:
+            estimate, found = _missing(scene, i, unobserved)
+        else:
+            estimate, found = _estimate(scene, i, fit, expectation.rotations[i], config, cell_size)
+        objects.append(estimate)
+        poses.append(estimate.pose)
+        diagnostics += found
+    by_segment = _objects_by_segment(scene, fitted, segmentation)
+    diagnostics += _touching(scene, objects, by_segment, config)
+    diagnostics += _blobs(scene, evidence, segmentation, fitted, by_segment, config, cell_size)
+    diagnostics += _identical_shapes(scene)
+    diagnostics += _table_plane(evidence, config)
+    layout = None
+    off_grid = any(d.kind is DiagnosticKind.OFF_WORKSPACE for d in diagnostics)
+    if all(q is not None for q in poses) and not off_grid:
+        try:
+            layout = checked_layout(scene, poses)
+        except ProblemError as exc:
+            diagnostics.append(Diagnostic(DiagnosticKind.INVALID_LAYOUT, f"perceived poses do not make a layout: {exc}",
+                                          tuple(scene.problem.names)))
+    return PerceptionResult(tuple(objects), layout, tuple(diagnostics), height_map.plane, _occupancy(scene, poses),
+                            height_map.grid_view(height_map.height).copy())
+
+
+def _missing(scene: SceneModel, i: int, unobserved: int) -> tuple[ObjectEstimate, list[Diagnostic]]:
+    name = scene.problem.names[i]
+    twins = tuple(scene.problem.names[j] for j in scene.twins[i])
+    why = ("occluded or off the workspace" if unobserved >= MISSING_OCCLUDED_SHARE * scene.templates[i].area
+           else "nowhere on the workspace that the camera sees")
+    return (ObjectEstimate(i, name, None, 0.0, float("nan"), float("nan"), interchangeable_with=twins),
+            [Diagnostic(DiagnosticKind.MISSING, f"{name} not found ({why}; {unobserved} grid cells unobserved)", (name,))])
+
+
+def _estimate(scene: SceneModel, i: int, fit: Fit, expected_rotation: int, config: PerceptionConfig,
+              cell_size: float) -> tuple[ObjectEstimate, list[Diagnostic]]:
+    """Object i's estimate from its fit (of the rotation bins that look alike, the one nearest the
+    expected one) and its diagnostics: off the grid, low confidence."""
+    name, tpl, m = scene.problem.names[i], scene.templates[i], scene.problem.grid_size
+    r = tpl.canonical_rotation(fit.r, expected_rotation)
+    pose = (fit.x - scene.pad, fit.y - scene.pad, r)
+    quality = max(0.0, 1.0 - fit.cost / max(tpl.area, 1.0))
+    margin = min(1.0, max(0.0, (fit.second - fit.cost) / CONFIDENCE_MARGIN_CELLS))
+    confidence = quality * margin
+    estimate = ObjectEstimate(i, name, pose, confidence, math.hypot(*fit.offset) * cell_size, fit.cost * cell_size * cell_size,
+                              tpl.equivalent_rotations(r), tuple(scene.problem.names[j] for j in scene.twins[i]), fit.region,
+                              fit.visible)
+    diagnostics = []
+    cells = scene.footprint(i, pose)
+    off = (cells[:, 0] < 0) | (cells[:, 0] >= m) | (cells[:, 1] < 0) | (cells[:, 1] >= m)
+    if np.any(off):
+        outside = tuple((int(x), int(y)) for x, y in cells[off])
+        diagnostics.append(Diagnostic(DiagnosticKind.OFF_WORKSPACE,
+                                      f"{name} at {list(pose)} lies partly off the grid ({len(outside)} cells)", (name,), outside))
+    if confidence < config.low_confidence:
+        diagnostics.append(Diagnostic(DiagnosticKind.LOW_CONFIDENCE,
+                                      f"{name} at {list(pose)}: confidence {confidence:.2f} (mismatch {fit.cost:.1f} cells, "
+                                      f"next pose {fit.second - fit.cost:+.1f})", (name,), blocking=False))
+    return estimate, diagnostics
+
+
+def _objects_by_segment(scene: SceneModel, fitted: FittedPoses, segmentation: Segmentation) -> dict[int, list[int]]:
+    """Per segment label, the objects whose bodies lie mostly on it (in the order they were fitted)."""
+    by_segment: dict[int, list[int]] = {}
+    size = segmentation.labels.shape[0]
+    for i, fit in fitted.fits.items():
+        cells, coverage = scene.body_cells(fit.obj, (fit.x, fit.y, fit.r))
+        ok = ((cells[:, 0] >= 0) & (cells[:, 0] < size) & (cells[:, 1] >= 0) & (cells[:, 1] < size)
+              & (coverage > COVERED_CELL_MIN))
+        labels = segmentation.labels[cells[ok, 0], cells[ok, 1]]
+        labels = labels[labels > 0]
+        if labels.size:
+            by_segment.setdefault(int(np.bincount(labels).argmax()), []).append(i)
+    return by_segment
+
+
+def _touching(scene: SceneModel, objects: list[ObjectEstimate], by_segment: dict[int, list[int]],
+              config: PerceptionConfig) -> list[Diagnostic]:
+    """Several objects in one segment: resolved, or unsure where one of them is barely confident."""
+    out = []
+    names_of = scene.problem.names
+    for _label, members in sorted(by_segment.items()):
+        if len(members) > 1:
+            names = tuple(names_of[i] for i in sorted(members))
+            weak = [names_of[i] for i in members if objects[i].confidence < config.low_confidence]
+            out.append(Diagnostic(
+                DiagnosticKind.MERGED,
+                f"{', '.join(names)} touch (one segment); " + (f"split unsure for {', '.join(weak)}" if weak else "split resolved"),
+                names, blocking=bool(weak)))
+    return out
+
+
+def _blobs(scene: SceneModel, evidence: FrameEvidence, segmentation: Segmentation, fitted: FittedPoses,
+           by_segment: dict[int, list[int]], config: PerceptionConfig, cell_size: float) -> list[Diagnostic]:
+    """What no object explains, at least ``blob_min_area`` big, with the objects it touches."""
+    out = []
+    pad = scene.pad
+    for region in fitted.regions:
+        if region.area < config.blob_min_area:
+            continue
+        where = np.nonzero(fitted.region_labels == region.label)
+        cells = tuple((int(x) - pad, int(y) - pad) for x, y in zip(*where))
+        height = float(np.nanmax(np.where(fitted.region_labels == region.label, evidence.height_map.height, np.nan)))
+        segment_labels = segmentation.labels[where]
+        near = (sorted({scene.problem.names[i] for i in by_segment.get(int(np.bincount(segment_labels).argmax()), [])})
+                if np.any(segment_labels > 0) else [])
+        around = [int(round(region.centroid[0] - 0.5)) - pad, int(round(region.centroid[1] - 0.5)) - pad]
+        out.append(Diagnostic(
+            DiagnosticKind.UNEXPECTED_BLOB,
+            f"unexplained blob of {region.area * cell_size * cell_size * 1e4:.1f} cm^2 ({region.area:.1f} cells), "  # m^2 -> cm^2
+            f"up to {height * 1000:.0f} mm high, around cell {around}" + (f", touching {', '.join(near)}" if near else ""),
+            tuple(near), cells))
+    return out
+
+
+def _identical_shapes(scene: SceneModel) -> list[Diagnostic]:
+    names = scene.problem.names
+    groups = sorted({tuple(sorted((i,) + scene.twins[i])) for i in range(scene.num_objects) if scene.twins[i]})
+    return [Diagnostic(DiagnosticKind.AMBIGUOUS_IDENTITY, f"{', '.join(names[i] for i in group)} have identical shapes: "
+                       "either may be either", tuple(names[i] for i in group), blocking=False) for group in groups]
+
+
+def _table_plane(evidence: FrameEvidence, config: PerceptionConfig) -> list[Diagnostic]:
+    plane = evidence.height_map.plane
+    if not plane.fitted:
+        return [Diagnostic(DiagnosticKind.TABLE_PLANE, f"table plane not found ({plane.points} points near it); "
+                           "heights are above the calibrated plane", blocking=False)]
+    tilt_deg = math.degrees(plane.tilt_rad)
+    if tilt_deg > config.plane_max_tilt_deg or abs(plane.height_at_origin_m) > config.plane_max_offset_m:
+        return [Diagnostic(DiagnosticKind.TABLE_PLANE, f"table plane {tilt_deg:.2f} deg and {plane.height_at_origin_m * 1000:.1f} mm "
+                           "off the calibrated one: check the calibration")]
+    return []
+
+
+def _occupancy(scene: SceneModel, poses: list[Pose | None]) -> np.ndarray:
+    """(M, M) int8 like the planner's grid: 0 free, 1 wall, i + 2 object i (the first placed keeps a shared cell)."""
+    m = scene.problem.grid_size
+    occupancy = np.zeros((m, m), dtype=np.int8)
+    for x, y in scene.problem.walls:
+        occupancy[x, y] = 1
+    for i, q in enumerate(poses):
+        if q is None:
+            continue
+        cells = scene.footprint(i, q)
+        cells = cells[(cells[:, 0] >= 0) & (cells[:, 0] < m) & (cells[:, 1] >= 0) & (cells[:, 1] < m)]
+        free = occupancy[cells[:, 0], cells[:, 1]] == 0
+        occupancy[cells[free, 0], cells[free, 1]] = i + 2
+    return occupancy
