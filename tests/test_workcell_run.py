@@ -31,6 +31,7 @@ from npmo.policies.problem import Problem  # noqa: E402
 from npmo.runtime.config import load_config, parse_config  # noqa: E402
 from npmo.runtime.replay import read_session  # noqa: E402
 from cli_operator import Operator  # noqa: E402
+from no_simulator import run_npmo, simulator_imports  # noqa: E402
 from ur_emulator import EmulatedController  # noqa: E402
 
 SQUARE = tuple((a, b) for a in range(4) for b in range(4))
@@ -248,3 +249,17 @@ def test_capture_target_at_the_workcell_asks_before_going_home(dry_run, tmp_path
         op.type("move")
         assert op.finish() == 0, op.output
         assert out.exists() and len(motions(emu)) == 1
+
+
+def test_the_workcell_commands_run_without_the_simulator(dry_run, tmp_path):
+    """``check-hardware`` and a whole ``npmo run`` at the emulated workcell, in a process where
+    ``mujoco`` and ``npmo.sim_backend`` cannot be imported."""
+    with EmulatedController(controller_version=CB3, initial_pose=start_pose()) as emu:
+        config = write_config(dry_run, emu.host, "nosim.yaml")
+        done = run_npmo("check-hardware", "--config", config, timeout_s=120)
+        assert done.returncode == 0 and "ready" in done.stdout, done.stdout + done.stderr
+        assert simulator_imports(done.stderr) == [], done.stderr
+        done = run_npmo("run", "--config", config, "--target", str(dry_run["root"] / "target.yaml"),
+                        "--record", str(tmp_path / "nosim.rrd"), input="move\n", timeout_s=180)
+        assert done.returncode == 0 and "solved" in done.stdout, done.stdout + done.stderr
+        assert simulator_imports(done.stderr) == [], done.stderr
