@@ -100,7 +100,8 @@ def _perceive_workcell(problem, config_path: str, settings: list[str] = ()):
 
     from npmo.drivers.errors import DriverError, PathRejected
     from npmo.perception.camera_pose import CameraPoseFromArm
-    from npmo.perception.pipeline import PerceptionConfig, Perceiver
+    from npmo.perception.pipeline import Perceiver
+    from npmo.runtime.perception_overrides import perception_config
     from npmo.runtime.operator_console import confirm
 
     from .run import CONFIRM_WORD, connect_or_explain, default_client_log, load_workcell_config, open_checked_workcell
@@ -146,6 +147,5 @@ def _perceive_workcell(problem, config_path: str, settings: list[str] = ()):
         cell.close()
     t_base_cam = CameraPoseFromArm(cell.calibration.T_tool0_camera)(q)
     scene = config.scene
-    perceiver = Perceiver(problem, cell.workspace, PerceptionConfig.for_object_height(scene.object_height_m,
-                                                                                     scene.wall_height_m))
+    perceiver = Perceiver(problem, cell.workspace, perception_config(config, scene.object_height_m, scene.wall_height_m))
     return perceiver.perceive(frame, t_base_cam)
