@@ -12,7 +12,7 @@ Touching rectangles that could each slide into the other are so resolved jointly
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, TypeGuard
 
 import numpy as np
 
@@ -155,7 +155,7 @@ def _with_anchors(problem: JointProblem, first: list[tuple[Candidates | None, bo
     residual, weights = problem.residual, problem.maps.weights
     entries = [e for e, _capped in first]
 
-    def few(e: Candidates | None) -> bool:
+    def few(e: Candidates | None) -> TypeGuard[Candidates]:
         return e is not None and len(e.change) <= problem.config.joint_anchor_candidates
 
     anchored = [few(e) for e in entries]
@@ -171,7 +171,8 @@ def _with_anchors(problem: JointProblem, first: list[tuple[Candidates | None, bo
         without_anchors = residual - seen_anchors
         for j, (original, capped) in enumerate(first):
             # (a body none of whose candidates touches the new anchors would get the same ones again)
-            if original is None or anchored[j] or not np.any(added[entries[j].flat_cells] * entries[j].coverage > 0):
+            current = entries[j]  # None exactly where original is
+            if current is None or original is None or anchored[j] or not np.any(added[current.flat_cells] * current.coverage > 0):
                 continue
             again = _candidates(problem, original.obj, without_anchors)[0]
             if again is None:

@@ -100,8 +100,8 @@ class FitMaps:
 
     def table(self, evidence: np.ndarray, labels: np.ndarray | None, label: int) -> EvidenceTable:
         """The kernels' view of ``evidence`` (flat, padded), counted only where ``labels == label`` if labels are given."""
-        use = labels is not None
-        return EvidenceTable(self.weights, evidence, labels if use else _NO_LABELS, int(label), use, self.side)
+        return EvidenceTable(self.weights, evidence, labels if labels is not None else _NO_LABELS, int(label),
+                             labels is not None, self.side)
 
     def evaluate(self, tpl: ShapeTemplates, rots: np.ndarray, cand: np.ndarray, evidence: np.ndarray,
                  labels: np.ndarray | None, label: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -156,7 +156,7 @@ class FitMaps:
         use_cells = cells is not None
         search = PoseSearch(rots, rot_pen if rot_pen is not None else _NO_PENALTY, rot_pen is not None,
                             int(start[0]), int(start[1]), FIT_WINDOW_CELLS, FIT_CLIMBS,
-                            cells.astype(np.int64) if use_cells else _NO_CELLS, use_cells, -tpl.reach,
+                            cells.astype(np.int64) if cells is not None else _NO_CELLS, use_cells, -tpl.reach,
                             self.size + tpl.reach - 1)
         best = fit_template(self.flat_template(tpl), self.table(evidence, labels, label), search)
         if not best.found:

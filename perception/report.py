@@ -49,9 +49,10 @@ def report(scene: SceneModel, evidence: FrameEvidence, segmentation: Segmentatio
     diagnostics += _table_plane(evidence, config)
     layout = None
     off_grid = any(d.kind is DiagnosticKind.OFF_WORKSPACE for d in diagnostics)
-    if all(q is not None for q in poses) and not off_grid:
+    placed = [q for q in poses if q is not None]
+    if len(placed) == len(poses) and not off_grid:
         try:
-            layout = checked_layout(scene, poses)
+            layout = checked_layout(scene, placed)
         except ProblemError as exc:
             diagnostics.append(Diagnostic(DiagnosticKind.INVALID_LAYOUT, f"perceived poses do not make a layout: {exc}",
                                           tuple(scene.problem.names)))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Any
 
 import numpy as np
 
@@ -34,7 +35,7 @@ class Diagnostic:
     cells: tuple[Cell, ...] = ()  # grid cells concerned (may lie outside the grid, by up to the map's pad)
     blocking: bool = True  # the layout must not be planned on as it stands
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         return {"kind": self.kind.value, "message": self.message, "objects": list(self.objects),
                 "cells": [list(c) for c in self.cells], "blocking": self.blocking}
 
@@ -52,7 +53,7 @@ class ObjectEstimate:
     segment: int = -1  # the segment it was found in (-1: none)
     visible_fraction: float = 0.0  # of the body's area, how much was observed
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         return {"index": self.index, "name": self.name, "pose": list(self.pose) if self.pose else None,
                 "confidence": round(self.confidence, 4), "residual_m": round(self.residual_m, 6),
                 "mismatch_m2": round(self.mismatch_m2, 8), "equivalent_rotations": list(self.equivalent_rotations),
@@ -88,7 +89,7 @@ class PerceptionResult:
         lines += [f"  {d.kind.value}{' (blocking)' if d.blocking else ''}: {d.message}" for d in self.diagnostics]
         return "\n".join(lines)
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         return {"ok": self.ok, "objects": [o.to_json() for o in self.objects],
                 "diagnostics": [d.to_json() for d in self.diagnostics],
                 "plane": {"normal": self.plane.normal.tolist(), "offset": self.plane.offset, "fitted": self.plane.fitted,

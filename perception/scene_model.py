@@ -79,8 +79,8 @@ class SceneModel:
         expected = [prior[i] if prior is not None and prior[i] is not None else None for i in range(self.num_objects)]
         rotations = [q[2] if q is not None else self.problem.target[i][2] for i, q in enumerate(expected)]
         penalties = [self._rotation_penalty(i, r, rotation_weight, rotation_cap_bins) for i, r in enumerate(rotations)]
-        centres = [None if q is None else (q[0] + self.pad + self.centre_offsets[i][0], q[1] + self.pad + self.centre_offsets[i][1])
-                   for i, q in enumerate(expected)]
+        centres = [None if q is None else (q[0] + self.pad + du, q[1] + self.pad + dv)
+                   for q, (du, dv) in zip(expected, self.centre_offsets)]
         return Expectation(rotations, penalties, centres)
 
     def _rotation_penalty(self, i: int, expected: int, weight: float, cap_bins: int) -> np.ndarray:

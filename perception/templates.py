@@ -15,7 +15,7 @@ poses ``r`` and ``r + k step`` cannot be told apart by any camera.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -34,7 +34,8 @@ class ShapeTemplates:
     offsets: np.ndarray  # (24, K, 2) int64 cell offsets from the pose's cell, zero-padded
     coverage: np.ndarray  # (24, K) float32 covered fraction of each cell (0 in the padding)
     reach: int  # no offset's magnitude exceeds this
-    moments: np.ndarray = None  # (24, 3) coverage-weighted second moments (xx, yy, xy) about the body's centroid
+    # (24, 3) coverage-weighted second moments (xx, yy, xy) about the body's centroid
+    moments: np.ndarray = field(default_factory=lambda: np.zeros((ROTATION_BINS, 3)))
 
     def rotations_like(self, m: tuple[float, float, float], tol_frac: float = 0.12, keep: int = 3) -> np.ndarray:
         """Rotation bins (of 0..step-1) whose second moments are near ``m`` (a segment's): at least the
