@@ -39,7 +39,7 @@ import mujoco
 import numpy as np
 
 from npmo.calibration.board import BoardSpec
-from npmo.calibration.tool import ToolSpec
+from npmo.calibration.tool import ToolSpec, nominal_camera_mount
 from npmo.calibration.workspace import Workspace, object_pose_in_base
 from npmo.drivers.types import CameraIntrinsics
 from npmo.policies.problem import Problem
@@ -47,12 +47,6 @@ from npmo.policies.problem import Problem
 from .ur3_mjcf import UR3_ARM_BODIES, UR3_JOINTS, UR3_TORQUE_LIMITS, cache_dir, ur3_mjcf
 
 Vec3 = tuple[float, float, float]
-
-
-def _default_camera_mount() -> np.ndarray:
-    t = np.eye(4)
-    t[0, 3] = 0.06  # 6 cm beside the pad axis (tool0 x), at the flange, looking along tool0 z
-    return t
 
 
 def _default_home_q() -> tuple[float, ...]:
@@ -91,8 +85,9 @@ class SceneConfig:
     press_solimp: tuple[float, float, float, float, float] = (0.95, 0.99, 0.001, 0.5, 2.0)
     pad_priority: int = 1
     tool_mass: float = 0.05  # kg, rod and pad together
-    # wrist camera: T_tool0_camera is the optical frame (x right, y down, z forward)
-    T_tool0_camera: np.ndarray = field(default_factory=_default_camera_mount)
+    # wrist camera: T_tool0_camera is the optical frame (x right, y down, z forward), by default the
+    # mount by drawing (calibration.tool.CAMERA_OFFSET_XYZ_M)
+    T_tool0_camera: np.ndarray = field(default_factory=nominal_camera_mount)
     camera_width: int = 640
     camera_height: int = 480
     camera_fovy_deg: float = 54.0
@@ -311,10 +306,30 @@ def scene_xml(
     root.set("model", "npmo_workcell")
     worldbody = root.find("worldbody")
     bodies = {b.get("name"): b for b in root.iter("body")}
+    joints = {j.get("name"): j for j in root.iter("joint")}
     # The world frame is the robot's ``base`` frame (the one the UR controller reports poses in),
     # which is the URDF's base_link turned half a turn about z.
     bodies["base_link"].set("quat", "0 0 0 1")
 
+    _add_options(root, cfg)
+    _tune_arm(root, bodies, joints, cfg)
+    _add_table(worldbody, cfg)
+    if cfg.board is not None:
+        _add_board(root, worldbody, cfg)
+    _add_tool(bodies["tool0"], tool, cfg)
+    key_qpos = [np.asarray(cfg.home_q, dtype=float)]
+    for i, (shape, pose) in enumerate(zip(problem.shapes, poses)):
+        key_qpos += _add_object(worldbody, i, shape, pose, workspace, cfg)
+    _add_walls(worldbody, problem.walls, workspace, cfg)
+    _add_actuators(root, joints, cfg)
+
+    keyframe = ET.SubElement(root, "keyframe")
+    _sub(keyframe, "key", name="home", qpos=np.concatenate(key_qpos), ctrl=np.asarray(cfg.home_q, dtype=float))
+    return ET.tostring(root, encoding="unicode")
+
+
+def _add_options(root: ET.Element, cfg: SceneConfig) -> None:
+    """Physics options (timestep, integrator, cone, noslip, sleeping) and the offscreen buffer."""
     option = _sub(
         root, "option", timestep=cfg.timestep, integrator=cfg.integrator, cone=cfg.cone,
         noslip_iterations=str(int(cfg.noslip_iterations)), impratio=cfg.impratio,
@@ -325,17 +340,20 @@ def scene_xml(
     _sub(visual, "global", offwidth=str(cfg.camera_width), offheight=str(cfg.camera_height))
     _sub(visual, "map", znear=cfg.znear)
 
-    # arm: gravity compensation, armature, the base/shoulder hull overlap excluded
+
+def _tune_arm(root: ET.Element, bodies: dict[str, ET.Element], joints: dict[str, ET.Element], cfg: SceneConfig) -> None:
+    """The arm: gravity compensation, armature, the base/shoulder hull overlap excluded."""
     for name in UR3_ARM_BODIES:
         if cfg.gravcomp:
             bodies[name].set("gravcomp", "1")
-    joints = {j.get("name"): j for j in root.iter("joint")}
     for name in UR3_JOINTS:
         joints[name].set("armature", _fmt([cfg.armature]))
     contact = ET.SubElement(root, "contact")
     _sub(contact, "exclude", body1="base_link", body2="shoulder_link")
 
-    # table: top at z = 0
+
+def _add_table(worldbody: ET.Element, cfg: SceneConfig) -> None:
+    """The table (top at z = 0) and the light above it."""
     tx, ty = cfg.table_size
     _sub(
         worldbody, "geom", name="table", type="box", size=(tx / 2, ty / 2, cfg.table_thickness / 2),
@@ -344,11 +362,10 @@ def scene_xml(
     )
     _sub(worldbody, "light", name="top_light", pos=(0.3, 0, 1.5), dir=(0, 0, -1), directional="true", castshadow="false")
 
-    if cfg.board is not None:
-        _add_board(root, worldbody, cfg)
 
-    # press-slip tool on tool0: rod from the flange, pad whose face is at rod_length
-    tool0 = bodies["tool0"]
+def _add_tool(tool0: ET.Element, tool: ToolSpec, cfg: SceneConfig) -> None:
+    """The press-slip tool on tool0 (a rod from the flange, the pad whose face is at rod_length),
+    the pad site and the wrist camera."""
     for inertial in tool0.findall("inertial"):
         tool0.remove(inertial)  # the URDF's massless frame: the tool's geoms give its inertia
     rod_len = tool.rod_length - tool.pad_thickness
@@ -374,42 +391,45 @@ def scene_xml(
         resolution=f"{cfg.camera_width} {cfg.camera_height}",
     )
 
-    # objects: free bodies of boxes, origin at the body centre, bottom on the table
-    c, h = workspace.cell_size, cfg.object_height
-    key_qpos = [np.asarray(cfg.home_q, dtype=float)]
-    for i, (shape, pose) in enumerate(zip(problem.shapes, poses)):
-        a_vals = [a for a, _ in shape]
-        b_vals = [b for _, b in shape]
-        ca = (min(a_vals) + max(a_vals)) / 2.0
-        cb = (min(b_vals) + max(b_vals)) / 2.0
-        t = object_pose_in_base(workspace, shape, pose, h / 2)
-        q = _quat(t[:3, :3])
-        body = _sub(worldbody, "body", name=f"obj_{i}", pos=t[:3, 3], quat=q)
-        _sub(body, "freejoint", name=f"obj_{i}_free")
-        n_cells = len(shape)
-        for k, (a0, b0, a1, b1) in enumerate(merge_cells(shape)):
-            # cell (a, b)'s centre lies at ((a - ca) c, (b - cb) c) in the body frame
-            centre = (((a0 + a1) / 2 - ca) * c, ((b0 + b1) / 2 - cb) * c, 0.0)
-            half = ((a1 - a0 + 1) * c / 2, (b1 - b0 + 1) * c / 2, h / 2)
-            cells = (a1 - a0 + 1) * (b1 - b0 + 1)
-            # what the camera sees: the full cells, no physics
-            _sub(body, "geom", name=f"obj_{i}_box{k}", type="box", size=half, pos=centre, contype="0",
-                 conaffinity="0", mass="0", rgba=cfg.object_rgba)
-            # what collides: the same box with its outer faces pulled in by the clearance, hidden
-            lo_a, hi_a, lo_b, hi_b = _outer_sides(shape, a0, b0, a1, b1, cfg.object_clearance_m)
-            _sub(
-                body, "geom", name=f"obj_{i}_collision{k}", type="box", group=str(COLLISION_GROUP),
-                size=(half[0] - (lo_a + hi_a) / 2, half[1] - (lo_b + hi_b) / 2, half[2]),
-                pos=(centre[0] + (lo_a - hi_a) / 2, centre[1] + (lo_b - hi_b) / 2, 0.0),
-                mass=cfg.object_mass * cells / n_cells, friction=cfg.object_friction, condim=str(cfg.condim),
-                solref=cfg.press_solref, solimp=cfg.press_solimp, rgba=cfg.object_rgba,
-            )
-        key_qpos += [t[:3, 3], q]
 
-    # walls: fixed boxes on the table, in the grid's orientation
-    r_grid = workspace.T_base_grid[:3, :3]
-    q_grid = _quat(r_grid)
-    for k, (i0, j0, i1, j1) in enumerate(merge_cells(problem.walls) if problem.walls else []):
+def _add_object(worldbody: ET.Element, i: int, shape, pose, workspace: Workspace, cfg: SceneConfig) -> list[np.ndarray]:
+    """Object ``i``: a free body of boxes, origin at the body centre, bottom on the table; returns
+    its keyframe qpos (position, quaternion)."""
+    c, h = workspace.cell_size, cfg.object_height
+    a_vals = [a for a, _ in shape]
+    b_vals = [b for _, b in shape]
+    ca = (min(a_vals) + max(a_vals)) / 2.0
+    cb = (min(b_vals) + max(b_vals)) / 2.0
+    t = object_pose_in_base(workspace, shape, pose, h / 2)
+    q = _quat(t[:3, :3])
+    body = _sub(worldbody, "body", name=f"obj_{i}", pos=t[:3, 3], quat=q)
+    _sub(body, "freejoint", name=f"obj_{i}_free")
+    n_cells = len(shape)
+    for k, (a0, b0, a1, b1) in enumerate(merge_cells(shape)):
+        # cell (a, b)'s centre lies at ((a - ca) c, (b - cb) c) in the body frame
+        centre = (((a0 + a1) / 2 - ca) * c, ((b0 + b1) / 2 - cb) * c, 0.0)
+        half = ((a1 - a0 + 1) * c / 2, (b1 - b0 + 1) * c / 2, h / 2)
+        cells = (a1 - a0 + 1) * (b1 - b0 + 1)
+        # what the camera sees: the full cells, no physics
+        _sub(body, "geom", name=f"obj_{i}_box{k}", type="box", size=half, pos=centre, contype="0",
+             conaffinity="0", mass="0", rgba=cfg.object_rgba)
+        # what collides: the same box with its outer faces pulled in by the clearance, hidden
+        lo_a, hi_a, lo_b, hi_b = _outer_sides(shape, a0, b0, a1, b1, cfg.object_clearance_m)
+        _sub(
+            body, "geom", name=f"obj_{i}_collision{k}", type="box", group=str(COLLISION_GROUP),
+            size=(half[0] - (lo_a + hi_a) / 2, half[1] - (lo_b + hi_b) / 2, half[2]),
+            pos=(centre[0] + (lo_a - hi_a) / 2, centre[1] + (lo_b - hi_b) / 2, 0.0),
+            mass=cfg.object_mass * cells / n_cells, friction=cfg.object_friction, condim=str(cfg.condim),
+            solref=cfg.press_solref, solimp=cfg.press_solimp, rgba=cfg.object_rgba,
+        )
+    return [t[:3, 3], q]
+
+
+def _add_walls(worldbody: ET.Element, walls, workspace: Workspace, cfg: SceneConfig) -> None:
+    """Walls: fixed boxes on the table, in the grid's orientation (wall cells merged into rectangles)."""
+    c = workspace.cell_size
+    q_grid = _quat(workspace.T_base_grid[:3, :3])
+    for k, (i0, j0, i1, j1) in enumerate(merge_cells(walls) if walls else []):
         centre = workspace.grid_to_base(np.array([(i0 + i1 + 1) / 2 * c, (j0 + j1 + 1) / 2 * c, cfg.wall_height / 2]))
         half = ((i1 - i0 + 1) * c / 2, (j1 - j0 + 1) * c / 2, cfg.wall_height / 2)
         _sub(
@@ -417,7 +437,9 @@ def scene_xml(
             friction=cfg.wall_friction, condim=str(cfg.condim), rgba=(0.3, 0.3, 0.35, 1),
         )
 
-    # position actuators on the arm joints
+
+def _add_actuators(root: ET.Element, joints: dict[str, ET.Element], cfg: SceneConfig) -> None:
+    """One position actuator per arm joint, within the joint's range and the torque limit."""
     actuator = ET.SubElement(root, "actuator")
     for name, kp, limit in zip(UR3_JOINTS, cfg.kp, cfg.torque_limits):
         lo, hi = (float(v) for v in joints[name].get("range").split())
@@ -425,10 +447,6 @@ def scene_xml(
             actuator, "position", name=name, joint=name, kp=kp, dampratio=cfg.dampratio,
             ctrlrange=(lo, hi), forcerange=(-limit, limit), forcelimited="true",
         )
-
-    keyframe = ET.SubElement(root, "keyframe")
-    _sub(keyframe, "key", name="home", qpos=np.concatenate(key_qpos), ctrl=np.asarray(cfg.home_q, dtype=float))
-    return ET.tostring(root, encoding="unicode")
 
 
 def board_texture_path(board: BoardSpec, pixels_per_square: int) -> str:

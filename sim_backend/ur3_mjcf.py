@@ -47,13 +47,6 @@ UR3_ARM_BODIES: tuple[str, ...] = (
 _CONVERTER_VERSION = "1"  # bump when the conversion below changes
 
 
-@lru_cache(maxsize=1)
-def package_share_dir() -> Path:
-    """The folder holding ``example-robot-data/`` (pinocchio's ``package_dirs``, ROS_PACKAGE_PATH)."""
-    # .../share/example-robot-data/robots/ur_description/urdf/ur3_robot.urdf
-    return ur3_urdf_path().parents[4]
-
-
 def ur3_mesh_dir() -> Path:
     return ur3_urdf_path().parent.parent / "meshes" / "ur3" / "collision"
 
