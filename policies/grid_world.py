@@ -31,6 +31,18 @@ class Primitive(IntEnum):
 
 NUM_PRIMITIVES = 5
 
+
+def encode_action(obj: int, primitive: int) -> int:
+    """``(object, primitive)`` to the flat, object-major action index ``obj * 5 + primitive``
+    (the network's and the gym environment's action space)."""
+    return int(obj) * NUM_PRIMITIVES + int(primitive)
+
+
+def decode_action(action: int) -> Action:
+    """The flat action index back to ``(object, primitive)``."""
+    obj, primitive = divmod(int(action), NUM_PRIMITIVES)
+    return obj, primitive
+
 REWARD_MOVE = -1
 REWARD_LEAVE = -4
 REWARD_SUCCESS = 50
@@ -128,7 +140,10 @@ class GridWorld:
         self.m = problem.grid_size
         self.tables = [FootprintTable.build(s) for s in problem.shapes]
         self.offsets, self.counts, self.gained, self.gained_counts = stack_tables(self.tables)
-        self._stacked = (self.offsets, self.counts, self.gained, self.gained_counts)
+        # the kernels' view of the same arrays: every object's stacked, and each object's
+        self.stacked_tables = kernels.ShapeTables(self.offsets, self.counts, self.gained, self.gained_counts)
+        self.object_tables = [kernels.ShapeTables(self.offsets[i], self.counts[i], self.gained[i], self.gained_counts[i])
+                              for i in range(self.n)]
         self.targets = problem.target_array()
         self.margin = max(t.reach for t in self.tables) + 1
         self.wall_grid = np.zeros((self.m, self.m), dtype=np.int8)
@@ -152,8 +167,7 @@ class GridWorld:
         for i in range(self.n):
             if not np.array_equal(poses[i], self.targets[i]):
                 blocked[i] = not self._workspace.reachable(
-                    self.wall_grid, self.offsets[i], self.counts[i], self.gained[i], self.gained_counts[i],
-                    poses[i], self.targets[i], OBJECT_BASE + i,
+                    self.object_tables[i], self.wall_grid, poses[i], self.targets[i], OBJECT_BASE + i,
                 )
         blocked.setflags(write=False)
         return blocked
@@ -198,10 +212,7 @@ class GridWorld:
         if not legal:
             path = np.zeros((0, 3), dtype=np.int64)
         else:
-            path = self._workspace.search(
-                state.grid, self.offsets[obj], self.counts[obj], self.gained[obj], self.gained_counts[obj],
-                pose, target, obj + OBJECT_BASE,
-            )
+            path = self._workspace.search(self.object_tables[obj], state.grid, pose, target, obj + OBJECT_BASE)
         path.setflags(write=False)  # shared by the cache and by copies of the state
         state._astar_cache[obj] = path
         return path
@@ -212,11 +223,8 @@ class GridWorld:
         primitive of the rules: execution uses it to keep a margin where the rules allow touching."""
         grid = state.grid.copy()
         grid[np.asarray(avoid, dtype=bool) & (grid == 0)] = WALL
-        path = self._workspace.search(
-            grid, self.offsets[obj], self.counts[obj], self.gained[obj], self.gained_counts[obj],
-            state.poses[obj], self.targets[obj], obj + OBJECT_BASE,
-        )
-        return path
+        return self._workspace.search(self.object_tables[obj], grid, state.poses[obj], self.targets[obj],
+                                      obj + OBJECT_BASE)
 
     def astar_legal(self, state: GridState, obj: int, max_expansions: int | None = None) -> bool | None:
         """Whether the A* primitive is legal for ``obj`` (a path to its target exists).
@@ -234,9 +242,8 @@ class GridWorld:
         if certs.kind[obj] != kernels.CERT_UNKNOWN:
             return bool(certs.kind[obj] == kernels.CERT_REACHABLE)
         certs = certs.writable()
-        ok = self._workspace.astar_legal(state.grid, pose, target, self.offsets[obj], self.counts[obj], self.gained[obj],
-                                         self.gained_counts[obj], obj + OBJECT_BASE, certs.bits[obj],
-                                         -1 if max_expansions is None else max_expansions)
+        ok = self._workspace.astar_legal(self.object_tables[obj], state.grid, pose, target, obj + OBJECT_BASE,
+                                         certs.bits[obj], -1 if max_expansions is None else max_expansions)
         if ok < 0:
             return None
         certs.kind[obj] = kernels.CERT_REACHABLE if ok == 1 else kernels.CERT_UNREACHABLE
@@ -267,8 +274,8 @@ class GridWorld:
         if state.done:
             return mask
         certs = state.certificates.writable()
-        self._workspace.legal_mask(state.grid, state.poses, self.targets, self._stacked,
-                                   state.walls_blocked, certs.kind, certs.bits, mask)
+        self._workspace.legal_mask(self.stacked_tables, state.grid, state.poses, self.targets, state.walls_blocked,
+                                   certs.kind, certs.bits, mask)
         state._mask_cache = mask
         return mask.copy()
 
@@ -319,8 +326,7 @@ class GridWorld:
         key = (obj, int(pose[0]), int(pose[1]), int(pose[2]))
         cached = self._swept_cache.get(key)
         if cached is None:
-            path = self._workspace.search(self.wall_grid, self.offsets[obj], self.counts[obj], self.gained[obj],
-                                          self.gained_counts[obj], np.asarray(key[1:], dtype=np.int64),
+            path = self._workspace.search(self.object_tables[obj], self.wall_grid, np.asarray(key[1:], dtype=np.int64),
                                           self.targets[obj], OBJECT_BASE + obj)
             cells = [path[:, :2][path[:, 2] == r][:, None, :] + self.offsets[obj, r, None, : self.counts[obj, r]]
                      for r in np.unique(path[:, 2])] if len(path) else []

@@ -9,9 +9,19 @@ A* runs over poses (x, y, r) with unit-cost moves and the consistent heuristic
 ``|dx| + |dy| + circular |dr|``. Every move changes f = g + h by 0 or 2, so the open list is two
 stacks (this f, next f): a bucket queue with depth-first ties, no heap needed.
 Pure-Python references for the tests live in ``tests/reference_search.py``.
+
+The searches take their inputs as two tuples, :class:`ShapeTables` (an object's footprint
+tables: what never changes in an episode) and :class:`SearchScratch` (the reusable per-pose work
+arrays), then the state (grid, poses) and the question (start, goal, object); each kernel unpacks
+them into named locals in the named tuples' field order. Python callers pass them as plain tuples
+(``tuple(tables)``): numba's dispatcher types a plain tuple of arrays in C but a named tuple in
+Python, several microseconds a call. The slide kernels, called most often, take the two arrays
+they read.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -19,6 +29,36 @@ from numba import njit
 from .footprint import MOVES, ROTATION_BINS
 
 MOVE_DELTAS = np.array(MOVES, dtype=np.int64)
+
+
+class ShapeTables(NamedTuple):
+    """Footprint tables (see ``footprint.FootprintTable``): one object's, or every object's stacked
+    with the object first (``footprint.stack_tables``)."""
+
+    offsets: np.ndarray  # (24, K, 2): footprint offsets per rotation bin
+    counts: np.ndarray  # (24,): offsets in use per bin
+    gained: np.ndarray  # (24, 6, D, 2): cells a unit move gains, per bin and move
+    gained_counts: np.ndarray  # (24, 6)
+
+
+class SearchScratch(NamedTuple):
+    """Work arrays of the searches over (M + 2 margin)^2 * 24 poses (:class:`AStarWorkspace`).
+
+    An entry counts only where a stamp array holds the current search's stamp, so nothing is
+    cleared between searches. A* uses them as named; the two-sided reachability searches use
+    ``seen_stamp``/``closed_stamp`` as the forward/backward visited stamps, ``stack_now``/
+    ``stack_next`` as their stacks and ``parent``/``parent_back`` as their parents (the projected
+    flood keeps its fitting rotation bins in ``parent``).
+    """
+
+    margin: int  # poses may stand this far off the grid (a footprint's reach)
+    g_cost: np.ndarray  # int32
+    seen_stamp: np.ndarray  # int32
+    closed_stamp: np.ndarray  # int32
+    parent: np.ndarray  # int64
+    parent_back: np.ndarray  # int64
+    stack_now: np.ndarray  # int64, twice the poses
+    stack_next: np.ndarray  # int64, twice the poses
 
 
 @njit(cache=True, inline="always")
@@ -82,14 +122,14 @@ def _heuristic(x, y, r, gx, gy, gr):
 
 
 @njit(cache=True)
-def astar(grid, offsets, counts, gained, gained_counts, start, goal, self_val, margin,
-          g_cost, seen_stamp, closed_stamp, parent, stack_now, stack_next, stamp):
+def astar(tables, scratch, grid, start, goal, self_val, stamp):
     """Shortest collision-free pose path from ``start`` to ``goal``; returns an (L + 1, 3) array.
 
     Returns an empty (0, 3) array when the goal is not reachable (or start equals goal, which the
-    caller handles). Workspace arrays are sized for (M + 2 margin)^2 * 24 nodes; ``stamp`` marks
-    entries written by this call so they never need clearing.
+    caller handles). ``stamp`` marks the scratch entries written by this call.
     """
+    offsets, counts, gained, gained_counts = tables
+    margin, g_cost, seen_stamp, closed_stamp, parent, _, stack_now, stack_next = scratch
     m = grid.shape[0]
     width = m + 2 * margin
     sx, sy, sr = start[0], start[1], start[2]
@@ -187,7 +227,7 @@ def _set_bit(bits, index):
 
 
 @njit(cache=True, inline="always")
-def _push_neighbours(grid, gained, gained_counts, node, margin, width, gx, gy, gr, self_val,
+def _push_neighbours(tables, margin, grid, node, width, gx, gy, gr, self_val,
                      mine, theirs, stamp, stack, n_stack, n_moves, parent, blocked_bits):
     """Greedy-DFS step: push the unvisited free neighbours of ``node``, best (lowest h) on top.
 
@@ -195,6 +235,7 @@ def _push_neighbours(grid, gained, gained_counts, node, margin, width, gx, gy, g
     move that failed. Returns (new stack size, met) where met is the neighbour the other side has
     visited, or -1.
     """
+    _, _, gained, gained_counts = tables
     m = grid.shape[0]
     r = node % ROTATION_BINS
     cell = node // ROTATION_BINS
@@ -237,8 +278,9 @@ def _push_neighbours(grid, gained, gained_counts, node, margin, width, gx, gy, g
 
 
 @njit(cache=True, inline="always")
-def _mark_chain(node, parent, offsets, counts, margin, width, m, bits):
+def _mark_chain(tables, margin, node, parent, width, m, bits):
     """Mark the footprint cells of every pose from ``node`` back along ``parent`` to the root."""
+    offsets, counts, _, _ = tables
     while node >= 0:
         r = node % ROTATION_BINS
         cell = node // ROTATION_BINS
@@ -250,9 +292,7 @@ def _mark_chain(node, parent, offsets, counts, margin, width, m, bits):
 
 
 @njit(cache=True)
-def reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_val, margin,
-              fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, fwd_parent, bwd_parent, stamp, n_moves, certificate,
-              max_expansions=-1):
+def reachable(tables, scratch, grid, start, goal, self_val, stamp, n_moves, certificate, max_expansions=-1):
     """1 when some collision-free pose path joins ``start`` and ``goal`` (start != goal), else 0;
     -1 (unknown, no certificate) when ``max_expansions`` (>= 0) poses were expanded first.
 
@@ -267,6 +307,8 @@ def reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_va
     the first occupied cell of every move the exhausted side could not make (the answer stands
     while none of them gets vacated). See ``invalidate_certificates``.
     """
+    offsets, counts, _, _ = tables
+    margin, _, fwd_stamp, bwd_stamp, fwd_parent, bwd_parent, fwd_stack, bwd_stack = scratch
     m = grid.shape[0]
     width = m + 2 * margin
     certificate[:] = 0
@@ -300,27 +342,27 @@ def reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_va
             return 0
         n_f -= 1
         node = fwd_stack[n_f]
-        n_f, met = _push_neighbours(grid, gained, gained_counts, node, margin, width, gx, gy, gr, self_val,
+        n_f, met = _push_neighbours(tables, margin, grid, node, width, gx, gy, gr, self_val,
                                     fwd_stamp, bwd_stamp, stamp, fwd_stack, n_f, n_moves, fwd_parent, fwd_blocked)
         if met >= 0:
-            _mark_chain(node, fwd_parent, offsets, counts, margin, width, m, certificate)
-            _mark_chain(met, bwd_parent, offsets, counts, margin, width, m, certificate)
+            _mark_chain(tables, margin, node, fwd_parent, width, m, certificate)
+            _mark_chain(tables, margin, met, bwd_parent, width, m, certificate)
             return 1
         if n_b == 0:
             certificate[:] = bwd_blocked
             return 0
         n_b -= 1
         node = bwd_stack[n_b]
-        n_b, met = _push_neighbours(grid, gained, gained_counts, node, margin, width, sx, sy, sr, self_val,
+        n_b, met = _push_neighbours(tables, margin, grid, node, width, sx, sy, sr, self_val,
                                     bwd_stamp, fwd_stamp, stamp, bwd_stack, n_b, n_moves, bwd_parent, bwd_blocked)
         if met >= 0:
-            _mark_chain(met, fwd_parent, offsets, counts, margin, width, m, certificate)
-            _mark_chain(node, bwd_parent, offsets, counts, margin, width, m, certificate)
+            _mark_chain(tables, margin, met, fwd_parent, width, m, certificate)
+            _mark_chain(tables, margin, node, bwd_parent, width, m, certificate)
             return 1
 
 
 @njit(cache=True, inline="always")
-def _fitting_rotation(grid, offsets, counts, gained, gained_counts, px, py, pr, mv, self_val, blocked_bits):
+def _fitting_rotation(tables, grid, px, py, pr, mv, self_val, blocked_bits):
     """A rotation bin in which the object fits at the cell one move ``mv`` from (px, py), or -1.
 
     It fits at (px, py) in bin ``pr``, so that bin is tried first by the cells the move gains
@@ -328,6 +370,7 @@ def _fitting_rotation(grid, offsets, counts, gained, gained_counts, px, py, pr, 
     cell of each full check goes into ``blocked_bits`` (a failed gained-cell check is settled by
     the full check of the same bin, so it needs no record).
     """
+    offsets, counts, gained, gained_counts = tables
     if _first_blocked(grid, gained[pr, mv], gained_counts[pr, mv], px, py, self_val) == -1:
         return pr
     x = px + MOVE_DELTAS[mv, 0]
@@ -347,8 +390,7 @@ def _fitting_rotation(grid, offsets, counts, gained, gained_counts, px, py, pr, 
 
 
 @njit(cache=True, inline="always")
-def _flood_cell(grid, offsets, counts, gained, gained_counts, cell, margin, width, self_val, mine, theirs, stamp,
-                stack, n_stack, blocked_bits, fit):
+def _flood_cell(tables, margin, grid, cell, width, self_val, mine, theirs, stamp, stack, n_stack, blocked_bits, fit):
     """One step of a projected flood: push the unvisited open neighbours of ``cell`` (recording a
     rotation bin that fits in ``fit``); returns (new stack size, met the other side)."""
     m = grid.shape[0]
@@ -364,7 +406,7 @@ def _flood_cell(grid, offsets, counts, gained, gained_counts, cell, margin, widt
         key = ncell * ROTATION_BINS
         if mine[key] == stamp:
             continue
-        r = _fitting_rotation(grid, offsets, counts, gained, gained_counts, x, y, pr, mv, self_val, blocked_bits)
+        r = _fitting_rotation(tables, grid, x, y, pr, mv, self_val, blocked_bits)
         if r < 0:
             continue
         if theirs[key] == stamp:
@@ -377,8 +419,7 @@ def _flood_cell(grid, offsets, counts, gained, gained_counts, cell, margin, widt
 
 
 @njit(cache=True)
-def projected_reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_val, margin, fwd_stamp,
-                        bwd_stamp, fwd_stack, bwd_stack, fit, stamp, certificate, max_cells=-1):
+def projected_reachable(tables, scratch, grid, start, goal, self_val, stamp, certificate, max_cells=-1):
     """False only when no path can exist: a relaxation of the pose graph onto grid cells.
 
     A cell is open when the object fits there in *some* rotation bin; every pose path projects to
@@ -387,6 +428,9 @@ def projected_reachable(grid, offsets, counts, gained, gained_counts, start, goa
     occupied cells that closed the exhausted side's cells. True means "maybe": search in full.
     This settles cheaply the common slow case of the full search: a large region sealed off.
     """
+    offsets, counts, _, _ = tables
+    # the flood keeps a rotation bin that fits at each visited cell in ``parent``
+    margin, _, fwd_stamp, bwd_stamp, fit, _, fwd_stack, bwd_stack = scratch
     m = grid.shape[0]
     width = m + 2 * margin
     words = certificate.shape[0]
@@ -429,10 +473,10 @@ def projected_reachable(grid, offsets, counts, gained, gained_counts, start, goa
             n_b -= 1
             cell = bwd_stack[n_b]
         if side == 0:
-            n_f, met = _flood_cell(grid, offsets, counts, gained, gained_counts, cell, margin, width, self_val,
+            n_f, met = _flood_cell(tables, margin, grid, cell, width, self_val,
                                    fwd_stamp, bwd_stamp, stamp, fwd_stack, n_f, fwd_blocked, fit)
         else:
-            n_b, met = _flood_cell(grid, offsets, counts, gained, gained_counts, cell, margin, width, self_val,
+            n_b, met = _flood_cell(tables, margin, grid, cell, width, self_val,
                                    bwd_stamp, fwd_stamp, stamp, bwd_stack, n_b, bwd_blocked, fit)
         if met:
             return True
@@ -445,8 +489,7 @@ CERT_UNREACHABLE = 2
 
 
 @njit(cache=True)
-def astar_legal_kernel(grid, pose, target, offsets, counts, gained, gained_counts, val, margin, fwd_stamp, bwd_stamp,
-                       fwd_stack, bwd_stack, fwd_parent, bwd_parent, stamp, certificate, max_expansions=-1):
+def astar_legal_kernel(tables, scratch, grid, pose, target, val, stamp, certificate, max_expansions=-1):
     """Whether object ``val - 2`` has a path from ``pose`` to ``target`` (pose != target); returns
     (1 yes / 0 no / -1 unknown, last stamp used) and writes the answer's certificate (see
     ``reachable``). ``max_expansions`` (>= 0) bounds each stage's work; -1 means exact.
@@ -456,6 +499,7 @@ def astar_legal_kernel(grid, pose, target, offsets, counts, gained, gained_count
     (``projected_reachable``) proves most of the rest impossible. Only what they leave open is
     searched over all 24 rotation bins.
     """
+    offsets, counts, _, _ = tables
     tr = target[2]
     hit = _first_blocked(grid, offsets[tr], counts[tr], target[0], target[1], val)
     if hit != -1:  # the target pose is occupied: no path, for as long as that cell stays so
@@ -465,28 +509,25 @@ def astar_legal_kernel(grid, pose, target, offsets, counts, gained, gained_count
         return 0, stamp
     if pose[2] == tr:
         stamp += 1
-        if reachable(grid, offsets, counts, gained, gained_counts, pose, target, val, margin, fwd_stamp, bwd_stamp,
-                     fwd_stack, bwd_stack, fwd_parent, bwd_parent, stamp, 4, certificate, max_expansions) == 1:
+        if reachable(tables, scratch, grid, pose, target, val, stamp, 4, certificate, max_expansions) == 1:
             return 1, stamp
     stamp += 1
-    if not projected_reachable(grid, offsets, counts, gained, gained_counts, pose, target, val, margin, fwd_stamp,
-                               bwd_stamp, fwd_stack, bwd_stack, fwd_parent, stamp, certificate, max_expansions):
+    if not projected_reachable(tables, scratch, grid, pose, target, val, stamp, certificate, max_expansions):
         return 0, stamp
     stamp += 1
-    ok = reachable(grid, offsets, counts, gained, gained_counts, pose, target, val, margin, fwd_stamp, bwd_stamp,
-                   fwd_stack, bwd_stack, fwd_parent, bwd_parent, stamp, 6, certificate, max_expansions)
+    ok = reachable(tables, scratch, grid, pose, target, val, stamp, 6, certificate, max_expansions)
     return ok, stamp
 
 
 @njit(cache=True)
-def legal_mask_kernel(grid, poses, targets, offsets, counts, gained, gained_counts, margin, walls_blocked,
-                      cert_kind, cert_bits, fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, fwd_parent, bwd_parent,
-                      stamp, out):
+def legal_mask_kernel(tables, scratch, grid, poses, targets, walls_blocked, cert_kind, cert_bits, stamp, out):
     """Fill ``out`` (N, 5) with the legality of every action; returns the last stamp used.
+    ``tables``: every object's, stacked (object first).
 
     A* legality is reachability (``astar_legal_kernel``); objects whose certificate still holds
     are answered from it.
     """
+    offsets, counts, gained, gained_counts = tables
     n = poses.shape[0]
     for i in range(n):
         x, y, r = poses[i, 0], poses[i, 1], poses[i, 2]
@@ -500,9 +541,8 @@ def legal_mask_kernel(grid, poses, targets, offsets, counts, gained, gained_coun
         if cert_kind[i] != CERT_UNKNOWN:
             out[i, 4] = cert_kind[i] == CERT_REACHABLE
             continue
-        ok, stamp = astar_legal_kernel(grid, poses[i], targets[i], offsets[i], counts[i], gained[i], gained_counts[i],
-                                       val, margin, fwd_stamp, bwd_stamp, fwd_stack, bwd_stack, fwd_parent,
-                                       bwd_parent, stamp, cert_bits[i], -1)
+        mine = (offsets[i], counts[i], gained[i], gained_counts[i])  # object i's ShapeTables
+        ok, stamp = astar_legal_kernel(mine, scratch, grid, poses[i], targets[i], val, stamp, cert_bits[i], -1)
         cert_kind[i] = CERT_REACHABLE if ok == 1 else CERT_UNREACHABLE
         out[i, 4] = ok == 1
     return stamp
@@ -580,60 +620,56 @@ def slide_path(grid, gained, gained_counts, x, y, r, direction, self_val):
 
 
 class AStarWorkspace:
-    """Reusable scratch arrays for :func:`astar` on one grid size and margin (not thread-safe)."""
+    """Reusable scratch arrays for the searches on one grid size and margin (not thread-safe)."""
 
     def __init__(self, grid_size: int, margin: int):
         self.margin = margin
         nodes = (grid_size + 2 * margin) ** 2 * ROTATION_BINS
-        self.g_cost = np.zeros(nodes, dtype=np.int32)
-        self.seen_stamp = np.zeros(nodes, dtype=np.int32)
-        self.closed_stamp = np.zeros(nodes, dtype=np.int32)
-        self.parent = np.zeros(nodes, dtype=np.int64)
-        self.parent_back = np.zeros(nodes, dtype=np.int64)
         self.grid_size = grid_size
         self.certificate_words = (grid_size * grid_size + 63) // 64
         # Each node enters the open stacks at most twice (first seen at f + 2, improved to f).
-        self.stack_now = np.zeros(2 * nodes, dtype=np.int64)
-        self.stack_next = np.zeros(2 * nodes, dtype=np.int64)
+        self.scratch = SearchScratch(
+            margin=margin,
+            g_cost=np.zeros(nodes, dtype=np.int32),
+            seen_stamp=np.zeros(nodes, dtype=np.int32),
+            closed_stamp=np.zeros(nodes, dtype=np.int32),
+            parent=np.zeros(nodes, dtype=np.int64),
+            parent_back=np.zeros(nodes, dtype=np.int64),
+            stack_now=np.zeros(2 * nodes, dtype=np.int64),
+            stack_next=np.zeros(2 * nodes, dtype=np.int64),
+        )
+        self._scratch = tuple(self.scratch)  # what the kernels get (see the module docstring)
         self.stamp = 0
 
     def _next_stamp(self, reserve: int = 1) -> int:
         if self.stamp + reserve >= 2**31 - 1:
-            self.seen_stamp[:] = 0
-            self.closed_stamp[:] = 0
+            self.scratch.seen_stamp[:] = 0
+            self.scratch.closed_stamp[:] = 0
             self.stamp = 0
         self.stamp += 1
         return self.stamp
 
-    def reachable(self, grid, offsets, counts, gained, gained_counts, start, goal, self_val,
-                  certificate: np.ndarray | None = None) -> bool:
+    def reachable(self, tables: ShapeTables, grid, start, goal, self_val, certificate: np.ndarray | None = None) -> bool:
         stamp = self._next_stamp()
         if certificate is None:
             certificate = np.zeros(self.certificate_words, dtype=np.uint64)
-        return reachable(grid, offsets, counts, gained, gained_counts, start, goal, self_val, self.margin,
-                         self.seen_stamp, self.closed_stamp, self.stack_now, self.stack_next, self.parent,
-                         self.parent_back, stamp, 6, certificate, -1) == 1
+        return reachable(tuple(tables), self._scratch, grid, start, goal, self_val, stamp, 6, certificate, -1) == 1
 
-    def legal_mask(self, grid, poses, targets, tables, walls_blocked, cert_kind, cert_bits, out) -> None:
-        """``tables``: (offsets, counts, gained, gained_counts) stacked per object."""
+    def legal_mask(self, tables: ShapeTables, grid, poses, targets, walls_blocked, cert_kind, cert_bits, out) -> None:
+        """``tables``: every object's, stacked (object first)."""
         stamp = self._next_stamp(reserve=3 * len(poses) + 1)
-        self.stamp = legal_mask_kernel(grid, poses, targets, *tables, self.margin, walls_blocked, cert_kind,
-                                       cert_bits, self.seen_stamp, self.closed_stamp, self.stack_now,
-                                       self.stack_next, self.parent, self.parent_back, stamp, out)
+        self.stamp = legal_mask_kernel(tuple(tables), self._scratch, grid, poses, targets, walls_blocked, cert_kind, cert_bits,
+                                       stamp, out)
 
-    def astar_legal(self, grid, pose, target, offsets, counts, gained, gained_counts, self_val, certificate,
+    def astar_legal(self, tables: ShapeTables, grid, pose, target, self_val, certificate,
                     max_expansions: int = -1) -> int:
         """The staged reachability test of the legality mask, for one object: 1, 0, or -1 when
         the full search would take more than ``max_expansions`` (>= 0) poses."""
         stamp = self._next_stamp(reserve=4)
-        ok, self.stamp = astar_legal_kernel(grid, pose, target, offsets, counts, gained, gained_counts, self_val,
-                                            self.margin, self.seen_stamp, self.closed_stamp, self.stack_now,
-                                            self.stack_next, self.parent, self.parent_back, stamp, certificate,
+        ok, self.stamp = astar_legal_kernel(tuple(tables), self._scratch, grid, pose, target, self_val, stamp, certificate,
                                             max_expansions)
         return int(ok)
 
-    def search(self, grid, offsets, counts, gained, gained_counts, start, goal, self_val) -> np.ndarray:
+    def search(self, tables: ShapeTables, grid, start, goal, self_val) -> np.ndarray:
         self._next_stamp()
-        return astar(grid, offsets, counts, gained, gained_counts, start, goal, self_val, self.margin,
-                     self.g_cost, self.seen_stamp, self.closed_stamp, self.parent,
-                     self.stack_now, self.stack_next, self.stamp)
+        return astar(tuple(tables), self._scratch, grid, start, goal, self_val, self.stamp)
