@@ -33,7 +33,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .grid_world import NUM_PRIMITIVES, OBJECT_BASE, WALL, GridState, GridWorld
+from .grid_world import NUM_PRIMITIVES, OBJECT_BASE, WALL, GridState, GridWorld, encode_action
 from .observation import MAX_OBJECTS, action_mask_flat, num_channels
 
 CHECKPOINT_FORMAT = "npmo-policy-value-net/1"
@@ -322,7 +322,7 @@ class NetworkEvaluator:
             hidden = self.initial_hidden()
         legal = action_mask_flat(world, state, self.slots)
         finished = torch.from_numpy(finished_flags(world, state, self.slots)).unsqueeze(0)
-        prev = -1 if prev_action is None else int(prev_action[0]) * NUM_PRIMITIVES + int(prev_action[1])
+        prev = -1 if prev_action is None else encode_action(*prev_action)
         logits, value, new_hidden = self.net.forward_grids(
             torch.from_numpy(state.grid).unsqueeze(0), self._target_tensor(world), finished, torch.tensor([prev]),
             torch.from_numpy(legal).unsqueeze(0), hidden,

@@ -18,7 +18,7 @@ grid is written from the same footprint tables as everything else). :func:`encod
 encoder per world (weakly keyed, so worlds are not kept alive) for callers that do not hold one.
 
 :func:`action_mask_flat` flattens :meth:`GridWorld.legal_mask` object-major to ``5 * slots`` entries:
-action index ``object * 5 + primitive``; padding slots are False.
+action index ``object * 5 + primitive`` (``grid_world.encode_action``); padding slots are False.
 """
 
 from __future__ import annotations
@@ -41,10 +41,6 @@ def num_channels(slots: int = MAX_OBJECTS) -> int:
     return 2 * slots + 1
 
 
-def current_channel(obj: int) -> int:
-    return 1 + 2 * obj
-
-
 def target_channel(obj: int) -> int:
     return 2 + 2 * obj
 
@@ -61,7 +57,7 @@ def _check_slots(world: GridWorld, slots: int) -> None:
 
 @njit(cache=True)
 def _scatter_current(out_flat, grid_flat, stride_c, stride_cell):
-    """Set ``out[current_channel(v - 2), cell] = 1`` for every object cell of the flat grid."""
+    """Set ``out[1 + 2 (v - 2), cell] = 1`` (object v - 2's current channel) for every object cell."""
     for k in range(grid_flat.shape[0]):
         v = grid_flat[k]
         if v >= OBJECT_BASE:
@@ -115,12 +111,6 @@ class MaskEncoder:
         _scatter_current(flat.reshape(-1), state.grid.reshape(-1), self._stride_c, self._stride_cell)
         return result
 
-    def target_masks(self) -> np.ndarray:
-        """The static part (walls and targets) in the encoder's layout, read-only."""
-        view = self._template.reshape(self.shape).view()
-        view.flags.writeable = False
-        return view
-
 
 _ENCODERS: "weakref.WeakKeyDictionary[GridWorld, dict]" = weakref.WeakKeyDictionary()
 
@@ -159,13 +149,3 @@ def action_mask_flat(world: GridWorld, state: GridState, slots: int = MAX_OBJECT
     flat[: world.n * NUM_PRIMITIVES] = world.legal_mask(state).reshape(-1)
     return flat
 
-
-def decode_action(action: int) -> tuple[int, int]:
-    """Flat action index to ``(object, primitive)``."""
-    obj, primitive = divmod(int(action), NUM_PRIMITIVES)
-    return obj, primitive
-
-
-def encode_action(obj: int, primitive: int) -> int:
-    """``(object, primitive)`` to the flat action index."""
-    return int(obj) * NUM_PRIMITIVES + int(primitive)

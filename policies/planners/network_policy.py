@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..grid_world import GridState, GridWorld
+from ..grid_world import GridState, GridWorld, decode_action
 from ..problem import Action
 from .base import Budget, SeededPlanner
 
@@ -60,8 +60,7 @@ class NetworkPolicyPlanner(SeededPlanner):
         priors, _value, self._hidden = self.evaluator.evaluate(world, state, self._hidden, self._prev)
         if not priors.any():
             return None
-        obj, prim = np.unravel_index(int(np.argmax(priors)), priors.shape)
-        self._prev = (int(obj), int(prim))
+        self._prev = decode_action(int(np.argmax(priors)))
         return self._prev
 
 
