@@ -4,7 +4,7 @@ from npmo.policies.benchmark import replay_actions, run_episode
 from npmo.policies.generator import generate_problem
 from npmo.policies.grid_world import GridWorld
 from npmo.policies.planners import Budget, make_planner
-from npmo.policies.planners.mcts import MCTSConfig, Node, heuristic_prior, run_search
+from npmo.policies.planners.mcts import HeuristicPrior, MCTSConfig, Node, run_search
 from npmo.policies.problem import Problem
 
 
@@ -18,7 +18,7 @@ def test_search_stops_at_a_proven_optimal_plan():
     problem = _swap_problem()
     world = GridWorld(problem)
     result = run_search(world, Node(world.initial_state()), MCTSConfig(seconds=10.0, simulations=5000),
-                        lambda w, node, m: heuristic_prior(w, node.state, m), np.random.default_rng(0))
+                        HeuristicPrior(), np.random.default_rng(0))
     assert result.root_lower_bound == 3
     assert result.plan_optimal and len(result.plan) == 3
     assert result.simulations < 5000  # it stopped at the proof, not at the budget

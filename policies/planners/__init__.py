@@ -6,7 +6,7 @@ from typing import Callable
 
 from .base import Budget, Planner, RandomPlanner
 from .greedy import DEFAULT_K as DEFAULT_GREEDY_K, GreedyKPlanner, GreedyPlanner
-from .mcts import MCTSConfig, MCTSPlanner, network_mcts
+from .mcts import DEFAULT_DECISION_SECONDS, UNSOLVED_EXTENSION, MCTSConfig, MCTSPlanner, network_mcts
 from .network_policy import network_policy
 
 
@@ -56,4 +56,9 @@ def make_planner(name: str, budget: Budget = Budget(), **options) -> Planner:
     return factory(budget=budget, **options)
 
 
-__all__ = ["Budget", "DEFAULT_GREEDY_K", "Planner", "PLANNERS", "make_planner", "UnknownPlannerError"]
+# What "the planner's own" per-decision budget is, for help texts (the numbers live in mcts.py).
+DEFAULT_BUDGET_NOTE = (f"the MCTS planners {DEFAULT_DECISION_SECONDS:g} s, {UNSOLVED_EXTENSION:g}x while no solution "
+                       "is known at the start of an episode")
+
+__all__ = ["Budget", "DEFAULT_BUDGET_NOTE", "DEFAULT_GREEDY_K", "Planner", "PLANNERS", "make_planner",
+           "UnknownPlannerError"]

@@ -19,20 +19,33 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Protocol
 
 import numpy as np
 
-from ..grid_world import GridState, GridWorld, Primitive
+from ..grid_world import GridState, GridWorld, Primitive, decode_action
 from ..lower_bound import lower_bound
 from ..problem import Action
 from .base import Budget, SeededPlanner, random_action
 from .greedy import greedy_action, play_out
 
-# A prior function maps (world, node being expanded, legal mask) to (N, 5) non-negative weights
-# over legal actions (it may keep per-node data on the node, as the network its LSTM state).
-PriorFn = Callable[[GridWorld, "Node", np.ndarray], np.ndarray]
-UNSOLVED = -1000.0
+UNSOLVED = -1000.0  # the value of a failed episode, less its final lower bound (see _value_of)
+MOVE_VALUE = 1.0  # what one move costs: a node's value is its best child's, one move worse
+# Budget per decision, where neither the caller's Budget nor the config sets one (MCTSConfig).
+DEFAULT_DECISION_SECONDS = 1.0
+DEFAULT_DECISION_SIMULATIONS = 400
+# The first decisions of an episode may search this many times longer while no solution is known.
+UNSOLVED_EXTENSION = 5.0
+# Heuristic prior weights (relative: normalised over the legal actions when a node is expanded).
+PRIOR_ASTAR = 4.0  # an A* move straight to the target
+PRIOR_BLOCKER_SLIDE = 2.0  # a slide of an object in another's way (see _blocking_objects)
+PRIOR_OFF_TARGET_SLIDE = 0.5  # a slide of any other off-target object
+HOME_SLIDE_WEIGHT = 0.05  # a slide of an object that is already home
+NETWORK_PRIOR_MIX = 0.5  # the heuristic prior's share where a policy network guides the search
+FIRST_PLAY_URGENCY = 0.1  # an unexpanded action's value estimate: this far below its parent's
+BLOCKER_SLIDE_CHANCE = 0.8  # the unstick/defer rollouts' chance of sliding an object in the way
+ROLLOUT_UCB_C = 0.5  # exploration constant of the bandit over rollout policies (RolloutChoice)
+PARTIAL_ROLLOUT_SCORE = 0.5  # a failed rollout's bandit score: this times the fraction of objects home
 # The blocking-object test (rollouts, heuristic prior) treats an object whose A* legality the cheap
 # tests leave open and a full search cannot settle within this many poses as stuck (the tree's own
 # expansions are exact).
@@ -40,22 +53,46 @@ ROLLOUT_SEARCH_LIMIT = 600
 GREEDY_ROLLOUTS = ("plain", "unstick", "defer")
 
 
+class PolicyEvaluator(Protocol):
+    """A policy-value network as search uses it (``network.NetworkEvaluator``)."""
+
+    def evaluate(self, world: GridWorld, state: GridState, hidden=None,
+                 prev_action: Action | None = None) -> tuple[np.ndarray, float, object]: ...
+
+
+class PriorFn(Protocol):
+    """Maps (world, node being expanded, legal mask) to (N, 5) non-negative weights over legal
+    actions (it may keep per-node data on the node, as the network its LSTM state). ``evaluator``:
+    the policy network behind it, where one guides the search (its rollouts may use it too)."""
+
+    evaluator: PolicyEvaluator | None
+
+    def __call__(self, world: GridWorld, node: "Node", mask: np.ndarray) -> np.ndarray: ...
+
+
 @dataclass(frozen=True)
 class MCTSConfig:
-    simulations: int = 400  # per decision, at most (times unsolved_extension while nothing solves it)
-    seconds: float | None = 1.0  # per decision, at most (likewise)
+    simulations: int = DEFAULT_DECISION_SIMULATIONS  # per decision, at most (times unsolved_extension while nothing solves it)
+    seconds: float | None = DEFAULT_DECISION_SECONDS  # per decision, at most (likewise)
     c_puct: float = 1.0
     prior: str = "heuristic"  # "heuristic" | "uniform" | "network"
     # "greedy": a bandit over "plain", "unstick", "defer" (and "network", sampling the policy
     # network, where one guides the search); or one of those alone; or "random"
     rollout: str = "greedy"
     network_rollouts: bool = True  # the bandit may also roll out with the guiding network's policy
-    home_slide_weight: float = 0.05  # prior weight of sliding an object that is already home
+    home_slide_weight: float = HOME_SLIDE_WEIGHT  # prior weight of sliding an object that is already home
     followup_fraction: float = 0.05  # budget share of a decision that already follows a found solution
     # Budget multiple of the first decisions of an episode while no solution is known: a move
     # committed blind is what loses episodes, and once a plan exists later decisions are cheap.
-    unsolved_extension: float = 5.0
+    unsolved_extension: float = UNSOLVED_EXTENSION
     extended_searches: int = 2  # decisions per episode that may use the extension
+
+    def decision_limits(self, budget: Budget) -> tuple[float | None, int]:
+        """(seconds, simulations) of one decision: the caller's ``budget`` where it sets them, else
+        this config's. The one place the per-decision budget is resolved (extended by
+        ``unsolved_extension`` while no solution is known, cut by ``followup_fraction`` after)."""
+        seconds = budget.seconds if budget.seconds is not None else self.seconds
+        return seconds, budget.nodes if budget.nodes is not None else self.simulations
 
 
 @dataclass
@@ -85,7 +122,8 @@ class SearchResult:
     root: Node
 
 
-def heuristic_prior(world: GridWorld, state: GridState, mask: np.ndarray, home_slide_weight: float = 0.05) -> np.ndarray:
+def heuristic_prior(world: GridWorld, state: GridState, mask: np.ndarray,
+                    home_slide_weight: float = HOME_SLIDE_WEIGHT) -> np.ndarray:
     """A* moves first; slides of objects that sit on another object's target next; other slides
     of off-target objects after; sliding an object that is home last."""
     home = world.at_target(state)
@@ -93,14 +131,35 @@ def heuristic_prior(world: GridWorld, state: GridState, mask: np.ndarray, home_s
     blocking = _blocking_objects(world, state)
     for i in range(world.n):
         if mask[i, Primitive.ASTAR]:
-            w[i, Primitive.ASTAR] = 4.0
-        slide = home_slide_weight if home[i] else (2.0 if blocking[i] else 0.5)
+            w[i, Primitive.ASTAR] = PRIOR_ASTAR
+        slide = home_slide_weight if home[i] else (PRIOR_BLOCKER_SLIDE if blocking[i] else PRIOR_OFF_TARGET_SLIDE)
         w[i, :4] = np.where(mask[i, :4], slide, 0.0)
     return w
 
 
 def uniform_prior(world: GridWorld, state: GridState, mask: np.ndarray) -> np.ndarray:
     return mask.astype(float)
+
+
+class HeuristicPrior:
+    """:func:`heuristic_prior` as a search's prior function (no network)."""
+
+    evaluator: PolicyEvaluator | None = None
+
+    def __init__(self, home_slide_weight: float = HOME_SLIDE_WEIGHT):
+        self.home_slide_weight = home_slide_weight
+
+    def __call__(self, world: GridWorld, node: "Node", mask: np.ndarray) -> np.ndarray:
+        return heuristic_prior(world, node.state, mask, self.home_slide_weight)
+
+
+class UniformPrior:
+    """Every legal action alike (the paper's MCTS+Random)."""
+
+    evaluator: PolicyEvaluator | None = None
+
+    def __call__(self, world: GridWorld, node: "Node", mask: np.ndarray) -> np.ndarray:
+        return uniform_prior(world, node.state, mask)
 
 
 def _blocking_objects(world: GridWorld, state: GridState) -> np.ndarray:
@@ -140,7 +199,8 @@ def _off_target_shuffled(world: GridWorld, state: GridState, rng: np.random.Gene
     return off
 
 
-def _blocker_slide(world: GridWorld, state: GridState, rng: np.random.Generator, chance: float = 0.8) -> Action | None:
+def _blocker_slide(world: GridWorld, state: GridState, rng: np.random.Generator,
+                   chance: float = BLOCKER_SLIDE_CHANCE) -> Action | None:
     """With probability ``chance``, a random slide of an object in the way (``_blocking_objects``;
     home objects too: one at a narrow entrance must step aside and come back), else None."""
     if rng.random() >= chance:
@@ -183,7 +243,7 @@ def _greedy_defer_action(world: GridWorld, state: GridState, rng: np.random.Gene
     return greedy_action(world, state, rng)
 
 
-def _network_rollout(world: GridWorld, node: Node, evaluator, rng: np.random.Generator,
+def _network_rollout(world: GridWorld, node: Node, evaluator: PolicyEvaluator, rng: np.random.Generator,
                      max_moves: float = math.inf) -> tuple[list[Action], GridState]:
     """A simulation sampling the policy network's masked policy (the paper's rollout), the LSTM
     carried from the node's parent along the simulated moves."""
@@ -198,7 +258,7 @@ def _network_rollout(world: GridWorld, node: Node, evaluator, rng: np.random.Gen
         if total <= 0:
             return None
         k = int(rng.choice(flat.size, p=flat / total))
-        prev = (k // priors.shape[1], k % priors.shape[1])
+        prev = decode_action(k)
         return prev
 
     return play_out(world, node.state, choose, max_moves)
@@ -210,7 +270,7 @@ class RolloutChoice:
     policy works (plain greedy is cheap and often enough; "unstick" and "defer" untangle different
     deadlocks but cost more), so the planner learns it per episode instead of alternating blindly."""
 
-    def __init__(self, kinds: tuple[str, ...] = GREEDY_ROLLOUTS, c: float = 0.5):
+    def __init__(self, kinds: tuple[str, ...] = GREEDY_ROLLOUTS, c: float = ROLLOUT_UCB_C):
         self.kinds = kinds
         self.c = c
         self.total = {k: 0.0 for k in kinds}
@@ -246,7 +306,7 @@ class Search:
         self.config = config
         self.prior_fn = prior_fn
         self.rng = rng
-        self.evaluator = getattr(prior_fn, "evaluator", None)  # the policy network, where one guides the search
+        self.evaluator = prior_fn.evaluator  # the policy network, where one guides the search
         self.rollout_choice = rollout_choice or RolloutChoice()
         self.v_min = math.inf
         self.v_max = -math.inf
@@ -276,13 +336,13 @@ class Search:
         sqrt_n = math.sqrt(node.visits + 1)
         best, best_score = None, -math.inf
         for action, child in node.children.items():
-            q = self._normalised(child.value - 1.0)
+            q = self._normalised(child.value - MOVE_VALUE)
             score = q + self.config.c_puct * child.prior * sqrt_n / (1 + child.visits)
             if score > best_score:
                 best, best_score = (action, child.prior, child), score
         if node.pending:
             action, prior = node.pending[0]
-            q = self._normalised(node.value) - 0.1  # first-play urgency: a bit below the parent
+            q = self._normalised(node.value) - FIRST_PLAY_URGENCY  # a bit below the parent
             score = q + self.config.c_puct * prior * sqrt_n
             if score > best_score:
                 best = (action, prior, None)
@@ -317,7 +377,8 @@ class Search:
             rollout, final = _rollout(self.world, node.state, self.rng, kind, limit - len(path) - 1)
         value = _value_of(self.world, final, len(rollout))
         if self.config.rollout == "greedy":
-            self.rollout_choice.record(kind, 1.0 if final.success else 0.5 * float(self.world.at_target(final).mean()))
+            home = float(self.world.at_target(final).mean())
+            self.rollout_choice.record(kind, 1.0 if final.success else PARTIAL_ROLLOUT_SCORE * home)
         actions = path + rollout
         # back up: the value at each ancestor is one move worse per step
         v = value
@@ -328,7 +389,7 @@ class Search:
                 n.value = v
             self.v_min = min(self.v_min, v)
             self.v_max = max(self.v_max, v)
-            v = v - 1.0 if v > UNSOLVED else v
+            v = v - MOVE_VALUE if v > UNSOLVED else v
             n = n.parent
         return actions, value
 
@@ -342,8 +403,7 @@ def run_search(world: GridWorld, root: Node, config: MCTSConfig, prior_fn: Prior
     best = list(incumbent) if incumbent else []
     best_len = len(best) if best else math.inf
     search = Search(world, config, prior_fn, rng, rollout_choice)
-    seconds = budget.seconds if budget.seconds is not None else config.seconds
-    max_sims = budget.nodes if budget.nodes is not None else config.simulations
+    seconds, max_sims = config.decision_limits(budget)
     ext = 1.0 if best else max(1.0, extension)
     start = time.perf_counter()
     sims = 0
@@ -374,7 +434,8 @@ class NetworkPrior:
     the action that led to it, so every path through the tree has its own history.
     """
 
-    def __init__(self, evaluator, mix: float = 0.5, home_slide_weight: float = 0.05):
+    def __init__(self, evaluator: PolicyEvaluator, mix: float = NETWORK_PRIOR_MIX,
+                 home_slide_weight: float = HOME_SLIDE_WEIGHT):
         self.evaluator = evaluator
         self.mix = mix
         self.home_slide_weight = home_slide_weight
@@ -410,12 +471,13 @@ class MCTSPlanner(SeededPlanner):
         self.config = config
         if name:
             self.name = name
+        self.prior_fn: PriorFn
         if prior_fn is not None:
             self.prior_fn = prior_fn
         elif config.prior == "uniform":
-            self.prior_fn = lambda w, node, m: uniform_prior(w, node.state, m)
+            self.prior_fn = UniformPrior()
         else:
-            self.prior_fn = lambda w, node, m: heuristic_prior(w, node.state, m, config.home_slide_weight)
+            self.prior_fn = HeuristicPrior(config.home_slide_weight)
         self._plan: list[Action] = []
         self._plan_optimal = False
         self._expected: bytes | None = None
@@ -432,7 +494,7 @@ class MCTSPlanner(SeededPlanner):
 
     def _new_rollout_choice(self) -> RolloutChoice:
         """The bandit's arms: the greedy rollout policies, and the network's where one guides."""
-        network = self.config.network_rollouts and getattr(self.prior_fn, "evaluator", None) is not None
+        network = self.config.network_rollouts and self.prior_fn.evaluator is not None
         kinds = GREEDY_ROLLOUTS + (("network",) if network else ())
         return RolloutChoice(kinds)
 
@@ -449,8 +511,7 @@ class MCTSPlanner(SeededPlanner):
             budget = self.budget
             if on_plan:  # a solution is in hand: only look for a shorter one, briefly
                 f = self.config.followup_fraction
-                seconds = self.budget.seconds if self.budget.seconds is not None else self.config.seconds
-                nodes = self.budget.nodes if self.budget.nodes is not None else self.config.simulations
+                seconds, nodes = self.config.decision_limits(self.budget)
                 budget = Budget(seconds=None if seconds is None else seconds * f, nodes=max(1, int(nodes * f)))
             extension = 1.0
             if not self._plan and self._extended < self.config.extended_searches:
