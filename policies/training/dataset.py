@@ -26,7 +26,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..generator import generate_problem
-from ..grid_world import GridWorld
+from ..grid_world import NUM_PRIMITIVES, GridWorld, encode_action
+from ..planners import DEFAULT_GREEDY_K
 from ..problem import Problem
 
 TRAINING_SEED_BASE = 10_000
@@ -44,7 +45,7 @@ def check_training_seed(seed: int) -> int:
 @dataclass
 class DatasetConfig:
     planner: str = "greedy-k"
-    k: int = 10  # greedy-k: randomized greedy runs per plan
+    k: int = DEFAULT_GREEDY_K  # greedy-k: randomized greedy runs per plan
     episodes: int = 300  # solved episodes wanted
     objects: tuple[int, ...] = (5, 10, 15, 20)
     seed: int = TRAINING_SEED_BASE
@@ -224,7 +225,7 @@ class EpisodeRecorder:
         return Episode(
             np.array(self.grids[:t], dtype=np.int8).reshape(t, m, m), self.targets,
             np.array(self.finished[:t], dtype=bool).reshape(t, self.slots), np.array(self.prev[:t], dtype=np.int64),
-            np.array(self.legal[:t], dtype=bool).reshape(t, 5 * self.slots), np.array(self.actions, dtype=np.int64),
+            np.array(self.legal[:t], dtype=bool).reshape(t, NUM_PRIMITIVES * self.slots), np.array(self.actions, dtype=np.int64),
             np.array(self.rewards, dtype=np.float32), bool(success), self.world.n,
         )
 
@@ -244,7 +245,7 @@ def replay_expert(problem: Problem, slots: int = 25) -> Episode | None:
         result = world.step(state, obj, prim)
         if not result.legal:
             return None
-        prev = obj * 5 + prim
+        prev = encode_action(obj, prim)
         rec.outcome(prev, float(result.reward))
     return rec.episode(state.success) if len(rec.actions) else None
 
@@ -268,7 +269,7 @@ def collate(episodes: Sequence[Episode]):
     targets = np.zeros((t, b, m, m), dtype=np.int8)
     finished = np.zeros((t, b, slots), dtype=np.float32)
     prev = np.full((t, b), -1, dtype=np.int64)
-    legal = np.ones((t, b, 5 * slots), dtype=bool)  # padding: all legal, so no row is all -inf
+    legal = np.ones((t, b, NUM_PRIMITIVES * slots), dtype=bool)  # padding: all legal, so no row is all -inf
     actions = np.zeros((t, b), dtype=np.int64)
     valid = np.zeros((t, b), dtype=bool)
     for j, e in enumerate(episodes):

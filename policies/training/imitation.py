@@ -86,6 +86,24 @@ def batch_loss(net: PolicyValueNet, episodes: list[Episode], cfg: ILConfig):
     return policy_loss + cfg.value_coef * value_loss, policy_loss, value_loss, correct, frames
 
 
+HISTORY_KEYS = ("train_loss", "val_loss", "train_acc", "val_acc", "train_value_loss", "val_value_loss", "seconds")
+VAL_BATCH_FRAMES = 512  # validation needs no gradient: larger batches
+SPLIT_SEED_TAG, SHUFFLE_SEED_TAG = 1, 2  # the split and the shuffling are seeded by (seed, tag)
+
+
+@dataclass
+class _Run:
+    """What training starts from: the network and optimizer, the epoch, the curves so far, the
+    shuffling generator and the command lines that produced the weights."""
+
+    net: PolicyValueNet
+    optimizer: torch.optim.Optimizer
+    start_epoch: int
+    history: dict[str, list[float]]
+    shuffle_rng: np.random.Generator
+    commands: list[str]
+
+
 def train_imitation(cfg: ILConfig, out: str | Path, *, resume: str | Path | None = None, plot: str | Path | None = None,
                     command: str = "", progress: bool = True, log=print) -> dict:
     """Train (or resume) and save a checkpoint to ``out`` after every epoch; returns the last epoch's figures."""
@@ -93,64 +111,21 @@ def train_imitation(cfg: ILConfig, out: str | Path, *, resume: str | Path | None
         raise FileExistsError(f"{out} exists; refusing to overwrite it (resume from it with --resume)")
     torch.set_num_threads(cfg.threads)
     t_start = time.perf_counter()
-    commands = [command]
-
-    # -- data -------------------------------------------------------------------------------
-    episodes, data_desc = load_episodes(cfg.data, cfg.workers)
-    if len(episodes) < 2:
-        raise ValueError(f"need at least 2 replayable expert episodes in {cfg.data}, found {len(episodes)}")
-    split_rng = np.random.default_rng([cfg.seed, 1])
-    order = split_rng.permutation(len(episodes))
-    n_val = max(1, int(round(cfg.val_fraction * len(episodes))))
-    val = [episodes[i] for i in order[:n_val]]
-    train = [episodes[i] for i in order[n_val:]]
-    data_desc.update(train_episodes=len(train), val_episodes=len(val))
-
-    # -- network, optimizer, or the state to resume ------------------------------------------
-    history: dict[str, list[float]] = {k: [] for k in ("train_loss", "val_loss", "train_acc", "val_acc", "train_value_loss", "val_value_loss", "seconds")}
-    start_epoch = 0
-    shuffle_rng = np.random.default_rng([cfg.seed, 2])
-    if resume is not None:
-        net, meta, extra = load_checkpoint(resume, with_extra=True)
-        optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr)
-        optimizer.load_state_dict(extra["optimizer"])
-        start_epoch = int(extra["epoch"])
-        commands = list(meta.get("commands", [])) + [command]
-        history = extra["history"]
-        shuffle_rng.bit_generator.state = extra["shuffle_rng"]
-        log(f"resuming from {resume} at epoch {start_epoch}")
-    else:
-        torch.manual_seed(cfg.seed)
-        net = PolicyValueNet(make_config(cfg.arch))
-        optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    train, val, data_desc = _split_data(cfg)
+    run = _start_run(cfg, resume, command, log)
     lengths = [len(e) for e in train]
-
     bar = None
     if progress:
         from tqdm import tqdm
         import sys
 
-        bar = tqdm(total=cfg.epochs, initial=start_epoch, desc="imitation", unit="epoch", file=sys.stderr, dynamic_ncols=True)
+        bar = tqdm(total=cfg.epochs, initial=run.start_epoch, desc="imitation", unit="epoch", file=sys.stderr,
+                   dynamic_ncols=True)
     last: dict = {}
-    for epoch in range(start_epoch, cfg.epochs):
+    for epoch in range(run.start_epoch, cfg.epochs):
         t0 = time.perf_counter()
-        # -- one pass over the training episodes ------------------------------------------------
-        net.train()
-        sums = np.zeros(4)  # policy loss * frames, value loss * frames, correct, frames
-        for batch in pack_batches(lengths, shuffle_rng.permutation(len(train)), cfg.batch_frames):
-            loss, pl, vl, correct, frames = batch_loss(net, [train[i] for i in batch], cfg)
-            optimizer.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
-            optimizer.step()
-            sums += [pl.item() * frames.item(), vl.item() * frames.item(), correct.item(), frames.item()]
-        # -- validation -------------------------------------------------------------------------
-        net.eval()
-        vsums = np.zeros(4)
-        with torch.no_grad():
-            for batch in pack_batches([len(e) for e in val], range(len(val)), 512):
-                _, pl, vl, correct, frames = batch_loss(net, [val[i] for i in batch], cfg)
-                vsums += [pl.item() * frames.item(), vl.item() * frames.item(), correct.item(), frames.item()]
+        sums = _train_epoch(cfg, run, train, lengths)
+        vsums = _validate(cfg, run.net, val)
         last = {
             "epoch": epoch + 1,
             "train_loss": sums[0] / sums[3], "train_value_loss": sums[1] / sums[3], "train_acc": sums[2] / sums[3],
@@ -158,22 +133,7 @@ def train_imitation(cfg: ILConfig, out: str | Path, *, resume: str | Path | None
             "seconds": time.perf_counter() - t0,
         }
         last = {k: float(v) if k != "epoch" else v for k, v in last.items()}
-        for k in history:
-            history[k].append(float(last[k]))
-        # -- checkpoint and curve after every epoch ---------------------------------------------
-        meta = {
-            "stage": "imitation", "config": asdict(cfg), "data": data_desc, "seeds": {"split_shuffle_init": cfg.seed},
-            "command": command, "commands": commands, "epoch": epoch + 1, "metrics": last,
-            "training_seconds": sum(history["seconds"]),
-        }
-        extra = {"optimizer": optimizer.state_dict(), "epoch": epoch + 1, "history": history,
-                 "shuffle_rng": shuffle_rng.bit_generator.state}
-        save_checkpoint(out, net, meta, overwrite=True, extra=extra)
-        if plot:
-            plot_curves(history, plot, [("cross-entropy (expert move)", ("train_loss", "val_loss")),
-                                        ("accuracy (argmax = expert)", ("train_acc", "val_acc")),
-                                        ("value loss (scaled)", ("train_value_loss", "val_value_loss"))],
-                        xlabel="epoch", title=f"imitation: {data_desc['train_episodes']} train / {data_desc['val_episodes']} val episodes")
+        _save(cfg, run, out, plot, command, data_desc, last)
         if bar is not None:
             bar.update(1)
             bar.set_postfix(loss=f"{last['train_loss']:.3f}", val=f"{last['val_loss']:.3f}", acc=f"{last['val_acc']:.2f}")
@@ -181,3 +141,80 @@ def train_imitation(cfg: ILConfig, out: str | Path, *, resume: str | Path | None
         bar.close()
     last["wall_seconds"] = time.perf_counter() - t_start
     return last
+
+
+def _split_data(cfg: ILConfig) -> tuple[list[Episode], list[Episode], dict]:
+    """The replayed expert episodes, split into training and validation (seeded), and their description."""
+    episodes, data_desc = load_episodes(cfg.data, cfg.workers)
+    if len(episodes) < 2:
+        raise ValueError(f"need at least 2 replayable expert episodes in {cfg.data}, found {len(episodes)}")
+    split_rng = np.random.default_rng([cfg.seed, SPLIT_SEED_TAG])
+    order = split_rng.permutation(len(episodes))
+    n_val = max(1, int(round(cfg.val_fraction * len(episodes))))
+    val = [episodes[i] for i in order[:n_val]]
+    train = [episodes[i] for i in order[n_val:]]
+    data_desc.update(train_episodes=len(train), val_episodes=len(val))
+    return train, val, data_desc
+
+
+def _start_run(cfg: ILConfig, resume, command: str, log) -> _Run:
+    """Fresh seeded weights, or the state of the checkpoint to resume."""
+    shuffle_rng = np.random.default_rng([cfg.seed, SHUFFLE_SEED_TAG])
+    if resume is not None:
+        net, meta, extra = load_checkpoint(resume, with_extra=True)
+        optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+        optimizer.load_state_dict(extra["optimizer"])
+        shuffle_rng.bit_generator.state = extra["shuffle_rng"]
+        log(f"resuming from {resume} at epoch {int(extra['epoch'])}")
+        return _Run(net, optimizer, int(extra["epoch"]), extra["history"], shuffle_rng,
+                    list(meta.get("commands", [])) + [command])
+    torch.manual_seed(cfg.seed)
+    net = PolicyValueNet(make_config(cfg.arch))
+    optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    return _Run(net, optimizer, 0, {k: [] for k in HISTORY_KEYS}, shuffle_rng, [command])
+
+
+def _train_epoch(cfg: ILConfig, run: _Run, train: list[Episode], lengths: list[int]) -> np.ndarray:
+    """One pass over the training episodes; returns (policy loss * frames, value loss * frames,
+    correct, frames) summed."""
+    run.net.train()
+    sums = np.zeros(4)
+    for batch in pack_batches(lengths, run.shuffle_rng.permutation(len(train)), cfg.batch_frames):
+        loss, pl, vl, correct, frames = batch_loss(run.net, [train[i] for i in batch], cfg)
+        run.optimizer.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(run.net.parameters(), cfg.max_grad_norm)
+        run.optimizer.step()
+        sums += [pl.item() * frames.item(), vl.item() * frames.item(), correct.item(), frames.item()]
+    return sums
+
+
+def _validate(cfg: ILConfig, net: PolicyValueNet, val: list[Episode]) -> np.ndarray:
+    """The same sums over the validation episodes, without gradients."""
+    net.eval()
+    vsums = np.zeros(4)
+    with torch.no_grad():
+        for batch in pack_batches([len(e) for e in val], range(len(val)), VAL_BATCH_FRAMES):
+            _, pl, vl, correct, frames = batch_loss(net, [val[i] for i in batch], cfg)
+            vsums += [pl.item() * frames.item(), vl.item() * frames.item(), correct.item(), frames.item()]
+    return vsums
+
+
+def _save(cfg: ILConfig, run: _Run, out, plot, command: str, data_desc: dict, last: dict) -> None:
+    """The curve and the checkpoint after every epoch."""
+    history = run.history
+    for k in history:
+        history[k].append(float(last[k]))
+    meta = {
+        "stage": "imitation", "config": asdict(cfg), "data": data_desc, "seeds": {"split_shuffle_init": cfg.seed},
+        "command": command, "commands": run.commands, "epoch": last["epoch"], "metrics": last,
+        "training_seconds": sum(history["seconds"]),
+    }
+    extra = {"optimizer": run.optimizer.state_dict(), "epoch": last["epoch"], "history": history,
+             "shuffle_rng": run.shuffle_rng.bit_generator.state}
+    save_checkpoint(out, run.net, meta, overwrite=True, extra=extra)
+    if plot:
+        plot_curves(history, plot, [("cross-entropy (expert move)", ("train_loss", "val_loss")),
+                                    ("accuracy (argmax = expert)", ("train_acc", "val_acc")),
+                                    ("value loss (scaled)", ("train_value_loss", "val_value_loss"))],
+                    xlabel="epoch", title=f"imitation: {data_desc['train_episodes']} train / {data_desc['val_episodes']} val episodes")

@@ -34,14 +34,17 @@ import numpy as np
 import torch
 
 from ..generator import generate_problem
-from ..grid_world import GridWorld
+from ..grid_world import GridWorld, decode_action
 from ..network import NetConfig, PolicyValueNet, load_checkpoint, make_config, masked_log_softmax, save_checkpoint
 from ..observation import action_mask_flat
+from ..problem import T_MAX
 from .curves import plot_curves
 from .dataset import PPO_SEED_BASE, Episode, EpisodeRecorder, check_training_seed, collate, pack_batches, pad_time
 
 
 SCRATCH = "scratch"  # init value: start from fresh weights instead of an imitation checkpoint
+INFEASIBLE_RETRIES = 20  # instance ids tried per episode slot before playing an infeasible one
+RETRY_ID_STRIDE = 1_000_003  # a retry's instance id offset (a prime, far beyond any slot's own ids)
 
 
 @dataclass
@@ -95,7 +98,7 @@ def play_episode(net: PolicyValueNet, world: GridWorld, gen: torch.Generator) ->
                                                       torch.tensor([prev]), torch.from_numpy(legal).unsqueeze(0), hidden)
             probs = torch.softmax(logits[0], -1)
             action = int(torch.multinomial(probs, 1, generator=gen))
-            result = world.step(state, action // 5, action % 5)
+            result = world.step(state, *decode_action(action))
             assert result.legal, "a masked policy sampled an illegal action"
             logps.append(float(torch.log(probs[action])))
             values.append(float(value[0]))
@@ -114,8 +117,8 @@ def collect(job: tuple) -> list[dict]:
     for j, k in ids:
         n = objects[j % len(objects)]
         # skip provably infeasible instances: try the next instance ids of this slot
-        for attempt in range(20):
-            problem = generate_problem(n, np.random.default_rng([seed, n, k + attempt * 1_000_003]))
+        for attempt in range(INFEASIBLE_RETRIES):
+            problem = generate_problem(n, np.random.default_rng([seed, n, k + attempt * RETRY_ID_STRIDE]))
             world = GridWorld(problem)
             if not world.infeasible_objects():
                 break
@@ -137,6 +140,26 @@ def gae(rewards: np.ndarray, values: np.ndarray, gamma: float, lam: float) -> tu
     return adv, adv + values
 
 
+@dataclass
+class _Run:
+    """What a run starts from: the network and its optimizer, the iteration to start at, the curves
+    so far, what the weights came from and the command lines that produced them."""
+
+    net: PolicyValueNet
+    optimizer: torch.optim.Optimizer
+    start: int
+    history: dict[str, list[float]]
+    init_desc: dict | None
+    commands: list[str]
+
+
+HISTORY_KEYS = ("mean_return", "success_rate", "mean_steps", "policy_loss", "value_loss", "entropy", "approx_kl",
+                "clipfrac", "seconds")
+ADAM_EPS = 1e-5  # CleanRL's PPO setting
+ADV_NORM_EPS = 1e-8  # keeps the advantage normalisation finite on a constant batch
+UPDATE_SEED_TAG = 99  # the minibatch order of iteration i is seeded by (seed, i, this)
+
+
 def train_ppo(cfg: PPOConfig, out: str | Path, *, init: str | Path | None = None, resume: str | Path | None = None,
               plot: str | Path | None = None, command: str = "", progress: bool = True, log=print) -> dict:
     """Train from ``init`` (an imitation checkpoint) or ``resume``; checkpoint to ``out`` every iteration."""
@@ -147,128 +170,20 @@ def train_ppo(cfg: PPOConfig, out: str | Path, *, init: str | Path | None = None
         raise ValueError("give exactly one of init (an imitation checkpoint or SCRATCH) and resume (PPO checkpoint)")
     torch.set_num_threads(cfg.threads)
     t_start = time.perf_counter()
-
-    # -- network and optimizer, or the state to resume ---------------------------------------
-    history = {k: [] for k in ("mean_return", "success_rate", "mean_steps", "policy_loss", "value_loss", "entropy",
-                               "approx_kl", "clipfrac", "seconds")}
-    start = 0
-    if resume is not None:
-        net, meta, extra = load_checkpoint(resume, with_extra=True)
-        optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=1e-5)
-        optimizer.load_state_dict(extra["optimizer"])
-        start, history = int(extra["iteration"]), extra["history"]
-        init_desc = meta.get("init")
-        commands = list(meta.get("commands", [])) + [command]
-        log(f"resuming from {resume} at iteration {start}")
-    elif str(init) == SCRATCH:  # the paper's PPO-only rows: fresh weights from the seed
-        torch.manual_seed(cfg.seed)
-        net = PolicyValueNet(make_config(cfg.arch))
-        optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=1e-5)
-        init_desc = {"path": None, "stage": "scratch", "arch": cfg.arch, "seeds": {"weights": cfg.seed}}
-        commands = [command]
-    else:
-        net, init_meta = load_checkpoint(init)
-        optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=1e-5)
-        init_desc = {"path": str(init), "stage": init_meta.get("stage"), "data": init_meta.get("data"),
-                     "seeds": init_meta.get("seeds"), "command": init_meta.get("command")}
-        commands = [command]
+    run = _start_run(cfg, init, resume, command, log)
     torch.manual_seed(cfg.seed)
     objects = tuple(int(n) for n in cfg.objects)
-
-    pool = None
-    if cfg.workers > 1:
-        pool = mp.get_context("spawn").Pool(cfg.workers, initializer=_worker_init, initargs=(asdict(net.config),))
-    else:
-        _worker_init(asdict(net.config))
-        torch.set_num_threads(cfg.threads)
+    pool = _start_workers(cfg, run.net)
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=cfg.iterations, initial=start, desc="ppo", unit="it", file=sys.stderr, dynamic_ncols=True)
+        bar = tqdm(total=cfg.iterations, initial=run.start, desc="ppo", unit="it", file=sys.stderr, dynamic_ncols=True)
     last: dict = {}
     try:
-        for it in range(start, cfg.iterations):
-            t0 = time.perf_counter()
-            # -- 1. rollouts with the current weights -------------------------------------------------
-            weights = {k: v.detach().clone() for k, v in net.state_dict().items()}
-            ids = [(j, it * cfg.episodes + j) for j in range(cfg.episodes)]
-            jobs = [(weights, ids[w::cfg.workers], objects, cfg.seed, it, w) for w in range(cfg.workers)]
-            results = pool.map(collect, jobs) if pool is not None else [collect(j) for j in jobs]
-            records = [r for rs in results for r in rs]
-            if not records:
-                raise RuntimeError("no episode was played this iteration")
-            episodes = [r["episode"] for r in records]
-
-            # -- 2. GAE per episode, advantages normalised over the batch ------------------------------
-            advs, rets = zip(*(gae(e.rewards, r["value"], cfg.gamma, cfg.gae_lambda) for e, r in zip(episodes, records)))
-            flat_adv = np.concatenate(advs)
-            if cfg.norm_adv and len(flat_adv) > 1:
-                advs = [(a - flat_adv.mean()) / (flat_adv.std() + 1e-8) for a in advs]
-
-            # -- 3. clipped PPO update over minibatches of whole episodes -------------------------------
-            net.train()
-            scale = net.config.value_scale
-            lengths = [len(e) for e in episodes]
-            stats = {"policy_loss": [], "value_loss": [], "entropy": [], "approx_kl": [], "clipfrac": []}
-            rng = np.random.default_rng([cfg.seed, it, 99])
-            for _ in range(cfg.update_epochs):
-                for mb in pack_batches(lengths, rng.permutation(len(episodes)), cfg.minibatch_frames):
-                    b = collate([episodes[i] for i in mb])
-                    t = b["valid"].shape[0]
-                    old_logp = pad_time([records[i]["logp"] for i in mb], t)
-                    adv = pad_time([advs[i] for i in mb], t)
-                    ret = pad_time([rets[i] for i in mb], t)
-                    valid = b["valid"].float()
-                    frames = valid.sum()
-                    # the LSTM recomputed over each stored episode from its first step
-                    logits, values = net.forward_sequence(b["grids"], b["targets"], b["finished"], b["prev"], b["legal"])
-                    logp_all = masked_log_softmax(logits)
-                    logp = logp_all.gather(-1, b["actions"].unsqueeze(-1)).squeeze(-1)
-                    probs = logp_all.exp() * b["legal"]
-                    entropy = -(probs * logp_all).sum(-1)  # masked actions: probability 0, no term
-                    log_ratio = logp - old_logp
-                    ratio = log_ratio.exp()
-                    pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - cfg.clip, 1 + cfg.clip))
-                    pg_loss = (pg_loss * valid).sum() / frames
-                    v_loss = 0.5 * ((((values - ret) / scale) ** 2) * valid).sum() / frames
-                    ent = (entropy * valid).sum() / frames
-                    loss = pg_loss + cfg.value_coef * v_loss - cfg.entropy_coef * ent
-                    optimizer.zero_grad()
-                    loss.backward()
-                    torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
-                    optimizer.step()
-                    with torch.no_grad():
-                        stats["policy_loss"].append(pg_loss.item())
-                        stats["value_loss"].append(v_loss.item())
-                        stats["entropy"].append(ent.item())
-                        stats["approx_kl"].append((((ratio - 1) - log_ratio) * valid).sum().item() / frames.item())
-                        stats["clipfrac"].append((((ratio - 1).abs() > cfg.clip).float() * valid).sum().item() / frames.item())
-            net.eval()
-
-            # -- 4. curve and checkpoint ---------------------------------------------------------------
-            last = {
-                "iteration": it + 1,
-                "mean_return": float(np.mean([e.rewards.sum() for e in episodes])),
-                "success_rate": float(np.mean([e.success for e in episodes])),
-                "mean_steps": float(np.mean([len(e) if e.success else 50 for e in episodes])),
-                **{k: float(np.mean(v)) for k, v in stats.items()},
-                "episodes": len(episodes), "frames": int(sum(lengths)),
-                "seconds": time.perf_counter() - t0,
-            }
-            for k in history:
-                history[k].append(float(last[k]))
-            meta = {"stage": "ppo", "config": asdict(cfg), "init": init_desc, "seeds": {"rollouts": cfg.seed},
-                    "command": command, "commands": commands, "iteration": it + 1, "metrics": last,
-                    "training_seconds": sum(history["seconds"]),
-                    "data": {"rollouts": f"generated instances, objects {list(objects)}, seed {cfg.seed}, "
-                                         f"{cfg.episodes} episodes per iteration"}}
-            save_checkpoint(out, net, meta, overwrite=True,
-                            extra={"optimizer": optimizer.state_dict(), "iteration": it + 1, "history": history})
-            if plot:
-                plot_curves(history, plot, [("mean episode return", ("mean_return",)), ("success rate", ("success_rate",)),
-                                            ("losses", ("policy_loss", "value_loss")), ("KL / clip fraction", ("approx_kl", "clipfrac"))],
-                            xlabel="iteration", title=f"PPO: {cfg.episodes} episodes per iteration, {cfg.workers} workers")
+        for it in range(run.start, cfg.iterations):
+            last = _iteration(cfg, run, pool, it, objects)
+            _save(cfg, run, out, plot, command, objects, last)
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(ret=f"{last['mean_return']:.1f}", sr=f"{last['success_rate']:.2f}")
@@ -280,3 +195,138 @@ def train_ppo(cfg: PPOConfig, out: str | Path, *, init: str | Path | None = None
             bar.close()
     last["wall_seconds"] = time.perf_counter() - t_start
     return last
+
+
+def _start_run(cfg: PPOConfig, init, resume, command: str, log) -> _Run:
+    """The network and optimizer: resumed from a PPO checkpoint, fresh (SCRATCH) or from ``init``."""
+    if resume is not None:
+        net, meta, extra = load_checkpoint(resume, with_extra=True)
+        optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=ADAM_EPS)
+        optimizer.load_state_dict(extra["optimizer"])
+        log(f"resuming from {resume} at iteration {int(extra['iteration'])}")
+        return _Run(net, optimizer, int(extra["iteration"]), extra["history"], meta.get("init"),
+                    list(meta.get("commands", [])) + [command])
+    history: dict[str, list[float]] = {k: [] for k in HISTORY_KEYS}
+    if str(init) == SCRATCH:  # the paper's PPO-only rows: fresh weights from the seed
+        torch.manual_seed(cfg.seed)
+        net = PolicyValueNet(make_config(cfg.arch))
+        init_desc = {"path": None, "stage": "scratch", "arch": cfg.arch, "seeds": {"weights": cfg.seed}}
+    else:
+        net, init_meta = load_checkpoint(init)
+        init_desc = {"path": str(init), "stage": init_meta.get("stage"), "data": init_meta.get("data"),
+                     "seeds": init_meta.get("seeds"), "command": init_meta.get("command")}
+    optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=ADAM_EPS)
+    return _Run(net, optimizer, 0, history, init_desc, [command])
+
+
+def _start_workers(cfg: PPOConfig, net: PolicyValueNet):
+    """The rollout pool (None with one worker: rollouts then run in this process)."""
+    if cfg.workers > 1:
+        return mp.get_context("spawn").Pool(cfg.workers, initializer=_worker_init, initargs=(asdict(net.config),))
+    _worker_init(asdict(net.config))
+    torch.set_num_threads(cfg.threads)
+    return None
+
+
+def _iteration(cfg: PPOConfig, run: _Run, pool, it: int, objects: tuple[int, ...]) -> dict:
+    """One iteration (rollouts, GAE, the clipped update); returns its figures."""
+    t0 = time.perf_counter()
+    # -- 1. rollouts with the current weights -------------------------------------------------
+    weights = {k: v.detach().clone() for k, v in run.net.state_dict().items()}
+    ids = [(j, it * cfg.episodes + j) for j in range(cfg.episodes)]
+    jobs = [(weights, ids[w::cfg.workers], objects, cfg.seed, it, w) for w in range(cfg.workers)]
+    results = pool.map(collect, jobs) if pool is not None else [collect(j) for j in jobs]
+    records = [r for rs in results for r in rs]
+    if not records:
+        raise RuntimeError("no episode was played this iteration")
+    episodes = [r["episode"] for r in records]
+
+    # -- 2. GAE per episode, advantages normalised over the batch ------------------------------
+    advs, rets = zip(*(gae(e.rewards, r["value"], cfg.gamma, cfg.gae_lambda) for e, r in zip(episodes, records)))
+    flat_adv = np.concatenate(advs)
+    if cfg.norm_adv and len(flat_adv) > 1:
+        advs = [(a - flat_adv.mean()) / (flat_adv.std() + ADV_NORM_EPS) for a in advs]
+
+    # -- 3. clipped PPO update over minibatches of whole episodes -------------------------------
+    stats = _update(cfg, run, it, episodes, [r["logp"] for r in records], advs, rets)
+    return {
+        "iteration": it + 1,
+        "mean_return": float(np.mean([e.rewards.sum() for e in episodes])),
+        "success_rate": float(np.mean([e.success for e in episodes])),
+        "mean_steps": float(np.mean([len(e) if e.success else T_MAX for e in episodes])),  # unsolved: T_max
+        **{k: float(np.mean(v)) for k, v in stats.items()},
+        "episodes": len(episodes), "frames": int(sum(len(e) for e in episodes)),
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def _update(cfg: PPOConfig, run: _Run, it: int, episodes: list[Episode], logps: list[np.ndarray], advs, rets
+            ) -> dict[str, list[float]]:
+    """``update_epochs`` passes over minibatches of whole episodes; returns each minibatch's figures."""
+    net = run.net
+    net.train()
+    lengths = [len(e) for e in episodes]
+    stats: dict[str, list[float]] = {"policy_loss": [], "value_loss": [], "entropy": [], "approx_kl": [], "clipfrac": []}
+    rng = np.random.default_rng([cfg.seed, it, UPDATE_SEED_TAG])
+    for _ in range(cfg.update_epochs):
+        for mb in pack_batches(lengths, rng.permutation(len(episodes)), cfg.minibatch_frames):
+            b = collate([episodes[i] for i in mb])
+            t = b["valid"].shape[0]
+            old_logp = pad_time([logps[i] for i in mb], t)
+            loss, figures = _minibatch_loss(cfg, net, b, old_logp, pad_time([advs[i] for i in mb], t),
+                                            pad_time([rets[i] for i in mb], t))
+            run.optimizer.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
+            run.optimizer.step()
+            for k, v in figures().items():
+                stats[k].append(v)
+    net.eval()
+    return stats
+
+
+def _minibatch_loss(cfg: PPOConfig, net: PolicyValueNet, b: dict, old_logp, adv, ret):
+    """The PPO loss of one minibatch, and a function giving its figures (read after the step)."""
+    valid = b["valid"].float()
+    frames = valid.sum()
+    # the LSTM recomputed over each stored episode from its first step
+    logits, values = net.forward_sequence(b["grids"], b["targets"], b["finished"], b["prev"], b["legal"])
+    logp_all = masked_log_softmax(logits)
+    logp = logp_all.gather(-1, b["actions"].unsqueeze(-1)).squeeze(-1)
+    probs = logp_all.exp() * b["legal"]
+    entropy = -(probs * logp_all).sum(-1)  # masked actions: probability 0, no term
+    log_ratio = logp - old_logp
+    ratio = log_ratio.exp()
+    pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - cfg.clip, 1 + cfg.clip))
+    pg_loss = (pg_loss * valid).sum() / frames
+    v_loss = 0.5 * ((((values - ret) / net.config.value_scale) ** 2) * valid).sum() / frames
+    ent = (entropy * valid).sum() / frames
+    loss = pg_loss + cfg.value_coef * v_loss - cfg.entropy_coef * ent
+
+    def figures() -> dict[str, float]:
+        with torch.no_grad():
+            return {
+                "policy_loss": pg_loss.item(), "value_loss": v_loss.item(), "entropy": ent.item(),
+                "approx_kl": (((ratio - 1) - log_ratio) * valid).sum().item() / frames.item(),
+                "clipfrac": (((ratio - 1).abs() > cfg.clip).float() * valid).sum().item() / frames.item(),
+            }
+
+    return loss, figures
+
+
+def _save(cfg: PPOConfig, run: _Run, out, plot, command: str, objects: tuple[int, ...], last: dict) -> None:
+    """The curve and the checkpoint after an iteration."""
+    history = run.history
+    for k in history:
+        history[k].append(float(last[k]))
+    meta = {"stage": "ppo", "config": asdict(cfg), "init": run.init_desc, "seeds": {"rollouts": cfg.seed},
+            "command": command, "commands": run.commands, "iteration": last["iteration"], "metrics": last,
+            "training_seconds": sum(history["seconds"]),
+            "data": {"rollouts": f"generated instances, objects {list(objects)}, seed {cfg.seed}, "
+                                 f"{cfg.episodes} episodes per iteration"}}
+    save_checkpoint(out, run.net, meta, overwrite=True,
+                    extra={"optimizer": run.optimizer.state_dict(), "iteration": last["iteration"], "history": history})
+    if plot:
+        plot_curves(history, plot, [("mean episode return", ("mean_return",)), ("success rate", ("success_rate",)),
+                                    ("losses", ("policy_loss", "value_loss")), ("KL / clip fraction", ("approx_kl", "clipfrac"))],
+                    xlabel="iteration", title=f"PPO: {cfg.episodes} episodes per iteration, {cfg.workers} workers")

@@ -15,18 +15,25 @@ def _command_line() -> str:
 
 
 def register(sub) -> None:
-    from npmo.policies.planners import PLANNERS
-    from npmo.policies.training.dataset import TRAINING_SEED_BASE, PPO_SEED_BASE
-
     p = sub.add_parser("train", help="train the policy-value network: expert data, imitation, PPO",
                        description="Train the paper's policy-value network: expert data, imitation (IL), then PPO.")
     what = p.add_subparsers(dest="what", metavar="WHAT")
     what.required = True
+    _register_dataset(what)
+    _register_il(what)
+    _register_ppo(what)
+    _register_export(what)
+
+
+def _register_dataset(what) -> None:
+    from npmo.policies.planners import DEFAULT_GREEDY_K, PLANNERS
+    from npmo.policies.training.dataset import TRAINING_SEED_BASE
 
     d = what.add_parser("dataset", help="expert episodes of a planner on generated instances (SceneMover pickle)",
                         description="Run a planner on generated instances and keep its solved episodes as expert data.")
     d.add_argument("--planner", default="greedy-k", choices=sorted(PLANNERS), help="expert planner (default greedy-k)")
-    d.add_argument("--k", type=positive_int, default=10, help="greedy-k: randomized greedy runs per plan (default 10)")
+    d.add_argument("--k", type=positive_int, default=DEFAULT_GREEDY_K,
+                   help=f"greedy-k: randomized greedy runs per plan (default {DEFAULT_GREEDY_K})")
     d.add_argument("--episodes", type=positive_int, default=300, help="solved episodes to collect (default 300)")
     d.add_argument("--objects", type=positive_int, nargs="+", default=[5, 10, 15, 20],
                    help="object counts, taken round-robin (default 5 10 15 20)")
@@ -37,6 +44,8 @@ def register(sub) -> None:
     d.add_argument("-o", "--output", required=True, metavar="FILE.pkl", help="output SceneMover pickle (never overwritten)")
     d.set_defaults(func=run_dataset)
 
+
+def _register_il(what) -> None:
     il = what.add_parser("il", help="imitation learning on expert episodes",
                          description="Masked cross-entropy on the expert's moves (Adam lr 1e-4, batches of 64 decisions).")
     il.add_argument("--data", nargs="+", required=True, metavar="FILE", help="expert data files (SceneMover pickles with actions)")
@@ -53,6 +62,10 @@ def register(sub) -> None:
     il.add_argument("--resume", metavar="CKPT", help="continue from this imitation checkpoint (default: start afresh)")
     il.add_argument("--plot", metavar="PNG", help="training-curve plot, redrawn every epoch (default none)")
     il.set_defaults(func=run_il)
+
+
+def _register_ppo(what) -> None:
+    from npmo.policies.training.dataset import PPO_SEED_BASE
 
     pp = what.add_parser("ppo", help="PPO from imitation weights on generated instances",
                          description="PPO (clip 0.2, value 0.5, entropy 0.001, lr 2e-4, GAE 0.99/0.95) with parallel rollout workers.")
@@ -73,6 +86,8 @@ def register(sub) -> None:
     pp.add_argument("--plot", metavar="PNG", help="training-curve plot, redrawn every iteration (default none)")
     pp.set_defaults(func=run_ppo)
 
+
+def _register_export(what) -> None:
     ex = what.add_parser("export", help="copy a checkpoint without its training state (weights, architecture, meta)",
                          description="Write a weights-only checkpoint (no optimizer state), e.g. to ship.")
     ex.add_argument("checkpoint", metavar="CKPT", help="checkpoint to read")
