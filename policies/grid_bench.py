@@ -50,51 +50,21 @@ def state_bytes(state: GridState) -> int:
     )
 
 
+COPIES_PER_STATE = 20  # state copies timed per visited state
+
+
 def run_grid_bench(objects: int = 20, instances: int = 10, states_per_instance: int = 5, seed: int = 0,
                    progress: Callable[[int], None] | None = None) -> dict:
-    times: dict[str, list[float]] = {"legal_mask": [], "legal_mask_after_move": [], "slide": [], "slide_step": [],
-                                     "astar": [], "copy": []}
-    sizes = []
+    times: dict[str, list[float]] = {name: [] for name in TARGETS_US}
+    sizes: list[int] = []
     rng = np.random.default_rng(seed)
     problems = generate_problems(objects, instances, seed)
-    warm = GridWorld(problems[0])  # compile the kernels outside the timings
-    ws = warm.initial_state()
-    warm.legal_mask(ws)
-    warm.astar_path(_fresh(ws), 0)
-    warm.step(ws.copy(), 0, int(np.argmax(warm.legal_mask(ws)[0])) if warm.legal_mask(ws)[0].any() else 0)
+    _warm_up(GridWorld(problems[0]))
     for k, problem in enumerate(problems):
         world = GridWorld(problem)
         state = world.initial_state()
         for _ in range(states_per_instance):
-            s = _fresh(state)
-            t0 = time.perf_counter()
-            mask = world.legal_mask(s)
-            times["legal_mask"].append(time.perf_counter() - t0)
-            if state.steps > 0:  # the state was reached by a move from one whose mask was known
-                s = _inherited(state)
-                t0 = time.perf_counter()
-                world.legal_mask(s)
-                times["legal_mask_after_move"].append(time.perf_counter() - t0)
-            for i in range(world.n):
-                for d in range(4):
-                    s = _fresh(state)
-                    t0 = time.perf_counter()
-                    world.slide_path(s, i, d)
-                    times["slide"].append(time.perf_counter() - t0)
-                    if mask[i, d]:
-                        t0 = time.perf_counter()
-                        world.step(s, i, d)
-                        times["slide_step"].append(time.perf_counter() - t0)
-                s = _fresh(state)
-                t0 = time.perf_counter()
-                world.astar_path(s, i)
-                times["astar"].append(time.perf_counter() - t0)
-            for _ in range(20):
-                t0 = time.perf_counter()
-                c = state.copy()
-                times["copy"].append(time.perf_counter() - t0)
-            sizes.append(state_bytes(c))
-            world.legal_mask(state)  # the walk's own state carries its certificates to the next one
+            mask = _time_state(world, state, times, sizes)
             legal = np.argwhere(mask)
             if len(legal) == 0 or state.done:
                 break
@@ -107,7 +77,7 @@ def run_grid_bench(objects: int = 20, instances: int = 10, states_per_instance: 
         a = np.array(v) * 1e6
         return {"median_us": float(np.median(a)), "p95_us": float(np.percentile(a, 95)), "max_us": float(a.max()), "samples": len(a)}
 
-    result = {name: stats(v) for name, v in times.items() if v}
+    result: dict = {name: stats(v) for name, v in times.items() if v}
     result["copy_bytes_max"] = int(max(sizes))
     result["objects"] = objects
     result["instances"] = instances
@@ -115,6 +85,48 @@ def run_grid_bench(objects: int = 20, instances: int = 10, states_per_instance: 
     result["load_average"] = list(os.getloadavg())
     result["cpus"] = os.cpu_count()
     return result
+
+
+def _warm_up(warm: GridWorld) -> None:
+    """Compile the kernels outside the timings."""
+    ws = warm.initial_state()
+    warm.legal_mask(ws)
+    warm.astar_path(_fresh(ws), 0)
+    warm.step(ws.copy(), 0, int(np.argmax(warm.legal_mask(ws)[0])) if warm.legal_mask(ws)[0].any() else 0)
+
+
+def _time_state(world: GridWorld, state: GridState, times: dict[str, list[float]], sizes: list[int]) -> np.ndarray:
+    """Time every operation on one state of the walk; returns its legality mask."""
+    s = _fresh(state)
+    t0 = time.perf_counter()
+    mask = world.legal_mask(s)
+    times["legal_mask"].append(time.perf_counter() - t0)
+    if state.steps > 0:  # the state was reached by a move from one whose mask was known
+        s = _inherited(state)
+        t0 = time.perf_counter()
+        world.legal_mask(s)
+        times["legal_mask_after_move"].append(time.perf_counter() - t0)
+    for i in range(world.n):
+        for d in range(4):
+            s = _fresh(state)
+            t0 = time.perf_counter()
+            world.slide_path(s, i, d)
+            times["slide"].append(time.perf_counter() - t0)
+            if mask[i, d]:
+                t0 = time.perf_counter()
+                world.step(s, i, d)
+                times["slide_step"].append(time.perf_counter() - t0)
+        s = _fresh(state)
+        t0 = time.perf_counter()
+        world.astar_path(s, i)
+        times["astar"].append(time.perf_counter() - t0)
+    for _ in range(COPIES_PER_STATE):
+        t0 = time.perf_counter()
+        c = state.copy()
+        times["copy"].append(time.perf_counter() - t0)
+    sizes.append(state_bytes(c))
+    world.legal_mask(state)  # the walk's own state carries its certificates to the next one
+    return mask
 
 
 def format_grid_bench(result: dict) -> str:

@@ -38,7 +38,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .grid_world import NUM_PRIMITIVES, EpisodeOver, GridState, GridWorld
+from .grid_world import NUM_PRIMITIVES, EpisodeOver, GridState, GridWorld, decode_action
 from .observation import MAX_OBJECTS, MaskEncoder, TooManyObjectsError, action_mask_flat, num_channels
 from .problem import DEFAULT_GRID_SIZE, T_MAX, Problem
 from .text_view import grid_text
@@ -91,19 +91,7 @@ class RearrangementEnv(gym.Env):
             grid_size = DEFAULT_GRID_SIZE if grid_size is None else int(grid_size)
         else:
             self._problems = list(problems)
-            if not self._problems:
-                raise ValueError("no problems given")
-            for k, p in enumerate(self._problems):
-                if not isinstance(p, Problem):
-                    raise TypeError(f"problem {k}: expected a Problem, got {type(p).__name__}")
-                self._check_problem(p, slots, f"problem {k}")
-            sizes = {p.grid_size for p in self._problems}
-            if len(sizes) > 1:
-                raise ValueError(f"the problems have different grid sizes {sorted(sizes)}; one env needs one size")
-            (only,) = sizes
-            if grid_size is not None and int(grid_size) != only:
-                raise ValueError(f"grid_size {grid_size} does not match the problems' grid size {only}")
-            grid_size = only
+            grid_size = self._list_grid_size(self._problems, slots, grid_size)
         self.slots = slots
         self.sample = sample
         self.grid_size = grid_size
@@ -127,6 +115,22 @@ class RearrangementEnv(gym.Env):
         self._mask = np.zeros(self.action_space.n, dtype=bool)
 
     # -- problems ---------------------------------------------------------------------------
+    def _list_grid_size(self, problems: list[Problem], slots: int, grid_size: int | None) -> int:
+        """The one grid size of a list of problems, each checked (type, object count, size)."""
+        if not problems:
+            raise ValueError("no problems given")
+        for k, p in enumerate(problems):
+            if not isinstance(p, Problem):
+                raise TypeError(f"problem {k}: expected a Problem, got {type(p).__name__}")
+            self._check_problem(p, slots, f"problem {k}")
+        sizes = {p.grid_size for p in problems}
+        if len(sizes) > 1:
+            raise ValueError(f"the problems have different grid sizes {sorted(sizes)}; one env needs one size")
+        (only,) = sizes
+        if grid_size is not None and int(grid_size) != only:
+            raise ValueError(f"grid_size {grid_size} does not match the problems' grid size {only}")
+        return only
+
     def _check_problem(self, problem: Problem, slots: int, where: str) -> None:
         if problem.num_objects > slots:
             raise TooManyObjectsError(
@@ -189,7 +193,7 @@ class RearrangementEnv(gym.Env):
         a = int(action)
         if not 0 <= a < self.action_space.n:
             raise ValueError(f"action {action!r} outside Discrete({self.action_space.n})")
-        obj, primitive = divmod(a, NUM_PRIMITIVES)
+        obj, primitive = decode_action(a)
         if obj < self.world.n:
             result = self.world.step(self.state, obj, primitive)
         else:
