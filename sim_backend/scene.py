@@ -305,8 +305,9 @@ def scene_xml(
     root = ET.fromstring(ur3_mjcf())
     root.set("model", "npmo_workcell")
     worldbody = root.find("worldbody")
-    bodies = {b.get("name"): b for b in root.iter("body")}
-    joints = {j.get("name"): j for j in root.iter("joint")}
+    assert worldbody is not None, "the converted arm has a worldbody"
+    bodies = {b.get("name", ""): b for b in root.iter("body")}
+    joints = {j.get("name", ""): j for j in root.iter("joint")}
     # The world frame is the robot's ``base`` frame (the one the UR controller reports poses in),
     # which is the URDF's base_link turned half a turn about z.
     bodies["base_link"].set("quat", "0 0 0 1")

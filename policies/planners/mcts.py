@@ -65,7 +65,8 @@ class PriorFn(Protocol):
     actions (it may keep per-node data on the node, as the network its LSTM state). ``evaluator``:
     the policy network behind it, where one guides the search (its rollouts may use it too)."""
 
-    evaluator: PolicyEvaluator | None
+    @property
+    def evaluator(self) -> PolicyEvaluator | None: ...
 
     def __call__(self, world: GridWorld, node: "Node", mask: np.ndarray) -> np.ndarray: ...
 
@@ -372,6 +373,7 @@ class Search:
         if kind == "greedy":  # one of the rollout policies, as the bandit picks
             kind = self.rollout_choice.pick()
         if kind == "network":
+            assert self.evaluator is not None, "network rollouts need a prior function with an evaluator"
             rollout, final = _network_rollout(self.world, node, self.evaluator, self.rng, limit - len(path) - 1)
         else:
             rollout, final = _rollout(self.world, node.state, self.rng, kind, limit - len(path) - 1)
