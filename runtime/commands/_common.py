@@ -7,7 +7,7 @@ import os
 import sys
 from collections.abc import Sequence
 
-from npmo.policies.planners import DEFAULT_GREEDY_K, PLANNERS, Budget, UnknownPlannerError, make_planner
+from npmo.policies.planners import DEFAULT_BUDGET_NOTE, DEFAULT_GREEDY_K, PLANNERS, Budget, UnknownPlannerError, make_planner
 
 
 class UsageError(Exception):
@@ -81,7 +81,7 @@ def add_planner_options(parser: argparse.ArgumentParser, default: str = "mcts") 
     parser.add_argument("--planner", default=default, choices=sorted(PLANNERS), help=f"planner to use (default {default})")
     parser.add_argument("--k", type=positive_int, default=DEFAULT_GREEDY_K,
                         help=f"greedy-k: randomized greedy runs per plan (default {DEFAULT_GREEDY_K})")
-    parser.add_argument("--budget-seconds", type=float, default=None, help="look-ahead time limit per decision (default: the planner's own; the MCTS planners 1 s, 5x while no solution is known at the start of an episode)")
+    parser.add_argument("--budget-seconds", type=float, default=None, help=f"look-ahead time limit per decision (default: the planner's own; {DEFAULT_BUDGET_NOTE})")
 
 
 def planner_factory(args: argparse.Namespace):
