@@ -73,11 +73,6 @@ class Calibration:
     path: str | None = None
     extra: dict = field(default_factory=dict)
 
-    def intrinsics_fields(self) -> dict:
-        """width, height, fx, fy, cx, cy: keyword arguments for the drivers' CameraIntrinsics."""
-        c = self.camera
-        return {"width": c.width, "height": c.height, "fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy}
-
 
 def _matrix(t) -> list[list[float]]:
     return [[float(v) for v in row] for row in np.asarray(t, dtype=float)]

@@ -32,19 +32,10 @@ def pose_from_xyz_rpy(xyz, rpy_rad) -> np.ndarray:
     return make_pose(Rotation.from_euler("xyz", np.asarray(rpy_rad, dtype=float)).as_matrix(), xyz)
 
 
-def rpy_of(t: np.ndarray) -> np.ndarray:
-    return Rotation.from_matrix(np.asarray(t, dtype=float)[:3, :3]).as_euler("xyz")
-
-
 def pose_from_vec(v) -> np.ndarray:
     """(rx, ry, rz, tx, ty, tz): a rotation vector then a translation."""
     v = np.asarray(v, dtype=float)
     return make_pose(Rotation.from_rotvec(v[:3]).as_matrix(), v[3:6])
-
-
-def vec_of(t: np.ndarray) -> np.ndarray:
-    t = np.asarray(t, dtype=float)
-    return np.concatenate([Rotation.from_matrix(t[:3, :3]).as_rotvec(), t[:3, 3]])
 
 
 def rotation_angle(r: np.ndarray) -> float:

@@ -70,11 +70,6 @@ class Workspace:
         """Base-frame point at the centre of cell (i, j), ``z`` metres above the table."""
         return self.grid_to_base(np.array([(i + 0.5) * self.cell_size, (j + 0.5) * self.cell_size, z]))
 
-    def corners_base(self) -> np.ndarray:
-        """The grid's four outer corners on the table, base frame, (4, 3)."""
-        s = self.side_m
-        return self.grid_to_base(np.array([[0, 0, 0], [s, 0, 0], [s, s, 0], [0, s, 0]], dtype=float))
-
     def yaw_of_grid(self) -> float:
         """The grid x axis' angle about base z."""
         return math.atan2(self.T_base_grid[1, 0], self.T_base_grid[0, 0])

@@ -101,10 +101,6 @@ class RecordedDepthCamera(_RecordedCamera, DepthCamera):
     def distortion(self) -> Distortion:
         return self._open().info.distortion
 
-    def rewind(self) -> None:
-        self._next = 0
-        self._last = None
-
     def peek(self) -> DepthFrame:
         """The frame ``read`` would return next, without using it up (for reports that must not
         shift the playback)."""

@@ -46,10 +46,6 @@ class PushPath:
     def positions(self) -> np.ndarray:
         return np.array([w.T_base_tcp[:3, 3] for w in self.waypoints])
 
-    @property
-    def slide_length_m(self) -> float:
-        return float(np.sum(np.linalg.norm(np.diff(self.pressed_track_base, axis=0), axis=1)))
-
 
 def press_point(shape, cell_size: float, subdivisions: int = 4) -> tuple[float, float]:
     """The body-frame point (m) the pad presses: the point deepest inside the footprint (farthest

@@ -137,12 +137,6 @@ def split_names(text: str) -> list[str]:
     return [n.strip() for n in text.split(",") if n.strip()]
 
 
-def text_message(message: str, source: str = "ur_emulator", level: int = 1) -> bytes:
-    """A protocol v2 text message from the controller (length-prefixed message and source)."""
-    m, s = message.encode()[:255], source.encode()[:255]
-    return pack(TEXT_MESSAGE, bytes([len(m)]) + m + bytes([len(s)]) + s + bytes([level]))
-
-
 class PackageReader:
     """Incremental splitter of a byte stream into (type, payload) packages."""
 
