@@ -2,13 +2,15 @@
 
 :class:`InstanceFileError` is a :class:`~npmo.policies.problem.ProblemError` whose message is one
 line: ``<file>: instance <k>: <object>: <what is wrong>`` (the instance and object parts where they
-apply). Both readers (``scenemover_io``, ``scenario_yaml``) import it from here, and
-``instance_files`` re-exports it, so no module imports another in a circle.
+apply), or one such line per problem where a reader reports several at once. Both readers
+(``scenemover_io``, ``scenario_yaml``) import it from here, and ``instance_files`` re-exports it,
+so no module imports another in a circle.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 from .problem import Problem, ProblemError
@@ -20,7 +22,8 @@ class InstanceFileError(ProblemError):
     """An instance file (SceneMover pickle, YAML scenario) is malformed or cannot be read/written.
 
     The message is a single line naming the file and, where they apply, the instance index and
-    the object (slot or name).
+    the object (slot or name); an error for several problems (:meth:`all_of`) has one such line
+    each, in ``lines``.
     """
 
     def __init__(self, path, message: str, *, instance: int | None = None, obj: str | None = None) -> None:
@@ -36,6 +39,19 @@ class InstanceFileError(ProblemError):
         self.path = str(path)
         self.instance = instance
         self.obj = obj
+        self.lines = [text]
+
+    @classmethod
+    def all_of(cls, errors: Sequence["InstanceFileError"]) -> "InstanceFileError":
+        """One error for a file's several problems: their lines joined, one line each (the instance
+        and object of the first)."""
+        first, *rest = errors
+        if not rest:
+            return first
+        combined = cls(first.path, "", instance=first.instance, obj=first.obj)
+        combined.lines = [line for e in errors for line in e.lines]
+        ProblemError.__init__(combined, "\n".join(combined.lines))
+        return combined
 
 
 def problem_with_labels(path, instance: int, labels: tuple[str, ...], **fields) -> Problem:

@@ -33,8 +33,9 @@ Rules. An object has ``name``, exactly one of ``rect: [W, H]`` and ``cells: [[a,
 object or for none). A name YAML reads as an integer (``name: 7``) is the string ``"7"``.
 The pose's cell is the middle of the shape's bounding box, floored, as in grid-world.md. Every key is checked: an unknown or repeated key is an error, never ignored, and
 so is a wrong type, a non-integer pose, a footprint outside the grid, on a wall or over another
-object (within the initial or within the target layout). Errors are one line,
-``file: instance k: object "name": what is wrong``.
+object (within the initial or within the target layout). Each error is one line,
+``file: instance k: object "name": what is wrong``; a file's every mistake of structure (type, key,
+range: ``scenario_schema``) is reported at once, then each instance's first of geometry.
 
 Writing (:func:`write_scenario`) produces this layout: a shape that is a full rectangle from
 ``(0, 0)`` is written as ``rect`` (so the order of its cells is not kept; footprints depend only
@@ -44,11 +45,14 @@ double-quoted.
 
 from __future__ import annotations
 
-import json
-import math
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import yaml
+from pydantic import ValidationError
+
+from npmo.schema import StrictLoader
 
 from .instance_errors import (
     PRIMITIVE_NAMES,
@@ -58,240 +62,35 @@ from .instance_errors import (
     read_bytes,
     write_new_file,
 )
-from npmo.schema import StrictLoader
-
-from .problem import DEFAULT_CELL_SIZE_M, DEFAULT_GRID_SIZE, Problem
+from .problem import Problem
+from .scenario_schema import ObjectEntry, Scenario, ScenarioList, WallRect, label, structure_errors
 
 __all__ = ["read_scenario", "write_scenario", "InstanceFileError"]
 
 _BaseDumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
-
-SCENARIO_KEYS = ("grid_size", "cell_size", "walls", "objects", "expert_actions")
-OBJECT_KEYS = ("name", "rect", "cells", "initial", "target", "slot")
-WALL_RECT_KEYS = ("from", "to")
 _LINE_WIDTH = 100
+_Cell = tuple[int, int]
 
 
 # -- reading -------------------------------------------------------------------------------------
 
 
-def _type_name(value) -> str:
-    if value is None:
-        return "nothing (null)"
-    if isinstance(value, dict):
-        return "a mapping"
-    if isinstance(value, list):
-        return "a list"
-    if isinstance(value, bool):
-        return f"the boolean {value!r}"
-    if isinstance(value, str):
-        return f"the string {value!r}"
-    return f"{type(value).__name__} {value!r}"
+def read_scenario(path: str | Path) -> list[Problem]:
+    """The scenarios of a YAML file, as :class:`Problem` values (see the module doc)."""
+    doc = _parse(path, read_bytes(path))
+    scenarios, errors = _structure(path, doc)
+    problems = []
+    for k, scenario in scenarios:
+        try:
+            problems.append(_problem(path, k, scenario))
+        except InstanceFileError as exc:
+            errors.append(exc)
+    if errors:
+        raise InstanceFileError.all_of(sorted(errors, key=lambda e: -1 if e.instance is None else e.instance))
+    return problems
 
 
-def _is_int(value) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _label(name) -> str:
-    return f"object {json.dumps(name, ensure_ascii=False)}"
-
-
-class _Reader:
-    def __init__(self, path) -> None:
-        self.path = path
-
-    def error(self, message: str, instance: int | None = None, obj: str | None = None) -> InstanceFileError:
-        return InstanceFileError(self.path, message, instance=instance, obj=obj)
-
-    def check_keys(self, mapping: dict, allowed, k, obj, what: str) -> None:
-        for key in mapping:
-            if key not in allowed:
-                raise self.error(f"unknown key {key!r} in {what} (allowed: {', '.join(allowed)})", k, obj)
-
-    def int_pair(self, value, what: str, k, obj) -> tuple[int, int]:
-        if not (isinstance(value, list) and len(value) == 2 and all(_is_int(v) for v in value)):
-            raise self.error(f"{what}: expected a pair of integers [a, b], got {_type_name(value)}", k, obj)
-        return (value[0], value[1])
-
-    def document(self, doc) -> list[Problem]:
-        if doc is None:
-            raise self.error("empty file (no scenario)")
-        if not isinstance(doc, dict):
-            raise self.error(f"expected a mapping (one scenario, or 'scenarios: [...]'), got {_type_name(doc)}")
-        if "scenarios" in doc:
-            for key in doc:
-                if key != "scenarios":
-                    raise self.error(f"unknown key {key!r} beside 'scenarios' (a file with 'scenarios' holds only that key)")
-            scenarios = doc["scenarios"]
-            if not isinstance(scenarios, list):
-                raise self.error(f"'scenarios': expected a list of scenarios, got {_type_name(scenarios)}")
-            if not scenarios:
-                raise self.error("'scenarios' is empty (no scenario)")
-            return [self.scenario(s, k) for k, s in enumerate(scenarios)]
-        return [self.scenario(doc, 0)]
-
-    def scenario(self, sc, k: int) -> Problem:
-        if not isinstance(sc, dict):
-            raise self.error(f"expected a scenario mapping, got {_type_name(sc)}", k)
-        self.check_keys(sc, SCENARIO_KEYS, k, None, "a scenario")
-        if "objects" not in sc:
-            raise self.error("missing key 'objects'", k)
-        grid_size = sc.get("grid_size", DEFAULT_GRID_SIZE)
-        if not _is_int(grid_size):
-            raise self.error(f"'grid_size': expected an integer number of cells, got {_type_name(grid_size)}", k)
-        if grid_size < 2:
-            raise self.error(f"'grid_size': {grid_size} is too small (at least 2)", k)
-        cell_size = self.cell_size(sc.get("cell_size", DEFAULT_CELL_SIZE_M), k)
-        walls = self.walls(sc.get("walls", []), grid_size, k)
-        objects = sc["objects"]
-        if not isinstance(objects, list):
-            raise self.error(f"'objects': expected a list of objects, got {_type_name(objects)}", k)
-        if not objects:
-            raise self.error("'objects' is empty (a scenario has at least one object)", k)
-        names, labels, shapes, initial, target, slots = [], [], [], [], [], []
-        for j, ob in enumerate(objects):
-            name, shape, ini, tgt, slot = self.obj(ob, j, grid_size, k)
-            label = _label(name)
-            if name in names:
-                raise self.error(f"name used by an earlier object too (objects[{j}])", k, label)
-            names.append(name)
-            labels.append(label)
-            shapes.append(shape)
-            initial.append(ini)
-            target.append(tgt)
-            slots.append(slot)
-        given = [s is not None for s in slots]
-        if any(given) and not all(given):
-            j = given.index(False)
-            raise self.error("has no 'slot', but other objects do (give every object a slot or none)", k, labels[j])
-        if all(given):
-            for j, s in enumerate(slots):
-                if slots.index(s) != j:
-                    raise self.error(f"slot {s} is taken by {labels[slots.index(s)]} already", k, labels[j])
-        actions = self.actions(sc.get("expert_actions", []), names, k)
-        return problem_with_labels(
-            self.path,
-            k,
-            tuple(labels),
-            shapes=tuple(shapes),
-            initial=tuple(initial),
-            target=tuple(target),
-            walls=tuple(walls),
-            grid_size=grid_size,
-            cell_size=cell_size,
-            names=tuple(names),
-            slots=tuple(slots) if all(given) else (),
-            expert_actions=tuple(actions),
-        )
-
-    def cell_size(self, value, k: int) -> float:
-        number = value  # the loader reads 1e-3 (no dot) as a number
-        if isinstance(number, bool) or not isinstance(number, (int, float)) or not math.isfinite(number) or number <= 0:
-            raise self.error(f"'cell_size': expected a positive number of metres, got {_type_name(value)}", k)
-        return number
-
-    def walls(self, value, m: int, k: int) -> list[tuple[int, int]]:
-        if value is None:
-            return []
-        if not isinstance(value, list):
-            raise self.error(f"'walls': expected a list of cells [x, y] and rectangles {{from: [x0, y0], to: [x1, y1]}}, got {_type_name(value)}", k)
-        cells: list[tuple[int, int]] = []
-        for j, item in enumerate(value):
-            where = f"walls[{j}]"
-            if isinstance(item, dict):
-                self.check_keys(item, WALL_RECT_KEYS, k, where, "a wall rectangle")
-                for key in WALL_RECT_KEYS:
-                    if key not in item:
-                        raise self.error(f"missing key {key!r} in a wall rectangle", k, where)
-                (x0, y0) = self.int_pair(item["from"], "'from'", k, where)
-                (x1, y1) = self.int_pair(item["to"], "'to'", k, where)
-                for corner in ((x0, y0), (x1, y1)):
-                    if not (0 <= corner[0] < m and 0 <= corner[1] < m):
-                        raise self.error(f"wall rectangle corner {list(corner)} outside the {m} x {m} grid", k, where)
-                cells.extend(
-                    (x, y) for x in range(min(x0, x1), max(x0, x1) + 1) for y in range(min(y0, y1), max(y0, y1) + 1)
-                )
-            else:
-                x, y = self.int_pair(item, "wall cell", k, where)
-                if not (0 <= x < m and 0 <= y < m):
-                    raise self.error(f"wall cell ({x}, {y}) outside the {m} x {m} grid", k, where)
-                cells.append((x, y))
-        return cells
-
-    def obj(self, ob, j: int, m: int, k: int):
-        where = f"objects[{j}]"
-        if not isinstance(ob, dict):
-            raise self.error(f"expected an object mapping (name, rect or cells, initial, target), got {_type_name(ob)}", k, where)
-        if "name" in ob:
-            name = ob["name"]
-            if _is_int(name):
-                name = str(name)
-            if not isinstance(name, str) or not name:
-                raise self.error(f"'name': expected a non-empty string, got {_type_name(ob['name'])}", k, where)
-            where = _label(name)
-        self.check_keys(ob, OBJECT_KEYS, k, where, "an object")
-        for key in ("name", "initial", "target"):
-            if key not in ob:
-                raise self.error(f"missing key {key!r}", k, where)
-        if ("rect" in ob) == ("cells" in ob):
-            raise self.error("give exactly one shape: 'rect: [W, H]' or 'cells: [[a, b], ...]'", k, where)
-        if "rect" in ob:
-            rect = ob["rect"]
-            if not (isinstance(rect, list) and len(rect) == 2 and all(_is_int(v) for v in rect)):
-                raise self.error(f"'rect': expected [W, H], two integers, got {_type_name(rect)}", k, where)
-            w, h = rect
-            if not (1 <= w <= 2 * m and 1 <= h <= 2 * m):
-                raise self.error(f"'rect': {w} x {h} cannot fit the {m} x {m} grid (sides 1..{2 * m})", k, where)
-            shape = tuple((a, b) for a in range(w) for b in range(h))
-        else:
-            cells = ob["cells"]
-            if not isinstance(cells, list) or not cells:
-                raise self.error(f"'cells': expected a non-empty list of local cells [a, b], got {_type_name(cells)}", k, where)
-            shape = tuple(self.int_pair(c, f"'cells' entry {i}", k, where) for i, c in enumerate(cells))
-        poses = []
-        for key in ("initial", "target"):
-            pose = ob[key]
-            if not (isinstance(pose, list) and len(pose) == 3):
-                raise self.error(f"{key!r}: expected a pose [x, y, r], got {_type_name(pose)}", k, where)
-            for v in pose:
-                if not _is_int(v):
-                    raise self.error(f"{key!r}: expected integers [x, y, r], got {_type_name(v)} in {pose!r}", k, where)
-            poses.append(tuple(pose))
-        slot = ob.get("slot")
-        if "slot" in ob and not (_is_int(slot) and slot >= 0):
-            raise self.error(f"'slot': expected a non-negative integer, got {_type_name(slot)}", k, where)
-        return name, shape, poses[0], poses[1], slot
-
-    def actions(self, value, names: list[str], k: int) -> list[tuple[int, int]]:
-        if value is None:
-            return []
-        if not isinstance(value, list):
-            raise self.error(f"'expert_actions': expected a list of [object name, primitive], got {_type_name(value)}", k)
-        index = {n: i for i, n in enumerate(names)}
-        out = []
-        for j, item in enumerate(value):
-            where = f"expert_actions[{j}]"
-            if not (isinstance(item, list) and len(item) == 2):
-                raise self.error(f"expected [object name, primitive], got {_type_name(item)}", k, where)
-            name, prim = item
-            if _is_int(name):
-                name = str(name)
-            if not isinstance(name, str) or name not in index:
-                raise self.error(f"names no object: {name!r}", k, where)
-            if isinstance(prim, str) and prim in PRIMITIVE_NAMES:
-                code = PRIMITIVE_NAMES.index(prim)
-            elif _is_int(prim) and 0 <= prim < len(PRIMITIVE_NAMES):
-                code = prim
-            else:
-                raise self.error(
-                    f"unknown primitive {prim!r} (one of {', '.join(PRIMITIVE_NAMES)} or 0..4)", k, _label(name)
-                )
-            out.append((index[name], code))
-        return out
-
-
-def _parse(path, data: bytes):
+def _parse(path: str | Path, data: bytes) -> Any:
     if not data.strip():
         raise InstanceFileError(path, "empty file (no scenario)")
     try:
@@ -307,10 +106,110 @@ def _parse(path, data: bytes):
         raise InstanceFileError(path, "not valid YAML: nested too deeply") from None
 
 
-def read_scenario(path: str | Path) -> list[Problem]:
-    """The scenarios of a YAML file, as :class:`Problem` values (see the module doc)."""
-    doc = _parse(path, read_bytes(path))
-    return _Reader(path).document(doc)
+def _structure(path: str | Path, doc: Any) -> tuple[list[tuple[int, Scenario]], list[InstanceFileError]]:
+    """The file's scenarios that the schema accepts, numbered, and an error for each mistake."""
+    if doc is None:
+        raise InstanceFileError(path, "empty file (no scenario)")
+    if not isinstance(doc, dict):
+        raise InstanceFileError(path, "expected a mapping (one scenario, or 'scenarios: [...]'), got "
+                                      f"{'a list' if isinstance(doc, list) else repr(doc)}")
+    listed = "scenarios" in doc
+    try:
+        if listed:
+            return list(enumerate(ScenarioList.model_validate(doc).scenarios)), []
+        return [(0, Scenario.model_validate(doc))], []
+    except ValidationError as exc:
+        errors = structure_errors(path, exc, doc, listed)
+    items = doc["scenarios"] if listed and isinstance(doc["scenarios"], list) else []
+    failed = {e.instance for e in errors}
+    return [(k, Scenario.model_validate(s)) for k, s in enumerate(items) if k not in failed], errors
+
+
+def _problem(path: str | Path, k: int, sc: Scenario) -> Problem:
+    """The checks that need the grid, then the :class:`Problem` (whose own checks name the object)."""
+    m = sc.grid_size
+    walls = [cell for j, item in enumerate(sc.walls or ()) for cell in _wall_cells(path, k, f"walls[{j}]", item, m)]
+    names: list[str] = []
+    for j, ob in enumerate(sc.objects):
+        if ob.rect is not None and not all(1 <= side <= 2 * m for side in ob.rect):
+            raise InstanceFileError(path, f"'rect': {ob.rect[0]} x {ob.rect[1]} cannot fit the {m} x {m} grid "
+                                          f"(sides 1..{2 * m})", instance=k, obj=label(ob.name))
+        if ob.name in names:
+            raise InstanceFileError(path, f"name used by an earlier object too (objects[{j}])", instance=k,
+                                    obj=label(ob.name))
+        names.append(ob.name)
+    labels = tuple(label(name) for name in names)
+    slots = _slots(path, k, sc.objects, labels)
+    return problem_with_labels(
+        path,
+        k,
+        labels,
+        shapes=tuple(_shape(ob) for ob in sc.objects),
+        initial=tuple(tuple(ob.initial) for ob in sc.objects),
+        target=tuple(tuple(ob.target) for ob in sc.objects),
+        walls=tuple(walls),
+        grid_size=m,
+        cell_size=sc.cell_size,
+        names=tuple(names),
+        slots=slots,
+        expert_actions=tuple(_actions(path, k, sc.expert_actions or (), names)),
+    )
+
+
+def _wall_cells(path: str | Path, k: int, where: str, item: list[int] | WallRect, m: int) -> list[_Cell]:
+    """The cells of one wall entry: a cell, or a rectangle's, both corners inclusive."""
+    if not isinstance(item, WallRect):
+        x, y = item
+        if not (0 <= x < m and 0 <= y < m):
+            raise InstanceFileError(path, f"wall cell ({x}, {y}) outside the {m} x {m} grid", instance=k, obj=where)
+        return [(x, y)]
+    for corner in (item.from_, item.to):
+        if not (0 <= corner[0] < m and 0 <= corner[1] < m):
+            raise InstanceFileError(path, f"wall rectangle corner {corner} outside the {m} x {m} grid", instance=k,
+                                    obj=where)
+    (x0, y0), (x1, y1) = item.from_, item.to
+    return [(x, y) for x in range(min(x0, x1), max(x0, x1) + 1) for y in range(min(y0, y1), max(y0, y1) + 1)]
+
+
+def _shape(ob: ObjectEntry) -> tuple[_Cell, ...]:
+    if ob.rect is not None:
+        w, h = ob.rect
+        return tuple((a, b) for a in range(w) for b in range(h))
+    return tuple((a, b) for a, b in ob.cells or ())
+
+
+def _slots(path: str | Path, k: int, objects: list[ObjectEntry], labels: tuple[str, ...]) -> tuple[int, ...]:
+    """The objects' slots: every object's or none (then ``()``), no slot twice."""
+    slots = [ob.slot for ob in objects]
+    if all(s is None for s in slots):
+        return ()
+    if None in slots:
+        raise InstanceFileError(path, "has no 'slot', but other objects do (give every object a slot or none)",
+                                instance=k, obj=labels[slots.index(None)])
+    for j, s in enumerate(slots):
+        if slots.index(s) != j:
+            raise InstanceFileError(path, f"slot {s} is taken by {labels[slots.index(s)]} already", instance=k,
+                                    obj=labels[j])
+    return tuple(s for s in slots if s is not None)
+
+
+def _actions(path: str | Path, k: int, items: Sequence[list[str | int]], names: list[str]) -> list[tuple[int, int]]:
+    """``[object name, primitive]`` items as (object index, primitive code)."""
+    index = {n: i for i, n in enumerate(names)}
+    out = []
+    for j, (name, prim) in enumerate(items):
+        name = str(name) if isinstance(name, int) else name
+        if name not in index:
+            raise InstanceFileError(path, f"names no object: {name!r}", instance=k, obj=f"expert_actions[{j}]")
+        if isinstance(prim, str) and prim in PRIMITIVE_NAMES:
+            code = PRIMITIVE_NAMES.index(prim)
+        elif isinstance(prim, int) and 0 <= prim < len(PRIMITIVE_NAMES):
+            code = prim
+        else:
+            raise InstanceFileError(path, f"unknown primitive {prim!r} (one of {', '.join(PRIMITIVE_NAMES)} or 0..4)",
+                                    instance=k, obj=label(name))
+        out.append((index[name], code))
+    return out
 
 
 # -- writing -------------------------------------------------------------------------------------

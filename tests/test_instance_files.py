@@ -23,6 +23,8 @@ from npmo.policies import scenario_yaml
 from npmo.policies.footprint import footprint_cells
 from npmo.policies.instance_files import InstanceFileError, read_instances, write_instances
 from npmo.policies.problem import DEFAULT_CELL_SIZE_M, Problem, ProblemError
+from npmo.schema import file_schema
+from npmo.policies.scenario_schema import ObjectEntry, Scenario, ScenarioList, WallRect
 from npmo.policies.scenario_yaml import dumps_scenarios, read_scenario, write_scenario
 from npmo.policies.scenemover_io import read_scenemover, write_scenemover
 
@@ -41,12 +43,15 @@ def _write_pickle(path: Path, obj) -> Path:
     return path
 
 
-def _error(path: Path, reader=read_instances) -> str:
+def _error(path: Path, reader=read_instances, lines: int | None = 1) -> str:
+    """The message of reading ``path``: ``lines`` lines (None: any number), each a whole error naming the file."""
     with pytest.raises(InstanceFileError) as info:
         reader(path)
     message = str(info.value)
-    assert "\n" not in message and "\r" not in message, message
-    assert str(path) in message, message
+    assert "\r" not in message and message.split("\n") == info.value.lines, message
+    assert lines is None or len(info.value.lines) == lines, message
+    for line in info.value.lines:
+        assert line.startswith(f"{path}: "), message
     assert isinstance(info.value, ProblemError)
     return message
 
@@ -393,7 +398,6 @@ def test_good_objects_read(tmp_path):
     [
         # missing keys
         ("    target: [50, 50, 0]\n", "", ['object "box3"', "missing key 'target'"]),
-        ("  - name: box1\n", "  - title: box1\n", ["objects[0]", "unknown key 'title'"]),
         ("    rect: [3, 2]\n", "", ['object "box1"', "exactly one shape"]),
         ("    rect: [3, 2]\n", "    rect: [3, 2]\n    cells: [[0, 0]]\n", ['object "box1"', "exactly one shape"]),
         # unknown keys
@@ -427,6 +431,48 @@ def test_malformed_yaml_objects(tmp_path, old, new, expected):
     assert "instance 0" in message
     for part in expected:
         assert part in message, (part, message)
+
+
+def test_every_mistake_of_a_file_at_once(tmp_path):
+    # a key misspelt: the name is missing and the misspelling unknown, both said
+    path = _yaml(tmp_path, GOOD_OBJECTS.replace("  - name: box1\n", "  - title: box1\n"))
+    assert _error(path, lines=2).split("\n") == [
+        f"{path}: instance 0: objects[0]: missing key 'name'",
+        f"{path}: instance 0: objects[0]: unknown key 'title' in an object (allowed: name, rect, cells, initial, target, slot)",
+    ]
+    # mistakes of structure in several objects and scenarios, and one of geometry in a scenario otherwise right
+    body = "\n".join("    " + line for line in GOOD_OBJECTS.strip().splitlines()).strip()
+    bad = body.replace("[10, 10, 0]", "[10, 10.5, 0]").replace("[50, 50, 0]", "[50, 50]")
+    off_grid = body.replace("[40, 40, 0]", "[5, 70, 0]")
+    text = f"scenarios:\n  - {bad}\n  - {off_grid}\n  - {body}\n  - grid_size: 1\n    colour: red\n    {body}\n"
+    path = _yaml(tmp_path, text, "several.yaml")
+    assert _error(path, lines=5).split("\n") == [
+        f"{path}: instance 0: object \"box1\": 'initial': expected a pose [x, y, r] of integers, got float 10.5 in [10, 10.5, 0]",
+        f"{path}: instance 0: object \"box3\": 'target': expected a pose [x, y, r] of integers, got a list [50, 50]",
+        f"{path}: instance 1: object \"box1\": target footprint at [5, 70, 0] covers cell (4, 69) outside the 64 x 64 grid",
+        f"{path}: instance 3: 'grid_size': expected an integer number of cells per side, at least 2, got int 1",
+        f"{path}: instance 3: unknown key 'colour' in a scenario (allowed: grid_size, cell_size, walls, objects, expert_actions)",
+    ]
+
+
+def test_every_scenario_key_says_what_it_takes():
+    """Each field's description is the "expected ..." of its messages and its line in the JSON schema."""
+    for model in (ScenarioList, Scenario, ObjectEntry, WallRect):
+        for key, field in model.model_fields.items():
+            assert field.description, f"{model.__name__}.{key}"
+    schema = file_schema(ScenarioList)
+    assert schema["properties"]["scenarios"]["minItems"] == 1
+    assert set(schema["$defs"]["ObjectEntry"]["properties"]) == {"name", "rect", "cells", "initial", "target", "slot"}
+
+
+def test_null_is_not_a_shape_or_slot(tmp_path):
+    for old, new in (("rect: [3, 2]", "rect: null"), ("cells: [[0, 0], [0, 1], [1, 1]]", "cells: null")):
+        message = _error(_yaml(tmp_path, GOOD_OBJECTS.replace(old, new)))
+        assert f"'{new.split(':')[0]}': expected" in message and "got nothing (null)" in message, message
+    text = GOOD_OBJECTS.replace("    rect: [3, 2]\n", "    rect: [3, 2]\n    slot: null\n")
+    assert "'slot': expected a non-negative integer, got nothing (null)" in _error(_yaml(tmp_path, text))
+    (p,) = read_instances(_yaml(tmp_path, "walls: null\nexpert_actions: null\n" + GOOD_OBJECTS))
+    assert p.walls == () and p.expert_actions == ()
 
 
 def test_example_message_exactly(tmp_path):
@@ -489,7 +535,7 @@ def test_yaml_missing_objects_and_empty_lists(tmp_path):
     assert "'objects' is empty" in _error(_yaml(tmp_path, "objects: []\n", "e.yaml"))
     assert "'objects': expected a list" in _error(_yaml(tmp_path, "objects: {box1: {}}\n", "m.yaml"))
     assert "'scenarios' is empty" in _error(_yaml(tmp_path, "scenarios: []\n", "s.yaml"))
-    assert "unknown key 'grid_size' beside 'scenarios'" in _error(_yaml(tmp_path, "scenarios: []\ngrid_size: 3\n", "t.yaml"))
+    assert "unknown key 'grid_size' beside 'scenarios'" in _error(_yaml(tmp_path, "scenarios: []\ngrid_size: 3\n", "t.yaml"), lines=2)
     assert "instance 0: expected a scenario mapping" in _error(_yaml(tmp_path, "scenarios: [3]\n", "u.yaml"))
     assert "instance 0: objects[0]: expected an object mapping" in _error(_yaml(tmp_path, "objects: [box]\n", "v.yaml"))
 
@@ -591,6 +637,6 @@ def test_damaged_files_fail_cleanly(tmp_path, kind, flips, keep):
     try:
         problems = read_instances(path)
     except InstanceFileError as exc:
-        assert str(path) in str(exc) and "\n" not in str(exc)
+        assert str(exc).split("\n") == exc.lines and all(line.startswith(f"{path}: ") for line in exc.lines), str(exc)
     else:
         assert problems and all(isinstance(p, Problem) for p in problems)
