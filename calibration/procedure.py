@@ -176,7 +176,7 @@ def run_handeye(config: HandEyeConfig, rig: Rig, confirm: Callable[[list[Planned
                                f"depth plane and {ws.board_table_angle_deg:.2f} degrees from it (is board.thickness_m right, "
                                "the board flat on the table?)")
     return HandEyeOutcome(solution, ws, table, config.intrinsics, planned, captured, motion, time.perf_counter() - t_wall,
-                          intr_rms, notes, getattr(rig, "source", "unknown"))
+                          intr_rms, notes, rig.source)
 
 
 def outcome_to_calibration(outcome: HandEyeOutcome, config: HandEyeConfig, kind: str, images: str,
