@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .footprint import footprint_offsets_reference
-from .problem import DEFAULT_CELL_SIZE_M, DEFAULT_GRID_SIZE, Problem
+from .footprint import Cell, footprint_offsets_reference
+from .problem import DEFAULT_CELL_SIZE_M, DEFAULT_GRID_SIZE, Pose, Problem
 
 # Mean of the exponential side-length law per object count, fitted (on generated data) so mean
 # areas come out near the published 50 (5 objects) ... 26 (20 objects) cells.
@@ -137,7 +137,9 @@ def _draw_problem(num_objects: int, rng: np.random.Generator, cfg: GeneratorConf
     for _attempt in range(100):
         occ_initial = wall_mask.copy()
         occ_target = wall_mask.copy()
-        shapes, initial, target = [], [], []
+        shapes: list[tuple[Cell, ...]] = []
+        initial: list[Pose] = []
+        target: list[Pose] = []
         while len(shapes) < num_objects:
             placed = None
             for _shape_try in range(50):  # a shape that does not fit is replaced by another

@@ -27,14 +27,14 @@ def dependency_edges(shapes, poses, targets) -> list[tuple[int, int]]:
         if off[j]:
             for cell in footprint_cells(shapes[j], *targets[j]):
                 target_owner[cell] = j
-    edges = set()
+    edges: set[tuple[int, int]] = set()
     for i in range(n):
         if not off[i]:
             continue
         for cell in footprint_cells(shapes[i], *poses[i]):
-            j = target_owner.get(cell)
-            if j is not None and j != i:
-                edges.add((i, j))
+            owner = target_owner.get(cell)
+            if owner is not None and owner != i:
+                edges.add((i, owner))
     return sorted(edges)
 
 
@@ -77,8 +77,8 @@ def _sccs(nodes: set[int], edges: Graph) -> list[set[int]]:
 
 
 @lru_cache(maxsize=4096)
-def _min_fvs(edges: Graph) -> int:
-    edges = set(edges)
+def _min_fvs(graph: Graph) -> int:
+    edges: set[tuple[int, int]] = set(graph)
     forced = 0
     while True:  # reductions to a fixed point
         loops = {a for a, b in edges if a == b}

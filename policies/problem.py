@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -149,8 +150,10 @@ class Problem:
 
     def with_initial(self, poses) -> "Problem":
         """The same problem starting from other poses (e.g. a perceived layout)."""
+        # Any length passes here: __post_init__ checks each is [x, y, r] and says which is not.
+        initial = cast(tuple[Pose, ...], tuple(tuple(int(v) for v in p) for p in poses))
         return Problem(
-            self.shapes, tuple(tuple(int(v) for v in p) for p in poses), self.target, self.walls,
+            self.shapes, initial, self.target, self.walls,
             self.grid_size, self.cell_size, self.names, self.slots, (),
         )
 
