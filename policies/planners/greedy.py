@@ -99,22 +99,22 @@ class GreedyKPlanner(SeededPlanner):
         self._plan, self._expected = [], []
 
     def act(self, state: GridState) -> Action | None:
-        if self._world_to_push_in() is None:
+        world = self._world_to_push_in()
+        if world is None:
             return None
         key = state.layout_key()
         if self._plan and self._expected[0] == key:
             self._expected.pop(0)
             return self._plan.pop(0)
-        self._replan(state)
+        self._replan(world, state)
         if not self._plan:
             return None
         self._expected.pop(0)
         return self._plan.pop(0)
 
-    def _replan(self, state: GridState) -> None:
-        world = self.world
+    def _replan(self, world: GridWorld, state: GridState) -> None:
         deadline = None if self.budget.seconds is None else time.perf_counter() + self.budget.seconds
-        best: tuple | None = None
+        best: tuple[int, int, int] | None = None
         best_actions: list[Action] = []
         moves = 0
         for run in range(self.k):
@@ -128,7 +128,7 @@ class GreedyKPlanner(SeededPlanner):
                 break
         # Record the layout expected before each planned action, to notice a deviation later.
         sim = state.copy()
-        expected = []
+        expected: list[bytes] = []
         for action in best_actions:
             expected.append(sim.layout_key())
             world.step(sim, *action)

@@ -227,7 +227,8 @@ def _greedy_defer_action(world: GridWorld, state: GridState, rng: np.random.Gene
     way steps aside."""
     off = _off_target_shuffled(world, state, rng)
     swept = {j: world.walls_only_swept_cells(j, state.poses[j]) for j in off}
-    first, deferred = [], []
+    first: list[int] = []
+    deferred: list[int] = []
     for i in off:
         target_cells = world.target_cells_flat[i]
         on_a_path = any(np.isin(target_cells, swept[j], assume_unique=True).any() for j in off if j != i)
@@ -335,7 +336,8 @@ class Search:
     def _select_child(self, node: Node) -> tuple[Action, float, Node | None]:
         """Best by PUCT among expanded children and the best-prior unexpanded action."""
         sqrt_n = math.sqrt(node.visits + 1)
-        best, best_score = None, -math.inf
+        best: tuple[Action, float, Node | None] | None = None
+        best_score = -math.inf
         for action, child in node.children.items():
             q = self._normalised(child.value - MOVE_VALUE)
             score = q + self.config.c_puct * child.prior * sqrt_n / (1 + child.visits)
@@ -347,6 +349,7 @@ class Search:
             score = q + self.config.c_puct * prior * sqrt_n
             if score > best_score:
                 best = (action, prior, None)
+        assert best is not None, "simulate selects only at a node with children or pending actions"
         return best
 
     def simulate(self, root: Node, limit: float = math.inf) -> tuple[list[Action], float]:
@@ -384,7 +387,7 @@ class Search:
         actions = path + rollout
         # back up: the value at each ancestor is one move worse per step
         v = value
-        n = node
+        n: Node | None = node
         while n is not None:
             n.visits += 1
             if v > n.value:
@@ -418,6 +421,7 @@ def run_search(world: GridWorld, root: Node, config: MCTSConfig, prior_fn: Prior
         if sims >= max_sims * limit or (seconds is not None and time.perf_counter() - start > seconds * limit):
             break
     visits = {a: c.visits for a, c in root.children.items()}
+    action: Action | None
     if best:
         action = best[0]
     elif root.children:
