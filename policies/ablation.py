@@ -18,6 +18,7 @@ import numpy as np
 from . import benchmark
 from .generator import generate_problems
 from .planners import Budget, make_planner
+from .problem import Problem
 
 # The paper's Table II (SR in %, steps; 10 random instances per size, 50-step cap).
 PAPER_TABLE = {
@@ -42,9 +43,9 @@ ROWS = {  # row label -> planner name
 SEARCH_PLANNERS = {"mcts", "mcts-ppo", "mcts-random", "mcts-heuristic", "greedy-k"}
 
 
-def test_sets(sizes: tuple[int, ...], instances: int, seed: int) -> list[tuple[str, int, object]]:
+def test_sets(sizes: tuple[int, ...], instances: int, seed: int) -> list[tuple[str, int, Problem]]:
     """(label, index, problem) for every size, generated exactly as ``npmo generate`` does."""
-    out = []
+    out: list[tuple[str, int, Problem]] = []
     for n in sizes:
         for i, p in enumerate(generate_problems(n, instances, seed)):
             out.append((f"generated:{n}obj:seed{seed}", i, p))

@@ -182,13 +182,13 @@ class RearrangementEnv(gym.Env):
         self.problem, self.problem_index = problem, index
         self.state = self.world.initial_state()
         self._mask = action_mask_flat(self.world, self.state, self.slots)
-        info = self._info(legal=True, path=np.zeros((0, 3), dtype=np.int64), obj=-1, primitive=-1)
+        info = self._info(self.state, legal=True, path=np.zeros((0, 3), dtype=np.int64), obj=-1, primitive=-1)
         return self._encoder(self.state), info
 
     def step(self, action):
         if self.state is None:
             raise RuntimeError("call reset() before step()")
-        if self.state.done or self._stuck():
+        if self.state.done or self._stuck(self.state):
             raise EpisodeOver("the episode has ended; call reset()")
         a = int(action)
         if not 0 <= a < self.action_space.n:
@@ -199,12 +199,12 @@ class RearrangementEnv(gym.Env):
         else:
             result = None  # a padding slot: no such object
         if result is None or not result.legal:
-            info = self._info(legal=False, path=np.zeros((0, 3), dtype=np.int64), obj=obj, primitive=primitive)
+            info = self._info(self.state, legal=False, path=np.zeros((0, 3), dtype=np.int64), obj=obj, primitive=primitive)
             return self._encoder(self.state), 0.0, False, False, info
         self._mask = action_mask_flat(self.world, self.state, self.slots)
         terminated = bool(result.success)
-        truncated = not terminated and (self.state.done or self._stuck())
-        info = self._info(legal=True, path=result.path, obj=obj, primitive=primitive)
+        truncated = not terminated and (self.state.done or self._stuck(self.state))
+        info = self._info(self.state, legal=True, path=result.path, obj=obj, primitive=primitive)
         return self._encoder(self.state), float(result.reward), terminated, truncated, info
 
     def action_masks(self) -> np.ndarray:
@@ -219,16 +219,15 @@ class RearrangementEnv(gym.Env):
 
     def render_text(self) -> str:
         """The grid as text (see :func:`npmo.policies.text_view.grid_text`)."""
-        if self.state is None:
+        if self.state is None or self.world is None:  # reset() sets both
             raise RuntimeError("call reset() before render()")
         return grid_text(self.world, self.state, show_targets=self.render_targets)
 
     # -- helpers ----------------------------------------------------------------------------
-    def _stuck(self) -> bool:
-        return not self.state.done and not self._mask.any()
+    def _stuck(self, state: GridState) -> bool:
+        return not state.done and not self._mask.any()
 
-    def _info(self, *, legal: bool, path: np.ndarray, obj: int, primitive: int) -> dict[str, Any]:
-        s = self.state
+    def _info(self, s: GridState, *, legal: bool, path: np.ndarray, obj: int, primitive: int) -> dict[str, Any]:
         return {
             "action_mask": self._mask.copy(),
             "legal": legal,
@@ -237,7 +236,7 @@ class RearrangementEnv(gym.Env):
             "path": np.array(path, dtype=np.int64, copy=True),
             "reward_total": int(s.total_reward),
             "path_length": int(s.path_length),
-            "stuck": self._stuck(),
+            "stuck": self._stuck(s),
             "object": int(obj),
             "primitive": int(primitive),
             "problem_index": int(self.problem_index),

@@ -99,6 +99,11 @@ class PolicyValueNet(nn.Module):
     new ``(h, c)``. :meth:`forward_sequence` runs whole (padded) episodes for training.
     """
 
+    # The stem's look-up table and the weights' (data_ptr, version) it was built from, set by
+    # _stem_table when it caches (no gradient wanted); absent until then.
+    _table: torch.Tensor
+    _table_key: tuple[int, int]
+
     def __init__(self, config: NetConfig = NetConfig()):
         super().__init__()
         self.config = c = config
@@ -110,13 +115,17 @@ class PolicyValueNet(nn.Module):
         side = c.grid_size // c.stem_stride // 2
         self.fc = nn.Linear(c.squeeze_channels * side * side, c.feature_dim)
         self.lstm = nn.LSTMCell(c.feature_dim + c.slots + c.num_actions, c.hidden_dim)
-        self.policy_head = nn.Sequential(nn.Linear(c.hidden_dim, c.head_dim), nn.ReLU(), nn.Linear(c.head_dim, c.num_actions))
-        self.value_head = nn.Sequential(nn.Linear(c.hidden_dim, c.head_dim), nn.ReLU(), nn.Linear(c.head_dim, 1))
+        policy_hidden = nn.Linear(c.hidden_dim, c.head_dim)
+        policy_out = nn.Linear(c.head_dim, c.num_actions)
+        self.policy_head = nn.Sequential(policy_hidden, nn.ReLU(), policy_out)
+        value_hidden = nn.Linear(c.hidden_dim, c.head_dim)
+        value_out = nn.Linear(c.head_dim, 1)
+        self.value_head = nn.Sequential(value_hidden, nn.ReLU(), value_out)
         # Small last layers: a near-uniform policy and a near-zero value to start from.
-        nn.init.orthogonal_(self.policy_head[-1].weight, 0.01)
-        nn.init.zeros_(self.policy_head[-1].bias)
-        nn.init.orthogonal_(self.value_head[-1].weight, 1.0)
-        nn.init.zeros_(self.value_head[-1].bias)
+        nn.init.orthogonal_(policy_out.weight, 0.01)
+        nn.init.zeros_(policy_out.bias)
+        nn.init.orthogonal_(value_out.weight, 1.0)
+        nn.init.zeros_(value_out.bias)
 
     # -- pieces ----------------------------------------------------------------------------
     def initial_hidden(self, batch: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
@@ -158,7 +167,9 @@ class PolicyValueNet(nn.Module):
         idx = idx.reshape(b, m // s, s, m // s, s, 2).permute(0, 1, 3, 2, 4, 5).reshape(-1, 2 * s * s)
         out = F.embedding_bag(idx, table, mode="sum")  # (B * (M/s)^2, C)
         out = out.reshape(b, m // s, m // s, -1).permute(0, 3, 1, 2)
-        return out + self.stem.bias.view(1, -1, 1, 1)
+        bias = self.stem.bias
+        assert bias is not None, "the stem conv is built with a bias"
+        return out + bias.view(1, -1, 1, 1)
 
     def _stem_table(self) -> torch.Tensor:
         """Rows ``v * s^2 + patch position`` (current values, then target values) of the stem's weights;

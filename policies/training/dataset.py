@@ -20,7 +20,7 @@ import dataclasses
 import multiprocessing as mp
 import os
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -151,6 +151,7 @@ def generate_dataset(cfg: DatasetConfig, path: str, progress: Callable[[EpisodeO
         for outcome in iter_outcomes(tasks, cfg.workers):
             summary.attempts += 1
             if outcome.status == "solved":
+                assert outcome.problem is not None, "a solved outcome carries its problem"
                 problems.append(outcome.problem)
                 steps.append(outcome.steps)
                 summary.per_objects[outcome.num_objects] = summary.per_objects.get(outcome.num_objects, 0) + 1
@@ -205,7 +206,12 @@ class EpisodeRecorder:
 
         self.world, self.slots = world, slots
         self.targets = target_grid(world)
-        self.grids, self.finished, self.prev, self.legal, self.actions, self.rewards = [], [], [], [], [], []
+        self.grids: list[np.ndarray] = []
+        self.finished: list[np.ndarray] = []
+        self.prev: list[int] = []
+        self.legal: list[np.ndarray] = []
+        self.actions: list[int] = []
+        self.rewards: list[float] = []
 
     def frame(self, state, legal_flat: np.ndarray, prev: int) -> None:
         fin = np.zeros(self.slots, dtype=bool)
@@ -297,7 +303,7 @@ def pad_time(values: Sequence[np.ndarray], t: int | None = None):
     return torch.from_numpy(out)
 
 
-def pack_batches(lengths: Sequence[int], order: Sequence[int], frames: int) -> list[list[int]]:
+def pack_batches(lengths: Sequence[int], order: Iterable[int], frames: int) -> list[list[int]]:
     """Whole episodes in ``order``, packed into batches of at least ``frames`` frames (the last may be smaller)."""
     batches, cur, count = [], [], 0
     for i in order:

@@ -24,6 +24,7 @@ import torch.nn.functional as F
 
 from ..instance_files import read_instances
 from ..network import PolicyValueNet, load_checkpoint, make_config, masked_log_softmax, save_checkpoint
+from ..problem import Problem
 from .curves import plot_curves
 from .dataset import Episode, collate, pack_batches, pad_time, replay_all
 
@@ -55,7 +56,7 @@ def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
 
 def load_episodes(paths, workers: int = 2) -> tuple[list[Episode], dict]:
     """Read the expert files and replay every episode; returns the episodes and a description."""
-    problems = []
+    problems: list[Problem] = []
     for p in paths:
         problems.extend(q for q in read_instances(p) if q.expert_actions)
     replayed = replay_all(problems, workers)

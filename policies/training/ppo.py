@@ -111,6 +111,7 @@ def collect(job: tuple) -> list[dict]:
     """Worker job ``(state_dict, instance ids, objects, seed, iteration, worker)`` -> episode records."""
     state_dict, ids, objects, seed, iteration, worker = job
     net = _NET
+    assert net is not None, "collect runs where _worker_init set the network up"
     net.load_state_dict(state_dict)
     gen = torch.Generator().manual_seed(int(np.random.default_rng([seed, iteration, worker]).integers(2**62)))
     out = []
