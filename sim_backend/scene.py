@@ -147,7 +147,7 @@ class SceneLayout:
     poses: tuple[tuple[int, int, int], ...] | None = None
 
     def placed_poses(self) -> tuple[tuple[int, int, int], ...]:
-        poses = self.problem.initial if self.poses is None else tuple(tuple(int(v) for v in p) for p in self.poses)
+        poses = self.problem.initial if self.poses is None else tuple((int(x), int(y), int(r)) for x, y, r in self.poses)
         if len(poses) != self.problem.num_objects:
             raise ValueError(f"{len(poses)} poses for {self.problem.num_objects} objects")
         return poses
@@ -316,7 +316,8 @@ def scene_xml(
     _tune_arm(root, bodies, joints, cfg)
     _add_table(worldbody, cfg)
     if cfg.board is not None:
-        _add_board(root, worldbody, cfg)
+        assert cfg.T_base_board is not None, "SceneConfig checks a board comes with its pose"
+        _add_board(root, worldbody, cfg.board, cfg.T_base_board, cfg)
     _add_tool(bodies["tool0"], tool, cfg)
     key_qpos = [np.asarray(cfg.home_q, dtype=float)]
     for i, (shape, pose) in enumerate(zip(problem.shapes, poses)):
@@ -443,7 +444,9 @@ def _add_actuators(root: ET.Element, joints: dict[str, ET.Element], cfg: SceneCo
     """One position actuator per arm joint, within the joint's range and the torque limit."""
     actuator = ET.SubElement(root, "actuator")
     for name, kp, limit in zip(UR3_JOINTS, cfg.kp, cfg.torque_limits):
-        lo, hi = (float(v) for v in joints[name].get("range").split())
+        joint_range = joints[name].get("range")
+        assert joint_range is not None, f"the converted arm's joint {name} has a range"
+        lo, hi = (float(v) for v in joint_range.split())
         _sub(
             actuator, "position", name=name, joint=name, kp=kp, dampratio=cfg.dampratio,
             ctrlrange=(lo, hi), forcerange=(-limit, limit), forcelimited="true",
@@ -464,9 +467,9 @@ def board_texture_path(board: BoardSpec, pixels_per_square: int) -> str:
     return str(path)
 
 
-def _add_board(root: ET.Element, worldbody: ET.Element, cfg: SceneConfig) -> None:
-    """The calibration board: a slab on the table and, on its face, the textured plane."""
-    board, t = cfg.board, cfg.T_base_board
+def _add_board(root: ET.Element, worldbody: ET.Element, board: BoardSpec, t: np.ndarray, cfg: SceneConfig) -> None:
+    """The calibration board (lying at ``t``, cfg's T_base_board): a slab on the table and, on its
+    face, the textured plane."""
     asset = root.find("asset")
     if asset is None:
         asset = ET.SubElement(root, "asset")
