@@ -32,7 +32,7 @@ or :func:`make_env`.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, SupportsInt
 
 import gymnasium as gym
 import numpy as np
@@ -61,6 +61,7 @@ class RearrangementEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["ansi"], "render_fps": 4}
+    action_space: spaces.Discrete  # Discrete(5 * slots), set in __init__
 
     def __init__(
         self,
@@ -175,7 +176,7 @@ class RearrangementEnv(gym.Env):
         return self._problems[k], k
 
     # -- gymnasium API ----------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         problem, index = self._choose(seed is not None, options or {})
         self.world, self._encoder = self._world_for(problem, index)
@@ -185,33 +186,35 @@ class RearrangementEnv(gym.Env):
         info = self._info(self.state, legal=True, path=np.zeros((0, 3), dtype=np.int64), obj=-1, primitive=-1)
         return self._encoder(self.state), info
 
-    def step(self, action):
-        if self.state is None:
+    def step(self, action: SupportsInt) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        state, world, encoder = self.state, self.world, self._encoder
+        if state is None:
             raise RuntimeError("call reset() before step()")
-        if self.state.done or self._stuck(self.state):
+        assert world is not None and encoder is not None, "reset() sets the world and encoder with the state"
+        if state.done or self._stuck(state):
             raise EpisodeOver("the episode has ended; call reset()")
         a = int(action)
         if not 0 <= a < self.action_space.n:
             raise ValueError(f"action {action!r} outside Discrete({self.action_space.n})")
         obj, primitive = decode_action(a)
-        if obj < self.world.n:
-            result = self.world.step(self.state, obj, primitive)
+        if obj < world.n:
+            result = world.step(state, obj, primitive)
         else:
             result = None  # a padding slot: no such object
         if result is None or not result.legal:
-            info = self._info(self.state, legal=False, path=np.zeros((0, 3), dtype=np.int64), obj=obj, primitive=primitive)
-            return self._encoder(self.state), 0.0, False, False, info
-        self._mask = action_mask_flat(self.world, self.state, self.slots)
+            info = self._info(state, legal=False, path=np.zeros((0, 3), dtype=np.int64), obj=obj, primitive=primitive)
+            return encoder(state), 0.0, False, False, info
+        self._mask = action_mask_flat(world, state, self.slots)
         terminated = bool(result.success)
-        truncated = not terminated and (self.state.done or self._stuck(self.state))
-        info = self._info(self.state, legal=True, path=result.path, obj=obj, primitive=primitive)
-        return self._encoder(self.state), float(result.reward), terminated, truncated, info
+        truncated = not terminated and (state.done or self._stuck(state))
+        info = self._info(state, legal=True, path=result.path, obj=obj, primitive=primitive)
+        return encoder(state), float(result.reward), terminated, truncated, info
 
     def action_masks(self) -> np.ndarray:
         """Legal actions now, bool ``(5 * slots,)``, object-major (all False once the episode ended)."""
         return self._mask.copy()
 
-    def render(self):
+    def render(self) -> str | None:
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; construct the env with render_mode='ansi'")
             return None
