@@ -28,7 +28,7 @@ import math
 import os
 from pathlib import Path
 from collections.abc import Sequence
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, TypeVar
 
 from pydantic import Field, PrivateAttr, field_validator
 
@@ -61,6 +61,9 @@ _PATH_KEYS = ("calibration_file", "camera.recording")
 
 class ConfigError(SchemaError):
     """A bad runtime configuration: one line per mistake, ``{file}: {dotted.key}: {what is wrong}``."""
+
+
+_Section = TypeVar("_Section", bound=Schema)
 
 
 def _default_greedy_k() -> int:
@@ -252,6 +255,32 @@ class RuntimeConfig(Schema):
 
     def replace(self, **changes: Any) -> "RuntimeConfig":
         return _with_source(super().replace(**changes), self.source)
+
+    # A backend's own sections, for code that runs only with that backend: parse_config fills them
+    # (ur3: robot, camera, mount, workspace, scene; sim: sim), so one missing means a config of the
+    # other backend reached that code: a one-line ConfigError, not an AttributeError on None.
+    def robot_section(self) -> RobotSettings:
+        return self._section("robot", self.robot)
+
+    def camera_section(self) -> CameraSettings:
+        return self._section("camera", self.camera)
+
+    def mount_section(self) -> MountSettings:
+        return self._section("mount", self.mount)
+
+    def workspace_section(self) -> WorkspaceSettings:
+        return self._section("workspace", self.workspace)
+
+    def scene_section(self) -> SceneSettings:
+        return self._section("scene", self.scene)
+
+    def sim_section(self) -> SimSettings:
+        return self._section("sim", self.sim)
+
+    def _section(self, name: str, value: _Section | None) -> _Section:
+        if value is None:
+            raise ConfigError(f"{self.source}: {name}: backend {self.backend} has no {name} section")
+        return value
 
 
 def _with_source(config: RuntimeConfig, source: str) -> RuntimeConfig:

@@ -81,9 +81,10 @@ def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None 
                 "config": config.source, **(session_info or {}), "settings": config.to_dict()}
         recorder = SessionRecorder(record, session_info=info, T_base_grid=cell.workspace.T_base_grid,
                                    cell_size=cell.workspace.cell_size, grid_size=cell.workspace.grid_size)
-    arm = SimArm(cell, limits=config.safety, config=SimArmConfig(realtime=config.sim.realtime))
-    noise = DepthNoise(enabled=config.sim.depth_noise)
-    camera: DepthCamera = SimDepthCamera(cell, noise, seed=config.sim.camera_seed)
+    sim = config.sim_section()
+    arm = SimArm(cell, limits=config.safety, config=SimArmConfig(realtime=sim.realtime))
+    noise = DepthNoise(enabled=sim.depth_noise)
+    camera: DepthCamera = SimDepthCamera(cell, noise, seed=sim.camera_seed)
     if record_frames is not None:  # the noise model's depth unit: its frames are recorded exactly
         writer = FrameFileWriter(record_frames, camera.intrinsics, noise.depth_unit_m,
                                  {"model": "MuJoCo wrist_camera", "serial": None, "source": "sim",

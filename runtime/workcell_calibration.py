@@ -190,8 +190,8 @@ def open_calibration_workcell(config: RuntimeConfig, color_recording: str | None
         raise ConfigError(f"{config.source}: backend: {config.backend!r} is not a real workcell (want ur3)")
     tool = tool_for(config)
     arm = make_arm(config, ViewPathChecker(config.safety, tool), client_log_path)  # type: ignore[arg-type]
-    c = config.camera
-    host = config.robot.host
+    c = config.camera_section()
+    host = config.robot_section().host
     if c.driver == "recorded":
         from npmo.drivers.recorded_camera import RecordedColorCamera, RecordedDepthCamera
 

@@ -12,6 +12,7 @@ what disagrees and by how much.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -48,12 +49,12 @@ def _mm(v: float) -> str:
     return f"{v * 1000:.1f} mm"
 
 
-def _xyz(v) -> str:
+def _xyz(v: Iterable[float]) -> str:
     return "[" + ", ".join(f"{float(x):.4f}" for x in v) + "]"
 
 
 def _check_mount(cal: Calibration, config: RuntimeConfig) -> None:
-    m = config.mount
+    m = config.mount_section()
     nominal = pose_from_xyz_rpy(m.nominal_xyz_m, np.radians(m.nominal_rpy_deg))
     dp, dr = pose_difference(cal.T_tool0_camera, nominal)
     if dp > m.tolerance_m:
@@ -67,7 +68,7 @@ def _check_mount(cal: Calibration, config: RuntimeConfig) -> None:
 
 
 def _check_grid(cal: Calibration, config: RuntimeConfig) -> None:
-    w, ws = config.workspace, cal.workspace
+    w, ws = config.workspace_section(), cal.workspace
     origin = ws.T_base_grid[:3, 3]
     d = float(np.linalg.norm(origin - np.asarray(w.nominal_grid_origin_m)))
     if d > w.tolerance_m:
@@ -83,7 +84,7 @@ def _check_grid(cal: Calibration, config: RuntimeConfig) -> None:
 
 
 def _check_intrinsics(cal: Calibration, config: RuntimeConfig) -> None:
-    c, cam = config.camera, cal.camera
+    c, cam = config.camera_section(), cal.camera
     if (cam.width, cam.height) != (c.width, c.height):
         raise _fail(cal, "camera.intrinsics",
                     f"for {cam.width} x {cam.height} px, but {config.source}'s camera streams {c.width} x {c.height} px")

@@ -18,6 +18,7 @@ import numpy as np
 
 from npmo.calibration.calibration_file import Calibration
 from npmo.calibration.tool import ToolSpec
+from npmo.calibration.workspace import Workspace
 from npmo.drivers.interfaces import DepthCamera
 from npmo.drivers.types import ArmState, Waypoint
 from npmo.drivers.ur_rtde_arm import URArm, URSettings
@@ -34,7 +35,7 @@ from .workcell_config import load_workcell_calibration
 
 def tool_for(config: RuntimeConfig) -> ToolSpec:
     """The tool the IK checks use: the simulated tool's shape with the configured pad offset."""
-    x, y, z = config.robot.tcp_offset_m
+    x, y, z = config.robot_section().tcp_offset_m
     if abs(x) > 1e-9 or abs(y) > 1e-9:
         raise ConfigError(f"{config.source}: robot.tcp_offset_m: the pad must lie on the flange's axis "
                           f"(x = y = 0; got {x}, {y}): the reachability model knows only a straight tool")
@@ -42,7 +43,7 @@ def tool_for(config: RuntimeConfig) -> ToolSpec:
 
 
 def make_arm(config: RuntimeConfig, checker: PathChecker, client_log_path: str | None = None) -> URArm:
-    r = config.robot
+    r = config.robot_section()
     offset = np.eye(4)
     offset[:3, 3] = r.tcp_offset_m
 
@@ -57,10 +58,12 @@ def make_arm(config: RuntimeConfig, checker: PathChecker, client_log_path: str |
 
 
 def make_camera(config: RuntimeConfig) -> DepthCamera:
-    c = config.camera
+    c = config.camera_section()
     if c.driver == "recorded":
         from npmo.drivers.recorded_camera import RecordedDepthCamera
 
+        if c.recording is None:  # parse_config's cross-check refuses this already; a config built without it
+            raise ConfigError(f"{config.source}: camera.recording: required for driver recorded (the frames directory)")
         return RecordedDepthCamera(c.recording, at_end="hold")
     from npmo.drivers.realsense_camera import RealSenseColorDepthCamera
 
@@ -82,7 +85,7 @@ class Workcell:
     connect_seconds: dict[str, float] = field(default_factory=dict)
 
     @property
-    def workspace(self):
+    def workspace(self) -> Workspace:
         return self.calibration.workspace
 
     def connect(self) -> None:
@@ -108,7 +111,8 @@ class Workcell:
     def report(self) -> list[str]:
         """What was found, one fact per line (no motion): controller, safety, pose, camera, frame."""
         cfg = self.config
-        lines = [f"controller {cfg.robot.host}: PolyScope {self.arm.controller_info.get('polyscope', '?')}, "
+        robot, camera = cfg.robot_section(), cfg.camera_section()
+        lines = [f"controller {robot.host}: PolyScope {self.arm.controller_info.get('polyscope', '?')}, "
                  f"robot mode {self.arm.controller_info.get('robot_mode', '?')}, "
                  f"safety {self.arm.controller_info.get('safety', '?')}"]
         state = self.arm.state()
@@ -126,7 +130,7 @@ class Workcell:
         k = frame.intrinsics
         valid = frame.depth > 0
         median = float(np.median(frame.depth[valid])) if valid.any() else float("nan")
-        lines.append(f"camera {cfg.camera.driver} {cfg.camera.serial or cfg.camera.recording or ''}: "
+        lines.append(f"camera {camera.driver} {camera.serial or camera.recording or ''}: "
                      f"{k.width} x {k.height}, fx {k.fx:.1f} fy {k.fy:.1f}, {100 * valid.mean():.1f} % valid depth, "
                      f"median {median:.3f} m")
         seconds = ", ".join(f"{name} {s:.2f} s" for name, s in self.connect_seconds.items())
@@ -170,7 +174,7 @@ def open_workcell(config: RuntimeConfig, client_log_path: str | None = None) -> 
 
 def cycle_parts(problem: Problem, cell: Workcell, recorder: SessionRecorder | None, seed: int = 0) -> CycleParts:
     """The cycle's parts at the workcell (the planner reset on ``problem``)."""
-    scene = cell.config.scene
+    scene = cell.config.scene_section()
     backends = Backends(arm=cell.arm, camera=cell.camera, workspace=cell.workspace,
                         T_tool0_camera=cell.calibration.T_tool0_camera, checker=cell.checker,
                         object_height=scene.object_height_m, wall_height=scene.wall_height_m)

@@ -275,6 +275,16 @@ def test_ur3_defaults_are_the_simulations():
     assert (config.scene.object_height_m, config.scene.wall_height_m) == (0.015, 0.05)  # SceneConfig's
 
 
+def test_a_backends_sections_are_required_from_the_config_that_has_them():
+    ur3, sim = parse_config(UR3_MINIMAL, "ur3.yaml"), parse_config({}, "sim.yaml")
+    assert (ur3.robot_section(), ur3.camera_section(), ur3.mount_section()) == (ur3.robot, ur3.camera, ur3.mount)
+    assert (ur3.workspace_section(), ur3.scene_section(), sim.sim_section()) == (ur3.workspace, ur3.scene, sim.sim)
+    with pytest.raises(ConfigError, match=r"^sim.yaml: robot: backend sim has no robot section$"):
+        sim.robot_section()
+    with pytest.raises(ConfigError, match=r"^ur3.yaml: sim: backend ur3 has no sim section$"):
+        ur3.sim_section()
+
+
 def test_ur3_round_trip_through_to_dict(tmp_path):
     config = load_config(_ur3(tmp_path, {"camera": {"driver": "recorded", "recording": "run.frames"}}))
     plain = config.to_dict()
