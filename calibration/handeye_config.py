@@ -19,6 +19,7 @@ from pydantic import Field, field_validator, model_validator
 from npmo.schema import Int, Schema, SchemaError, Text, parse_assignments, read_yaml, set_dotted, validate, vector
 
 from .board import DICTIONARIES, BoardSpec
+from .errors import CalibrationError
 from .handeye import MIN_VIEWS, SolverSettings
 from .table_plane import BoardPlacement
 from .transforms import make_pose, pose_from_xyz_rpy
@@ -65,6 +66,12 @@ class HandEyeConfig:
 
     def T_base_board_nominal(self) -> np.ndarray:
         return self.nominal_workspace.T_base_grid @ self.placement.T_grid_board(self.board)
+
+    def simulation_settings(self) -> SimulationSettings:
+        """The simulated workcell's settings (backend mujoco); CalibrationError for a config without them."""
+        if self.simulation is None:
+            raise CalibrationError(f"{self.path}: simulation: missing")
+        return self.simulation
 
 
 # -- the file's schema ----------------------------------------------------------------------------

@@ -9,10 +9,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
 
-def make_pose(rotation: np.ndarray, translation) -> np.ndarray:
+def make_pose(rotation: npt.ArrayLike, translation: npt.ArrayLike) -> np.ndarray:
     t = np.eye(4)
     t[:3, :3] = np.asarray(rotation, dtype=float)
     t[:3, 3] = np.asarray(translation, dtype=float).reshape(3)

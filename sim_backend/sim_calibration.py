@@ -36,27 +36,26 @@ from .workcell import SimWorkcell
 
 def true_workspace(config: HandEyeConfig) -> Workspace:
     """The grid the simulated board defines: the nominal one moved by the board's configured offset."""
-    sim = config.simulation
+    sim = config.simulation_settings()
     ws = config.nominal_workspace
     c, s = math.cos(sim.board_yaw_offset_rad), math.sin(sim.board_yaw_offset_rad)
     # turn about the board's nominal centre, then shift
     T_bb = config.T_base_board_nominal()
     centre = T_bb[:3, :3] @ config.board.centre() + T_bb[:3, 3]
-    turn = make_pose([[c, -s, 0], [s, c, 0], [0, 0, 1]], [0, 0, 0])
+    turn = make_pose([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], [0, 0, 0])
     move = make_pose(np.eye(3), [*sim.board_offset_m, 0.0])
     about = make_pose(np.eye(3), centre) @ turn @ make_pose(np.eye(3), -centre)
     return Workspace(move @ about @ ws.T_base_grid, ws.cell_size, ws.grid_size)
 
 
 def build_calibration_workcell(config: HandEyeConfig) -> SimWorkcell:
-    if config.simulation is None:
-        raise CalibrationError(f"{config.path}: simulation: missing")
+    sim = config.simulation_settings()
     ws = true_workspace(config)
     T_base_board = ws.T_base_grid @ config.placement.T_grid_board(config.board)
-    scene = SceneConfig(T_tool0_camera=config.simulation.true_mount, board=config.board, T_base_board=T_base_board)
+    scene = SceneConfig(T_tool0_camera=sim.true_mount, board=config.board, T_base_board=T_base_board)
     # one small object in a corner of the grid, away from the board (the scene needs a layout)
     m = ws.grid_size
-    problem = Problem(shapes=[[(0, 0), (1, 0), (0, 1), (1, 1)]], initial=[(m - 4, 2, 0)], target=[(m - 4, 2, 0)],
+    problem = Problem(shapes=(((0, 0), (1, 0), (0, 1), (1, 1)),), initial=((m - 4, 2, 0),), target=((m - 4, 2, 0),),
                       grid_size=m, cell_size=ws.cell_size)
     return SimWorkcell.build(problem, workspace=ws, config=scene)
 
@@ -124,9 +123,7 @@ class SimCalibrationRun:
 
 def run_sim_calibration(config: HandEyeConfig, progress=None, confirm=None) -> SimCalibrationRun:
     """Build the simulated workcell for ``config``, calibrate, and measure against the truth."""
-    sim = config.simulation
-    if sim is None:
-        raise CalibrationError(f"{config.path}: simulation: missing")
+    sim = config.simulation_settings()
     cell = build_calibration_workcell(config)
     source = (f"simulation: MuJoCo wrist_camera renders (RGB noise {sim.pixel_noise_levels:g} levels, joint noise "
               f"{sim.joint_noise_rad:g} rad, depth noise {'on' if sim.depth_noise else 'off'}, seed {sim.seed}) from {config.path}")
