@@ -318,7 +318,7 @@ def _read_index(path: Path) -> tuple[list[_Entry], bool]:
     lines = text.split("\n")
     torn = lines.pop()  # "" when the file ends with a newline; else an unfinished last line
     partial_tail = bool(torn.strip())
-    entries = []
+    entries: list[_Entry] = []
     for n, raw in enumerate(lines, start=1):
         where = f"{index_path} line {n}"
         try:
@@ -334,7 +334,7 @@ def _read_index(path: Path) -> tuple[list[_Entry], bool]:
         name = d.get("file")
         if not isinstance(name, str) or not name or "/" in name or "\\" in name or name.startswith("."):
             raise FrameFileError(f"{where}: file must be a PNG name inside the recording, got {name!r}")
-        poses = []
+        poses: list[np.ndarray | None] = []
         for key in ("T_base_camera", "T_base_tcp"):
             v = d.get(key)
             if v is None:

@@ -52,11 +52,11 @@ class Arm(ABC):
         stopping the arm). Never unlocks a protective or emergency stop: that is the operator's.
         By default nothing to clear; a backend whose faults need clearing overrides it."""
 
-    def __enter__(self) -> "Arm":
+    def __enter__(self) -> Self:
         self.connect()
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         try:
             if self.is_connected:
                 self.stop()

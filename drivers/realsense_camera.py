@@ -434,8 +434,10 @@ class RealSenseColorDepthCamera(_RealSensePipeline):
         if image.dtype != np.uint8 or image.shape != (k.height, k.width, 3):
             raise DriverError(f"{self._who}: colour frame is {image.dtype} {image.shape}, expected uint8 ({k.height}, {k.width}, 3)")
         image = np.array(image, copy=True)  # the frame's buffer returns to librealsense's pool
-        ok = self._opencv is not None
-        return ColorFrame(image, float(color.get_timestamp()) / 1000.0, k if ok else None, self._opencv if ok else ())
+        timestamp = float(color.get_timestamp()) / 1000.0
+        if self._opencv is None:  # a distortion OpenCV has no model for: no intrinsics (see intrinsics_note)
+            return ColorFrame(image, timestamp, None, ())
+        return ColorFrame(image, timestamp, k, self._opencv)
 
     def read_depth(self) -> DepthFrame:
         self._need()
