@@ -56,7 +56,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except USER_ERRORS as exc:
-        message = exc.strerror + f": {exc.filename}" if isinstance(exc, OSError) and exc.filename else str(exc)
+        if isinstance(exc, OSError) and exc.filename and exc.strerror is not None:
+            message = f"{exc.strerror}: {exc.filename}"
+        else:
+            message = str(exc)
         print(f"npmo {args.command}: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

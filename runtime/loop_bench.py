@@ -52,7 +52,8 @@ def scene(objects: int, seed: int):
 
 def feasible_seeds(objects: int, count: int, first_seed: int) -> tuple[list[int], list[int]]:
     """The first ``count`` seeds from ``first_seed`` whose scene is not provably infeasible, and those skipped."""
-    chosen, skipped = [], []
+    chosen: list[int] = []
+    skipped: list[int] = []
     seed = first_seed
     while len(chosen) < count:
         (skipped if GridWorld(scene(objects, seed)).infeasible_objects() else chosen).append(seed)

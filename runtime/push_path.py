@@ -195,19 +195,19 @@ def look_above_path(motion: MotionSettings, xy: np.ndarray, camera_in_pad_xy: tu
     a low object hides it from there. Of the four quarter-turn yaws, the one whose pad position is
     nearest home (and within reach, ``LOOK_MAX_RADIUS_M``)."""
     home = np.asarray(motion.home_position_m, dtype=float)
-    best = None
+    best: tuple[float, np.ndarray, float] | None = None  # (cost, pad xy, yaw)
     for k in range(4):
         yaw = motion.home_yaw_rad + k * math.pi / 2
         pad = np.asarray(xy, dtype=float) - _camera_offset(yaw, camera_in_pad_xy)
         if not 0.2 <= np.linalg.norm(pad) <= LOOK_MAX_RADIUS_M:
             continue
         turn = abs((yaw - motion.home_yaw_rad + math.pi) % (2 * math.pi) - math.pi)
-        cost = np.linalg.norm(pad - home[:2]) + 0.05 * turn
+        cost = float(np.linalg.norm(pad - home[:2])) + 0.05 * turn
         if best is None or cost < best[0]:
             best = (cost, pad, yaw)
     if best is None:  # nowhere in reach: as close as the ring allows, home's yaw
         pad = np.asarray(xy, dtype=float) - np.asarray(camera_in_pad_xy, dtype=float)
-        pad = pad * min(1.0, LOOK_MAX_RADIUS_M / max(np.linalg.norm(pad), 1e-9))
+        pad = pad * min(1.0, LOOK_MAX_RADIUS_M / max(float(np.linalg.norm(pad)), 1e-9))
         best = (0.0, pad, motion.home_yaw_rad)
     _, pad, yaw = best
     return [Waypoint(pad_target((pad[0], pad[1], home[2]), yaw), motion.travel_speed, motion.acceleration)]

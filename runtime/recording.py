@@ -153,7 +153,7 @@ class SessionRecorder:
             raise FileExistsError(f"{self.path} exists; choose another recording file (nothing is overwritten)") from None
         try:
             self._rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
-            if not self._rec.is_enabled():
+            if not rr.is_enabled(self._rec):  # what self._rec.is_enabled() calls; rerun's types reject that form
                 raise RuntimeError("rerun logging is disabled (the RERUN environment variable); no session is recorded")
             self._rec.save(self.path, default_blueprint=blueprint())
         except BaseException:
@@ -393,13 +393,14 @@ def to_json(values: dict) -> str:
 
 def _values(values: dict) -> rr.AnyValues:
     """The dict as ``json`` (the whole of it, for programs) and its plain scalars one per column."""
-    flat = {}
+    flat: dict[str, bool | int | float | str] = {}
     for key, value in values.items():
         if isinstance(value, np.generic):
             value = value.item()
         if key != "json" and isinstance(value, (bool, int, float, str)):
             flat[str(key)] = value
-    return rr.AnyValues(json=to_json(values), **flat)
+    # drop_untyped_nones: the default, named so that the type checker sees **flat cannot fill it
+    return rr.AnyValues(drop_untyped_nones=True, json=to_json(values), **flat)
 
 
 def _markdown(title: str, values: dict) -> str:

@@ -166,7 +166,7 @@ class SimArm(Arm):
         """IK along the whole path before moving; raises PathRejected at the first failure."""
         step_t = max(1e-3, self.config.path_check_step_m / max(self.limits.max_tcp_speed, 1e-6))
         times = np.arange(0.0, trajectory.duration + step_t, step_t)
-        samples = [trajectory.sample(min(t, trajectory.duration)) for t in times]
+        samples = [trajectory.sample(min(float(t), trajectory.duration)) for t in times]
         failure = self._ik.first_unreachable([target for target, _ in samples], q_start)
         if failure is not None:
             k, result = failure

@@ -139,7 +139,7 @@ class CartesianTrajectory:
         run = self.runs[k]
         s = _progress(t_local, run.total, run.v, run.t_acc, run.a, run.length)
         cum = np.concatenate([[0.0], np.cumsum(run.seg_lengths)])
-        j = int(min(len(run.seg_lengths) - 1, max(0, np.searchsorted(cum, s, side="right") - 1)))
+        j = min(len(run.seg_lengths) - 1, max(0, int(np.searchsorted(cum, s, side="right")) - 1))
         seg = run.seg_lengths[j]
         u = 1.0 if seg <= 0 else min(1.0, (s - cum[j]) / seg)
         p = run.positions[j] + u * (run.positions[j + 1] - run.positions[j])

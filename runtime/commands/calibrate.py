@@ -173,14 +173,14 @@ def run_handeye_command(args: argparse.Namespace) -> int:
             _save_images(outcome, args.images)
         images = outcome.source if not args.images else f"{os.path.abspath(args.images)} ({outcome.source})"
         cal = outcome_to_calibration(outcome, config, kind, images)
-        if kind == "simulation":
+        if run is not None:  # simulation: the truth to compare with
             cal.source["simulation"] = {"true_mount_error_mm": run.translation_error_mm, "true_mount_error_deg": run.rotation_error_deg}
         write_calibration(output, cal)
         load_calibration(output)  # what the runtime will read: check it now
     except CalibrationError as exc:
         raise UsageError(str(exc)) from None
     print(format_outcome(outcome))
-    if kind == "simulation":
+    if run is not None:
         print(f"against the simulated truth: mount {run.translation_error_mm:.3f} mm, {run.rotation_error_deg:.4f} deg "
               f"(nominal was {run.nominal_mount_error_mm:.2f} mm, {run.nominal_mount_error_deg:.2f} deg off); grid origin "
               f"{run.workspace_origin_error_mm:.3f} mm, yaw {run.workspace_yaw_error_deg:.4f} deg, height {run.workspace_height_error_mm:+.3f} mm")

@@ -13,6 +13,7 @@ written when an object is missing, off the grid or the poses do not make a valid
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 
 from ._common import UsageError, add_set_option, refuse_existing, write_json
 
@@ -92,7 +93,7 @@ def _perceive_sim(problem, layout: str, seed: int, noise: bool):
 HOME_TOLERANCE_M = 0.005
 
 
-def _perceive_workcell(problem, config_path: str, settings: list[str] = ()):
+def _perceive_workcell(problem, config_path: str, settings: Sequence[str] = ()):
     """One look from home at the real workcell (None when the operator did not confirm a needed move)."""
     import sys
 

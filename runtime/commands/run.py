@@ -21,6 +21,7 @@ import argparse
 import datetime as _dt
 import os
 import sys
+from collections.abc import Sequence
 
 from ._common import UsageError, add_set_option, load_runtime_config, refuse_existing, write_json
 
@@ -49,7 +50,7 @@ def add_workcell_options(p: argparse.ArgumentParser) -> None:
     add_set_option(p)
 
 
-def load_workcell_config(path: str, settings: list[str] = ()):
+def load_workcell_config(path: str, settings: Sequence[str] = ()):
     config = load_runtime_config(path, settings)
     if config.backend != "ur3":
         raise UsageError(f"{path}: backend: {config.backend!r} is not a real workcell (want ur3; the dry run is npmo sim)")
