@@ -48,3 +48,27 @@ def test_mcts_replans_when_the_state_is_not_the_predicted_one():
     world.step(state, *legal[0])
     action = planner.act(state)
     assert action is not None and world.legal_mask(state)[action]
+
+
+def test_network_guided_mcts_is_deterministic_under_a_simulation_budget():
+    """With the clock out of the budget (simulations only), the same seed gives the same plan:
+    search as data in and out, no hidden state (what makes refactors checkable decision by decision)."""
+    from npmo.policies.generator import generate_problems
+
+    problem = generate_problems(8, 1, 5)[0]
+
+    def episode() -> list[tuple[int, int]]:
+        world = GridWorld(problem)
+        planner = make_planner("mcts", Budget(seconds=1e6, nodes=60))
+        planner.reset(world, seed=5)
+        state, actions = world.initial_state(), []
+        while not state.done:
+            action = planner.act(state.copy())
+            if action is None:
+                break
+            actions.append((int(action[0]), int(action[1])))
+            world.step(state, *action)
+        return actions
+
+    first = episode()
+    assert first and episode() == first
