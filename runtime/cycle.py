@@ -10,7 +10,7 @@ takes it, stopping the arm first whenever it is a fault. The parts, each with on
   the path check, the operator's abort, then motion), the push path the wrist can follow, and the
   verdict on a move that did not reach its end;
 - :class:`~npmo.runtime.next_push.PushChooser`: the planner's next push from the layout seen;
-- :class:`~npmo.runtime.session_log.SessionLog`: stage timings, records, the recorder, status lines
+- :class:`~npmo.runtime.session_log.CycleLog`: stage timings, records, the recorder, status lines
   and the session's result.
 
 It never assumes a push did what was planned: after each push VERIFY looks again, counts a
@@ -36,7 +36,7 @@ from .cycle_parts import CycleParts
 from .mover import Mover, Refused, controller_seconds, judge
 from .next_push import NoPush, PlannedPush, PushChooser
 from .observer import BLOB_TOLERANCE_CELLS, LookFailed, Observer
-from .session_log import CycleRecord, Outcome, SessionCounts, SessionLog, SessionResult
+from .session_log import CycleLog, CycleRecord, Outcome, SessionCounts, SessionResult
 from .states import PAUSABLE, Next, Phase, StateMachine
 
 __all__ = ["BLOB_TOLERANCE_CELLS", "CycleParts", "CycleRecord", "Next", "Outcome", "RearrangementCycle",
@@ -53,7 +53,7 @@ class RearrangementCycle:
         self.recover_arm_faults = recover_arm_faults
         self.world = GridWorld(parts.problem)
         self.counts = SessionCounts()
-        self.log = SessionLog(parts.recorder, status)
+        self.log = CycleLog(parts.recorder, status)
         self.machine = StateMachine(self.log.transition)
         self._pause = threading.Event()
         self._resume = threading.Event()

@@ -17,7 +17,7 @@ from npmo.policies.grid_world import GridState, GridWorld, Primitive
 from npmo.policies.planners.base import Planner
 
 from .push_path import path_with_margin
-from .session_log import Pose, SessionLog
+from .session_log import CycleLog, Pose
 
 
 @dataclass(frozen=True)
@@ -38,7 +38,7 @@ class NoPush:
 
 
 class PushChooser:
-    def __init__(self, world: GridWorld, planner: Planner, log: SessionLog):
+    def __init__(self, world: GridWorld, planner: Planner, log: CycleLog):
         self.world, self.planner, self.log = world, planner, log
         self._seen: set[bytes] = set()  # layouts planned from (the planner's repetition check)
         self._arrived = np.zeros(world.n, dtype=bool)  # objects that have been at their target

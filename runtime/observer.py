@@ -32,7 +32,7 @@ from .config import RuntimeConfig
 from .cycle_parts import CycleParts
 from .mover import Mover, Refused
 from .push_path import look_above_path, look_path
-from .session_log import Pose, SessionCounts, SessionLog
+from .session_log import CycleLog, Pose, SessionCounts
 
 BLOB_TOLERANCE_CELLS = 12  # an unexplained blob this small touching an object is that object's edge
 RELOOK_CANDIDATES = 8  # viewpoints of the relook pattern offered to the path check after a failed look
@@ -98,7 +98,7 @@ def keep_identities(shapes, poses: list[Pose], reference: list[Pose]) -> list[Po
 class Observer:
     """What was seen and what is expected, and how to look (again)."""
 
-    def __init__(self, parts: CycleParts, config: RuntimeConfig, world: GridWorld, mover: Mover, log: SessionLog,
+    def __init__(self, parts: CycleParts, config: RuntimeConfig, world: GridWorld, mover: Mover, log: CycleLog,
                  counts: SessionCounts):
         self.p, self.config, self.world, self.mover, self.log, self.counts = parts, config, world, mover, log, counts
         self.layout: list[Pose] | None = None  # the last layout seen (a good look)

@@ -1,6 +1,6 @@
 """What a session leaves behind: its records, its counts, the recorder, the status lines, the result.
 
-The cycle hands everything it reports to a :class:`SessionLog`: the seconds of each stage of the
+The cycle hands everything it reports to a :class:`CycleLog`: the seconds of each stage of the
 cycle under way (perceive, plan, execute, and "record", the recorder's own time), the record of
 each push, the operator's status lines, the calls to a :class:`Recorder` (a rerun
 :class:`~npmo.runtime.recording.SessionRecorder`, or :class:`NullRecorder` when nothing is
@@ -167,7 +167,7 @@ def transition_status_line(t: Transition) -> str | None:
     return None
 
 
-class SessionLog:
+class CycleLog:
     """The records, stage timings, recorder calls and status lines of one session."""
 
     def __init__(self, recorder: Recorder | None, status: Callable[[str], None] | None = None):
