@@ -247,7 +247,7 @@ def _message(error: Any, model: type[BaseModel], data: Any) -> str:
         return f"{key}: missing" + (f" ({field.description})" if field is not None and field.description else "")
     if field is None or _section_type(field) is not None:
         return f"{key}: expected a mapping of keys, got {kind(value)}"
-    return f"{key}: expected {expected(field, value)}, got {_shown(value)}"
+    return f"{key}: expected {expected(field, value)}, got {shown(value)}"
 
 
 def _field_at(model: type[BaseModel], loc: list[Any]) -> tuple[type[BaseModel], FieldInfo | None, int]:
@@ -443,7 +443,8 @@ def set_dotted(data: dict[str, Any], values: dict[str, Any], source: str) -> dic
 _LONGEST_VALUE = 80  # characters of a bad value shown in a message
 
 
-def _shown(value: Any) -> str:
+def shown(value: Any) -> str:
+    """A bad value as a message shows it: its repr, cut short past a line's worth."""
     text = repr(value)
     if len(text) <= _LONGEST_VALUE:
         return text

@@ -22,7 +22,7 @@ from typing import Annotated, Any, ClassVar, Union
 from pydantic import BeforeValidator, Discriminator, Field, Tag, ValidationError, model_validator
 from pydantic.fields import FieldInfo
 
-from npmo.schema import OWN_MESSAGE, Schema, problem
+from npmo.schema import OWN_MESSAGE, Schema, problem, shown
 
 from .instance_errors import InstanceFileError
 from .problem import DEFAULT_CELL_SIZE_M, DEFAULT_GRID_SIZE
@@ -31,7 +31,6 @@ CELL = "a pair of integers [x, y]"
 LOCAL_CELL = "a pair of integers [a, b]"
 ACTION = "[object name, primitive]"
 RECT = "[W, H], two integers"
-_LONGEST_VALUE = 80  # characters of a bad list shown in a message
 _UNKNOWN_KEY = ("extra_forbidden", "invalid_key")  # a key not declared; one not a string
 
 
@@ -165,7 +164,7 @@ def _in_model(model: type[Schema], error: Any, loc: list[Any], data: Any) -> str
     if inside and _entry(field):
         return f"{key!r} entry {inside[0]}: expected {_entry(field)}, got {type_name(value[inside[0]])}"
     if inside:
-        return f"{key!r}: expected {field.description}, got {type_name(_item(value, inside))} in {_shown(value)}"
+        return f"{key!r}: expected {field.description}, got {type_name(_item(value, inside))} in {shown(value)}"
     if error["type"] == "too_short" and value == []:
         return f"{key!r} is empty (expected {field.description})"
     return f"{key!r}: expected {field.description}, got {type_name(value)}"
@@ -211,14 +210,10 @@ def type_name(value: Any) -> str:
     if isinstance(value, dict):
         return "a mapping"
     if isinstance(value, list):
-        return f"a list {_shown(value)}"
+        return f"a list {shown(value)}"
     if isinstance(value, bool):
         return f"the boolean {value!r}"
     if isinstance(value, str):
         return f"the string {value!r}"
     return f"{type(value).__name__} {value!r}"
 
-
-def _shown(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= _LONGEST_VALUE else text[: _LONGEST_VALUE - 5] + " ...]"
