@@ -107,12 +107,18 @@ class CameraIntrinsics:
 
 @dataclass(frozen=True)
 class DepthFrame:
-    """Planar depth (z along the optical axis) in metres, float32, 0 where invalid."""
+    """Planar depth (z along the optical axis) in metres, float32, 0 where invalid; with the colour
+    aligned to it where the camera gives colour (an RGB-D frame)."""
 
     depth: np.ndarray  # (H, W) float32
     intrinsics: CameraIntrinsics
     timestamp: float
     T_base_camera: np.ndarray | None = None  # where the backend knows it (simulation); else from arm + mount
+    # Colour aligned to the depth (an RGB-D camera's colour stream registered to the depth pixels:
+    # the same intrinsics, one optical frame): (H, W, 3) uint8 RGB, and when it was exposed. None: the
+    # camera gives no colour (perception then works on depth alone).
+    color: np.ndarray | None = None
+    color_timestamp: float | None = None
 
 
 @dataclass(frozen=True)

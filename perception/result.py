@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from npmo.calibration.continuous_pose import ContinuousPose
 from npmo.policies.problem import Pose, Problem
 
 from .table_plane import TablePlane
@@ -52,13 +53,17 @@ class ObjectEstimate:
     interchangeable_with: tuple[str, ...] = ()  # objects of identical shape: the assignment may be swapped
     segment: int = -1  # the segment it was found in (-1: none)
     visible_fraction: float = 0.0  # of the body's area, how much was observed
+    # the pose fitted to the evidence below the cell (None: not found, or no sub-cell fit); ``pose``
+    # is the grid pose rounded from it where there is one
+    continuous: ContinuousPose | None = None
 
     def to_json(self) -> dict[str, Any]:
         return {"index": self.index, "name": self.name, "pose": list(self.pose) if self.pose else None,
                 "confidence": round(self.confidence, 4), "residual_m": round(self.residual_m, 6),
                 "mismatch_m2": round(self.mismatch_m2, 8), "equivalent_rotations": list(self.equivalent_rotations),
                 "interchangeable_with": list(self.interchangeable_with), "segment": self.segment,
-                "visible_fraction": round(self.visible_fraction, 4)}
+                "visible_fraction": round(self.visible_fraction, 4),
+                "continuous": self.continuous.to_json() if self.continuous else None}
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ from typing import cast
 
 import numpy as np
 
+from .colors import Rgb, object_colors
 from .footprint import ROTATION_BINS, Cell, footprint_cells
 
 DEFAULT_GRID_SIZE = 64
@@ -69,6 +70,9 @@ class Problem:
     names: tuple[str, ...] = ()
     slots: tuple[int, ...] = ()
     expert_actions: tuple[Action, ...] = ()
+    # Per object its colour (sRGB 0..255) as the scenario names it; () or None entries: the default
+    # palette's (``object_colors``). ``colors`` always has one entry per object after construction.
+    colors: tuple[Rgb | None, ...] = ()
 
     def __post_init__(self) -> None:
         n = len(self.shapes)
@@ -91,6 +95,9 @@ class Problem:
             raise ProblemError("object names must be unique")
         object.__setattr__(self, "names", names)
         object.__setattr__(self, "slots", tuple(int(s) for s in slots))
+        if len(self.colors) not in (0, n):
+            raise ProblemError(f"{len(self.colors)} colours for {n} objects: give one per object or none")
+        object.__setattr__(self, "colors", object_colors(self.colors, n))
         shapes = []
         for i, shape in enumerate(self.shapes):
             cells = [(_as_int(a, f"{names[i]}: shape"), _as_int(b, f"{names[i]}: shape")) for a, b in shape]
@@ -154,7 +161,7 @@ class Problem:
         initial = cast(tuple[Pose, ...], tuple(tuple(int(v) for v in p) for p in poses))
         return Problem(
             self.shapes, initial, self.target, self.walls,
-            self.grid_size, self.cell_size, self.names, self.slots, (),
+            self.grid_size, self.cell_size, self.names, self.slots, (), self.colors,
         )
 
     def with_checked_initial(self, poses) -> "Problem":

@@ -17,6 +17,7 @@ import numpy as np
 
 from npmo.calibration.tool import ToolSpec
 from npmo.calibration.workspace import Workspace, nearest_grid_pose
+from npmo.calibration.continuous_pose import ContinuousPose
 from npmo.policies.problem import Problem
 
 from .scene import SceneConfig, SceneIndex, SceneLayout, build_scene
@@ -29,6 +30,8 @@ class ObjectTruth:
     yaw_error_rad: float
     tilt_rad: float  # angle of the body's z axis from vertical
     on_table: bool  # upright, resting on the table inside the grid
+    # where the body centre is and how it is turned, in the grid frame (``perception.continuous_pose``)
+    continuous: ContinuousPose = ContinuousPose(0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -85,5 +88,8 @@ class SimWorkcell:
                 tilt = math.acos(max(-1.0, min(1.0, float(t[2, 2]))))
                 g = self.workspace.base_to_grid(t[:3, 3])
                 on_table = tilt < math.radians(10) and 0 <= g[0] <= side and 0 <= g[1] <= side and g[2] < self.config.object_height
-                out.append(ObjectTruth(pose, pos_err, yaw_err, tilt, bool(on_table)))
+                t_grid = np.linalg.inv(self.workspace.T_base_grid) @ t
+                yaw = math.degrees(math.atan2(t_grid[1, 0], t_grid[0, 0])) % 360.0
+                out.append(ObjectTruth(pose, pos_err, yaw_err, tilt, bool(on_table),
+                                       ContinuousPose(float(t_grid[0, 3]), float(t_grid[1, 3]), yaw)))
             return GroundTruth(tuple(out))
