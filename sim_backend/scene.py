@@ -17,8 +17,12 @@ What is in the model (numbers from the prototype in ``sim-notes.md``; all in :cl
   looks along its -z with y up, i.e. the optical frame turned pi about x. Intrinsics in SceneIndex;
 - each object ``obj_<i>`` as a free body of boxes covering its cells (cells merged into
   rectangles: one box for a full rectangle), its origin at the body centre of
-  ``object_pose_in_base(workspace, shape, pose, height / 2)``;
+  ``object_pose_in_base(workspace, shape, pose, height / 2)``, in the problem's colour for it
+  (``Problem.colors[i]``: the scenario's ``color:``, else the default palette);
 - walls as fixed boxes ``wall_<k>`` on the table (wall cells merged into rectangles);
+- colours: objects, walls (``SceneConfig.wall_rgb``) and table (``table_rgb``) share one matte
+  material; a room's light: ambient (the headlight) and a directional light from above, which
+  render a horizontal top at 0.93 of its sRGB colour, the sides darker;
 - optionally (``SceneConfig.board``, off by default) a ChArUco calibration board lying on the
   table at ``SceneConfig.T_base_board``: a slab of the board's thickness and, on its face, a plane
   textured with the board's image (``calib_board``: not colliding, matte, the texture's pixel edges
@@ -42,6 +46,7 @@ from npmo.calibration.board import BoardSpec
 from npmo.calibration.tool import ToolSpec, nominal_camera_mount
 from npmo.calibration.workspace import Workspace, object_pose_in_base
 from npmo.drivers.types import CameraIntrinsics
+from npmo.policies.colors import DEFAULT_PALETTE, TABLE_RGB, WALL_RGB, Rgb
 from npmo.policies.problem import Problem
 
 from .ur3_mjcf import UR3_ARM_BODIES, UR3_JOINTS, UR3_TORQUE_LIMITS, cache_dir, ur3_mjcf
@@ -68,7 +73,10 @@ class SceneConfig:
     # over unless friction * height < half its width minus the press point's offset from its axis
     # (4.5 mm bars, 3 cm tall: below 0.075 when pressed exactly on the axis), so 0.02.
     object_friction: Vec3 = (0.02, 0.002, 0.0001)
-    object_rgba: tuple[float, float, float, float] = (0.85, 0.45, 0.15, 1.0)
+    # Object colours are the problem's (``Problem.colors``: a scenario's ``color:``, else the default
+    # palette); the table and the walls take these (npmo.policies.colors says where they come from).
+    table_rgb: Rgb = TABLE_RGB
+    wall_rgb: Rgb = WALL_RGB
     # Each outer face of an object sits this far inside its cells: objects on touching cells have a
     # gap of twice this, as real parts do (exactly touching boxes drag each other along).
     object_clearance_m: float = 0.0003
@@ -125,6 +133,10 @@ class SceneConfig:
                 raise ValueError(f"{name} needs one value per arm joint ({len(UR3_JOINTS)})")
         if not (self.object_height > 0 and self.object_mass > 0 and self.wall_height > 0):
             raise ValueError("object height, object mass and wall height must be positive")
+        for name in ("table_rgb", "wall_rgb"):
+            rgb = getattr(self, name)
+            if len(rgb) != 3 or not all(isinstance(v, int) and 0 <= v <= 255 for v in rgb):
+                raise ValueError(f"{name} must be three integers 0..255 (sRGB), got {rgb!r}")
         if self.camera_width < 1 or self.camera_height < 1 or not 0 < self.camera_fovy_deg < 180:
             raise ValueError("camera size must be positive and fovy within (0, 180) degrees")
         if (self.board is None) != (self.T_base_board is None):
@@ -320,8 +332,8 @@ def scene_xml(
         _add_board(root, worldbody, cfg.board, cfg.T_base_board, cfg)
     _add_tool(bodies["tool0"], tool, cfg)
     key_qpos = [np.asarray(cfg.home_q, dtype=float)]
-    for i, (shape, pose) in enumerate(zip(problem.shapes, poses)):
-        key_qpos += _add_object(worldbody, i, shape, pose, workspace, cfg)
+    for i, (shape, pose, rgb) in enumerate(zip(problem.shapes, poses, problem.colors)):
+        key_qpos += _add_object(worldbody, i, shape, pose, rgb, workspace, cfg)
     _add_walls(worldbody, problem.walls, workspace, cfg)
     _add_actuators(root, joints, cfg)
 
@@ -341,6 +353,36 @@ def _add_options(root: ET.Element, cfg: SceneConfig) -> None:
     visual = ET.SubElement(root, "visual")
     _sub(visual, "global", offwidth=str(cfg.camera_width), offheight=str(cfg.camera_height))
     _sub(visual, "map", znear=cfg.znear)
+    # The headlight as the room's diffuse light (scattered off walls and ceiling, from everywhere):
+    # ambient only. The camera lights nothing it sees in colour (a RealSense's projector is infrared),
+    # so no diffuse or specular part that would brighten whatever faces the lens.
+    _sub(visual, "headlight", ambient=(0.4, 0.4, 0.4), diffuse=(0.0, 0.0, 0.0), specular=(0.0, 0.0, 0.0))
+    _add_matte_material(root)
+
+
+MATTE = "npmo_matte"  # the material of the objects, the walls and the table
+
+
+def _add_matte_material(root: ET.Element) -> None:
+    """One matte material (colours from each geom's rgba). Plastic tiles, extrusions and laminate
+    are matte: little specular (0.1 of the light's, a broad lobe, shininess 0.1) and no mirror
+    reflection. A glossy finish would put white highlights on the tops under a light above the
+    camera and wash out the colours perception reads (MuJoCo's default material: specular 0.5)."""
+    asset = root.find("asset")
+    if asset is None:
+        asset = ET.SubElement(root, "asset")
+    _sub(asset, "material", name=MATTE, specular=(0.1,), shininess=(0.1,), reflectance=(0.0,))
+
+
+def _rgba(rgb: Rgb) -> tuple[float, float, float, float]:
+    """An sRGB colour (0..255) as MuJoCo's rgba. MuJoCo's renderer writes lit colours to the image
+    as they are (no sRGB conversion), so a surface lit at 1.0 renders as exactly this colour."""
+    return (rgb[0] / 255.0, rgb[1] / 255.0, rgb[2] / 255.0, 1.0)
+
+
+def _unit(v: Vec3) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    return a / np.linalg.norm(a)
 
 
 def _tune_arm(root: ET.Element, bodies: dict[str, ET.Element], joints: dict[str, ET.Element], cfg: SceneConfig) -> None:
@@ -360,9 +402,15 @@ def _add_table(worldbody: ET.Element, cfg: SceneConfig) -> None:
     _sub(
         worldbody, "geom", name="table", type="box", size=(tx / 2, ty / 2, cfg.table_thickness / 2),
         pos=(cfg.table_centre_xy[0], cfg.table_centre_xy[1], -cfg.table_thickness / 2),
-        friction=cfg.table_friction, condim=str(cfg.condim), rgba=(0.55, 0.5, 0.45, 1),
+        friction=cfg.table_friction, condim=str(cfg.condim), rgba=_rgba(cfg.table_rgb), material=MATTE,
     )
-    _sub(worldbody, "light", name="top_light", pos=(0.3, 0, 1.5), dir=(0, 0, -1), directional="true", castshadow="false")
+    # Ceiling panels: a directional light from above, tilted ~15 deg (towards -x, +y) so that the
+    # walls' and objects' sides read darker than the tops (0.4 to 0.55 of their colour), as under room
+    # lights. With the headlight's ambient 0.4 (_add_options) a horizontal top gets
+    # 0.4 + 0.55 cos 15 deg = 0.93 of its colour: bright colours (yellow's 243) stay below 255 with the
+    # noise's gain, so tops render close to their sRGB.
+    _sub(worldbody, "light", name="top_light", pos=(0.3, 0, 1.5), dir=_unit((-0.19, 0.19, -1.0)), directional="true",
+         castshadow="false", diffuse=(0.55, 0.55, 0.55), specular=(0.3, 0.3, 0.3), ambient=(0.0, 0.0, 0.0))
 
 
 def _add_tool(tool0: ET.Element, tool: ToolSpec, cfg: SceneConfig) -> None:
@@ -394,10 +442,12 @@ def _add_tool(tool0: ET.Element, tool: ToolSpec, cfg: SceneConfig) -> None:
     )
 
 
-def _add_object(worldbody: ET.Element, i: int, shape, pose, workspace: Workspace, cfg: SceneConfig) -> list[np.ndarray]:
-    """Object ``i``: a free body of boxes, origin at the body centre, bottom on the table; returns
-    its keyframe qpos (position, quaternion)."""
+def _add_object(worldbody: ET.Element, i: int, shape, pose, rgb: Rgb | None, workspace: Workspace,
+                cfg: SceneConfig) -> list[np.ndarray]:
+    """Object ``i``: a free body of boxes of colour ``rgb`` (matte), origin at the body centre,
+    bottom on the table; returns its keyframe qpos (position, quaternion)."""
     c, h = workspace.cell_size, cfg.object_height
+    rgba = _rgba(rgb if rgb is not None else DEFAULT_PALETTE[i % len(DEFAULT_PALETTE)])
     a_vals = [a for a, _ in shape]
     b_vals = [b for _, b in shape]
     ca = (min(a_vals) + max(a_vals)) / 2.0
@@ -414,7 +464,7 @@ def _add_object(worldbody: ET.Element, i: int, shape, pose, workspace: Workspace
         cells = (a1 - a0 + 1) * (b1 - b0 + 1)
         # what the camera sees: the full cells, no physics
         _sub(body, "geom", name=f"obj_{i}_box{k}", type="box", size=half, pos=centre, contype="0",
-             conaffinity="0", mass="0", rgba=cfg.object_rgba)
+             conaffinity="0", mass="0", rgba=rgba, material=MATTE)
         # what collides: the same box with its outer faces pulled in by the clearance, hidden
         lo_a, hi_a, lo_b, hi_b = _outer_sides(shape, a0, b0, a1, b1, cfg.object_clearance_m)
         _sub(
@@ -422,7 +472,7 @@ def _add_object(worldbody: ET.Element, i: int, shape, pose, workspace: Workspace
             size=(half[0] - (lo_a + hi_a) / 2, half[1] - (lo_b + hi_b) / 2, half[2]),
             pos=(centre[0] + (lo_a - hi_a) / 2, centre[1] + (lo_b - hi_b) / 2, 0.0),
             mass=cfg.object_mass * cells / n_cells, friction=cfg.object_friction, condim=str(cfg.condim),
-            solref=cfg.press_solref, solimp=cfg.press_solimp, rgba=cfg.object_rgba,
+            solref=cfg.press_solref, solimp=cfg.press_solimp, rgba=rgba,
         )
     return [t[:3, 3], q]
 
@@ -436,7 +486,7 @@ def _add_walls(worldbody: ET.Element, walls, workspace: Workspace, cfg: SceneCon
         half = ((i1 - i0 + 1) * c / 2, (j1 - j0 + 1) * c / 2, cfg.wall_height / 2)
         _sub(
             worldbody, "geom", name=f"wall_{k}", type="box", size=half, pos=centre, quat=q_grid,
-            friction=cfg.wall_friction, condim=str(cfg.condim), rgba=(0.3, 0.3, 0.35, 1),
+            friction=cfg.wall_friction, condim=str(cfg.condim), rgba=_rgba(cfg.wall_rgb), material=MATTE,
         )
 
 
