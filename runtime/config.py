@@ -84,6 +84,14 @@ class PerceptionSettings(Schema):
     max_attempts: Int = Field(3, ge=1, description="consecutive perception failures (blocking diagnostics) before FAULT")
     # Perception's confidence is low also for a perfect fit whose next-best pose is close (thin bars): keep it small.
     min_confidence: float = Field(0.05, ge=0, le=1, description="an object estimate below this counts as a failed perception")
+    # "At target" is decided on the continuous pose (issue 14): 2 mm and 3 deg are the final-error goals
+    # of the closed loop (issue 16: p95 <= 2 mm, <= 3 deg). Below half a cell and half a rotation bin
+    # (7.5 deg), so that a pose within them always rounds to the target's grid pose; the cell bound is
+    # checked against the grid's cell size (:func:`tolerance_problems`).
+    target_tolerance_mm: float = Field(2.0, gt=0, le=25, description="mm an object's centre may lie from its "
+                                       "target's and still be at its target; below half a cell")
+    target_tolerance_deg: float = Field(3.0, gt=0, lt=7.5, description="degrees an object may be turned from its "
+                                        "target (modulo its symmetry) and still be at its target")
     pipeline: PipelineOverrides = Field(default_factory=PipelineOverrides,
                                         description="overrides of perception.pipeline.PerceptionConfig")
     matching: MatchingOverrides = Field(default_factory=MatchingOverrides,
@@ -313,10 +321,26 @@ def parse_config(data: Any, source: str = "<dict>", base_dir: str | os.PathLike[
     except SchemaError as exc:
         raise ConfigError(exc.lines) from None
     config = _resolve_paths(config, Path(source).parent if base_dir is None else Path(base_dir))
-    problems = cross_check(config, source)
+    problems = cross_check(config, source) + tolerance_problems(config, _config_cell_size(config), source)
     if problems:
         raise ConfigError(problems)
     return _with_source(config, source)
+
+
+def tolerance_problems(config: RuntimeConfig, cell_size_m: float, source: str, where: str = "") -> list[str]:
+    """The target tolerance's position not below half a cell of ``cell_size_m`` (a pose within it
+    would round onto a neighbouring cell): one line naming the key, ``where`` saying whose cell."""
+    tolerance_mm, half_mm = config.perception.target_tolerance_mm, cell_size_m * 1e3 / 2
+    if tolerance_mm < half_mm:
+        return []
+    return [f"{source}: perception.target_tolerance_mm: {tolerance_mm:g} mm is not below half a cell "
+            f"({half_mm:g} mm of {cell_size_m * 1e3:g} mm cells{where})"]
+
+
+def _config_cell_size(config: RuntimeConfig) -> float:
+    """The cell size a configuration's grid has: the workcell's ``workspace.cell_size_m``; for the
+    simulation the scenarios' default (a scenario's own is checked when it is loaded)."""
+    return config.workspace.cell_size_m if config.workspace is not None else DEFAULT_CELL_SIZE_M
 
 
 def _with_backend_sections(data: Any) -> Any:

@@ -15,7 +15,12 @@ takes it, stopping the arm first whenever it is a fault. The parts, each with on
 
 It never assumes a push did what was planned: after each push VERIFY looks again, counts a
 mismatch when the layout differs from the prediction, and the next PLAN starts from what was
-seen. Ctrl-C (KeyboardInterrupt) stops the arm, ends the session in FAULT with the record closed,
+seen. DONE means done: when every object's grid pose is its target's, each object's continuous
+estimate must also lie within ``perception.target_tolerance_mm`` / ``_deg`` of its target
+(:mod:`~npmo.runtime.target_check`); an object off by less than a cell, or without a sub-cell pose
+to confirm it, ends the session ``not_reached`` (in FAULT, the arm stopped) with each such object
+named and how far off it is, never as solved (:meth:`RearrangementCycle._correct_sub_cell` is where
+corrective pushes will go). Ctrl-C (KeyboardInterrupt) stops the arm, ends the session in FAULT with the record closed,
 and re-raises.
 """
 
@@ -31,13 +36,14 @@ from npmo.drivers.errors import DriverError
 from npmo.drivers.types import MoveResult
 from npmo.policies.grid_world import GridWorld
 
-from .config import RuntimeConfig
+from .config import ConfigError, RuntimeConfig, tolerance_problems
 from .cycle_parts import CycleParts
 from .mover import Mover, Refused, controller_seconds, judge
 from .next_push import NoPush, PlannedPush, PushChooser
 from .observer import BLOB_TOLERANCE_CELLS, LookFailed, Observer
 from .session_log import CycleLog, CycleRecord, Outcome, SessionCounts, SessionResult
 from .states import PAUSABLE, Next, Phase, StateMachine
+from .target_check import TargetCheck, TargetError, Tolerance, check_targets
 
 __all__ = ["BLOB_TOLERANCE_CELLS", "CycleParts", "CycleRecord", "Next", "Outcome", "RearrangementCycle",
            "SessionResult"]
@@ -52,6 +58,11 @@ class RearrangementCycle:
         self.config = config
         self.recover_arm_faults = recover_arm_faults
         self.world = GridWorld(parts.problem)
+        problems = tolerance_problems(config, parts.workspace.cell_size, config.source, " of this grid")
+        if problems:  # the commands check the scenario's cell first: this is a caller's bug
+            raise ConfigError(problems)
+        self.tolerance = Tolerance.of(config.perception)
+        self._not_reached = False  # the session ended with every object on its cell, not all within tolerance
         self.counts = SessionCounts()
         self.log = CycleLog(parts.recorder, status)
         self.machine = StateMachine(self.log.transition)
@@ -102,6 +113,8 @@ class RearrangementCycle:
         last = m.history[-1]
         if m.phase is Phase.DONE:
             return self._finish(Outcome.SOLVED, last.reason, t0)
+        if self._not_reached:
+            return self._finish(Outcome.NOT_REACHED, last.reason, t0)
         if self._abort.is_set():
             return self._finish(Outcome.INTERRUPTED, f"aborted by the operator ({last.reason})", t0)
         return self._finish(Outcome.FAULT, last.reason, t0)
@@ -112,7 +125,14 @@ class RearrangementCycle:
         self.machine.go(nxt.phase, nxt.reason)
 
     def _finish(self, outcome: Outcome, reason: str, t0: float) -> SessionResult:
-        return self.log.finish(outcome, reason, self.counts, self.observer.layout, self.machine, t0)
+        return self.log.finish(outcome, reason, self.counts, self.observer.layout, self.machine, t0, self._final())
+
+    def _final(self) -> TargetCheck | None:
+        """Each object's distance from its target in the last layout seen (None before any)."""
+        layout, continuous = self.observer.layout, self.observer.continuous
+        if layout is None or continuous is None:
+            return None
+        return check_targets(self.p.problem, layout, continuous, self.p.workspace.cell_size, self.tolerance)
 
     def _step(self) -> Next:
         phase = self.machine.phase
@@ -173,9 +193,29 @@ class RearrangementCycle:
             self.counts.consecutive_mismatches = 0
         home = self.chooser.at_target(seen.layout)
         if home.all():
-            return Next(Phase.DONE, f"every object is at its target after {self.counts.pushes} pushes")
+            return self._on_target_cells(self._final())
         note = f"mismatch: {mismatch}" if mismatch else "as predicted" if record is not None else "layout seen"
         return Next(Phase.PLAN, f"{int(home.sum())}/{len(home)} objects at target; {note}")
+
+    def _on_target_cells(self, check: TargetCheck | None) -> Next:
+        """Every object's grid pose is its target's: DONE when every continuous estimate confirms it
+        within the tolerance; otherwise a correction, or the end, not reached, naming each object
+        that is not at its target (the planner has nothing left to do on the grid)."""
+        assert check is not None, "a good look was taken"
+        if check.done:
+            return Next(Phase.DONE, f"every object is within the tolerance of its target after {self.counts.pushes} "
+                                    f"pushes ({check.worst()})")
+        corrected = self._correct_sub_cell(check.off_sub_cell())
+        if corrected is not None:
+            return corrected
+        self._not_reached = True
+        return Next(Phase.FAULT, f"not reached: every object is on its target cell, but {check.shortfall()}")
+
+    def _correct_sub_cell(self, off: list[TargetError]) -> Next | None:
+        """Where corrective pushes go (issue 16): objects on their target cells but off by more than
+        the tolerance (less than a cell), each with its continuous error. Returns the transition to
+        a correction, or None when there is none to make; today there is none."""
+        return None
 
     def _plan(self) -> Next:
         cfg, pushes = self.config.cycle, self.counts.pushes
@@ -238,5 +278,6 @@ class RearrangementCycle:
         return Next(Phase.RECOVER, reason)
 
     def _close_cycle(self, record: CycleRecord) -> None:
-        layout = self.observer.layout
-        self.log.close_cycle(record, None if layout is None else np.all(np.asarray(layout) == self.world.targets, axis=1))
+        layout, final = self.observer.layout, self._final()
+        self.log.close_cycle(record, None if layout is None else np.all(np.asarray(layout) == self.world.targets, axis=1),
+                             "" if final is None else final.worst())

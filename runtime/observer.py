@@ -7,7 +7,8 @@
 - an object seen with low confidence somewhere it was not expected fails the look;
 - a good look is taken as the truth (:meth:`Observer._accept`): twins (identical shapes) keep the
   identities the plan expects (:func:`keep_identities`), and the layout is compared with the
-  prediction.
+  prediction. Each object's continuous estimate (its sub-cell pose, None where perception gave
+  none) goes with its grid pose: the cycle decides "at target" on it.
 A failed look is counted; the cycle then looks again from another viewpoint of the relook pattern
 (:meth:`Observer.move_to_look_again`), toward where the missing objects were expected, until
 ``perception.max_attempts`` looks in a row failed.
@@ -21,6 +22,7 @@ from typing import cast
 
 import numpy as np
 
+from npmo.calibration.continuous_pose import ContinuousPose
 from npmo.calibration.workspace import object_pose_in_base
 from npmo.drivers.types import MoveResult
 from npmo.perception.result import DiagnosticKind, PerceptionResult
@@ -41,10 +43,12 @@ RELOOK_CANDIDATES = 8  # viewpoints of the relook pattern offered to the path ch
 @dataclass(frozen=True)
 class Seen:
     """A good look: the ``layout`` taken as the truth, and how it differs from the prediction
-    (``mismatch``; None when it agrees, or when nothing was predicted)."""
+    (``mismatch``; None when it agrees, or when nothing was predicted); ``continuous``: per object
+    its sub-cell pose (None: perception gave only the cell)."""
 
     layout: list[Pose]
     mismatch: str | None
+    continuous: list[ContinuousPose | None]
 
 
 @dataclass(frozen=True)
@@ -75,6 +79,12 @@ def keep_identities(shapes, poses: list[Pose], reference: list[Pose]) -> list[Po
     """Objects of identical shape cannot be told apart by looking: among each such group, give
     the seen poses to the objects whose expected poses they are nearest (a tracker's choice;
     perception's own assignment of twins is arbitrary)."""
+    return [poses[j] for j in identity_order(shapes, poses, reference)]
+
+
+def identity_order(shapes, poses: list[Pose], reference: list[Pose]) -> list[int]:
+    """:func:`keep_identities` as an order: object ``i`` takes the seen pose ``poses[order[i]]``
+    (and with it everything else seen of that body, its continuous pose included)."""
     from scipy.optimize import linear_sum_assignment
 
     def distance(seen: Pose, want: Pose) -> int:
@@ -84,15 +94,15 @@ def keep_identities(shapes, poses: list[Pose], reference: list[Pose]) -> list[Po
     groups: dict[tuple, list[int]] = {}
     for i, shape in enumerate(shapes):
         groups.setdefault(tuple(sorted(map(tuple, shape))), []).append(i)
-    out = list(poses)
+    order = list(range(len(poses)))
     for members in groups.values():
         if len(members) < 2:
             continue
         cost = np.array([[distance(poses[j], reference[i]) for j in members] for i in members], dtype=float)
         rows, cols = linear_sum_assignment(cost)
         for r, c in zip(rows, cols):
-            out[members[r]] = poses[members[c]]
-    return out
+            order[members[r]] = members[c]
+    return order
 
 
 class Observer:
@@ -102,6 +112,7 @@ class Observer:
                  counts: SessionCounts):
         self.p, self.config, self.world, self.mover, self.log, self.counts = parts, config, world, mover, log, counts
         self.layout: list[Pose] | None = None  # the last layout seen (a good look)
+        self.continuous: list[ContinuousPose | None] | None = None  # its sub-cell poses, per object
         self.predicted: np.ndarray | None = None  # the plan's prediction, until a look checks it
         self._missing_xy: np.ndarray | None = None  # where the objects a failed look missed were expected
         self._target_grid = world.state_from_poses(parts.problem.target).grid.copy()
@@ -242,19 +253,23 @@ class Observer:
     def _accept(self, result: PerceptionResult) -> Seen:
         """Take the seen layout as the truth, noting why it differs from the prediction, if it does."""
         poses = [pose(o.pose) for o in result.objects]
+        continuous = [o.continuous for o in result.objects]
         reference = self.reference()
         if reference is not None:
-            poses = keep_identities(self.p.problem.shapes, poses, reference)
+            order = identity_order(self.p.problem.shapes, poses, reference)
+            poses, continuous = [poses[j] for j in order], [continuous[j] for j in order]
         mismatch = None
         if self.predicted is not None and reference is not None:
             wrong = []
             for i, (seen, want) in enumerate(zip(poses, reference)):
                 if same_pose(seen, want, result.objects[i].equivalent_rotations):
-                    poses[i] = want  # indistinguishable rotations: keep the planned one
+                    # indistinguishable rotations: keep the planned one (the continuous pose stays as
+                    # seen: it is compared with the target modulo the shape's symmetry)
+                    poses[i] = want
                     continue
                 wrong.append(f"{self.p.problem.names[i]} at {list(seen)}, predicted {list(want)}")
             if wrong:
                 mismatch = "; ".join(wrong)
-        self.layout = poses
+        self.layout, self.continuous = poses, continuous
         self.predicted = None
-        return Seen(poses, mismatch)
+        return Seen(poses, mismatch, continuous)

@@ -5,7 +5,8 @@ cycle under way (perceive, plan, execute, and "record", the recorder's own time)
 each push, the operator's status lines, the calls to a :class:`Recorder` (a rerun
 :class:`~npmo.runtime.recording.SessionRecorder`, or :class:`NullRecorder` when nothing is
 recorded: then no "record" stage is counted) and, at the end, the :class:`SessionResult` and its
-JSON.
+JSON, with every object's final distance from its target (:class:`~npmo.runtime.target_check.TargetCheck`)
+where it is known.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 from npmo.drivers.types import DepthFrame, MotionTrace
 
 from .states import Phase, StateMachine, Transition
+from .target_check import TargetCheck
 
 Pose = tuple[int, int, int]
 
@@ -78,7 +80,10 @@ class NullRecorder:
 
 
 class Outcome(str, Enum):
-    SOLVED = "solved"  # every object seen at its target
+    SOLVED = "solved"  # every object seen within the tolerance of its target (continuous poses)
+    # every object on its target's cell, but some not within the tolerance or not confirmed (no
+    # sub-cell pose): the session stops with the arm stopped and says which
+    NOT_REACHED = "not_reached"
     FAULT = "fault"  # stopped: a fault, a limit, or a planner that found nothing to do
     INTERRUPTED = "interrupted"  # the operator stopped it (Ctrl-C, or the abort key)
 
@@ -122,6 +127,7 @@ class SessionResult:
     perceived_poses: list[Pose] | None  # the last layout seen
     transitions: list[Transition]
     wall_seconds: float
+    final: TargetCheck | None = None  # how far each object was from its target in the last layout seen
 
     @property
     def solved(self) -> bool:
@@ -139,6 +145,8 @@ class SessionResult:
             "outcome": self.outcome.value, "reason": self.reason, "pushes": self.pushes, "mismatches": self.mismatches,
             "recoveries": self.recoveries, "wall_seconds": round(self.wall_seconds, 3),
             "perceived_poses": [list(p) for p in self.perceived_poses] if self.perceived_poses else None,
+            "tolerance": self.final.tolerance.to_json() if self.final else None,
+            "final_errors": self.final.to_json() if self.final else None,
             "cycles": [_cycle_json(c) for c in self.cycles],
             "transitions": [{"cycle": t.cycle, "from": t.source.value, "to": t.target.value, "reason": t.reason}
                             for t in self.transitions],
@@ -218,34 +226,40 @@ class CycleLog:
             self.recorder.start_cycle(t.cycle)
         self.recorder.transition(t.source.value, t.target.value, t.reason)
 
-    def close_cycle(self, record: CycleRecord, at_target: np.ndarray | None) -> None:
+    def close_cycle(self, record: CycleRecord, at_target: np.ndarray | None, how_far: str = "") -> None:
         """The push's stage timings recorded and kept with it, its status line shown (``at_target``:
-        per object, in the layout last seen; None before any), the next cycle's timings started."""
+        per object, in the layout last seen; None before any; ``how_far``: how far off the objects on
+        their target cells are), the next cycle's timings started."""
         with self._record_stage():
             self.recorder.timings(dict(self._timings))
         record.timings = dict(self._timings)
         self.records.append(record)
         home = "" if at_target is None else f"{int(at_target.sum())}/{len(at_target)} home"
+        if home and how_far:
+            home += f" ({how_far})"
         self.status(cycle_status_line(record, home))
         self._timings = {}
         self.pending = None
 
     # -- the end --------------------------------------------------------------------------------
     def finish(self, outcome: Outcome, reason: str, counts: SessionCounts, layout: list[Pose] | None,
-               machine: StateMachine, t0: float) -> SessionResult:
-        """The session's result (a push never verified is kept, marked so) and the recorder's summary."""
+               machine: StateMachine, t0: float, final: TargetCheck | None = None) -> SessionResult:
+        """The session's result (a push never verified is kept, marked so) and the recorder's summary
+        (``final``: each object's distance from its target in the last layout seen)."""
         if self.pending is not None:
             self.pending.mismatch = "not verified: the session ended first"
             self.records.append(self.pending)
             self.pending.timings = dict(self._timings)
             self.pending = None
         result = SessionResult(outcome, reason, counts.pushes, self.records, counts.mismatches, counts.recoveries,
-                               layout, list(machine.history), time.perf_counter() - t0)
+                               layout, list(machine.history), time.perf_counter() - t0, final)
         if self._recording:
             stages = result.stage_seconds()
             self.recorder.summary({
                 "outcome": outcome.value, "reason": reason, "pushes": counts.pushes, "cycles": machine.cycle,
                 "mismatches": counts.mismatches, "recoveries": counts.recoveries,
                 "wall_seconds": round(result.wall_seconds, 3),
+                "tolerance": final.tolerance.to_json() if final else None,
+                "final_errors": final.to_json() if final else None,
                 "median_seconds": {k: round(float(np.median(v)), 4) for k, v in stages.items()}})
         return result

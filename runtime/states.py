@@ -2,7 +2,10 @@
 
 ``IDLE -> CONNECT -> HOME -> PERCEIVE -> PLAN -> EXECUTE -> VERIFY -> (PLAN | DONE)``, with
 ``PAUSED`` (the operator), ``RECOVER`` (a fault the runtime can clear: re-home, look again) and
-``FAULT`` (motion stopped, the record kept, an operator needed). VERIFY looks at the table after
+``FAULT`` (motion stopped, the record kept, an operator needed; also where a session ends that
+has every object on its target cell but not all within the tolerance: outcome ``not_reached``).
+DONE is taken only when every object is confirmed within the tolerance of its target (its
+continuous pose, :mod:`~npmo.runtime.target_check`). VERIFY looks at the table after
 a push and compares what it sees with what the plan predicted; the next PLAN starts from what
 VERIFY saw, so the scene is not perceived twice (``VERIFY -> PERCEIVE`` is taken only when that
 look failed). Every transition goes through :meth:`StateMachine.go`, which refuses any that is

@@ -2,7 +2,8 @@
 
 The arm, camera and perceiver are fakes at the drivers' seams (the MuJoCo end-to-end run is in
 test_sim_runtime.py): the fake world moves an object where the plan said unless a test disturbs
-it, and the fake perceiver reports that world.
+it, and the fake perceiver reports that world, each object's continuous pose the centre of its grid
+pose unless a test moves it below the cell (``FakeWorld.sub_cell``).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import pytest
 
+from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose
 from npmo.calibration.tool import CAMERA_OFFSET_XYZ_M
 from npmo.calibration.workspace import Workspace
 from npmo.drivers import ArmMode, ArmState, CameraIntrinsics, DepthFrame, MoveOutcome, MoveResult, SafetyFlags, SafetyLimits
@@ -40,6 +42,17 @@ class FakeWorld:
         self.cycle: RearrangementCycle | None = None
         self.disturb: dict[int, tuple[int, int, int, int]] = {}  # push index -> (object, dx, dy, dr) after it
         self.pushes = 0
+        # object -> (dx m, dy m, dyaw deg) of its body from its grid pose's centre; None: perception
+        # gives no continuous pose at all (only the cell)
+        self.sub_cell: dict[int, tuple[float, float, float]] | None = {}
+        self.sigma: tuple[float, float] = (0.0002, 0.3)  # one-sigma m, deg of every estimate
+
+    def continuous(self, problem: Problem, i: int, pose) -> ContinuousPose | None:
+        if self.sub_cell is None or pose is None:
+            return None
+        exact = of_grid_pose(problem.shapes[i], tuple(pose), problem.cell_size)
+        dx, dy, dyaw = self.sub_cell.get(i, (0.0, 0.0, 0.0))
+        return ContinuousPose(exact.x_m + dx, exact.y_m + dy, (exact.yaw_deg + dyaw) % 360.0, *self.sigma)
 
     def push_done(self) -> None:
         predicted = self.cycle._action.predicted.poses
@@ -122,6 +135,7 @@ class FakeEstimate:
     pose: tuple | None
     confidence: float = 1.0
     equivalent_rotations: tuple = ()
+    continuous: ContinuousPose | None = None
 
 
 @dataclass
@@ -149,7 +163,8 @@ class FakePerceiver:
 
             return FakeResult(tuple(FakeEstimate(n, None, 0.0) for n in self.problem.names), layout=None,
                               diagnostics=(Diagnostic(DiagnosticKind.MISSING, "object 0 not found"),))
-        return FakeResult(tuple(FakeEstimate(n, p) for n, p in zip(self.problem.names, self.world.poses)))
+        return FakeResult(tuple(FakeEstimate(n, p, continuous=self.world.continuous(self.problem, i, p))
+                                for i, (n, p) in enumerate(zip(self.problem.names, self.world.poses))))
 
 
 class FakeRecorder:
@@ -172,14 +187,14 @@ def checker():
 
 
 def make_cycle(checker, config: RuntimeConfig = RuntimeConfig(), problem: Problem = PROBLEM, planner: str = "greedy",
-               recording: bool = True):
+               recording: bool = True, workspace: Workspace | None = None):
     world = FakeWorld(problem)
     arm = FakeArm(world)
     perceiver = FakePerceiver(world, problem)
     recorder = FakeRecorder() if recording else None
     plan = make_planner(planner)
     plan.reset(GridWorld(problem), seed=0)
-    parts = CycleParts(problem=problem, workspace=Workspace(), arm=arm, camera=FakeCamera(), camera_pose=lambda q: np.eye(4),
+    parts = CycleParts(problem=problem, workspace=workspace or Workspace(), arm=arm, camera=FakeCamera(), camera_pose=lambda q: np.eye(4),
                        perceiver=perceiver, planner=plan, object_height=0.015, checker=checker, recorder=recorder,
                        camera_in_pad_xy=CAMERA_OFFSET_XYZ_M[:2])
     cycle = RearrangementCycle(parts, config)
@@ -403,7 +418,8 @@ def test_twins_swapped_by_perception_keep_the_identities_the_plan_expects(checke
     def swapped(frame, T, prior=None):
         res = original(frame, T, prior)
         objs = list(res.objects)
-        objs[0], objs[1] = replace(objs[0], pose=objs[1].pose), replace(objs[1], pose=objs[0].pose)
+        objs[0], objs[1] = (replace(objs[0], pose=objs[1].pose, continuous=objs[1].continuous),
+                            replace(objs[1], pose=objs[0].pose, continuous=objs[0].continuous))
         return replace(res, objects=tuple(objs))
 
     perceiver.perceive = swapped
@@ -429,3 +445,90 @@ def test_a_small_blob_beside_an_object_is_tolerated_a_large_one_is_not(checker, 
     result = cycle.run()
     assert (result.outcome is Outcome.SOLVED) is solved
     assert (cycle.counts.doubts_settled > 0) is solved
+
+
+# -- done means done: "at target" on the continuous pose ------------------------------------------
+
+def _never_done(cycle) -> None:
+    assert Phase.DONE not in _phases(cycle), "DONE declared"
+    assert cycle.machine.phase is Phase.FAULT
+
+
+def test_a_grid_layout_at_target_with_an_object_2_3_mm_off_is_not_done_and_names_it(checker):
+    cycle, world, arm, _, recorder = make_cycle(checker)
+    world.sub_cell = {1: (0.0023, 0.0, 0.0)}  # beside its target by half a cell: rounds onto it
+    result = cycle.run()
+    assert world.poses == [tuple(p) for p in PROBLEM.target]  # the grid layout is at target
+    _never_done(cycle)
+    assert result.outcome is Outcome.NOT_REACHED and not result.solved
+    assert "object 1 is 2.3 mm and 0.0 deg off its target (tolerance 2 mm, 3 deg)" in result.reason
+    assert "object 0" not in result.reason and "object 2" not in result.reason
+    errors = {e["name"]: e for e in result.to_json()["final_errors"]}
+    assert errors["object 1"]["position_error_mm"] == pytest.approx(2.3) and not errors["object 1"]["within_tolerance"]
+    assert errors["object 0"]["position_error_mm"] == pytest.approx(0.0) and errors["object 0"]["within_tolerance"]
+    assert recorder.summaries[-1]["outcome"] == "not_reached" and len(recorder.summaries[-1]["final_errors"]) == 3
+    assert arm.stops >= 1 and result.pushes == _grid_steps(PROBLEM)  # it stopped, it did not push on
+
+
+def test_an_object_turned_beyond_the_tolerance_is_not_done(checker):
+    cycle, world, _, _, _ = make_cycle(checker)
+    world.sub_cell = {2: (0.0, 0.0, -4.0)}
+    result = cycle.run()
+    _never_done(cycle)
+    assert "object 2 is 0.0 mm and 4.0 deg off its target" in result.reason
+
+
+def test_objects_within_the_tolerance_are_done_and_the_reason_says_how_far_off(checker):
+    cycle, world, _, _, _ = make_cycle(checker)
+    lines: list[str] = []
+    cycle.log.status = lines.append
+    world.sub_cell = {0: (0.0012, -0.0009, 2.5), 2: (0.0, 0.0019, 0.0)}  # 1.5 mm, 2.5 deg; 1.9 mm
+    result = cycle.run()
+    assert result.outcome is Outcome.SOLVED and _phases(cycle)[-1] is Phase.DONE
+    assert "within the tolerance" in result.reason and "worst 1.9 mm, 2.5 deg" in result.reason
+    assert any("home (worst" in line for line in lines), lines  # the status lines say how far off
+    assert all(e["within_tolerance"] for e in result.to_json()["final_errors"])
+
+
+def test_without_sub_cell_poses_the_grid_layout_at_target_is_not_confirmed_and_not_done(checker):
+    cycle, world, _, _, _ = make_cycle(checker)
+    world.sub_cell = None  # perception gives only cells (before the sub-cell fit)
+    result = cycle.run()
+    assert world.poses == [tuple(p) for p in PROBLEM.target]
+    _never_done(cycle)
+    assert result.outcome is Outcome.NOT_REACHED
+    assert all(f"object {i} is not confirmed: perception gave no sub-cell pose" in result.reason for i in range(3))
+    assert all(e["position_error_mm"] is None and not e["confirmed"] for e in result.to_json()["final_errors"])
+
+
+def test_an_estimate_more_uncertain_than_the_tolerance_does_not_confirm(checker):
+    cycle, world, _, _, _ = make_cycle(checker)
+    world.sigma = (0.0025, 0.3)  # 2.5 mm one-sigma: it cannot tell 2 mm
+    result = cycle.run()
+    _never_done(cycle)
+    assert "not confirmed: its pose is uncertain by 2.5 mm" in result.reason
+
+
+def test_objects_off_by_less_than_a_cell_reach_the_correction_seam(checker):
+    cycle, world, _, _, _ = make_cycle(checker)
+    world.sub_cell = {1: (0.0, 0.0021, 0.0), 2: (0.0, 0.0, 5.0)}
+    asked = []
+
+    def correct(off):
+        asked.append([(e.name, round(e.position_m * 1e3, 1), round(e.yaw_deg, 1)) for e in off])
+        return None
+
+    cycle._correct_sub_cell = correct
+    result = cycle.run()
+    assert asked == [[("object 1", 2.1, 0.0), ("object 2", 0.0, 5.0)]]
+    assert result.outcome is Outcome.NOT_REACHED
+
+
+def test_a_tolerance_not_below_half_a_cell_is_refused_for_the_grid():
+    from npmo.runtime.config import ConfigError
+
+    fine = Problem(shapes=[SHAPES[2]], initial=[(10, 10, 0)], target=[(20, 20, 0)], cell_size=0.003)
+    with pytest.raises(ConfigError, match=r"perception.target_tolerance_mm: 2 mm is not below half a cell \(1.5 mm"):
+        make_cycle(PathChecker(SafetyLimits()), problem=fine, workspace=Workspace(cell_size=0.003))
+    make_cycle(PathChecker(SafetyLimits()), RuntimeConfig().replace(perception=PerceptionSettings(target_tolerance_mm=1.4)),
+               problem=fine, workspace=Workspace(cell_size=0.003))

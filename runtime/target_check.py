@@ -1,0 +1,160 @@
+"""Whether objects are at their targets, decided on their continuous poses.
+
+A grid pose equal to the target is not enough: perception rounds a pose to the cell, and an object
+half a cell beside its target (2.3 mm, turned 3.5 deg) rounds onto it (issue 14). An object is at
+its target when its continuous pose (:class:`~npmo.calibration.continuous_pose.ContinuousPose`,
+the grid frame) lies within ``perception.target_tolerance_mm`` of the target's body centre and
+within ``perception.target_tolerance_deg`` of its yaw, modulo the shape's symmetry. An estimate
+without a continuous pose, or whose one-sigma uncertainty is larger than the tolerance, cannot
+confirm that: it is *not confirmed*, and DONE is never declared on it.
+
+The same check serves the cycle (on perception's estimates) and the simulation's ground truth (on
+MuJoCo's poses, :mod:`npmo.runtime.sim_session`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose, pose_error
+from npmo.policies.problem import Problem
+
+from .config import PerceptionSettings
+
+Pose = tuple[int, int, int]
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    position_m: float
+    yaw_deg: float
+
+    @classmethod
+    def of(cls, settings: PerceptionSettings) -> "Tolerance":
+        return cls(settings.target_tolerance_mm * 1e-3, settings.target_tolerance_deg)
+
+    def text(self) -> str:
+        return f"tolerance {self.position_m * 1e3:g} mm, {self.yaw_deg:g} deg"
+
+    def to_json(self) -> dict[str, float]:
+        return {"position_mm": self.position_m * 1e3, "yaw_deg": self.yaw_deg}
+
+
+@dataclass(frozen=True)
+class TargetError:
+    """How far one object is from its target; ``position_m`` None where there is no continuous pose."""
+
+    index: int
+    name: str
+    on_target_cell: bool  # its grid pose is the target's
+    position_m: float | None  # body centre to the target's (None: no continuous pose)
+    yaw_deg: float | None  # modulo the shape's symmetry
+    sigma_xy_m: float = 0.0  # the estimate's one-sigma uncertainty (0 for ground truth)
+    sigma_yaw_deg: float = 0.0
+
+    @property
+    def known(self) -> bool:
+        return self.position_m is not None and self.yaw_deg is not None
+
+    def confirmed(self, tolerance: Tolerance) -> bool:
+        """A continuous pose certain enough to decide on: its uncertainty within the tolerance."""
+        return self.known and self.sigma_xy_m <= tolerance.position_m and self.sigma_yaw_deg <= tolerance.yaw_deg
+
+    def within(self, tolerance: Tolerance) -> bool:
+        """At its target: confirmed, on the target's cell, and within both tolerances."""
+        return (self.confirmed(tolerance) and self.on_target_cell and self.position_m is not None
+                and self.yaw_deg is not None and self.position_m <= tolerance.position_m
+                and self.yaw_deg <= tolerance.yaw_deg)
+
+    def off_by(self) -> str:
+        """``2.1 mm and 4.0 deg``, or ``by an unknown amount``."""
+        if self.position_m is None or self.yaw_deg is None:
+            return "by an unknown amount"
+        return f"{self.position_m * 1e3:.1f} mm and {self.yaw_deg:.1f} deg"
+
+    def why_not(self, tolerance: Tolerance) -> str:
+        """Why this object does not count as at its target (empty when it does)."""
+        if self.within(tolerance):
+            return ""
+        if not self.known:
+            return f"{self.name} is not confirmed: perception gave no sub-cell pose, only its cell"
+        if not self.confirmed(tolerance):
+            return (f"{self.name} is not confirmed: its pose is uncertain by {self.sigma_xy_m * 1e3:.1f} mm and "
+                    f"{self.sigma_yaw_deg:.1f} deg ({tolerance.text()})")
+        where = "off its target" if self.on_target_cell else "off its target (not on its target cell)"
+        return f"{self.name} is {self.off_by()} {where} ({tolerance.text()})"
+
+    def to_json(self, tolerance: Tolerance) -> dict[str, Any]:
+        return {"object": self.index, "name": self.name, "on_target_cell": self.on_target_cell,
+                "position_error_mm": None if self.position_m is None else round(self.position_m * 1e3, 3),
+                "yaw_error_deg": None if self.yaw_deg is None else round(self.yaw_deg, 3),
+                "confirmed": self.confirmed(tolerance), "within_tolerance": self.within(tolerance)}
+
+
+def target_error(problem: Problem, index: int, grid_pose: Sequence[int], continuous: ContinuousPose | None,
+                 cell_size: float, target: Sequence[int] | None = None) -> TargetError:
+    """Object ``index`` at ``grid_pose`` (and ``continuous``, where known) against ``target`` (by
+    default its own target)."""
+    target = problem.target[index] if target is None else target
+    want = tuple(int(v) for v in target)
+    on_cell = tuple(int(v) for v in grid_pose) == want
+    name = problem.names[index]
+    if continuous is None:
+        return TargetError(index, name, on_cell, None, None)
+    shape = problem.shapes[index]
+    position, yaw = pose_error(shape, continuous, of_grid_pose(shape, (want[0], want[1], want[2]), cell_size))
+    return TargetError(index, name, on_cell, position, yaw, continuous.sigma_xy_m, continuous.sigma_yaw_deg)
+
+
+@dataclass(frozen=True)
+class TargetCheck:
+    """Every object's distance from its target, and what that means for DONE."""
+
+    errors: tuple[TargetError, ...]
+    tolerance: Tolerance
+
+    @property
+    def done(self) -> bool:
+        """Every object confirmed within the tolerance of its target."""
+        return all(e.within(self.tolerance) for e in self.errors)
+
+    @property
+    def on_target_cells(self) -> bool:
+        return all(e.on_target_cell for e in self.errors)
+
+    def off_sub_cell(self) -> list[TargetError]:
+        """Objects confirmed on their target's cell but off it beyond the tolerance: less than a
+        cell off (what a corrective push would fix)."""
+        return [e for e in self.errors if e.on_target_cell and e.confirmed(self.tolerance) and not e.within(self.tolerance)]
+
+    def unconfirmed(self) -> list[TargetError]:
+        return [e for e in self.errors if not e.confirmed(self.tolerance)]
+
+    def shortfall(self) -> str:
+        """Why the check is not done: each object that is not at its target, one clause each."""
+        return "; ".join(e.why_not(self.tolerance) for e in self.errors if not e.within(self.tolerance))
+
+    def worst(self, on_target_cell_only: bool = True) -> str:
+        """How far off the objects (on their target cells) are: ``worst 1.2 mm, 0.8 deg``, with the
+        count of those without a sub-cell pose; empty when there are none."""
+        rows = [e for e in self.errors if e.on_target_cell or not on_target_cell_only]
+        known = [e for e in rows if e.position_m is not None and e.yaw_deg is not None]
+        parts = []
+        if known:
+            parts.append(f"worst {max(e.position_m or 0.0 for e in known) * 1e3:.1f} mm, "
+                         f"{max(e.yaw_deg or 0.0 for e in known):.1f} deg")
+        if len(known) < len(rows):
+            parts.append(f"{len(rows) - len(known)} without a sub-cell pose")
+        return "; ".join(parts)
+
+    def to_json(self) -> list[dict[str, Any]]:
+        return [e.to_json(self.tolerance) for e in self.errors]
+
+
+def check_targets(problem: Problem, layout: Sequence[Sequence[int]], continuous: Sequence[ContinuousPose | None],
+                  cell_size: float, tolerance: Tolerance) -> TargetCheck:
+    """Each object of ``layout`` (grid poses) with its continuous pose against its own target."""
+    errors = tuple(target_error(problem, i, layout[i], continuous[i], cell_size) for i in range(problem.num_objects))
+    return TargetCheck(errors, tolerance)
