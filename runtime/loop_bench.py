@@ -5,8 +5,11 @@ For each object count and seed, the scene ``generate_problems(N, 1, seed)[0]`` (
 ``npmo sim --objects N --seed S``) is run twice with the same planner settings: open loop in the
 grid world (the planner's own steps) and closed loop in the simulated workcell (recorded to a
 rerun file, so the recording's cost is measured too). A scene succeeds when MuJoCo's ground truth
-has every object at its target, to the cell. ``pushes_over_plan`` is the closed loop's pushes over
-the grid world's steps, over the scenes both solved. Scenes that are provably infeasible (an
+has every object upright within the config's target tolerance of its target (continuous pose:
+``success``; to the cell, as before: ``success_cell``). ``wrong_done`` counts the scenes the cycle
+declared solved while the ground truth has an object off its target: a silent wrong result at a
+workcell. Each scene gives every object's final true error (mm, deg). ``pushes_over_plan`` is the
+closed loop's pushes over the grid world's steps, over the scenes both solved. Scenes that are provably infeasible (an
 object walled off from its target even alone: ``GridWorld.infeasible_objects``) are skipped and
 the next seed is drawn, so every count has ``seeds`` scenes a planner could solve; the skipped
 seeds are listed.
@@ -61,6 +64,11 @@ def feasible_seeds(objects: int, count: int, first_seed: int) -> tuple[list[int]
     return chosen, skipped
 
 
+def is_wrong_done(outcome: str, within_tolerance: bool) -> bool:
+    """The cycle said solved, but the ground truth has an object off its target."""
+    return outcome == "solved" and not within_tolerance
+
+
 def run_scene(objects: int, seed: int, config: RuntimeConfig, record_dir: str) -> dict:
     problem = scene(objects, seed)
     t0 = time.perf_counter()
@@ -75,9 +83,14 @@ def run_scene(objects: int, seed: int, config: RuntimeConfig, record_dir: str) -
         os.remove(record)
     s = result.session
     stages = s.stage_seconds()
+    truth = result.to_json()["ground_truth_errors"] or []
     return {
-        "objects": objects, "seed": seed, "success": result.at_target, "outcome": s.outcome.value, "reason": s.reason,
-        "off_target": result.off_target, "pushes": s.pushes, "mismatches": s.mismatches, "recoveries": s.recoveries,
+        "objects": objects, "seed": seed, "success": result.within_tolerance, "success_cell": result.at_target,
+        "wrong_done": is_wrong_done(s.outcome.value, result.within_tolerance), "outcome": s.outcome.value,
+        "reason": s.reason, "off_target": result.off_target, "not_within": result.not_within(),
+        "true_errors": [{k: e[k] for k in ("name", "position_error_mm", "yaw_error_deg", "on_table", "within_tolerance")}
+                        for e in truth],
+        "pushes": s.pushes, "mismatches": s.mismatches, "recoveries": s.recoveries,
         "grid_solved": grid_solved, "grid_steps": grid_steps, "grid_seconds": round(grid_s, 3),
         "wall_seconds": round(wall, 2), "sim_seconds": round(result.sim_seconds, 2), "record_bytes": record_bytes,
         "cycle_seconds": {k: [round(v, 4) for v in stages.get(k, [])] for k in STAGES},
@@ -120,18 +133,24 @@ def run_loop_bench(objects: list[int], seeds: int, config: RuntimeConfig, first_
 
 
 def summarise(results: list[dict], config: RuntimeConfig, wall: float, workers: int) -> dict:
-    out: dict = {"success_rate": {}, "success_rate_where_grid_solved": {}, "pushes_over_plan": {}, "grid_success_rate": {},
-                 "mismatches_per_scene": {}, "cycle_seconds": {}, "results": results}
+    out: dict = {"success_rate": {}, "success_rate_cell": {}, "wrong_done": {}, "success_rate_where_grid_solved": {},
+                 "pushes_over_plan": {}, "grid_success_rate": {}, "mismatches_per_scene": {},
+                 "final_position_error_mm": {}, "final_yaw_error_deg": {}, "cycle_seconds": {}, "results": results}
     for n in sorted({r["objects"] for r in results}):
         rows = [r for r in results if r["objects"] == n]
         both = [r for r in rows if r["success"] and r["grid_solved"] and r["grid_steps"] > 0]
         grid_ok = [r for r in rows if r["grid_solved"]]
         out["success_rate"][str(n)] = float(np.mean([r["success"] for r in rows]))
+        out["success_rate_cell"][str(n)] = float(np.mean([r["success_cell"] for r in rows]))
+        out["wrong_done"][str(n)] = sum(bool(r["wrong_done"]) for r in rows)
+        for key, name in (("position_error_mm", "final_position_error_mm"), ("yaw_error_deg", "final_yaw_error_deg")):
+            out[name][str(n)] = _spread([e[key] for r in rows for e in r["true_errors"] if e[key] is not None])
         out["grid_success_rate"][str(n)] = float(np.mean([r["grid_solved"] for r in rows]))
         out["success_rate_where_grid_solved"][str(n)] = float(np.mean([r["success"] for r in grid_ok])) if grid_ok else None
         out["pushes_over_plan"][str(n)] = float(np.sum([r["pushes"] for r in both]) / np.sum([r["grid_steps"] for r in both])) \
             if both else None
         out["mismatches_per_scene"][str(n)] = float(np.mean([r["mismatches"] for r in rows]))
+    out["wrong_done_total"] = sum(bool(r["wrong_done"]) for r in results)
     for stage in STAGES:
         values = [v for r in results for v in r["cycle_seconds"][stage]]
         out["cycle_seconds"][stage] = {"median": float(np.median(values)) if values else None,
@@ -144,18 +163,33 @@ def summarise(results: list[dict], config: RuntimeConfig, wall: float, workers: 
     return out
 
 
+def _spread(values: list[float]) -> dict:
+    """Median, p95 and max of the final errors (None each when there are none)."""
+    if not values:
+        return {"median": None, "p95": None, "max": None, "count": 0}
+    return {"median": round(float(np.median(values)), 3), "p95": round(float(np.percentile(values, 95)), 3),
+            "max": round(float(np.max(values)), 3), "count": len(values)}
+
+
 def format_loop_bench(r: dict) -> str:
+    tol = r["settings"]["perception"]
     lines = [f"closed loop in MuJoCo, planner {r['settings']['planner']['name']} "
              f"({r['settings']['planner']['budget_seconds']} s per decision); {len(r['results'])} scenes in "
              f"{r['wall_seconds']:.0f} s with {r['workers']} workers; load average {r['load_average'][0]:.2f}",
-             f"{'objects':>7s} {'success':>8s} {'goal':>6s} {'grid SR':>8s} {'SR | grid solved':>17s} "
-             f"{'pushes/plan':>12s} {'goal':>6s} {'mismatch/scene':>15s}"]
+             f"success: ground truth within {tol['target_tolerance_mm']:g} mm and {tol['target_tolerance_deg']:g} deg "
+             f"of the targets (cell: to the cell); wrong done: declared solved, ground truth off",
+             f"{'objects':>7s} {'success':>8s} {'goal':>6s} {'cell':>5s} {'wrong done':>10s} {'grid SR':>8s} "
+             f"{'SR | grid solved':>17s} {'pushes/plan':>12s} {'goal':>6s} {'mismatch/scene':>15s} "
+             f"{'err p95 mm':>10s} {'deg':>5s}"]
     for n in r["success_rate"]:
         ratio = r["pushes_over_plan"][n]
         cond = r["success_rate_where_grid_solved"][n]
-        lines.append(f"{n:>7s} {r['success_rate'][n] * 100:7.0f}% {'>=95%':>6s} {r['grid_success_rate'][n] * 100:7.0f}% "
+        mm, deg = r["final_position_error_mm"][n]["p95"], r["final_yaw_error_deg"][n]["p95"]
+        lines.append(f"{n:>7s} {r['success_rate'][n] * 100:7.0f}% {'>=95%':>6s} {r['success_rate_cell'][n] * 100:4.0f}% "
+                     f"{r['wrong_done'][n]:10d} {r['grid_success_rate'][n] * 100:7.0f}% "
                      f"{'-' if cond is None else f'{cond * 100:.0f}%':>17s} {'-' if ratio is None else f'{ratio:.3f}':>12s} "
-                     f"{'<=1.2':>6s} {r['mismatches_per_scene'][n]:15.2f}")
+                     f"{'<=1.2':>6s} {r['mismatches_per_scene'][n]:15.2f} "
+                     f"{'-' if mm is None else f'{mm:.2f}':>10s} {'-' if deg is None else f'{deg:.1f}':>5s}")
     lines.append("per-cycle seconds   median     mean      p95")
     for stage, v in r["cycle_seconds"].items():
         if v["median"] is not None:
@@ -163,8 +197,9 @@ def format_loop_bench(r: dict) -> str:
     skipped = {n: s for n, s in r.get("skipped_infeasible_seeds", {}).items() if s}
     if skipped:
         lines.append("skipped (provably infeasible): " + "; ".join(f"{n} objects seeds {s}" for n, s in skipped.items()))
-    failed = [x for x in r["results"] if not x["success"]]
-    for x in failed:
-        lines.append(f"  failed: {x['objects']} objects seed {x['seed']}: {x['outcome']}: {x['reason']}"
-                     f" (grid world: {'solved in ' + str(x['grid_steps']) if x['grid_solved'] else 'not solved'})")
+    for x in (x for x in r["results"] if not x["success"]):
+        kind = "WRONG DONE" if x["wrong_done"] else "failed"
+        truth = f"; ground truth: {'; '.join(x['not_within'])}" if x.get("not_within") else ""
+        lines.append(f"  {kind}: {x['objects']} objects seed {x['seed']}: {x['outcome']}: {x['reason']}"
+                     f" (grid world: {'solved in ' + str(x['grid_steps']) if x['grid_solved'] else 'not solved'}){truth}")
     return "\n".join(lines)

@@ -4,16 +4,23 @@ same cycle a real workcell runs, and the ground truth read back at the end.
 ``run_sim_session(problem, config)`` builds the workcell and the simulated arm and depth camera,
 has :func:`~npmo.runtime.assembly.assemble_cycle` add the perceiver and the config's planner,
 runs :class:`~npmo.runtime.cycle.RearrangementCycle` (recording to rerun when asked) and checks
-the result against the simulation itself: a scene is solved when every object's footprint, read
-from MuJoCo, is a target footprint of its shape (to the cell; identical shapes may trade places,
-since nobody can tell them apart).
+the result against the simulation itself, twice: to the cell (every object's footprint, read from
+MuJoCo, is a target footprint of its shape: ``at_target``) and on the continuous pose (every
+object upright on the table with its body centre and yaw, read from MuJoCo, within the config's
+target tolerance of a target of its shape: ``within_tolerance``, the scene's success). Identical
+shapes may trade places, since nobody can tell them apart.
 """
 
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass
-from typing import Callable
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any, Callable
+
+import numpy as np
+
+from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose, pose_error
 
 from npmo.drivers.interfaces import DepthCamera
 from npmo.policies.footprint import footprint_cells
@@ -21,24 +28,44 @@ from npmo.policies.problem import Problem
 from npmo.sim_backend.depth_noise import DepthNoise
 from npmo.sim_backend.sim_arm import SimArm, SimArmConfig
 from npmo.sim_backend.sim_camera import SimDepthCamera
-from npmo.sim_backend.workcell import SimWorkcell
+from npmo.sim_backend.workcell import ObjectTruth, SimWorkcell
 
 from .assembly import Backends, assemble_cycle
 from .config import RuntimeConfig
 from .cycle import RearrangementCycle, SessionResult
 from .path_check import PathChecker
+from .target_check import TargetCheck, Tolerance, target_error
 
 
 @dataclass
 class SimSessionResult:
     session: SessionResult
-    at_target: bool  # ground truth: every object on a target footprint of its shape
+    at_target: bool  # ground truth: every object on a target footprint of its shape (to the cell)
     off_target: list[str]  # objects that are not
     build_seconds: float
     sim_seconds: float  # simulated time the session took
+    truth: TargetCheck | None = None  # ground truth: each object's continuous distance from its target
+    off_table: list[str] = field(default_factory=list)  # ground truth: objects not upright on the table in the grid
+
+    @property
+    def within_tolerance(self) -> bool:
+        """Ground truth: every object upright on the table within the tolerance of a target of its shape."""
+        return self.truth is not None and self.truth.done and not self.off_table
+
+    def not_within(self) -> list[str]:
+        """Ground truth: why each object that is not within the tolerance is not, one clause each."""
+        out = [f"{name} is not upright on the table" for name in self.off_table]
+        if self.truth is not None:
+            out += [e.why_not(self.truth.tolerance) for e in self.truth.errors
+                    if not e.within(self.truth.tolerance) and e.name not in self.off_table]
+        return out
 
     def to_json(self) -> dict:
+        errors: list[dict[str, Any]] | None = None
+        if self.truth is not None:
+            errors = [{**e, "on_table": e["name"] not in self.off_table} for e in self.truth.to_json()]
         return {**self.session.to_json(), "ground_truth_at_target": self.at_target, "off_target": self.off_target,
+                "ground_truth_within_tolerance": self.within_tolerance, "ground_truth_errors": errors,
                 "build_seconds": round(self.build_seconds, 3), "sim_seconds": round(self.sim_seconds, 3)}
 
 
@@ -55,6 +82,45 @@ def ground_truth_at_target(cell: SimWorkcell, problem: Problem) -> tuple[bool, l
         else:
             off.append(problem.names[i])
     return not off, off
+
+
+def ground_truth_errors(problem: Problem, truth: Sequence[ObjectTruth], cell_size: float,
+                        tolerance: Tolerance) -> TargetCheck:
+    """Each object as MuJoCo has it (its continuous pose) against a target of its shape: identical
+    shapes are matched to their targets by least error, since they may trade places."""
+    targets = twin_targets(problem, [t.continuous for t in truth], cell_size)
+    errors = []
+    for i, t in enumerate(truth):
+        error = target_error(problem, i, t.pose, t.continuous, cell_size, target=targets[i])
+        shape = problem.shapes[i]  # on the target's cells at any turn that covers them (a symmetric body)
+        on_cells = sorted(footprint_cells(shape, *t.pose)) == sorted(footprint_cells(shape, *targets[i]))
+        errors.append(replace(error, on_target_cell=on_cells))
+    return TargetCheck(tuple(errors), tolerance)
+
+
+def twin_targets(problem: Problem, poses: Sequence[ContinuousPose], cell_size: float) -> list[tuple[int, int, int]]:
+    """Per object the target it is nearest among those of its identical shapes (each target taken
+    once; an object without a twin keeps its own)."""
+    from scipy.optimize import linear_sum_assignment
+
+    groups: dict[tuple, list[int]] = {}
+    for i, shape in enumerate(problem.shapes):
+        groups.setdefault(tuple(sorted(map(tuple, shape))), []).append(i)
+    out = [tuple(int(v) for v in t) for t in problem.target]
+    for members in groups.values():
+        if len(members) < 2:
+            continue
+
+        def cost(i: int, j: int) -> float:
+            shape = problem.shapes[i]
+            x, y, r = (int(v) for v in problem.target[j])
+            position, yaw = pose_error(shape, poses[i], of_grid_pose(shape, (x, y, r), cell_size))
+            return position + 1e-4 * yaw  # metres; a degree weighs as 0.1 mm (a tie-break between turns)
+
+        rows, cols = linear_sum_assignment(np.array([[cost(i, j) for j in members] for i in members]))
+        for r_, c_ in zip(rows, cols):
+            out[members[r_]] = tuple(int(v) for v in problem.target[members[c_]])
+    return out  # type: ignore[return-value]
 
 
 def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None = None,
@@ -105,4 +171,7 @@ def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None 
             recorder.close()
     cell.settle(0.2)
     ok, off = ground_truth_at_target(cell, problem)
-    return SimSessionResult(session, ok, off, build_s, cell.time - sim_t0)
+    truth = cell.ground_truth().objects
+    errors = ground_truth_errors(problem, truth, cell.workspace.cell_size, Tolerance.of(config.perception))
+    off_table = [problem.names[i] for i, t in enumerate(truth) if not t.on_table]
+    return SimSessionResult(session, ok, off, build_s, cell.time - sim_t0, errors, off_table)

@@ -12,7 +12,9 @@ def register(what) -> None:
 
     p = what.add_parser("loop", help="the closed cycle in MuJoCo on generated scenes: success, pushes over plan, stage times",
                         description="Each generated scene runs open loop in the grid world and closed loop in the simulated "
-                                    "workcell (recorded); success is MuJoCo's ground truth with every object at its target.")
+                                    "workcell (recorded); success is MuJoCo's ground truth with every object within the "
+                                    "target tolerance (perception.target_tolerance_mm, _deg) of its target; wrong_done "
+                                    "counts scenes declared solved that the ground truth contradicts.")
     p.add_argument("--objects", type=positive_int, nargs="+", default=[5, 10], help="object counts (default 5 10)")
     p.add_argument("--seeds", type=positive_int, default=20, help="scenes per object count (default 20)")
     p.add_argument("--first-seed", type=int, default=1, help="first scene seed (default 1)")
@@ -38,7 +40,8 @@ def run(args: argparse.Namespace) -> int:
     config = load_runtime_config(args)
     with progress_bar(len(args.objects) * args.seeds, "bench loop") as bar:
         def progress(row) -> None:
-            bar.set_postfix_str(f"{row['objects']} obj seed {row['seed']}: {'ok' if row['success'] else row['outcome']} "
+            verdict = "ok" if row["success"] else "WRONG DONE" if row["wrong_done"] else row["outcome"]
+            bar.set_postfix_str(f"{row['objects']} obj seed {row['seed']}: {verdict} "
                                 f"{row['pushes']} pushes (grid {row['grid_steps']})")
             bar.update(1)
 
@@ -57,7 +60,8 @@ def plot_loop_bench(r: dict, path: str) -> None:
 
     sizes = list(r["success_rate"])
     fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.5))
-    a.bar([f"{n}" for n in sizes], [r["success_rate"][n] * 100 for n in sizes], label="MuJoCo closed loop")
+    a.bar([f"{n}" for n in sizes], [r["success_rate"][n] * 100 for n in sizes], label="MuJoCo closed loop (tolerance)")
+    a.plot([f"{n}" for n in sizes], [r["success_rate_cell"][n] * 100 for n in sizes], "bs:", label="to the cell")
     a.plot([f"{n}" for n in sizes], [r["grid_success_rate"][n] * 100 for n in sizes], "ko--", label="grid world")
     a.axhline(95, color="r", lw=0.8, label="goal 95 %")
     a.set(xlabel="objects", ylabel="scenes solved (%)", ylim=(0, 105))

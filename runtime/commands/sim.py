@@ -1,9 +1,11 @@
 """``npmo sim``: a dry run of the whole cycle in the MuJoCo workcell, optionally recorded to rerun.
 
 The scenario's initial layout stands on the simulated table; the arm looks, plans, pushes and
-looks again until every object is at its target or something needs a person. One status line per
-cycle, a summary table at the end; the exit code is 0 only when the simulation's ground truth has
-every object at its target. Ctrl-C stops the arm, closes the recording and exits 130.
+looks again until every object is within the tolerance of its target (``perception.target_tolerance_mm``
+and ``_deg``, on its continuous pose) or something needs a person. One status line per cycle, a
+summary table at the end with every object's final error, as perceived and as MuJoCo has it; the
+exit code is 0 only when the simulation's ground truth has every object within the tolerance of
+its target. Ctrl-C stops the arm, closes the recording and exits 130.
 """
 
 from __future__ import annotations
@@ -80,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
     refuse_existing(args.json)
     config = load_runtime_config(args)
     problem, origin = load_scenario(args)
+    check_scenario_cells(config, problem, origin)
     print(f"npmo sim: {origin}; {problem.num_objects} objects, {len(problem.walls)} wall cells; planner {config.planner.name} "
           f"({config.planner.budget_seconds or 'default'} s per decision); config {config.source}", flush=True)
     status = None if args.quiet else (lambda line: print(line, flush=True))
@@ -99,7 +102,16 @@ def run(args: argparse.Namespace) -> int:
         print(f"depth frames: {args.record_frames}")
     if args.json:
         write_json(args.json, result.to_json())
-    return 0 if result.at_target else 1
+    return 0 if result.within_tolerance else 1
+
+
+def check_scenario_cells(config, problem, origin: str) -> None:
+    """The target tolerance below half the scenario's cell, or a UsageError naming the key."""
+    from npmo.runtime.config import tolerance_problems
+
+    problems = tolerance_problems(config, problem.cell_size, config.source, f" of {origin}")
+    if problems:
+        raise UsageError(problems[0])
 
 
 def format_summary(result) -> str:
@@ -107,9 +119,12 @@ def format_summary(result) -> str:
 
     s = result.session
     stages = s.stage_seconds()
+    cells = "every object at its target cell" if result.at_target else "not at target: " + ", ".join(result.off_target)
+    within = ("every object within the tolerance of its target" if result.within_tolerance
+              else "not within tolerance: " + "; ".join(result.not_within()))
     lines = [
         f"outcome: {s.outcome.value}: {s.reason}",
-        f"ground truth: {'every object at its target' if result.at_target else 'not at target: ' + ', '.join(result.off_target)}",
+        f"ground truth: {within}; to the cell: {cells}",
         f"pushes {s.pushes}, cycles {len(s.cycles)}, mismatches {s.mismatches}, recoveries {s.recoveries}; "
         f"wall {s.wall_seconds:.1f} s, simulated {result.sim_seconds:.1f} s, build {result.build_seconds:.1f} s",
         f"{'stage':10s} {'median':>9s} {'max':>9s} {'total':>9s}",
@@ -118,4 +133,29 @@ def format_summary(result) -> str:
         v = stages.get(name)
         if v:
             lines.append(f"{name:10s} {np.median(v):8.3f}s {np.max(v):8.3f}s {np.sum(v):8.2f}s")
-    return "\n".join(lines)
+    return "\n".join(lines + final_error_table(result))
+
+
+def final_error_table(result) -> list[str]:
+    """Each object's final error from its target: as last perceived (``-``: no sub-cell pose) and
+    as MuJoCo has it; ``OFF``: not within the tolerance in truth."""
+    final, truth = result.session.final, result.truth
+    seen = {e.name: e for e in final.errors} if final else {}
+    true = {e.name: e for e in truth.errors} if truth else {}
+    tolerance = truth.tolerance if truth else final.tolerance if final else None
+    if tolerance is None:
+        return []
+    off = set(result.off_table) | {e.name for e in true.values() if not e.within(tolerance)}
+
+    def error(e) -> str:
+        if e is None or e.position_m is None or e.yaw_deg is None:
+            return f"{'-':>7s} {'-':>7s}"
+        return f"{e.position_m * 1e3:7.2f} {e.yaw_deg:7.2f}"
+
+    names = list(true or seen)
+    width = max(6, *(len(n) for n in names))
+    lines = [f"final error from the target ({tolerance.text()})",
+             f"  {'object':{width}s} {'seen mm':>7s} {'deg':>7s} {'true mm':>7s} {'deg':>7s}"]
+    for name in names:
+        lines.append(f"  {name:{width}s} {error(seen.get(name))} {error(true.get(name))}" + ("  OFF" if name in off else ""))
+    return lines
