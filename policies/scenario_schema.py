@@ -24,6 +24,7 @@ from pydantic.fields import FieldInfo
 
 from npmo.schema import OWN_MESSAGE, Schema, problem, shown
 
+from .colors import parse_color
 from .instance_errors import InstanceFileError
 from .problem import DEFAULT_CELL_SIZE_M, DEFAULT_GRID_SIZE
 
@@ -31,6 +32,7 @@ CELL = "a pair of integers [x, y]"
 LOCAL_CELL = "a pair of integers [a, b]"
 ACTION = "[object name, primitive]"
 RECT = "[W, H], two integers"
+COLOR = "a palette name, '#rrggbb' or [r, g, b] of integers 0..255"
 _UNKNOWN_KEY = ("extra_forbidden", "invalid_key")  # a key not declared; one not a string
 
 
@@ -45,6 +47,19 @@ Cell = Annotated[list[int], Field(min_length=2, max_length=2, description=CELL)]
 LocalCell = Annotated[list[int], Field(min_length=2, max_length=2, description=LOCAL_CELL)]
 Rect = Annotated[list[int], Field(min_length=2, max_length=2, description=RECT)]
 Action = Annotated[list[Union[str, int]], Field(min_length=2, max_length=2, description=ACTION)]
+
+
+def _checked_color(value: Any) -> Any:
+    """A colour as the file gives it, kept as given, once ``parse_color`` reads it (its message
+    otherwise, under the key)."""
+    try:
+        parse_color(value)
+    except ValueError as exc:
+        raise problem(f"'color': {exc}") from None
+    return value
+
+
+Color = Annotated[Union[str, list[int]], BeforeValidator(_checked_color)]
 
 
 class WallRect(Schema):
@@ -64,7 +79,8 @@ Wall = Annotated[Union[Annotated[Cell, Tag("cell")], Annotated[WallRect, Tag("re
 
 
 class ObjectEntry(Schema):
-    """One object: its name, its shape (``rect`` or ``cells``), its poses, optionally its slot."""
+    """One object: its name, its shape (``rect`` or ``cells``), its poses, optionally its slot and
+    its colour (``npmo.policies.colors``; none: the default palette's for its place in the list)."""
 
     WHAT: ClassVar[str] = "an object"
     AS_MAPPING: ClassVar[str] = "an object mapping (name, rect or cells, initial, target)"
@@ -74,13 +90,15 @@ class ObjectEntry(Schema):
     initial: Pose = Field(description="a pose [x, y, r] of integers")
     target: Pose = Field(description="a pose [x, y, r] of integers")
     slot: int | None = Field(None, ge=0, description="a non-negative integer")
+    color: Color | None = Field(None, description=COLOR)
 
     @model_validator(mode="after")
     def _one_shape(self) -> "ObjectEntry":
         given = self.model_fields_set
-        for key in ("rect", "cells", "slot"):
+        for key in ("rect", "cells", "slot", "color"):
             if key in given and getattr(self, key) is None:
-                raise problem(f"{key!r}: expected {type(self).model_fields[key].description}, got nothing (null)")
+                hint = " (YAML reads an unquoted #rrggbb as a comment: quote it)" if key == "color" else ""
+                raise problem(f"{key!r}: expected {type(self).model_fields[key].description}, got nothing (null){hint}")
         if ("rect" in given) == ("cells" in given):
             raise problem("give exactly one shape: 'rect: [W, H]' or 'cells: [[a, b], ...]'")
         return self

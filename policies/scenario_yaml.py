@@ -14,6 +14,7 @@ a list of scenario mappings). Example::
         rect: [4, 3]         # shape: local cells a in 0..3, b in 0..2
         initial: [12, 12, 0] # pose [x, y, r]: cell and rotation bin r in 0..23 (r * 15 degrees)
         target: [40, 50, 0]
+        color: red           # optional: a palette name, "#rrggbb" or [r, g, b] (default: the palette's)
       - name: ell
         cells: [[0, 0], [1, 0], [2, 0], [2, 1]]   # shape as a list of local cells [a, b]
         initial: [20, 40, 6]
@@ -30,7 +31,9 @@ Several scenarios::
 
 Rules. An object has ``name``, exactly one of ``rect: [W, H]`` and ``cells: [[a, b], ...]``,
 ``initial`` and ``target``; optionally ``slot`` (its slot in a SceneMover file; give it for every
-object or for none). A name YAML reads as an integer (``name: 7``) is the string ``"7"``.
+object or for none) and ``color`` (what the wrist camera sees: a name of ``colors.NAMED_COLORS``,
+``"#rrggbb"``, quoted, as YAML reads ``#`` as a comment, or ``[r, g, b]`` of integers 0..255; an
+object without one takes the default palette's colour for its place in the list). A name YAML reads as an integer (``name: 7``) is the string ``"7"``.
 The pose's cell is the middle of the shape's bounding box, floored, as in grid-world.md. Every key is checked: an unknown or repeated key is an error, never ignored, and
 so is a wrong type, a non-integer pose, a footprint outside the grid, on a wall or over another
 object (within the initial or within the target layout). Each error is one line,
@@ -40,7 +43,9 @@ range: ``scenario_schema``) is reported at once, then each instance's first of g
 Writing (:func:`write_scenario`) produces this layout: a shape that is a full rectangle from
 ``(0, 0)`` is written as ``rect`` (so the order of its cells is not kept; footprints depend only
 on the set), any other as ``cells``; walls as a list of cells in their order; names always
-double-quoted.
+double-quoted; ``color`` only for an object whose colour is not the default palette's for its
+place (by its palette name where it has one, else ``"#rrggbb"``), so reading back gives the same
+colours.
 """
 
 from __future__ import annotations
@@ -54,6 +59,7 @@ from pydantic import ValidationError
 
 from npmo.schema import StrictLoader
 
+from .colors import DEFAULT_PALETTE, NAMED_COLORS, Rgb, parse_color
 from .instance_errors import (
     PRIMITIVE_NAMES,
     InstanceFileError,
@@ -153,6 +159,7 @@ def _problem(path: str | Path, k: int, sc: Scenario) -> Problem:
         names=tuple(names),
         slots=slots,
         expert_actions=tuple(_actions(path, k, sc.expert_actions or (), names)),
+        colors=tuple(None if ob.color is None else parse_color(ob.color) for ob in sc.objects),
     )
 
 
@@ -261,6 +268,17 @@ def _shape_entry(shape) -> tuple[str, str]:
     return "cells", _flow_list([_pair(a, b) for a, b in cells], 8)
 
 
+_COLOR_NAMES: dict[Rgb, str] = {rgb: name for name, rgb in reversed(NAMED_COLORS.items())}
+
+
+def _color_value(rgb: Rgb) -> str:
+    """A colour as the file writes it: its palette name where it has one, else ``"#rrggbb"``."""
+    key = (int(rgb[0]), int(rgb[1]), int(rgb[2]))
+    name = _COLOR_NAMES.get(key)
+    text = name if name is not None else "#{:02x}{:02x}{:02x}".format(*key)
+    return _scalar(text, quoted=True)
+
+
 def _scenario_lines(p: Problem) -> list[str]:
     n = p.num_objects
     lines = [
@@ -278,6 +296,9 @@ def _scenario_lines(p: Problem) -> list[str]:
         lines.append(f"    {key}: {value}")
         lines.append("    initial: [{}, {}, {}]".format(*(int(v) for v in p.initial[i])))
         lines.append("    target: [{}, {}, {}]".format(*(int(v) for v in p.target[i])))
+        rgb = p.colors[i]
+        if rgb is not None and tuple(rgb) != DEFAULT_PALETTE[i % len(DEFAULT_PALETTE)]:
+            lines.append(f"    color: {_color_value(rgb)}")
     if p.expert_actions:
         lines.append("expert_actions:")
         for o, prim in p.expert_actions:

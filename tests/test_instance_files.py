@@ -438,7 +438,7 @@ def test_every_mistake_of_a_file_at_once(tmp_path):
     path = _yaml(tmp_path, GOOD_OBJECTS.replace("  - name: box1\n", "  - title: box1\n"))
     assert _error(path, lines=2).split("\n") == [
         f"{path}: instance 0: objects[0]: missing key 'name'",
-        f"{path}: instance 0: objects[0]: unknown key 'title' in an object (allowed: name, rect, cells, initial, target, slot)",
+        f"{path}: instance 0: objects[0]: unknown key 'title' in an object (allowed: name, rect, cells, initial, target, slot, color)",
     ]
     # mistakes of structure in several objects and scenarios, and one of geometry in a scenario otherwise right
     body = "\n".join("    " + line for line in GOOD_OBJECTS.strip().splitlines()).strip()
@@ -462,7 +462,7 @@ def test_every_scenario_key_says_what_it_takes():
             assert field.description, f"{model.__name__}.{key}"
     schema = file_schema(ScenarioList)
     assert schema["properties"]["scenarios"]["minItems"] == 1
-    assert set(schema["$defs"]["ObjectEntry"]["properties"]) == {"name", "rect", "cells", "initial", "target", "slot"}
+    assert set(schema["$defs"]["ObjectEntry"]["properties"]) == {"name", "rect", "cells", "initial", "target", "slot", "color"}
 
 
 def test_null_is_not_a_shape_or_slot(tmp_path):
