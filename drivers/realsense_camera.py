@@ -18,7 +18,9 @@ the colour stream profile's intrinsics and distortion) and ``.depth`` a :class:`
 whose frames are aligned to the colour camera by librealsense's ``rs.align(rs.stream.color)``:
 each depth pixel is reprojected into the colour optical frame (the factory depth-to-colour
 extrinsics), so depth and colour share one optical frame and one set of intrinsics, which is what
-the calibration's table fit assumes (the calibrated mount is the colour camera's). Alignment
+the calibration's table fit assumes (the calibrated mount is the colour camera's). Each depth
+frame carries the colour image of its frameset (``DepthFrame.color``, ``color_timestamp``): an
+RGB-D frame, colour and depth pixel for pixel (the colour as the device sent it, not undistorted). Alignment
 resamples, it does not fill holes: pixels no depth ray lands on are 0 (invalid).
 
 Distortion: librealsense's ``brown_conrady`` coefficients are OpenCV's (k1, k2, p1, p2, k3) and
@@ -34,7 +36,7 @@ one-line errors, waiting for framesets and checking z16 frames live there, once.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Self
 
 import numpy as np
@@ -363,7 +365,7 @@ class RealSenseColorDepthCamera(_RealSensePipeline):
     :class:`DepthCamera`; connecting either connects the device (once), closing the device closes
     both. Each read waits for a new frameset (``frame_timeout_s``); ``start_timeout_s`` bounds the
     first. Depth is in the colour camera's optical frame (``rs.align(rs.stream.color)``), with the
-    colour intrinsics."""
+    colour intrinsics, and each depth frame carries its frameset's colour image and timestamp."""
 
     def __init__(self, serial: str | None = None, width: int = 640, height: int = 480, fps: int = 30,
                  with_depth: bool = True, frame_timeout_s: float = 1.0, start_timeout_s: float = 5.0, rs: Any = None):
@@ -428,16 +430,22 @@ class RealSenseColorDepthCamera(_RealSensePipeline):
         color = frames.get_color_frame()
         if not color:
             raise DriverError(f"{self._who}: a frameset without a colour frame")
+        image, timestamp = self._color_image(color)
+        k = self._color_k
+        if self._opencv is None:  # a distortion OpenCV has no model for: no intrinsics (see intrinsics_note)
+            return ColorFrame(image, timestamp, None, ())
+        return ColorFrame(image, timestamp, k, self._opencv)
+
+    def _color_image(self, color: Any) -> tuple[np.ndarray, float]:
+        """A colour frame's RGB image (checked: uint8 of the stream's size, copied out of
+        librealsense's pool) and its timestamp in seconds."""
         image = np.asanyarray(color.get_data())
         k = self._color_k
         assert k is not None
         if image.dtype != np.uint8 or image.shape != (k.height, k.width, 3):
             raise DriverError(f"{self._who}: colour frame is {image.dtype} {image.shape}, expected uint8 ({k.height}, {k.width}, 3)")
         image = np.array(image, copy=True)  # the frame's buffer returns to librealsense's pool
-        timestamp = float(color.get_timestamp()) / 1000.0
-        if self._opencv is None:  # a distortion OpenCV has no model for: no intrinsics (see intrinsics_note)
-            return ColorFrame(image, timestamp, None, ())
-        return ColorFrame(image, timestamp, k, self._opencv)
+        return image, float(color.get_timestamp()) / 1000.0
 
     def read_depth(self) -> DepthFrame:
         self._need()
@@ -449,7 +457,12 @@ class RealSenseColorDepthCamera(_RealSensePipeline):
         except RuntimeError as exc:
             raise DriverError(f"{self._who}: aligning depth to colour failed: {_one_line(exc)}") from None
         assert self._color_k is not None
-        return self._depth_frame(aligned.get_depth_frame(), self._color_k, "aligned depth")
+        frame = self._depth_frame(aligned.get_depth_frame(), self._color_k, "aligned depth")
+        color = aligned.get_color_frame()
+        if not color:  # a frameset without colour: the depth alone (perception then works on depth)
+            return frame
+        image, timestamp = self._color_image(color)
+        return replace(frame, color=image, color_timestamp=timestamp)
 
 
 class _DeviceStream:
@@ -482,7 +495,8 @@ class _ColorStream(_DeviceStream, ColorCamera):
 
 
 class _AlignedDepthStream(_DeviceStream, DepthCamera):
-    """The device's depth, aligned to colour, as a DepthCamera (colour intrinsics)."""
+    """The device's depth, aligned to colour, as a DepthCamera (colour intrinsics); its frames
+    carry the colour (RGB-D)."""
 
     @property
     def intrinsics(self) -> CameraIntrinsics:

@@ -410,6 +410,33 @@ def test_colour_and_aligned_depth_share_one_pipeline_and_the_colour_intrinsics(r
         dev.color.read()
 
 
+def test_aligned_depth_frames_carry_their_framesets_colour(recording):
+    """The runtime's depth camera is the device's aligned depth: each frame an RGB-D frame, the
+    colour of the same frameset (pixel for pixel, the same intrinsics) and its own timestamp."""
+    rs = FakeRGBDRS(recording)
+    source = FrameFileReader(recording)
+    with RealSenseColorDepthCamera(None, 48, 36, rs=rs) as dev:
+        for i in (1, 2):  # frameset 0 is the connect's first frame
+            d = dev.depth.read()
+            assert d.color is not None and d.color.dtype == np.uint8 and d.color.shape == (36, 48, 3)
+            assert np.array_equal(d.color, rs.colour(i)) and d.color.flags.owndata  # copied out of the pool
+            assert d.color_timestamp == pytest.approx(2.0 + i / 1000.0)
+            assert d.timestamp == pytest.approx(source.timestamp(i))
+        no_colour = FakeFrameset(rs, 3, aligned=True)
+        no_colour.get_color_frame = lambda: None
+        dev._align = SimpleNamespace(process=lambda frames: no_colour)
+        d = dev.depth.read()
+        assert d.color is None and d.color_timestamp is None and d.depth.shape == (36, 48)
+
+
+def test_a_malformed_colour_frame_with_depth_is_one_line(recording):
+    rs = FakeRGBDRS(recording)
+    rs.colour = lambda i: np.zeros((36, 48), dtype=np.uint8)
+    with RealSenseColorDepthCamera(None, 48, 36, rs=rs) as dev:
+        with pytest.raises(DriverError, match=r"colour frame is uint8 \(36, 48\), expected uint8 \(36, 48, 3\)"):
+            dev.depth.read()
+
+
 @pytest.mark.parametrize("model, coeffs, expected", [
     ("brown_conrady", CCOEFFS, CCOEFFS),
     ("inverse_brown_conrady", (0.0,) * 5, ()),
