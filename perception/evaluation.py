@@ -5,17 +5,24 @@ templates), which folds in rotation bins that look alike (a rectangle turned hal
 objects of identical or congruent shape standing in for each other. ``pose_exact`` lets
 interchangeable objects (identical body at the true poses) be matched either way; an
 ``identity swap`` is an object placed exactly where a *non*-interchangeable object truly is.
+
+Continuous poses (``score_result``) are scored against the simulator's: the distance between body
+centres and the yaw difference modulo the body's symmetry, congruent objects matched either way; an
+object without a sub-cell estimate is scored on the continuous pose its grid pose stands for.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from npmo.calibration.continuous_pose import BIN_DEG, ContinuousPose, of_grid_pose, pose_error
 from npmo.policies.footprint import FootprintTable
 from npmo.policies.problem import Pose, Problem
 
+from .result import DiagnosticKind, ObjectEstimate, PerceptionResult
 from .templates import shape_templates
 
 
@@ -100,3 +107,85 @@ def score_layout(problem: Problem, perceived, truth) -> LayoutScore:
     union = int(np.sum(p_occ | t_occ))
     iou = float(np.sum(p_occ & t_occ)) / union if union else 1.0
     return LayoutScore(n, exact, swaps, iou, sum(p is None for p in perceived))
+
+
+# -- continuous poses and whole results -----------------------------------------------------------
+def turn_between(s_est, s_ref) -> float | None:
+    """Degrees to add to a body of ``s_est``'s yaw for the body of ``s_ref`` that covers the grid
+    the same way (0 for one shape; None when no turn makes them congruent)."""
+    if tuple(s_est) == tuple(s_ref):
+        return 0.0
+    if len(set(s_est)) != len(set(s_ref)):
+        return None
+    k = _normalised_cover(s_est, 0)
+    r = next((r for r in range(24) if _normalised_cover(s_ref, r) == k), None)
+    return None if r is None else r * BIN_DEG
+
+
+def estimate_pose(shape, estimate: ObjectEstimate, cell_size: float) -> ContinuousPose | None:
+    """The estimate's continuous pose, else (no sub-cell fit) the one its grid pose stands for."""
+    if estimate.continuous is not None:
+        return estimate.continuous
+    return None if estimate.pose is None else of_grid_pose(shape, estimate.pose, cell_size)
+
+
+def continuous_errors(problem: Problem, estimates: Sequence[ObjectEstimate],
+                      truth: Sequence[ContinuousPose]) -> tuple[list[float], list[float]]:
+    """(position errors in metres, yaw errors in degrees) of every found object against the truth,
+    objects of congruent shape matched to the truths that minimise the position errors (as
+    ``score_layout`` matches them), yaw modulo the true body's symmetry."""
+    from scipy.optimize import linear_sum_assignment
+
+    shapes, n = problem.shapes, problem.num_objects
+    found = [i for i in range(n) if estimates[i].pose is not None]
+    est = {i: estimate_pose(shapes[i], estimates[i], problem.cell_size) for i in found}
+    cost = np.full((len(found), n), 1e6)  # 1 km: a pair that may not be matched
+    yaw = np.zeros((len(found), n))
+    for row, i in enumerate(found):
+        for j in range(n):
+            turn = 0.0 if j == i else turn_between(shapes[i], shapes[j])
+            if turn is None:
+                continue
+            e = est[i]
+            assert e is not None  # found
+            turned = ContinuousPose(e.x_m, e.y_m, (e.yaw_deg + turn) % 360.0)
+            cost[row, j], yaw[row, j] = pose_error(shapes[j], turned, truth[j])
+    rows, cols = linear_sum_assignment(cost)
+    return [float(cost[r, c]) for r, c in zip(rows, cols)], [float(yaw[r, c]) for r, c in zip(rows, cols)]
+
+
+@dataclass(frozen=True)
+class PerceptionScore:
+    """One perception result against the truth (the hard suite's figures)."""
+
+    layout: LayoutScore  # grid poses: exact, swaps, IoU, missing
+    found: int
+    position_errors_m: tuple[float, ...]  # one per found object
+    yaw_errors_deg: tuple[float, ...]
+    no_continuous: int  # found objects without a sub-cell pose (scored on their grid pose's)
+    unsure_splits: int  # MERGED diagnostics left blocking
+
+    @property
+    def recall(self) -> float:
+        return self.found / max(self.layout.objects, 1)
+
+
+def score_result(problem: Problem, result: PerceptionResult, truth_poses: Sequence[Pose],
+                 truth: Sequence[ContinuousPose]) -> PerceptionScore:
+    """Score ``result`` against the true grid poses (``truth_poses``: each object's nearest) and
+    continuous poses (``truth``)."""
+    objects = result.objects
+    layout = score_layout(problem, [o.pose for o in objects], truth_poses)
+    pos, yaw = continuous_errors(problem, objects, truth)
+    no_continuous = sum(o.pose is not None and o.continuous is None for o in objects)
+    unsure = sum(d.kind is DiagnosticKind.MERGED and d.blocking for d in result.diagnostics)
+    return PerceptionScore(layout, sum(o.pose is not None for o in objects), tuple(pos), tuple(yaw), no_continuous, unsure)
+
+
+def spread(values: Sequence[float], scale: float = 1.0, digits: int = 4) -> dict[str, float | None]:
+    """``{median, p95, max}`` of ``values`` times ``scale`` (None each when there are none)."""
+    if not len(values):
+        return {"median": None, "p95": None, "max": None}
+    v = np.asarray(values, dtype=float) * scale
+    return {"median": round(float(np.median(v)), digits), "p95": round(float(np.percentile(v, 95)), digits),
+            "max": round(float(v.max()), digits)}

@@ -1,11 +1,18 @@
-"""``npmo bench perception``: poses, identities, occupancy IoU and latency on rendered, noisy depth.
+"""``npmo bench perception``: poses, identities, occupancy IoU and latency on rendered, noisy frames.
 
-Each layout is a generated instance (5-20 objects, seeded) built in the MuJoCo workcell with the
-arm at home; the clean depth is rendered once and the SR300-like noise applied (seeded), so the
-noise sweep re-uses the same renders at scaled noise. Perception gets the scenario (shapes,
-walls, target) and the camera pose from the arm's joints (FK and the mount), never the truth;
-it is scored against ``SimWorkcell.ground_truth()``. Latency is the wall time of ``perceive`` on
-one thread, per 640 x 480 frame. It lives in the runtime, not in perception, because it needs the
+Two suites. ``standard`` (today's): each layout is a generated instance (5-20 objects, seeded)
+built in the MuJoCo workcell with the arm at home; the clean depth is rendered once and the
+SR300-like noise applied (seeded), so the noise sweep re-uses the same renders at scaled noise;
+depth only. ``hard`` (:mod:`npmo.runtime.hard_layouts`): the generator's initial scenes, layouts
+after simulated pushes (objects off their cells, turned, pressed together and against walls) and
+thin bars beside walls, placed at continuous poses and settled; RGB-D frames from home plus the
+views from above that perception asks for (:mod:`npmo.runtime.bench_views`; the arm teleported).
+
+Perception gets the scenario (shapes, walls, target) and the camera pose from the arm's joints (FK
+and the mount), never the truth; it is scored against ``SimWorkcell.ground_truth()``, read back
+from MuJoCo after placing (:mod:`npmo.perception.evaluation`). Latency is perception's wall time on
+one thread: per 640 x 480 frame in the standard suite, per fused look (all its perceive calls, no
+rendering) in the hard one. It lives in the runtime, not in perception, because it needs the
 simulator: perception itself imports none.
 """
 
@@ -13,36 +20,58 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import replace
+from collections.abc import Callable
 
 import numpy as np
 
 from npmo.drivers.types import DepthFrame
 from npmo.perception.camera_pose import CameraPoseFromArm
-from npmo.perception.evaluation import score_layout
+from npmo.perception.evaluation import PerceptionScore, score_layout, score_result, spread
 from npmo.perception.pipeline import Perceiver
+from npmo.perception.result import PerceptionResult
 from npmo.policies.generator import generate_problem
 from npmo.policies.problem import Problem
 from npmo.sim_backend.depth_noise import DepthNoise
 from npmo.sim_backend.sim_camera import SimDepthCamera
-from npmo.sim_backend.workcell import SimWorkcell
+from npmo.sim_backend.workcell import GroundTruth, SimWorkcell
 
+from .bench_views import BenchViews, Look, scaled_noise, take_look
+from .hard_layouts import KINDS, MAX_OBJECTS, MIN_OBJECTS, hard_layout
+
+SUITES = ("standard", "hard")
 NOISE_SCALES = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0)
-MIN_OBJECTS, MAX_OBJECTS = 5, 20  # a layout's object count, drawn uniformly
+HARD_NOISE_SCALES = (0.0, 2.0, 4.0)  # the hard sweep (each a fused look per layout); x1 is the run itself
+SETTLE_S = 0.2  # s of physics after placing a hard layout (objects come to rest; the truth is read after)
+Progress = Callable[[dict], None] | None
 
 
-def _noise(scale: float) -> DepthNoise:
-    base = DepthNoise()
-    if scale == 0:
-        return DepthNoise(enabled=False)
-    return replace(base, sigma_base_m=base.sigma_base_m * scale, sigma_per_m2=base.sigma_per_m2 * scale,
-                   random_dropout=min(0.5, base.random_dropout * scale))
+def _depth_only_camera(cell: SimWorkcell) -> SimDepthCamera:
+    """The standard suite's camera: clean depth, no colour (as the suite always was)."""
+    return SimDepthCamera(cell, noise=DepthNoise(enabled=False), color=False)
 
 
-def _layout_row(k: int, n: int, problem: Problem, res, truth, latency: float, t_base_cam: np.ndarray,
+def _new_figures(score: PerceptionScore) -> dict:
+    """The keys both suites add per layout (the hard suite's figures)."""
+    return {"recall": round(score.recall, 6), "found": score.found, "unsure_splits": score.unsure_splits,
+            "no_continuous": score.no_continuous, "position_error_mm": spread(score.position_errors_m, 1e3),
+            "yaw_error_deg": spread(score.yaw_errors_deg)}
+
+
+def _wrong(res: PerceptionResult, truth: GroundTruth) -> list[dict]:
+    out = []
+    for i, (o, t) in enumerate(zip(res.objects, truth.objects)):
+        if o.pose is None or tuple(o.pose) != tuple(t.pose):
+            out.append({"object": i, "perceived": list(o.pose) if o.pose else None, "truth": list(t.pose),
+                        "perceived_continuous": o.continuous.to_json() if o.continuous else None,
+                        "truth_continuous": t.continuous.to_json()})
+    return out
+
+
+def _layout_row(k: int, n: int, problem: Problem, res, truth: GroundTruth, latency: float, t_base_cam: np.ndarray,
                 clean: DepthFrame) -> dict:
-    """One layout's scores and diagnostics, as the JSON's ``results`` lists them."""
-    sc = score_layout(problem, res.poses, truth)
+    """One standard layout's scores and diagnostics, as the JSON's ``results`` lists them."""
+    sc = score_layout(problem, res.poses, truth.poses)
+    full = score_result(problem, res, truth.poses, [o.continuous for o in truth.objects])
     assert clean.T_base_camera is not None  # a simulated frame knows its pose
     return {
         "layout": k, "objects": n, "walls": len(problem.walls), "pose_exact": sc.exact,
@@ -50,8 +79,9 @@ def _layout_row(k: int, n: int, problem: Problem, res, truth, latency: float, t_
         "timings_ms": {a: round(b, 3) for a, b in res.timings_ms.items()},
         "diagnostics": [d.kind.value for d in res.diagnostics],
         "wrong": [{"object": i, "perceived": list(p) if p else None, "truth": list(t)}
-                  for i, (p, t) in enumerate(zip(res.poses, truth)) if p is None or tuple(p) != tuple(t)],
+                  for i, (p, t) in enumerate(zip(res.poses, truth.poses)) if p is None or tuple(p) != tuple(t)],
         "camera_pose_error_m": float(np.abs(t_base_cam[:3, 3] - clean.T_base_camera[:3, 3]).max()),
+        **_new_figures(full), "views": 1,
     }
 
 
@@ -59,7 +89,7 @@ def _sweep_layout(sweep_rows: dict, seed: int, k: int, n: int, problem: Problem,
                   t_base_cam: np.ndarray, clean: DepthFrame) -> None:
     """Perceive layout ``k``'s clean render at each noise scale and add its scores to ``sweep_rows``."""
     for s in sweep_rows:
-        frame_s = DepthFrame(_noise(s).apply(clean.depth, np.random.default_rng([seed, k, 2])), clean.intrinsics, clean.timestamp)
+        frame_s = DepthFrame(scaled_noise(s).apply(clean.depth, np.random.default_rng([seed, k, 2])), clean.intrinsics, clean.timestamp)
         r = perceiver.perceive(frame_s, t_base_cam)
         ss = score_layout(problem, r.poses, truth)
         row = sweep_rows[s]
@@ -68,31 +98,59 @@ def _sweep_layout(sweep_rows: dict, seed: int, k: int, n: int, problem: Problem,
         row["iou"].append(ss.iou)
 
 
-def _summary(layouts: int, seed: int, results: list[dict], latencies: list[float], sweep_rows: dict) -> dict:
+def _pooled(results: list[dict], latencies: list[float]) -> dict:
+    """The figures both suites share, pooled over layouts (the per-layout spreads are recomputed
+    from the raw errors by the caller)."""
     objects = sum(r["objects"] for r in results)
+    keys = sorted({key for r in results for key in r["timings_ms"]})
     return {
-        "layouts": layouts,
         "objects": objects,
         "pose_exact": sum(r["pose_exact"] for r in results) / max(objects, 1),
+        "recall": sum(r["found"] for r in results) / max(objects, 1),
         "iou_mean": float(np.mean([r["iou"] for r in results])) if results else 0.0,
         "identity_swaps": sum(r["identity_swaps"] for r in results),
         "missing": sum(r["missing"] for r in results),
+        "unsure_splits": sum(r["unsure_splits"] for r in results),
+        "no_continuous": sum(r["no_continuous"] for r in results),
+        "views_per_look_mean": float(np.mean([r["views"] for r in results])) if results else 0.0,
         "latency_ms_median": float(np.median(latencies)) if latencies else 0.0,
         "latency_ms_p90": float(np.percentile(latencies, 90)) if latencies else 0.0,
-        "seed": seed,
+        "timings_ms_median": {key: round(float(np.median([r["timings_ms"][key] for r in results if key in r["timings_ms"]])), 3)
+                              for key in keys},
+    }
+
+
+def _environment(seed: int, started: float) -> dict:
+    return {"seed": seed, "runtime_s": round(time.perf_counter() - started, 1), "load_average": list(os.getloadavg()),
+            "threads": {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS")}}
+
+
+def _summary(layouts: int, seed: int, results: list[dict], latencies: list[float], sweep_rows: dict,
+             errors: tuple[list[float], list[float]], started: float) -> dict:
+    return {
+        "suite": "standard", "layouts": layouts, **_pooled(results, latencies),
+        "position_error_mm": spread(errors[0], 1e3), "yaw_error_deg": spread(errors[1]),
         "noise_sweep": [{"noise_scale": s, "pose_exact": row["exact"] / max(row["objects"], 1),
                          "iou_mean": float(np.mean(row["iou"]))} for s, row in sweep_rows.items()],
-        "load_average": list(os.getloadavg()),
-        "threads": {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS")},
+        **_environment(seed, started),
         "results": results,
     }
 
 
-def run_perception_bench(layouts: int, seed: int, sweep: bool = True, progress=None) -> dict:
+def run_perception_bench(layouts: int, seed: int, sweep: bool = True, progress: Progress = None,
+                         suite: str = "standard", color: bool = True) -> dict:
+    """The ``suite``'s figures on ``layouts`` layouts of ``seed`` (``color``: the hard suite's frames
+    carry colour; the standard suite's never do)."""
+    if suite == "hard":
+        return run_hard_suite(layouts, seed, sweep, progress, color)
+    if suite != "standard":
+        raise ValueError(f"unknown suite {suite!r}: expected one of {', '.join(SUITES)}")
+    started = time.perf_counter()
     results = []
     sweep_rows = {s: {"objects": 0, "exact": 0, "iou": []} for s in NOISE_SCALES} if sweep else {}
     cam_pose = None
-    latencies = []
+    latencies: list[float] = []
+    errors: tuple[list[float], list[float]] = ([], [])
     for k in range(layouts):
         rng = np.random.default_rng([seed, k])
         n = int(rng.integers(MIN_OBJECTS, MAX_OBJECTS + 1))
@@ -100,9 +158,9 @@ def run_perception_bench(layouts: int, seed: int, sweep: bool = True, progress=N
         cell = SimWorkcell.build(problem)
         if cam_pose is None:
             cam_pose = CameraPoseFromArm(cell.config.T_tool0_camera)
-        with SimDepthCamera(cell, noise=DepthNoise(enabled=False)) as cam:
+        with _depth_only_camera(cell) as cam:
             clean = cam.read()
-        truth = cell.ground_truth().poses
+        truth = cell.ground_truth()
         t_base_cam = cam_pose(cell.index.arm_q(cell.data))
         perceiver = Perceiver(problem, cell.workspace)
         noise_rng = np.random.default_rng([seed, k, 1])
@@ -114,13 +172,138 @@ def run_perception_bench(layouts: int, seed: int, sweep: bool = True, progress=N
         latency = (time.perf_counter() - t0) * 1e3
         latencies.append(latency)
         results.append(_layout_row(k, n, problem, res, truth, latency, t_base_cam, clean))
-        _sweep_layout(sweep_rows, seed, k, n, problem, perceiver, truth, t_base_cam, clean)
+        full = score_result(problem, res, truth.poses, [o.continuous for o in truth.objects])
+        errors[0].extend(full.position_errors_m)
+        errors[1].extend(full.yaw_errors_deg)
+        _sweep_layout(sweep_rows, seed, k, n, problem, perceiver, truth.poses, t_base_cam, clean)
         if progress:
             progress(results[-1])
-    return _summary(layouts, seed, results, latencies, sweep_rows)
+    return _summary(layouts, seed, results, latencies, sweep_rows, errors, started)
+
+
+# -- the hard suite ------------------------------------------------------------------------------------
+def _hard_row(k: int, layout, look: Look, score: PerceptionScore, truth: GroundTruth, settled_mm: float) -> dict:
+    res = look.result
+    return {
+        "layout": k, "kind": layout.kind, "objects": layout.problem.num_objects, "walls": len(layout.problem.walls),
+        "bars": layout.bars, "pressed": layout.pressed, "views": look.views, "unreachable_views": look.unreachable,
+        "pose_exact": score.layout.exact, "identity_swaps": score.layout.swaps, "iou": score.layout.iou,
+        "missing": score.layout.missing, **_new_figures(score),
+        "latency_ms": round(look.latency_ms, 3), "frame_latency_ms": round(look.frame_latency_ms, 3),
+        "timings_ms": {a: round(b, 3) for a, b in res.timings_ms.items()},
+        "diagnostics": [d.kind.value + (" (blocking)" if d.blocking else "") for d in res.diagnostics],
+        "settled_mm": round(settled_mm, 4), "wrong": _wrong(res, truth),
+    }
+
+
+def _settled_mm(layout, truth: GroundTruth) -> float:
+    """How far settling moved the farthest body from where it was placed (mm)."""
+    from npmo.calibration.continuous_pose import pose_error
+
+    return max(pose_error(s, t.continuous, p)[0] for s, t, p in zip(layout.problem.shapes, truth.objects, layout.poses)) * 1e3
+
+
+class _HardSweep:
+    """Per noise scale, the hard figures pooled over layouts."""
+
+    def __init__(self, scales: tuple[float, ...]):
+        self.rows: dict[float, dict] = {s: {"objects": 0, "exact": 0, "found": 0, "iou": [], "pos": [], "yaw": [],
+                                            "views": []} for s in scales}
+
+    def add(self, s: float, score: PerceptionScore, views: int) -> None:
+        row = self.rows[s]
+        row["objects"] += score.layout.objects
+        row["exact"] += score.layout.exact
+        row["found"] += score.found
+        row["iou"].append(score.layout.iou)
+        row["pos"].extend(score.position_errors_m)
+        row["yaw"].extend(score.yaw_errors_deg)
+        row["views"].append(views)
+
+    def figures(self) -> list[dict]:
+        return [{"noise_scale": s, "recall": row["found"] / max(row["objects"], 1),
+                 "pose_exact": row["exact"] / max(row["objects"], 1), "iou_mean": float(np.mean(row["iou"])),
+                 "position_error_mm": spread(row["pos"], 1e3), "yaw_error_deg": spread(row["yaw"]),
+                 "views_per_look_mean": float(np.mean(row["views"]))} for s, row in self.rows.items() if row["iou"]]
+
+
+def _by_kind(results: list[dict], errors: dict[str, tuple[list[float], list[float]]]) -> dict:
+    out = {}
+    for kind in KINDS:
+        rows = [r for r in results if r["kind"] == kind]
+        if not rows:
+            continue
+        objects = sum(r["objects"] for r in rows)
+        out[kind] = {"layouts": len(rows), "objects": objects, "recall": sum(r["found"] for r in rows) / objects,
+                     "pose_exact": sum(r["pose_exact"] for r in rows) / objects,
+                     "position_error_mm": spread(errors[kind][0], 1e3), "yaw_error_deg": spread(errors[kind][1]),
+                     "unsure_splits": sum(r["unsure_splits"] for r in rows),
+                     "identity_swaps": sum(r["identity_swaps"] for r in rows),
+                     "views_per_look_mean": float(np.mean([r["views"] for r in rows]))}
+    return out
+
+
+def _score(layout, look: Look, truth: GroundTruth) -> PerceptionScore:
+    return score_result(layout.problem, look.result, truth.poses, [o.continuous for o in truth.objects])
+
+
+def run_hard_suite(layouts: int, seed: int, sweep: bool = True, progress: Progress = None, color: bool = True) -> dict:
+    """The hard suite (see the module): one fused look per layout at the SR300-like noise, and a sweep."""
+    from npmo.calibration.robot_model import ToolDownIK
+
+    started = time.perf_counter()
+    results: list[dict] = []
+    latencies, frame_latencies = [], []
+    errors: dict[str, tuple[list[float], list[float]]] = {kind: ([], []) for kind in KINDS}
+    sweeper = _HardSweep(HARD_NOISE_SCALES if sweep else ())
+    cam_pose: CameraPoseFromArm | None = None
+    ik: ToolDownIK | None = None
+    for k in range(layouts):
+        layout = hard_layout(seed, k)
+        cell = SimWorkcell.build(layout.problem)
+        cell.place_objects(layout.poses, settle_s=SETTLE_S)
+        truth = cell.ground_truth()
+        if cam_pose is None:
+            cam_pose, ik = CameraPoseFromArm(cell.config.T_tool0_camera), ToolDownIK(cell.tool)
+        assert ik is not None
+        perceiver = Perceiver(layout.problem, cell.workspace)
+        with BenchViews(cell, cam_pose, ik, color=color, seed=seed * 1000 + k) as views:
+            if k == 0:
+                take_look(perceiver, views, DepthNoise(), np.random.default_rng([seed, k, 9]))  # warm caches
+            look = take_look(perceiver, views, DepthNoise(), np.random.default_rng([seed, k, 1]))
+            score = _score(layout, look, truth)
+            for s in sweeper.rows:
+                swept = take_look(perceiver, views, scaled_noise(s), np.random.default_rng([seed, k, 2]))
+                sweeper.add(s, _score(layout, swept, truth), swept.views)
+        latencies.append(look.latency_ms)
+        frame_latencies.append(look.frame_latency_ms)
+        errors[layout.kind][0].extend(score.position_errors_m)
+        errors[layout.kind][1].extend(score.yaw_errors_deg)
+        results.append(_hard_row(k, layout, look, score, truth, _settled_mm(layout, truth)))
+        if progress:
+            progress(results[-1])
+    pos = [e for kind in KINDS for e in errors[kind][0]]
+    yaw = [e for kind in KINDS for e in errors[kind][1]]
+    return {
+        "suite": "hard", "layouts": layouts, "color": color, **_pooled(results, latencies),
+        "position_error_mm": spread(pos, 1e3), "yaw_error_deg": spread(yaw),
+        "frame_latency_ms_median": float(np.median(frame_latencies)) if frame_latencies else 0.0,
+        "unreachable_views": sum(r["unreachable_views"] for r in results),
+        "kinds": _by_kind(results, errors), "noise_sweep": sweeper.figures(),
+        **_environment(seed, started), "results": results,
+    }
+
+
+# -- output ----------------------------------------------------------------------------------------------
+def _spread_line(label: str, s: dict, unit: str, goal: str) -> str:
+    if s["median"] is None:
+        return f"{label:<37}   (none found)"
+    return f"{label:<37}{s['median']:7.3f} {unit}  p95 {s['p95']:.3f}, max {s['max']:.3f}   goal {goal}"
 
 
 def format_perception_bench(r: dict) -> str:
+    if r.get("suite") == "hard":
+        return format_hard_suite(r)
     lines = [
         f"perception on {r['layouts']} generated layouts ({r['objects']} objects, seed {r['seed']}), noisy depth from home, "
         f"load average {r['load_average'][0]:.2f}",
@@ -135,21 +318,51 @@ def format_perception_bench(r: dict) -> str:
     return "\n".join(lines)
 
 
+def format_hard_suite(r: dict) -> str:
+    kinds = ", ".join(f"{v['layouts']} {k}" for k, v in r["kinds"].items())
+    lines = [
+        f"perception, hard suite: {r['layouts']} layouts ({kinds}; {r['objects']} objects, seed {r['seed']}), "
+        f"{'RGB-D' if r['color'] else 'depth only'}, load average {r['load_average'][0]:.2f}, {r['runtime_s']:.0f} s",
+        f"recall (objects found / present)     {r['recall'] * 100:7.2f} %   goal 100 %",
+        f"pose exact (nearest grid pose)       {r['pose_exact'] * 100:7.2f} %   goal >= 99.5 %",
+        _spread_line("position error", r["position_error_mm"], "mm", "median <= 0.5, p95 <= 1.5"),
+        _spread_line("yaw error", r["yaw_error_deg"], "deg", "median <= 0.5, p95 <= 2"),
+        f"objects without a sub-cell pose      {r['no_continuous']:7d}     (scored on their grid pose)",
+        f"unsure splits left blocking          {r['unsure_splits']:7d}     goal 0",
+        f"identity swaps                       {r['identity_swaps']:7d}     goal 0",
+        f"views per look, mean                 {r['views_per_look_mean']:7.2f}     ({r['unreachable_views']} asked for out of reach)",
+        f"latency per fused look, median       {r['latency_ms_median']:7.2f} ms  goal <= 40 ms (home frame alone "
+        f"{r['frame_latency_ms_median']:.1f} ms)",
+        "  stages, median ms: " + ", ".join(f"{k} {v:.1f}" for k, v in r["timings_ms_median"].items()),
+    ]
+    for kind, v in r["kinds"].items():
+        lines.append(f"  {kind:<8} recall {v['recall'] * 100:6.2f} %  exact {v['pose_exact'] * 100:6.2f} %  "
+                     f"position median {v['position_error_mm']['median']} mm  unsure {v['unsure_splits']}")
+    for row in r["noise_sweep"]:
+        lines.append(f"  noise x{row['noise_scale']:<4g} recall {row['recall'] * 100:6.2f} %  pose exact "
+                     f"{row['pose_exact'] * 100:6.2f} %  position median {row['position_error_mm']['median']} mm")
+    return "\n".join(lines)
+
+
 def plot_noise_sweep(r: dict, path: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    xs = [row["noise_scale"] for row in r["noise_sweep"]]
+    rows = r["noise_sweep"]
+    xs = [row["noise_scale"] for row in rows]
     fig, ax = plt.subplots(figsize=(5, 3.5))
-    ax.plot(xs, [row["pose_exact"] * 100 for row in r["noise_sweep"]], "o-", label="pose exact (%)")
-    ax.plot(xs, [row["iou_mean"] * 100 for row in r["noise_sweep"]], "s--", label="occupancy IoU (x100)")
+    ax.plot(xs, [row["pose_exact"] * 100 for row in rows], "o-", label="pose exact (%)")
+    ax.plot(xs, [row["iou_mean"] * 100 for row in rows], "s--", label="occupancy IoU (x100)")
+    if rows and "recall" in rows[0]:
+        ax.plot(xs, [row["recall"] * 100 for row in rows], "^:", label="recall (%)")
     ax.set_xlabel("depth noise (x the SR300-like model's sigma and dropout)")
     ax.set_ylabel("%")
-    ax.set_title(f"perception vs noise ({r['layouts']} layouts, seed {r['seed']})")
+    ax.set_title(f"perception vs noise ({r.get('suite', 'standard')}, {r['layouts']} layouts, seed {r['seed']})")
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+

@@ -1,6 +1,8 @@
 """The simulated workcell: one MuJoCo model and state that the arm and camera backends share.
 
-``SimWorkcell.build(problem, poses)`` compiles the scene and puts the arm at home. The arm
+``SimWorkcell.build(problem, poses)`` compiles the scene and puts the arm at home;
+``place_objects(poses)`` then puts the objects at continuous poses (off the grid poses: a fraction
+of a cell off, turned, pressed against each other), refusing any that overlap. The arm
 (:class:`~npmo.sim_backend.sim_arm.SimArm`) steps its physics; the camera
 (:class:`~npmo.sim_backend.sim_camera.SimDepthCamera`) renders it; ``ground_truth()`` reads the
 objects' grid layout back from the simulation, for tests and for measuring perception.
@@ -10,6 +12,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -20,6 +23,7 @@ from npmo.calibration.workspace import Workspace, nearest_grid_pose
 from npmo.calibration.continuous_pose import ContinuousPose
 from npmo.policies.problem import Problem
 
+from .placement import body_rects, overlaps, wall_rects
 from .scene import SceneConfig, SceneIndex, SceneLayout, build_scene
 
 
@@ -75,6 +79,38 @@ class SimWorkcell:
             self.data.ctrl[self.index.actuator_ids] = self.index.arm_q(self.data)
             for _ in range(int(round(seconds / self.model.opt.timestep))):
                 mujoco.mj_step(self.model, self.data)
+
+    def place_objects(self, poses: Sequence[ContinuousPose], settle_s: float = 0.2) -> None:
+        """Put every object at ``poses`` (grid frame: body centre, yaw; one per object) resting on the
+        table, at rest, then let physics settle for ``settle_s``. Refused with a ValueError naming the
+        objects when two bodies, or a body and a wall, would overlap (their collision boxes, by more
+        than ``placement.OVERLAP_TOLERANCE_M``). Read where they came to rest with ``ground_truth()``."""
+        names = self.problem.names
+        if len(poses) != len(names):
+            raise ValueError(f"{len(poses)} poses for {len(names)} objects")
+        c, h = self.workspace.cell_size, self.config.object_height
+        bodies = [body_rects(s, p, c, self.config.object_clearance_m) for s, p in zip(self.problem.shapes, poses)]
+        clash = overlaps(bodies, wall_rects(self.problem.walls, c))
+        if clash:
+            i, j = clash[0]
+            what = "a wall" if j < 0 else names[j]
+            raise ValueError(f"{names[i]} would overlap {what} at the poses given ({len(clash)} overlap(s) in all)")
+        with self.lock:
+            for i, p in enumerate(poses):
+                t_grid_obj = np.eye(4)
+                yaw = math.radians(p.yaw_deg)
+                t_grid_obj[:2, :2] = [[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]]
+                t_grid_obj[:3, 3] = (p.x_m, p.y_m, h / 2)  # the body origin sits half the height up (scene)
+                t = self.workspace.T_base_grid @ t_grid_obj
+                quat = np.empty(4)
+                mujoco.mju_mat2Quat(quat, t[:3, :3].ravel())
+                a, d = self.index.object_qpos_adr[i], self.index.object_dof_adr[i]
+                self.data.qpos[a:a + 3] = t[:3, 3]
+                self.data.qpos[a + 3:a + 7] = quat
+                self.data.qvel[d:d + 6] = 0.0
+            mujoco.mj_forward(self.model, self.data)  # also wakes the moved bodies (island sleeping)
+        if settle_s > 0:
+            self.settle(settle_s)
 
     def ground_truth(self) -> GroundTruth:
         """Every object's nearest grid pose and how far it is from it, read from the simulation."""

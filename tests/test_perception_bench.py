@@ -31,3 +31,25 @@ def test_bench_perception_refuses_a_plot_without_the_sweep(tmp_path, capsys):
     assert main(args + ["--plot", str(tmp_path / "p.svg")]) == 2
     assert "expected a .png file" in capsys.readouterr().err
     assert not os.listdir(tmp_path)
+
+
+def test_bench_perception_hard_suite_scores_each_kind(tmp_path, capsys):
+    out = tmp_path / "hard.json"
+    assert main(["bench", "perception", "--suite", "hard", "--layouts", "3", "--seed", "5", "--no-sweep",
+                 "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "recall (objects found / present)" in printed and "latency per fused look" in printed
+    r = json.loads(out.read_text())
+    assert r["suite"] == "hard" and r["color"] and [row["kind"] for row in r["results"]] == ["initial", "pushed", "bars"]
+    assert set(r["kinds"]) == {"initial", "pushed", "bars"} and r["noise_sweep"] == []
+    for row in r["results"]:
+        assert row["found"] + row["missing"] == row["objects"] and row["pose_exact"] <= row["found"]
+        assert row["settled_mm"] < 0.1  # what was placed is where the truth was read (it came to rest)
+        assert row["views"] >= 1 and set(row["position_error_mm"]) == {"median", "p95", "max"}
+    assert r["recall"] == sum(row["found"] for row in r["results"]) / r["objects"]
+    assert 0 < r["latency_ms_median"] and "total" in r["timings_ms_median"]
+
+
+def test_bench_perception_refuses_depth_only_on_the_standard_suite(tmp_path, capsys):
+    assert main(["bench", "perception", "--depth-only", "--json", str(tmp_path / "p.json")]) == 2
+    assert "--depth-only is for --suite hard" in capsys.readouterr().err
