@@ -50,6 +50,10 @@ class FitContext:
             limit = limit + UNOBSERVED_HIDES_SHARE * self.unobserved_near(region)
         return bool(self.scene.areas[i] <= limit)
 
+    def color_allows(self, i: int, region: Segment) -> bool:
+        """May object i be in ``region`` by its colour (unknown colour: yes)?"""
+        return region.color_class < 0 or self.scene.colors.object_class[i] == region.color_class
+
     def unobserved_near(self, region: Segment) -> float:
         """Unobserved cells (walls aside) within ``UNOBSERVED_NEAR_CELLS`` of ``region``'s bounding box."""
         x0, y0, x1, y1 = region.bbox

@@ -36,7 +36,9 @@ from .matching import MatchConfig
 from .report import report
 from .result import Diagnostic, DiagnosticKind, ObjectEstimate, PerceptionResult
 from .scene_model import SceneModel
-from .segmentation import segment
+from .segmentation import dominant_classes, segment
+from .subcell import body_model, refine_poses
+from .view_evidence import stack_views, view_evidence
 
 __all__ = ["Diagnostic", "DiagnosticKind", "MatchConfig", "ObjectEstimate", "PerceptionConfig", "PerceptionResult",
            "Perceiver"]
@@ -52,6 +54,7 @@ class Perceiver:
         self.config = config
         warm_up()
         self.scene = SceneModel.build(problem, config)
+        self.bodies = [body_model(shape, problem.cell_size) for shape in problem.shapes]
 
     def perceive(self, frame: DepthFrame, T_base_cam: np.ndarray, prior: list[Pose | None] | None = None) -> PerceptionResult:
         """Perceive ``frame`` taken from ``T_base_cam``; ``prior`` (optional) is where the objects are
@@ -62,12 +65,19 @@ class Perceiver:
         height_map = frame_height_map(frame, T_grid_cam, scene, cell_size, cfg)
         clock.lap("height_map")
         evidence = seen_at_top_height(frame, T_grid_cam, height_map, scene, cell_size, cfg)
-        segmentation = segment(height_map, scene.walls, cfg.top_fraction, cfg.min_top_points, evidence.hidden)
+        views = [view_evidence(frame, T_grid_cam, height_map.plane, scene.problem.grid_size, cell_size,
+                               cfg.object_height_m, cfg.height, scene.colors)]
+        clock.lap("pixels")
+        segmentation = segment(height_map, scene.walls, cfg.top_fraction, cfg.min_top_points, evidence.hidden,
+                               dominant_classes(sum(v.class_votes for v in views)))
         clock.lap("segmentation")
         expectation = scene.expectation(prior, cfg.match.rotation_weight, cfg.match.rotation_cap_bins)
         fitted = fit_poses(FitContext.build(scene, evidence, segmentation, expectation, cfg.match))
         clock.lap("matching")
-        result = report(scene, evidence, segmentation, fitted, expectation, cfg, cell_size)
+        subcell = refine_poses(scene, self.bodies, fitted, stack_views(views, cfg.object_height_m), scene.colors, cell_size)
+        clock.lap("subcell")
+        result = report(scene, evidence, segmentation, fitted, expectation, cfg, cell_size, subcell,
+                        with_color=any(v.has_color for v in views))
         clock.lap("result")
         return replace(result, timings_ms=clock.timings())
 

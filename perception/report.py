@@ -7,9 +7,14 @@ invalid layout."""
 from __future__ import annotations
 
 import math
+from collections import Counter
+from dataclasses import replace
 
 import numpy as np
 
+from npmo.calibration.continuous_pose import BIN_DEG, ContinuousPose, rounded
+
+from npmo.policies.footprint import ROTATION_BINS
 from npmo.policies.problem import Pose, ProblemError
 
 from .config import PerceptionConfig
@@ -20,32 +25,39 @@ from .matching import Fit
 from .result import Diagnostic, DiagnosticKind, ObjectEstimate, PerceptionResult
 from .scene_model import Expectation, SceneModel
 from .segmentation import Segmentation
+from .subcell import SubcellFit
 
 MISSING_OCCLUDED_SHARE = 0.5  # a missing object is "occluded or off the workspace" when this share of its area is unobserved
 CONFIDENCE_MARGIN_CELLS = 2.0  # a best pose this much mismatch (cells) better than the next is fully confident
+CERTAIN_SIGMAS = 2.0  # a sub-cell pose this many sigmas inside its grid pose rounds to it surely
+MERGED_CERTAINTY_SHARE = 0.5  # of that certainty, what counts for an object sharing its segment
 COVERED_CELL_MIN = 0.5  # a body's cell counts for the segment under it when covered more than this
 
 
 def report(scene: SceneModel, evidence: FrameEvidence, segmentation: Segmentation, fitted: FittedPoses,
-           expectation: Expectation, config: PerceptionConfig, cell_size: float) -> PerceptionResult:
+           expectation: Expectation, config: PerceptionConfig, cell_size: float,
+           subcell: dict[int, SubcellFit] | None = None, with_color: bool = False) -> PerceptionResult:
     height_map = evidence.height_map
     unobserved = int(np.sum(~height_map.grid_view(height_map.observed) & ~height_map.grid_view(scene.walls)))
     objects: list[ObjectEstimate] = []
     poses: list[Pose | None] = []
     diagnostics: list[Diagnostic] = []
+    twins = scene.twins_seen(with_color)
+    sharing = Counter(fit.region for fit in fitted.fits.values() if fit.region >= 0)
     for i in range(scene.num_objects):
         fit = fitted.fits.get(i)
         if fit is None:
-            estimate, found = _missing(scene, i, unobserved)
+            estimate, found = _missing(scene, i, unobserved, twins[i])
         else:
-            estimate, found = _estimate(scene, i, fit, expectation.rotations[i], config, cell_size)
+            estimate, found = _estimate(scene, i, fit, expectation.rotations[i], config, cell_size,
+                                        (subcell or {}).get(i), twins[i], sharing[fit.region] == 1)
         objects.append(estimate)
         poses.append(estimate.pose)
         diagnostics += found
     by_segment = _objects_by_segment(scene, fitted, segmentation)
     diagnostics += _touching(scene, objects, by_segment, config)
     diagnostics += _blobs(scene, evidence, segmentation, fitted, by_segment, config, cell_size)
-    diagnostics += _identical_shapes(scene)
+    diagnostics += _identical_shapes(scene, twins)
     diagnostics += _table_plane(evidence, config)
     layout = None
     off_grid = any(d.kind is DiagnosticKind.OFF_WORKSPACE for d in diagnostics)
@@ -60,28 +72,66 @@ def report(scene: SceneModel, evidence: FrameEvidence, segmentation: Segmentatio
                             height_map.grid_view(height_map.height).copy())
 
 
-def _missing(scene: SceneModel, i: int, unobserved: int) -> tuple[ObjectEstimate, list[Diagnostic]]:
+def _missing(scene: SceneModel, i: int, unobserved: int, twins_of: tuple[int, ...]) -> tuple[ObjectEstimate, list[Diagnostic]]:
     name = scene.problem.names[i]
-    twins = tuple(scene.problem.names[j] for j in scene.twins[i])
+    twins = tuple(scene.problem.names[j] for j in twins_of)
     why = ("occluded or off the workspace" if unobserved >= MISSING_OCCLUDED_SHARE * scene.templates[i].area
            else "nowhere on the workspace that the camera sees")
     return (ObjectEstimate(i, name, None, 0.0, float("nan"), float("nan"), interchangeable_with=twins),
             [Diagnostic(DiagnosticKind.MISSING, f"{name} not found ({why}; {unobserved} grid cells unobserved)", (name,))])
 
 
+def _grid_pose(scene: SceneModel, i: int, fit: Fit, expected_rotation: int, cell_size: float,
+               sub: SubcellFit | None) -> tuple[Pose, ContinuousPose | None]:
+    """The grid pose (rounded from the sub-cell pose where there is one, else the fit's) and the
+    continuous pose, both at the rotation, of those that look alike, nearest the expected one."""
+    tpl, shape = scene.templates[i], scene.problem.shapes[i]
+    if sub is None:
+        return (fit.x - scene.pad, fit.y - scene.pad, tpl.canonical_rotation(fit.r, expected_rotation)), None
+    x, y, r = rounded(shape, sub.pose, cell_size)
+    canonical = tpl.canonical_rotation(r, expected_rotation)
+    turn = (canonical - r) * BIN_DEG
+    continuous = replace(sub.pose, yaw_deg=(sub.pose.yaw_deg + turn) % 360.0)
+    return (x, y, canonical), continuous
+
+
+def rounding_certainty(scene: SceneModel, i: int, pose: Pose, continuous: ContinuousPose, cell_size: float) -> float:
+    """0..1: how many sigmas (over ``CERTAIN_SIGMAS``) the continuous pose lies inside the grid pose it
+    rounds to, in x, y and (where the neighbouring bins' footprints differ from its own) yaw."""
+    du, dv = scene.centre_offsets[i]
+    sigma = max(continuous.sigma_xy_m, 1e-6)
+    fx, fy = continuous.x_m / cell_size - du, continuous.y_m / cell_size - dv
+    margins = [(0.5 - abs(fx - pose[0])) * cell_size / sigma, (0.5 - abs(fy - pose[1])) * cell_size / sigma]
+    table, r = scene.footprints[i], pose[2]
+    own = table.offsets[r, :table.counts[r]]
+    turns = [(r + d) % ROTATION_BINS for d in (-1, 1)]
+    if any(table.counts[q] != table.counts[r] or not np.array_equal(table.offsets[q, :table.counts[q]], own) for q in turns):
+        off = abs((continuous.yaw_deg - r * BIN_DEG + 180.0) % 360.0 - 180.0)
+        margins.append((BIN_DEG / 2 - off) / max(continuous.sigma_yaw_deg, 1e-3))
+    return float(min(1.0, max(0.0, min(margins) / CERTAIN_SIGMAS)))
+
+
 def _estimate(scene: SceneModel, i: int, fit: Fit, expected_rotation: int, config: PerceptionConfig,
-              cell_size: float) -> tuple[ObjectEstimate, list[Diagnostic]]:
-    """Object i's estimate from its fit (of the rotation bins that look alike, the one nearest the
-    expected one) and its diagnostics: off the grid, low confidence."""
+              cell_size: float, sub: SubcellFit | None = None, twins: tuple[int, ...] = (),
+              alone: bool = True) -> tuple[ObjectEstimate, list[Diagnostic]]:
+    """Object i's estimate from its fit and sub-cell fit (of the rotation bins that look alike, the
+    one nearest the expected one) and its diagnostics: off the grid, low confidence."""
     name, tpl, m = scene.problem.names[i], scene.templates[i], scene.problem.grid_size
-    r = tpl.canonical_rotation(fit.r, expected_rotation)
-    pose = (fit.x - scene.pad, fit.y - scene.pad, r)
+    pose, continuous = _grid_pose(scene, i, fit, expected_rotation, cell_size, sub)
+    r = pose[2]
     quality = max(0.0, 1.0 - fit.cost / max(tpl.area, 1.0))
     margin = min(1.0, max(0.0, (fit.second - fit.cost) / CONFIDENCE_MARGIN_CELLS))
+    if continuous is not None and sub is not None and sub.refined:
+        # the cell-level margin is between neighbouring cells and bins, which the sub-cell pose decides
+        # (how surely it rounds to this grid pose); sharing a segment with objects of its colour, the
+        # sub-cell fit was made against theirs, and the split itself is only as sure as it is unique:
+        # it counts for less
+        certainty = rounding_certainty(scene, i, pose, continuous, cell_size)
+        margin = max(margin, certainty if alone else MERGED_CERTAINTY_SHARE * certainty)
     confidence = quality * margin
     estimate = ObjectEstimate(i, name, pose, confidence, math.hypot(*fit.offset) * cell_size, fit.cost * cell_size * cell_size,
-                              tpl.equivalent_rotations(r), tuple(scene.problem.names[j] for j in scene.twins[i]), fit.region,
-                              fit.visible)
+                              tpl.equivalent_rotations(r), tuple(scene.problem.names[j] for j in twins), fit.region,
+                              fit.visible, continuous)
     diagnostics = []
     cells = scene.footprint(i, pose)
     off = (cells[:, 0] < 0) | (cells[:, 0] >= m) | (cells[:, 1] < 0) | (cells[:, 1] >= m)
@@ -150,11 +200,12 @@ def _blobs(scene: SceneModel, evidence: FrameEvidence, segmentation: Segmentatio
     return out
 
 
-def _identical_shapes(scene: SceneModel) -> list[Diagnostic]:
+def _identical_shapes(scene: SceneModel, twins: list[tuple[int, ...]]) -> list[Diagnostic]:
     names = scene.problem.names
-    groups = sorted({tuple(sorted((i,) + scene.twins[i])) for i in range(scene.num_objects) if scene.twins[i]})
-    return [Diagnostic(DiagnosticKind.AMBIGUOUS_IDENTITY, f"{', '.join(names[i] for i in group)} have identical shapes: "
-                       "either may be either", tuple(names[i] for i in group), blocking=False) for group in groups]
+    groups = sorted({tuple(sorted((i,) + twins[i])) for i in range(scene.num_objects) if twins[i]})
+    return [Diagnostic(DiagnosticKind.AMBIGUOUS_IDENTITY, f"{', '.join(names[i] for i in group)} have identical shapes"
+                       " (and, where the frame has colour, colours): either may be either",
+                       tuple(names[i] for i in group), blocking=False) for group in groups]
 
 
 def _table_plane(evidence: FrameEvidence, config: PerceptionConfig) -> list[Diagnostic]:

@@ -17,6 +17,7 @@ from npmo.calibration.workspace import shape_centre_offset
 from npmo.policies.footprint import ROTATION_BINS, FootprintTable
 from npmo.policies.problem import Pose, Problem
 
+from .color_classes import ColorClasses
 from .config import PerceptionConfig
 from .segmentation import wall_mask
 from .templates import ShapeTemplates, normalised_shape, shape_templates
@@ -38,6 +39,14 @@ class SceneModel:
     near_walls: np.ndarray  # (E, E) bool: cells beside a wall
     walls_grid: np.ndarray  # (M, M) bool: the wall cells on the workspace grid
     margin: int  # the matching maps' padding (cells)
+    colors: ColorClasses  # the objects' colours as classes the camera tells apart
+
+    def twins_seen(self, with_color: bool) -> list[tuple[int, ...]]:
+        """Per object the others a frame cannot tell it from: of identical shape, and (when the frame
+        has colour) of the same colour class."""
+        if not with_color:
+            return self.twins
+        return [tuple(j for j in t if self.colors.same_class(i, j)) for i, t in enumerate(self.twins)]
 
     @classmethod
     def build(cls, problem: Problem, config: PerceptionConfig) -> "SceneModel":
@@ -57,7 +66,7 @@ class SceneModel:
         return cls(problem, pad, templates, [FootprintTable.build(s) for s in problem.shapes],
                    np.array([t.area for t in templates], dtype=np.float64),
                    [shape_centre_offset(s) for s in problem.shapes], twins, walls, grown & ~walls, walls_grid,
-                   max(t.reach for t in templates) + MAP_MARGIN_CELLS)
+                   max(t.reach for t in templates) + MAP_MARGIN_CELLS, ColorClasses.build(problem.colors))
 
     @property
     def num_objects(self) -> int:

@@ -9,7 +9,7 @@ that touch share one segment, which matching splits.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -24,6 +24,7 @@ class Segment:
     centroid: tuple[float, float]  # top-fraction weighted, extended-grid cell units (cell i's centre at i + 0.5)
     bbox: tuple[int, int, int, int]  # x0, y0, x1, y1 inclusive, extended-grid cells
     moments: tuple[float, float, float] = (0.0, 0.0, 0.0)  # weighted second moments (xx, yy, xy) about the centroid
+    color_class: int = -1  # the colour class of its top (-1: unknown, or no colour)
 
 
 @dataclass(frozen=True)
@@ -76,16 +77,61 @@ def components(mask: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, list[
 
 
 def segment(hm: HeightMap, walls: np.ndarray, top_fraction: float = 0.5, min_top_points: int = 2,
-            hidden: np.ndarray | None = None) -> Segmentation:
+            hidden: np.ndarray | None = None, cell_classes: np.ndarray | None = None) -> Segmentation:
     """Segments of the top cells. ``hidden`` (optional): cells where a top would be hidden behind
     something nearer (a wall's corner); one of them between two top cells (opposite neighbours)
     joins them into one segment, adding nothing to its area (a bar behind a wall's corner is one
-    segment, not two; a longer hidden stretch joins nothing: unrelated objects are not merged)."""
+    segment, not two; a longer hidden stretch joins nothing: unrelated objects are not merged).
+    ``cell_classes`` (optional, -1 unknown): each cell's colour class; top cells of different classes
+    never share a segment (touching objects of different colours are apart), cells of unknown class
+    take their neighbours' (the cells on a colour boundary, the bridges)."""
     mask = top_cells(hm, walls, top_fraction, min_top_points)
     bridge = np.zeros_like(mask)
     if hidden is not None:
         m = np.pad(mask, 1)
         between = (m[:-2, 1:-1] & m[2:, 1:-1]) | (m[1:-1, :-2] & m[1:-1, 2:])
         bridge = hidden & between & ~mask & ~walls
-    labels, segs = components(mask | bridge, np.where(mask, hm.top_fraction, 0.0))
-    return Segmentation(labels, tuple(segs), mask, walls)
+    cells = mask | bridge
+    weights = np.where(mask, hm.top_fraction, 0.0)
+    if cell_classes is None or not np.any(cell_classes[cells] >= 0):
+        labels, segs = components(cells, weights)
+        return Segmentation(labels, tuple(segs), mask, walls)
+    classes = fill_unknown_classes(np.where(cells, cell_classes, -1), cells)
+    labels = np.zeros(cells.shape, dtype=np.int32)
+    out: list[Segment] = []
+    for k in np.unique(classes[cells]):
+        part_labels, part = components(cells & (classes == k), weights)
+        base = len(out)
+        labels[part_labels > 0] = part_labels[part_labels > 0] + base
+        out += [replace(sg, label=sg.label + base, color_class=int(k)) for sg in part]
+    return Segmentation(labels, tuple(out), mask, walls)
+
+
+def dominant_classes(votes: np.ndarray, min_votes: int = 3, share: float = 0.6) -> np.ndarray:
+    """(E, E) int: per cell the colour class most of its classified top pixels have (at least
+    ``min_votes`` of them and ``share`` of all), else -1."""
+    if votes.ndim != 3 or votes.shape[2] == 0:
+        return np.full(votes.shape[:2], -1, dtype=np.int64)
+    total = votes.sum(axis=2)
+    best = votes.argmax(axis=2)
+    count = np.take_along_axis(votes, best[..., None], axis=2)[..., 0]
+    return np.where((count >= min_votes) & (count >= share * np.maximum(total, 1)), best, -1)
+
+
+def fill_unknown_classes(classes: np.ndarray, cells: np.ndarray, rounds: int = 3) -> np.ndarray:
+    """Unknown (-1) cells of ``cells`` take the most common known class among their 4 neighbours in
+    ``cells``, for ``rounds`` rounds (what stays unknown is a class of its own)."""
+    out = classes.copy()
+    e = out.shape[0]
+    for _ in range(rounds):
+        todo = np.argwhere(cells & (out < 0))
+        if len(todo) == 0:
+            break
+        new = out.copy()
+        for x, y in todo:
+            near = [out[a, b] for a, b in ((x - 1, y), (x + 1, y), (x, y - 1), (x, y + 1))
+                    if 0 <= a < e and 0 <= b < e and cells[a, b] and out[a, b] >= 0]
+            if near:
+                new[x, y] = max(set(near), key=near.count)
+        out = new
+    return out

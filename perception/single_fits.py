@@ -25,6 +25,8 @@ def fit_alone(ctx: FitContext) -> dict[int, Fit]:
         du, dv = scene.centre_offsets[i]
         for k in candidates:
             segment = segments[k]
+            if not ctx.color_allows(i, segment):
+                continue
             start = (int(round(segment.centroid[0] - du)), int(round(segment.centroid[1] - dv)))
             # one object alone in a segment has the segment's second moments: only the rotations that do
             alone = segment.area >= scene.areas[i] - ALONE_AREA_SLACK_CELLS

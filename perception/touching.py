@@ -30,7 +30,7 @@ def place_touching(ctx: FitContext, unassigned: list[int], used_segments: set[in
     """The fits of touching objects (of ``unassigned``) in the segments not in ``used_segments``."""
     options = []
     for segment in sorted((s for s in ctx.segmentation.segments if s.label not in used_segments), key=lambda s: -s.area):
-        objects = [i for i in unassigned if ctx.may_hold(i, segment, partly_hidden=False)]
+        objects = [i for i in unassigned if ctx.may_hold(i, segment, partly_hidden=False) and ctx.color_allows(i, segment)]
         if objects:
             fitted = _segment_options(ctx, segment, objects)
             if fitted:

@@ -4,8 +4,10 @@ Objects take a scenario's ``color:`` where it names one, else the default palett
 palette is Kenneth Kelly's "colors of maximum contrast" (Kelly 1965, Color Engineering 3(6)) in his
 order, so the first k are as distinct from each other as k colours can be, without his white,
 black and grey (the table and the walls are grey, and low-saturation colours read as them in
-shadow) and without the three low-saturation browns and olive (buff, yellowish brown, olive green)
-for the same reason. The sRGB values are the commonly used approximations of his ISCC-NBS
+shadow), without the low-saturation buff, yellowish brown and olive green for the same reason, and
+without orange yellow, greenish yellow and reddish orange, whose hues lie within 6 degrees (as RGB
+directions) of yellow, of yellow and of reddish brown: every two colours left differ by at least 9
+degrees, and each differs from the table's and the walls' grey by at least 9. The sRGB values are the commonly used approximations of his ISCC-NBS
 centroids. With more objects than colours the palette repeats: perception then tells touching
 objects of one colour apart by depth and shape alone.
 """
@@ -17,7 +19,7 @@ from collections.abc import Sequence
 
 Rgb = tuple[int, int, int]
 
-# (name, sRGB 0..255), Kelly's order without white, black, grey, buff, yellowish brown, olive green
+# (name, sRGB 0..255), in Kelly's order, less the nine colours named above
 KELLY_PALETTE: tuple[tuple[str, Rgb], ...] = (
     ("yellow", (243, 195, 0)),
     ("purple", (135, 86, 146)),
@@ -29,12 +31,9 @@ KELLY_PALETTE: tuple[tuple[str, Rgb], ...] = (
     ("blue", (0, 103, 165)),
     ("yellowish pink", (249, 147, 121)),
     ("violet", (96, 78, 151)),
-    ("orange yellow", (246, 166, 0)),
     ("purplish red", (179, 68, 108)),
-    ("greenish yellow", (220, 211, 0)),
     ("reddish brown", (136, 45, 23)),
     ("yellow green", (141, 182, 0)),
-    ("reddish orange", (226, 88, 34)),
 )
 DEFAULT_PALETTE: tuple[Rgb, ...] = tuple(rgb for _, rgb in KELLY_PALETTE)
 NAMED_COLORS: dict[str, Rgb] = {name: rgb for name, rgb in KELLY_PALETTE}

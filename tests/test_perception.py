@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -178,10 +179,10 @@ def test_object_partly_hidden_behind_a_wall_is_found():
     assert result.objects[0].confidence >= PerceptionConfig().low_confidence
 
 
-@pytest.mark.xfail(strict=True, reason="known gap: the 3x3 square at bin 4 and the 2x2 at bin 20 (30 degrees off axis) read as "
-                   "bin 0: their corners poke 2.5 mm out, and the noise model's edge dropout plus the height map's steep test "
-                   "leave almost no pixel there (the rectangles and the L are exact)")
 def test_rotated_objects_get_their_cell_and_rotation_bin(rotated):
+    """The 3x3 square at bin 4 and the 2x2 at bin 20 (30 degrees off axis) once read as bin 0 (their
+    corners poke 2.5 mm out and edge dropout leaves almost no pixel there); the sub-cell fit, which
+    turns the body continuously against every pixel of its outline, gets them."""
     s = rotated
     result = Perceiver(s.problem, s.cell.workspace).perceive(s.frame, s.T_base_cam)
     score = score_layout(s.problem, result.poses, s.truth())
@@ -189,15 +190,24 @@ def test_rotated_objects_get_their_cell_and_rotation_bin(rotated):
     assert result.layout is not None
 
 
-def test_touching_objects_are_reported_merged_and_still_split():
+@pytest.mark.parametrize("colours", ["different", "same", "depth only"])
+def test_touching_objects_are_split(colours):
+    """Two objects sharing a side: of different colours they are two segments; of one colour, or in a
+    frame without colour, one segment (reported merged) that the joint fit still splits."""
     shapes = [rect(4, 3), rect(2, 5), rect(6, 2)]
     initial = [(20, 20, 0), (20, 24, 0), (45, 40, 0)]  # the first two share a side
-    p = Problem(shapes=shapes, initial=initial, target=[(5, 5, 0), (5, 20, 0), (5, 40, 0)])
+    same = ((190, 0, 50), (190, 0, 50), (0, 103, 165)) if colours == "same" else ()
+    p = Problem(shapes=shapes, initial=initial, target=[(5, 5, 0), (5, 20, 0), (5, 40, 0)], colors=same)
     s = Scene(p, seed=2)
-    result = Perceiver(p, s.cell.workspace).perceive(s.frame, s.T_base_cam)
+    frame = replace(s.frame, color=None, color_timestamp=None) if colours == "depth only" else s.frame
+    result = Perceiver(p, s.cell.workspace).perceive(frame, s.T_base_cam)
     merged = result.of_kind(DiagnosticKind.MERGED)
-    assert merged and set(merged[0].objects) == {"object 0", "object 1"}
+    if colours == "different":
+        assert not merged, result.summary()
+    else:
+        assert merged and set(merged[0].objects) == {"object 0", "object 1"}
     assert score_layout(p, result.poses, s.truth()).exact == 3
+    assert result.ok, result.summary()
 
 
 def test_object_pushed_off_the_workspace_is_missing():
@@ -253,6 +263,7 @@ def test_identical_shapes_are_reported_interchangeable():
     shapes = [rect(4, 3), rect(4, 3), rect(2, 2)]
     p = Problem(shapes=shapes, initial=[(20, 20, 0), (40, 44, 0), (50, 10, 0)], target=[(5, 5, 0), (5, 20, 0), (5, 40, 0)])
     s = Scene(p, seed=6)
+    s.frame = replace(s.frame, color=None, color_timestamp=None)  # depth alone: identical shapes look alike
     result = Perceiver(p, s.cell.workspace).perceive(s.frame, s.T_base_cam)
     amb = result.of_kind(DiagnosticKind.AMBIGUOUS_IDENTITY)
     assert amb and set(amb[0].objects) == {"object 0", "object 1"} and not amb[0].blocking
@@ -261,6 +272,19 @@ def test_identical_shapes_are_reported_interchangeable():
     # a prior breaks the tie
     swapped = Perceiver(p, s.cell.workspace).perceive(s.frame, s.T_base_cam, prior=[(40, 44, 0), (20, 20, 0), (50, 10, 0)])
     assert swapped.poses[:2] == ((40, 44, 0), (20, 20, 0))
+
+
+def test_colour_tells_objects_of_identical_shape_apart():
+    """Identical shapes of different colours: the colour says which is which, whatever the prior."""
+    shapes = [rect(4, 3), rect(4, 3), rect(2, 2)]
+    p = Problem(shapes=shapes, initial=[(20, 20, 0), (40, 44, 0), (50, 10, 0)], target=[(5, 5, 0), (5, 20, 0), (5, 40, 0)])
+    s = Scene(p, seed=6)
+    assert s.frame.color is not None and p.colors[0] != p.colors[1]
+    perceiver = Perceiver(p, s.cell.workspace)
+    for prior in (None, [(40, 44, 0), (20, 20, 0), (50, 10, 0)]):
+        result = perceiver.perceive(s.frame, s.T_base_cam, prior=prior)
+        assert result.poses[:2] == ((20, 20, 0), (40, 44, 0)), result.summary()
+        assert not result.of_kind(DiagnosticKind.AMBIGUOUS_IDENTITY) and result.objects[0].interchangeable_with == ()
 
 
 def test_perception_fails_loudly_on_a_mismatched_workspace(generated):

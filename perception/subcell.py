@@ -1,0 +1,146 @@
+"""Sub-cell poses: each found object's continuous pose fitted to the pixels of every view.
+
+The cell-level stages place each object on a grid pose (the cell and the 15-degree bin whose
+coverage best explains the height map). From there this stage moves the body continuously (x, y,
+yaw) to where its top face best explains the pixels (``subcell_kernels``: ray reasoning at the top
+plane, colour, no overlap with neighbours), twice over all objects so that touching objects settle
+against each other's refined poses. The uncertainty comes from the score's curvature at the
+optimum (a heuristic: the score counts samples, not independent measurements, so it is an order of
+magnitude, checked against ground truth by ``npmo bench perception --suite hard``). An object the
+views barely see keeps its grid pose, with half a cell of uncertainty.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose
+
+from .color_classes import ColorClasses
+from .fitting import FittedPoses
+from .scene_model import SceneModel
+from .subcell_kernels import Body, Neighbours, SearchSteps, ViewStack, score_pose, search_pose
+
+SAMPLES_PER_CELL = 6  # per side: 36 sample points on each cell of a top face
+BAND_M = 0.003  # only points this near the outline are sampled (a fit starts within half a cell)
+MIN_SEEN_SHARE = 0.25  # of a body's samples, this share must be seen (by some view) to refine it
+NEAR_MARGIN_M = 0.003  # bodies whose bounding circles come this close are neighbours
+PASSES = 2
+STEPS = SearchSteps(start_m=0.0015, start_rad=math.radians(3.0), min_m=0.00004, min_rad=math.radians(0.05), max_rounds=8)
+CURVATURE_STEP_M = 0.0003  # the score's curvature is measured this far (and CURVATURE_STEP_RAD) from the optimum
+CURVATURE_STEP_RAD = math.radians(0.5)
+
+
+@dataclass(frozen=True)
+class BodyModel:
+    """What the sub-cell fit needs of one object's shape."""
+
+    samples: np.ndarray  # (K, 2) body frame (m)
+    bitmap: np.ndarray  # (A, B) uint8
+    half_extents: tuple[float, float]
+    radius_m: float  # of its bounding circle
+
+
+def body_model(shape, cell_size: float) -> BodyModel:
+    cells = np.array(shape, dtype=np.int64).reshape(-1, 2)
+    lo, hi = cells.min(axis=0), cells.max(axis=0)
+    half = (hi - lo + 1) * cell_size / 2.0
+    bitmap = np.zeros(tuple(hi - lo + 1), dtype=np.uint8)
+    bitmap[cells[:, 0] - lo[0], cells[:, 1] - lo[1]] = 1
+    return BodyModel(_band_samples(bitmap, cell_size, half), bitmap, (float(half[0]), float(half[1])),
+                     float(math.hypot(*half)))
+
+
+def _band_samples(bitmap: np.ndarray, cell_size: float, half: np.ndarray) -> np.ndarray:
+    """Sample points of the top face within ``BAND_M`` of its outline (body frame, m). Points deeper
+    inside score the same wherever a fit within the band moves the body, so they are left out."""
+    import cv2
+
+    n = SAMPLES_PER_CELL
+    fine = np.kron(bitmap, np.ones((n, n), np.uint8))
+    inside = cv2.distanceTransform(np.pad(fine, 1), cv2.DIST_L2, 5)[1:-1, 1:-1] * (cell_size / n)
+    ia, ib = np.nonzero(fine & (inside <= BAND_M))
+    samples = (np.stack([ia, ib], 1) + 0.5) * (cell_size / n) - half
+    return np.ascontiguousarray(samples, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class SubcellFit:
+    pose: ContinuousPose
+    seen_share: float  # of the body's samples, the share some view could tell something about
+    refined: bool  # False: too little seen, the grid pose kept
+
+
+def _has_neighbours(i: int, poses: dict[int, tuple[float, float, float]], bodies: list[BodyModel]) -> bool:
+    return any(j != i and math.hypot(poses[j][0] - poses[i][0], poses[j][1] - poses[i][1])
+               < bodies[i].radius_m + bodies[j].radius_m + NEAR_MARGIN_M for j in poses)
+
+
+def _neighbours(i: int, poses: dict[int, tuple[float, float, float]], bodies: list[BodyModel],
+                cell_size: float) -> Neighbours:
+    near = [j for j in poses if j != i and math.hypot(poses[j][0] - poses[i][0], poses[j][1] - poses[i][1])
+            < bodies[i].radius_m + bodies[j].radius_m + NEAR_MARGIN_M]
+    if not near:
+        return Neighbours(np.zeros((0, 3)), np.zeros((0, 1, 1), np.uint8), np.zeros((0, 2)), cell_size)
+    a = max(bodies[j].bitmap.shape[0] for j in near)
+    b = max(bodies[j].bitmap.shape[1] for j in near)
+    bitmaps = np.zeros((len(near), a, b), np.uint8)
+    for k, j in enumerate(near):
+        bm = bodies[j].bitmap
+        bitmaps[k, :bm.shape[0], :bm.shape[1]] = bm
+    return Neighbours(np.array([poses[j] for j in near], dtype=np.float64), bitmaps,
+                      np.array([bodies[j].half_extents for j in near], dtype=np.float64), cell_size)
+
+
+def _sigma(pose: tuple[float, float, float], best: float, body: Body, views: ViewStack,
+           neighbours: Neighbours) -> tuple[float, float]:
+    """(sigma_xy m, sigma_yaw rad) from the score's fall-off around the optimum."""
+    def fall(axis: int, step: float) -> float:
+        drops = []
+        for sign in (-1.0, 1.0):
+            q = list(pose)
+            q[axis] += sign * step
+            drops.append(best - score_pose((q[0], q[1], q[2]), body, views, neighbours)[0])
+        return max(float(np.mean(drops)), 1e-6)
+
+    kx = 2 * fall(0, CURVATURE_STEP_M) / CURVATURE_STEP_M ** 2
+    ky = 2 * fall(1, CURVATURE_STEP_M) / CURVATURE_STEP_M ** 2
+    kr = 2 * fall(2, CURVATURE_STEP_RAD) / CURVATURE_STEP_RAD ** 2
+    return math.sqrt(1.0 / kx + 1.0 / ky), 1.0 / math.sqrt(kr)
+
+
+def refine_poses(scene: SceneModel, bodies: list[BodyModel], fitted: FittedPoses, views: ViewStack,
+                 colors: ColorClasses | None, cell_size: float) -> dict[int, SubcellFit]:
+    """Per object found, its continuous pose (grid frame) fitted to ``views``."""
+    shapes = scene.problem.shapes
+    start: dict[int, tuple[float, float, float]] = {}
+    for i, fit in fitted.fits.items():
+        g = of_grid_pose(shapes[i], (fit.x - scene.pad, fit.y - scene.pad, fit.r), cell_size)
+        start[i] = (g.x_m, g.y_m, math.radians(g.yaw_deg))
+    poses = dict(start)
+    seen: dict[int, float] = {}
+    sigmas: dict[int, tuple[float, float]] = {}
+    for round_ in range(PASSES):
+        for i in sorted(poses):
+            if round_ > 0 and not _has_neighbours(i, poses, bodies):
+                continue
+            body = Body(bodies[i].samples, colors.object_class[i] if colors is not None else -1)
+            neighbours = _neighbours(i, poses, bodies, cell_size)
+            found = search_pose(poses[i], body, views, neighbours, STEPS)
+            share = min(1.0, found.seen / max(1, len(body.samples)))
+            seen[i] = share
+            if share < MIN_SEEN_SHARE:
+                poses[i] = start[i]
+                continue
+            poses[i] = (found.x, found.y, found.yaw)
+            sigmas[i] = _sigma(poses[i], found.score, body, views, neighbours)
+    out = {}
+    half_cell = cell_size / 2
+    for i, (x, y, yaw) in poses.items():
+        refined = seen[i] >= MIN_SEEN_SHARE
+        s_xy, s_yaw = sigmas.get(i, (half_cell, math.radians(7.5))) if refined else (half_cell, math.radians(7.5))
+        out[i] = SubcellFit(ContinuousPose(x, y, math.degrees(yaw) % 360.0, s_xy, math.degrees(s_yaw)), seen[i], refined)
+    return out

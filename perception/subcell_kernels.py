@@ -1,0 +1,185 @@
+"""Compiled kernels of the sub-cell fit: the evidence score of one body at a continuous pose, summed
+over views, and a pattern search for the pose that maximises it.
+
+The score of object i at pose (x, y, yaw) is the sum, over sample points spread evenly over its top
+face (body frame, metres), of what each view says about the point's pixel: ``+support`` where the
+camera saw a surface at an object top's height there (``support`` in 0..1, blurred over about a
+pixel, so the score is smooth below the pixel), times -1 where the colour there is another object's;
+``-free`` where the camera saw lower than a top (the ray passed through that point of the top plane
+unobstructed: nothing is there); 0 where it could not tell (an invalid pixel, a steep face, something
+nearer in front). A point inside a neighbour's body (at the neighbour's current estimate) scores
+-1: two rigid bodies never overlap. The tables follow ``kernels.py``'s pattern: named tuples in
+Python, plain tuples into the compiled entries.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+# How much a point seen free counts against a body, relative to a point seen as a top for it. Below 1:
+# the free pixels nearest a top begin a pixel or a side face's width beyond its edge, unevenly on its
+# two sides, and at full weight they push the fit off centre by a fraction of a pixel; they still
+# keep a body off the table it would have to cover.
+FREE_WEIGHT = 0.3
+
+
+class ViewStack(NamedTuple):
+    """V views' evidence images, each on its own window of its frame (padded to a common size)."""
+
+    support: np.ndarray  # (V, H, W) float32: top support, 0..1 (blurred)
+    free: np.ndarray  # (V, H, W) float32: seen lower than a top, 0..1 (blurred)
+    classes: np.ndarray  # (V, H, W) int8: colour class of a top pixel (-1: unknown, no colour)
+    sizes: np.ndarray  # (V, 2) int64: each window's rows and columns
+    origins: np.ndarray  # (V, 2) float64: the window's first row and column in its frame
+    intrinsics: np.ndarray  # (V, 4) float64: fx, fy, cx, cy
+    rotations: np.ndarray  # (V, 3, 3) float64: R_cam_grid
+    translations: np.ndarray  # (V, 3) float64: t_cam_grid
+    planes: np.ndarray  # (V, 4) float64: the table n (grid frame), d: height of p is n.p + d
+    top_height: float  # the objects' height (m): the sampled face lies this high above the table
+
+
+class Neighbours(NamedTuple):
+    """Bodies a pose must not overlap: their current poses and shapes as bitmaps of cells."""
+
+    poses: np.ndarray  # (J, 3) float64: x, y (m, grid frame), yaw (rad)
+    bitmaps: np.ndarray  # (J, A, B) uint8: 1 where the body has a cell (local cell a - a_min, b - b_min)
+    half_extents: np.ndarray  # (J, 2) float64: half the bounding box (m) along the body's a and b axes
+    cell_size: float
+
+
+class Body(NamedTuple):
+    """The object being fitted."""
+
+    samples: np.ndarray  # (K, 2) float64: points on its top face, body frame (m), about its centre
+    color_class: int  # its colour class (-1: none known)
+
+
+@njit(cache=True)
+def _inside_neighbour(px, py, nposes, bitmaps, halves, cell):
+    for j in range(nposes.shape[0]):
+        dx = px - nposes[j, 0]
+        dy = py - nposes[j, 1]
+        c = np.cos(nposes[j, 2])
+        s = np.sin(nposes[j, 2])
+        a = c * dx + s * dy + halves[j, 0]
+        b = -s * dx + c * dy + halves[j, 1]
+        if a < 0.0 or b < 0.0:
+            continue
+        ia = int(a / cell)
+        ib = int(b / cell)
+        if ia < bitmaps.shape[1] and ib < bitmaps.shape[2] and bitmaps[j, ia, ib] != 0:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _score(x, y, yaw, samples, my_class, views, neighbours):
+    support, free, classes, sizes, origins, intr, rots, trans, planes, top_h = views
+    nposes, bitmaps, halves, cell = neighbours
+    c = np.cos(yaw)
+    s = np.sin(yaw)
+    total = 0.0
+    seen = 0
+    for k in range(samples.shape[0]):
+        gx = x + c * samples[k, 0] - s * samples[k, 1]
+        gy = y + s * samples[k, 0] + c * samples[k, 1]
+        if nposes.shape[0] > 0 and _inside_neighbour(gx, gy, nposes, bitmaps, halves, cell):
+            total -= 1.0
+            continue
+        for v in range(support.shape[0]):
+            n0, n1, n2, d = planes[v, 0], planes[v, 1], planes[v, 2], planes[v, 3]
+            gz = (top_h - d - n0 * gx - n1 * gy) / n2
+            cz = rots[v, 2, 0] * gx + rots[v, 2, 1] * gy + rots[v, 2, 2] * gz + trans[v, 2]
+            if cz <= 1e-3:
+                continue
+            cx = rots[v, 0, 0] * gx + rots[v, 0, 1] * gy + rots[v, 0, 2] * gz + trans[v, 0]
+            cy = rots[v, 1, 0] * gx + rots[v, 1, 1] * gy + rots[v, 1, 2] * gz + trans[v, 1]
+            col = intr[v, 0] * cx / cz + intr[v, 2] - origins[v, 1]
+            row = intr[v, 1] * cy / cz + intr[v, 3] - origins[v, 0]
+            r0 = int(np.floor(row))
+            c0 = int(np.floor(col))
+            if r0 < 0 or c0 < 0 or r0 + 1 >= sizes[v, 0] or c0 + 1 >= sizes[v, 1]:
+                continue
+            fr = row - r0
+            fc = col - c0
+            value = 0.0
+            for dr in range(2):
+                for dc in range(2):
+                    w = (fr if dr else 1.0 - fr) * (fc if dc else 1.0 - fc)
+                    rr = r0 + dr
+                    cc = c0 + dc
+                    sup = support[v, rr, cc]
+                    cls = classes[v, rr, cc]
+                    if my_class >= 0 and cls >= 0 and cls != my_class:
+                        sup = -sup
+                    value += w * (sup - FREE_WEIGHT * free[v, rr, cc])
+            total += value
+            if value != 0.0:
+                seen += 1
+    return total, seen
+
+
+@njit(cache=True)
+def _search(x, y, yaw, samples, my_class, views, neighbours, step_m, step_rad, min_step_m, min_step_rad, max_rounds):
+    best, seen = _score(x, y, yaw, samples, my_class, views, neighbours)
+    evals = 1
+    sm = step_m
+    sr = step_rad
+    while sm >= min_step_m or sr >= min_step_rad:
+        for _ in range(max_rounds):
+            moved = False
+            for axis in range(3):
+                for sign in (-1.0, 1.0):
+                    nx, ny, nyaw = x, y, yaw
+                    if axis == 0:
+                        nx = x + sign * sm
+                    elif axis == 1:
+                        ny = y + sign * sm
+                    else:
+                        nyaw = yaw + sign * sr
+                    value, vseen = _score(nx, ny, nyaw, samples, my_class, views, neighbours)
+                    evals += 1
+                    if value > best + 1e-9:
+                        best, seen, x, y, yaw = value, vseen, nx, ny, nyaw
+                        moved = True
+            if not moved:
+                break
+        sm *= 0.5
+        sr *= 0.5
+    return x, y, yaw, best, seen, evals
+
+
+class SearchSteps(NamedTuple):
+    start_m: float  # first step of x and y
+    start_rad: float  # first step of yaw
+    min_m: float  # the search stops when both steps fell below these
+    min_rad: float
+    max_rounds: int  # moves tried at most per step size
+
+
+class SearchResult(NamedTuple):
+    x: float
+    y: float
+    yaw: float
+    score: float
+    seen: int  # samples some view could tell something about (at the best pose, summed over views)
+    evaluations: int
+
+
+def score_pose(pose: tuple[float, float, float], body: Body, views: ViewStack, neighbours: Neighbours) -> tuple[float, int]:
+    """(score, samples seen) of ``body`` at ``pose`` (x m, y m, yaw rad)."""
+    value, seen = _score(float(pose[0]), float(pose[1]), float(pose[2]), body.samples, int(body.color_class),
+                         tuple(views), tuple(neighbours))
+    return float(value), int(seen)
+
+
+def search_pose(start: tuple[float, float, float], body: Body, views: ViewStack, neighbours: Neighbours,
+                steps: SearchSteps) -> SearchResult:
+    """The pose near ``start`` that maximises the score (coordinate pattern search, halving steps)."""
+    out = _search(float(start[0]), float(start[1]), float(start[2]), body.samples, int(body.color_class),
+                  tuple(views), tuple(neighbours), steps.start_m, steps.start_rad, steps.min_m, steps.min_rad,
+                  steps.max_rounds)
+    return SearchResult(float(out[0]), float(out[1]), float(out[2]), float(out[3]), int(out[4]), int(out[5]))
