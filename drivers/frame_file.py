@@ -6,14 +6,22 @@ A recording is a directory ``NAME.frames/``::
     meta.json      format "npmo-depth-frames/1", camera (model, serial, source, ...), intrinsics,
                    distortion, depth_scale (metres per unit), created_utc; written once, first
     frames.jsonl   one JSON object per frame and line: index, timestamp (s), file, and where known
-                   T_base_camera and T_base_tcp (4 x 4, row-major nested lists)
+                   T_base_camera and T_base_tcp (4 x 4, row-major nested lists); a frame with colour
+                   also color_file and color_timestamp (s)
     depth_000000.png ...  16-bit grayscale PNGs of the raw depth units (0 = invalid), lossless
+    color_000000.png ...  for frames with colour (an RGB-D camera's, aligned to the depth): 8-bit
+                   RGB PNGs of the depth's size, lossless; meta.json's ``color`` says so
 
 Why this shape: the PNGs are what a depth camera delivers (z16 units), readable by any image tool;
 the JSON files are readable by eye; and the writer is append-only and crash tolerant. Each PNG is
 written under a temporary name and renamed, and only then is its line appended and flushed, so a
 killed writer leaves every frame that has a line readable (at worst a torn last line, which the
 reader drops and reports in ``partial_tail``). A writer never touches an existing path.
+
+Colour beside depth: a frame whose DepthFrame carries ``color`` gets its colour PNG (written and
+renamed into place before the depth PNG) and ``color_file`` in its line; frames without colour
+have neither, so one recording may hold both and a recording from before colour reads as it did
+(depth only). The reader gives each frame's colour back bit for bit, or None.
 
 Depth in metres converts to units as ``round(m / depth_scale)``: the round trip is exact to
 ``depth_scale / 2``; with the camera's own depth_scale (a RealSense) it is exact. Pixels that are
@@ -53,6 +61,9 @@ from .interfaces import Camera, ColorCamera, DepthCamera
 from .types import CameraIntrinsics, ColorFrame, DepthFrame
 
 FORMAT = "npmo-depth-frames/1"
+# meta.json's ``color`` of a depth recording: what a frame's colour is, where it has one
+COLOR_BESIDE_DEPTH = ("8-bit RGB PNG per frame with colour (its line's color_file, color_timestamp), aligned to the "
+                      "depth pixel for pixel (the same intrinsics); frames without colour have none")
 COLOR_FORMAT = "npmo-color-frames/1"
 META = "meta.json"
 INDEX = "frames.jsonl"
@@ -165,14 +176,11 @@ class _RecordingWriter:
                 os.fsync(f.fileno())
         os.replace(tmp, target)
 
-    def _write_frame(self, pixels: np.ndarray, timestamp: float, T_base_camera: np.ndarray | None,
-                     T_base_tcp: np.ndarray | None, extra: dict[str, Any] | None = None) -> int:
-        """Frame ``count``: ``pixels`` (as OpenCV writes them) as its PNG, renamed into place, then
-        its line (``extra`` keys last) appended and flushed; returns its index."""
+    def _write_png(self, name: str, pixels: np.ndarray) -> None:
+        """``pixels`` (as OpenCV writes them) as the PNG ``name``, written under a temporary name
+        (synced with ``fsync``) and renamed into place."""
         import cv2
 
-        index = self.count
-        name = f"{self._png_prefix}_{index:06d}.png"
         tmp = self.path / (name + ".tmp.png")
         if not cv2.imwrite(str(tmp), pixels):
             raise FrameFileError(f"{tmp}: OpenCV could not write the PNG")
@@ -183,6 +191,14 @@ class _RecordingWriter:
             finally:
                 os.close(fd)
         os.replace(tmp, self.path / name)
+
+    def _write_frame(self, pixels: np.ndarray, timestamp: float, T_base_camera: np.ndarray | None,
+                     T_base_tcp: np.ndarray | None, extra: dict[str, Any] | None = None) -> int:
+        """Frame ``count``: ``pixels`` (as OpenCV writes them) as its PNG, renamed into place, then
+        its line (``extra`` keys last) appended and flushed; returns its index."""
+        index = self.count
+        name = f"{self._png_prefix}_{index:06d}.png"
+        self._write_png(name, pixels)
         line: dict[str, Any] = {"index": index, "timestamp": float(timestamp), "file": name}
         for key, T in (("T_base_camera", T_base_camera), ("T_base_tcp", T_base_tcp)):
             pose = _pose_json(T, f"{self.path}: frame {index} {key}")
@@ -242,11 +258,13 @@ class FrameFileWriter(_RecordingWriter):
             "distortion": {"model": distortion.model, "coeffs": [float(c) for c in distortion.coeffs]},
             "depth_scale": self.depth_scale,
             "depth_units": "uint16 PNG, metres = value * depth_scale, 0 = invalid",
+            "color": COLOR_BESIDE_DEPTH,
         })
 
     def append(self, frame: DepthFrame, T_base_tcp: np.ndarray | None = None) -> int:
-        """Add one frame (depth in metres) and return its index."""
-        return self.append_units(*self._units(frame), frame.timestamp, frame.T_base_camera, T_base_tcp)
+        """Add one frame (depth in metres, and its colour where it has one) and return its index."""
+        return self.append_units(*self._units(frame), frame.timestamp, frame.T_base_camera, T_base_tcp,
+                                 frame.color, frame.color_timestamp)
 
     def _units(self, frame: DepthFrame) -> tuple[np.ndarray, int]:
         k = self.intrinsics
@@ -256,15 +274,34 @@ class FrameFileWriter(_RecordingWriter):
         return metres_to_units(frame.depth, self.depth_scale)
 
     def append_units(self, units: np.ndarray, dropped: int, timestamp: float, T_base_camera: np.ndarray | None = None,
-                     T_base_tcp: np.ndarray | None = None) -> int:
-        """Add one frame of raw uint16 units (what a camera delivered) and return its index."""
+                     T_base_tcp: np.ndarray | None = None, color: np.ndarray | None = None,
+                     color_timestamp: float | None = None) -> int:
+        """Add one frame of raw uint16 units (what a camera delivered), with its aligned colour
+        (RGB uint8 of the depth's size) where it has one, and return its index."""
         self._check_open()
         k = self.intrinsics
         units = np.asarray(units)
         if units.dtype != np.uint16 or units.shape != (k.height, k.width):
             raise FrameFileError(f"{self.path}: frame {self.count} must be uint16 {k.height} x {k.width}, "
                                  f"got {units.dtype} {units.shape}")
-        return self._write_frame(units, timestamp, T_base_camera, T_base_tcp, {"invalid_written": dropped} if dropped else None)
+        extra: dict[str, Any] = {"invalid_written": dropped} if dropped else {}
+        if color is not None:
+            extra.update(self._write_color(color, color_timestamp))
+        return self._write_frame(units, timestamp, T_base_camera, T_base_tcp, extra or None)
+
+    def _write_color(self, color: np.ndarray, color_timestamp: float | None) -> dict[str, Any]:
+        """Frame ``count``'s colour PNG, renamed into place; the keys its line gets."""
+        k = self.intrinsics
+        image = np.asarray(color)
+        if image.dtype != np.uint8 or image.shape != (k.height, k.width, 3):
+            raise FrameFileError(f"{self.path}: frame {self.count}'s colour must be RGB uint8 {k.height} x {k.width} x 3 "
+                                 f"(aligned to the depth), got {image.dtype} {image.shape}")
+        name = f"color_{self.count:06d}.png"
+        self._write_png(name, np.ascontiguousarray(image[:, :, ::-1]))  # OpenCV writes BGR as an RGB PNG
+        keys: dict[str, Any] = {"color_file": name}
+        if color_timestamp is not None:
+            keys["color_timestamp"] = float(color_timestamp)
+        return keys
 
 
 def _number(d: dict, key: str, where: str, positive: bool = False) -> float:
@@ -304,6 +341,8 @@ class _Entry:
     T_base_camera: np.ndarray | None
     T_base_tcp: np.ndarray | None
     line: int
+    color_file: str | None = None  # the frame's aligned colour PNG (depth recordings), None: no colour
+    color_timestamp: float | None = None
 
 
 def _read_index(path: Path) -> tuple[list[_Entry], bool]:
@@ -331,9 +370,9 @@ def _read_index(path: Path) -> tuple[list[_Entry], bool]:
             raise FrameFileError(f"{where}: index is {d.get('index')!r}, expected {len(entries)}")
         where = f"{index_path} frame {len(entries)}"
         stamp = _number(d, "timestamp", where)
-        name = d.get("file")
-        if not isinstance(name, str) or not name or "/" in name or "\\" in name or name.startswith("."):
-            raise FrameFileError(f"{where}: file must be a PNG name inside the recording, got {name!r}")
+        name = _png_name(d, "file", where)
+        color_file = _png_name(d, "color_file", where) if "color_file" in d else None
+        color_stamp = _number(d, "color_timestamp", where) if "color_timestamp" in d else None
         poses: list[np.ndarray | None] = []
         for key in ("T_base_camera", "T_base_tcp"):
             v = d.get(key)
@@ -347,8 +386,16 @@ def _read_index(path: Path) -> tuple[list[_Entry], bool]:
             if T.shape != (4, 4) or not np.all(np.isfinite(T)):
                 raise FrameFileError(f"{where}: {key} must be a 4 x 4 matrix of numbers")
             poses.append(T)
-        entries.append(_Entry(len(entries), stamp, name, poses[0], poses[1], n))
+        entries.append(_Entry(len(entries), stamp, name, poses[0], poses[1], n, color_file, color_stamp))
     return entries, partial_tail
+
+
+def _png_name(d: dict, key: str, where: str) -> str:
+    """A line's PNG file name (``key``): a plain name inside the recording's directory."""
+    name = d.get(key)
+    if not isinstance(name, str) or not name or "/" in name or "\\" in name or name.startswith("."):
+        raise FrameFileError(f"{where}: {key} must be a PNG name inside the recording, got {name!r}")
+    return name
 
 
 def _load_meta(path: Path, name: str, kind: str, other_format: str, other_kind: str) -> tuple[Path, dict]:
@@ -396,14 +443,15 @@ class _RecordingReader(ABC):
     def T_base_tcp(self, i: int) -> np.ndarray | None:
         return self._entries[i].T_base_tcp
 
-    def _png(self, i: int) -> Path:
+    def _png(self, i: int, name: str | None = None) -> Path:
+        """Frame ``i``'s PNG (``name``: another of its PNGs, its colour beside the depth)."""
         if not 0 <= i < len(self._entries):
             raise FrameFileError(f"{self.path}: no frame {i} (the recording holds {len(self._entries)})")
-        return self.path / self._entries[i].file
+        return self.path / (name or self._entries[i].file)
 
-    def _header(self, i: int) -> tuple[Path, int, int, int, int]:
-        """Frame ``i``'s PNG and its (width, height, bit depth, colour type), not decoded."""
-        png = self._png(i)
+    def _header(self, i: int, name: str | None = None) -> tuple[Path, int, int, int, int]:
+        """Frame ``i``'s PNG (or its PNG ``name``) and its (width, height, bit depth, colour type), not decoded."""
+        png = self._png(i, name)
         try:
             return (png, *_png_header(png))
         except FileNotFoundError:
@@ -472,7 +520,40 @@ class FrameFileReader(_RecordingReader):
             raise FrameFileError(f"{png}: frame {i} is {w} x {h}, the intrinsics in {META} say {k.width} x {k.height}")
         if bits != 16 or colour != 0:
             raise FrameFileError(f"{png}: frame {i} must be a 16-bit grayscale PNG (bit depth {bits}, colour type {colour})")
+        self._check_color_png(i)
         return png
+
+    def has_color(self, i: int) -> bool:
+        """Whether frame ``i`` was recorded with its colour."""
+        self._png(i)  # the frame exists
+        return self._entries[i].color_file is not None
+
+    def _check_color_png(self, i: int) -> Path | None:
+        """Frame ``i``'s colour PNG, its header checked (8-bit RGB of the depth's size); None: no colour."""
+        name = self._entries[i].color_file
+        if name is None:
+            return None
+        png, w, h, bits, colour = self._header(i, name)
+        k = self.intrinsics
+        if (w, h) != (k.width, k.height):
+            raise FrameFileError(f"{png}: frame {i}'s colour is {w} x {h}, the depth's intrinsics in {META} say "
+                                 f"{k.width} x {k.height}")
+        if bits != 8 or colour != 2:
+            raise FrameFileError(f"{png}: frame {i}'s colour must be an 8-bit RGB PNG (bit depth {bits}, colour type {colour})")
+        return png
+
+    def color(self, i: int) -> np.ndarray | None:
+        """Frame ``i``'s colour (RGB uint8, aligned to its depth) as recorded; None: recorded without."""
+        import cv2
+
+        png = self._check_color_png(i)
+        if png is None:
+            return None
+        bgr = cv2.imread(str(png), cv2.IMREAD_COLOR)
+        k = self.intrinsics
+        if bgr is None or bgr.shape != (k.height, k.width, 3):
+            raise FrameFileError(f"{png}: frame {i}'s colour does not decode to an RGB {k.height} x {k.width} image")
+        return np.ascontiguousarray(bgr[:, :, ::-1])
 
     def raw(self, i: int) -> np.ndarray:
         """Frame ``i``'s raw depth units (uint16, 0 = invalid), as recorded."""
@@ -485,10 +566,14 @@ class FrameFileReader(_RecordingReader):
                                  f"{self.intrinsics.height} x {self.intrinsics.width} image")
         return units
 
-    def frame(self, i: int) -> DepthFrame:
+    def frame(self, i: int, color: bool = True) -> DepthFrame:
+        """Frame ``i`` in metres, with its colour where it was recorded with one (``color`` False:
+        depth only, as from a camera without colour)."""
         units = self.raw(i)
         e = self._entries[i]
-        return DepthFrame(units_to_metres(units, self.depth_scale), self.intrinsics, e.timestamp, e.T_base_camera)
+        image = self.color(i) if color else None
+        return DepthFrame(units_to_metres(units, self.depth_scale), self.intrinsics, e.timestamp, e.T_base_camera,
+                          color=image, color_timestamp=e.color_timestamp if image is not None else None)
 
 
 def read_frame_file(path: str | os.PathLike) -> list[DepthFrame]:
@@ -531,7 +616,8 @@ class RecordingDepthCamera(_RecordingCamera, DepthCamera):
     intrinsics are known only once the camera is connected (a real camera). ``pose_of_tcp``, when
     given, supplies the arm's T_base_tcp at each read for the frame's line. A camera that keeps
     ``last_units`` (the raw z16 image of its last read) in the recording's ``depth_scale`` is
-    recorded from those units, exactly as it sent them."""
+    recorded from those units, exactly as it sent them. A frame's colour (an RGB-D camera's) is
+    recorded beside its depth."""
 
     camera: DepthCamera
 
@@ -583,7 +669,7 @@ class RecordingDepthCamera(_RecordingCamera, DepthCamera):
         tcp = self._tcp()
         raw = self.camera.last_units
         if raw is not None and self.camera.depth_scale == self.writer.depth_scale:
-            self.writer.append_units(raw, 0, frame.timestamp, frame.T_base_camera, tcp)
+            self.writer.append_units(raw, 0, frame.timestamp, frame.T_base_camera, tcp, frame.color, frame.color_timestamp)
         else:
             self.writer.append(frame, tcp)
         return frame

@@ -2,7 +2,9 @@
 :mod:`npmo.drivers.frame_file`): depth (:class:`RecordedDepthCamera`) and colour
 (:class:`RecordedColorCamera`), for tests, and for rerunning perception or a calibration's solve
 on frames a workcell saw. Both are a ``_RecordedCamera``: opening, playback order and the
-``at_end`` rule live there, once."""
+``at_end`` rule live there, once. A depth recording made from an RGB-D camera replays its frames
+with their colour (``DepthFrame.color``); ``color=False`` replays the depth alone, as a camera
+without colour would give it."""
 
 from __future__ import annotations
 
@@ -75,19 +77,31 @@ class _RecordedCamera:
         reader = self._open()
         if self._next >= len(reader):
             return self._past_the_end()
-        self._last = reader.frame(self._next)
+        self._last = self._frame(reader, self._next)
         self._next += 1
         return self._last
+
+    def _frame(self, reader: Any, i: int) -> Any:
+        """Frame ``i`` of ``reader``, as this camera serves it."""
+        return reader.frame(i)
 
 
 class RecordedDepthCamera(_RecordedCamera, DepthCamera):
     """Serves a recording's frames in order, with the recorded intrinsics and timestamps.
 
     Past the last frame, ``at_end="hold"`` keeps returning the last one (a camera looking at a
-    scene that no longer changes); ``at_end="error"`` raises a DriverError."""
+    scene that no longer changes); ``at_end="error"`` raises a DriverError. Frames recorded with
+    colour come with it; ``color=False`` serves depth only."""
 
     _reader_type = FrameFileReader
     _reader: FrameFileReader | None
+
+    def __init__(self, path: str | os.PathLike, at_end: str = "hold", color: bool = True):
+        super().__init__(path, at_end)
+        self.with_color = bool(color)
+
+    def _frame(self, reader: Any, i: int) -> DepthFrame:
+        return reader.frame(i, color=self.with_color)
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
@@ -107,7 +121,7 @@ class RecordedDepthCamera(_RecordedCamera, DepthCamera):
         reader = self._open()
         if self._next >= len(reader):
             return self._past_the_end()
-        return reader.frame(self._next)
+        return self._frame(reader, self._next)
 
 
 class RecordedColorCamera(_RecordedCamera, ColorCamera):

@@ -12,6 +12,7 @@ What lies where in the file (entity paths; "static" is shown on every timeline):
 | ``world/grid`` | the grid's outline on the table | static |
 | ``world/camera`` | the camera's pose ``T_base_cam`` (optical frame: x right, y down, z forward) | cycle, wall_time |
 | ``world/camera/depth`` | pinhole intrinsics + depth image (metres) | cycle, wall_time |
+| ``world/camera/depth/color`` | the colour aligned to the depth (RGB), where the frame has one | cycle, wall_time |
 | ``world/points`` | the depth frame's points in the base frame (subsampled, <= ~20k) | cycle, wall_time |
 | ``world/action/path`` | the push path in the base frame | cycle, wall_time |
 | ``world/tcp/commanded``, ``world/tcp/measured`` | TCP paths | cycle, wall_time |
@@ -99,7 +100,10 @@ def blueprint() -> rrb.Blueprint:
             ),
             rrb.Vertical(
                 layouts,
-                rrb.Spatial2DView(origin="world/camera/depth", name="depth"),
+                rrb.Horizontal(
+                    rrb.Spatial2DView(origin="world/camera/depth", contents=["$origin"], name="depth"),
+                    rrb.Spatial2DView(origin="world/camera/depth", contents=["$origin/color"], name="colour"),
+                ),
                 rrb.TextLogView(origin="/", contents=["cycle/transitions", "action"], name="transitions and actions"),
                 rrb.Tabs(
                     rrb.TextDocumentView(origin="session/info", name="session"),
@@ -208,14 +212,19 @@ class SessionRecorder:
             self._rec.flush()
 
     @_timed
-    def depth(self, depth_m: np.ndarray, fx: float, fy: float, cx: float, cy: float, T_base_cam: np.ndarray) -> None:
-        """The camera's pose, intrinsics and depth image, and the frame's points in the base frame."""
+    def depth(self, depth_m: np.ndarray, fx: float, fy: float, cx: float, cy: float, T_base_cam: np.ndarray,
+              color: np.ndarray | None = None) -> None:
+        """The camera's pose, intrinsics and depth image, the colour aligned to it (``color``, RGB
+        uint8 of the depth's size, where the frame has one) and the frame's points in the base frame."""
         self._check_open()
         depth = np.asarray(depth_m, dtype=np.float32)
         if depth.ndim != 2:
             raise ValueError(f"a depth frame must be (H, W) metres, got {depth.shape}")
-        T = _pose(T_base_cam, "T_base_cam")
         h, w = depth.shape
+        image = None if color is None else np.asarray(color)
+        if image is not None and (image.dtype != np.uint8 or image.shape != (h, w, 3)):
+            raise ValueError(f"a depth frame's colour must be ({h}, {w}, 3) uint8 RGB, got {image.dtype} {image.shape}")
+        T = _pose(T_base_cam, "T_base_cam")
         self._stamp()
         rec = self._rec
         rec.log("world/camera", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
@@ -223,6 +232,8 @@ class SessionRecorder:
                 rr.Pinhole(focal_length=[float(fx), float(fy)], principal_point=[float(cx), float(cy)], width=w, height=h,
                            image_plane_distance=0.1),
                 rr.DepthImage(depth, meter=1.0))
+        if image is not None:  # in the depth's image plane (the same pinhole: colour aligned to depth)
+            rec.log("world/camera/depth/color", rr.Image(image, color_model="RGB"))
         points = depth_points(depth, fx, fy, cx, cy, T)
         rec.log("world/points", rr.Points3D(points, colors=_height_colours(points[:, 2]), radii=0.0015))
 

@@ -36,7 +36,8 @@ class Recorder(Protocol):
 
     def transition(self, source: str, target: str, reason: str) -> None: ...
 
-    def depth(self, depth_m: np.ndarray, fx: float, fy: float, cx: float, cy: float, T_base_cam: np.ndarray) -> None: ...
+    def depth(self, depth_m: np.ndarray, fx: float, fy: float, cx: float, cy: float, T_base_cam: np.ndarray,
+              color: np.ndarray | None = None) -> None: ...
 
     def layouts(self, *, target: np.ndarray, perceived: np.ndarray | None = None,
                 predicted: np.ndarray | None = None) -> None: ...
@@ -59,7 +60,8 @@ class NullRecorder:
     def transition(self, source: str, target: str, reason: str) -> None:
         pass
 
-    def depth(self, depth_m: np.ndarray, fx: float, fy: float, cx: float, cy: float, T_base_cam: np.ndarray) -> None:
+    def depth(self, depth_m: np.ndarray, fx: float, fy: float, cx: float, cy: float, T_base_cam: np.ndarray,
+              color: np.ndarray | None = None) -> None:
         pass
 
     def layouts(self, *, target: np.ndarray, perceived: np.ndarray | None = None,
@@ -202,7 +204,7 @@ class CycleLog:
     def depth(self, frame: DepthFrame, T_base_cam: np.ndarray) -> None:
         k = frame.intrinsics
         with self._record_stage():
-            self.recorder.depth(frame.depth, k.fx, k.fy, k.cx, k.cy, T_base_cam)
+            self.recorder.depth(frame.depth, k.fx, k.fy, k.cx, k.cy, T_base_cam, color=frame.color)
 
     def layouts(self, target: np.ndarray, perceived: np.ndarray | None, predicted: np.ndarray | None) -> None:
         with self._record_stage():
