@@ -106,7 +106,7 @@ def twin_targets(problem: Problem, poses: Sequence[ContinuousPose], cell_size: f
     groups: dict[tuple, list[int]] = {}
     for i, shape in enumerate(problem.shapes):
         groups.setdefault(tuple(sorted(map(tuple, shape))), []).append(i)
-    out = [tuple(int(v) for v in t) for t in problem.target]
+    out = [_grid_pose(t) for t in problem.target]
     for members in groups.values():
         if len(members) < 2:
             continue
@@ -119,8 +119,12 @@ def twin_targets(problem: Problem, poses: Sequence[ContinuousPose], cell_size: f
 
         rows, cols = linear_sum_assignment(np.array([[cost(i, j) for j in members] for i in members]))
         for r_, c_ in zip(rows, cols):
-            out[members[r_]] = tuple(int(v) for v in problem.target[members[c_]])
-    return out  # type: ignore[return-value]
+            out[members[r_]] = _grid_pose(problem.target[members[c_]])
+    return out
+
+
+def _grid_pose(p: Sequence[int]) -> tuple[int, int, int]:
+    return (int(p[0]), int(p[1]), int(p[2]))
 
 
 def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None = None,
