@@ -1,23 +1,30 @@
-"""One depth frame to the planner's layout, as stages with typed products:
+"""One look (an RGB-D frame, and any more views of the same look) to the planner's layout, as
+stages with typed products:
 
-1. ``evidence``: the frame's flat points binned on the extended grid (``HeightMap``), and what the
-   camera saw where the map saw nothing (``FrameEvidence``);
-2. ``segmentation``: the cells on top of something, cut into segments (``Segmentation``);
+0. ``frame_checks``: a frame unfit to perceive from is said so in one line, and nothing is placed;
+1. ``evidence`` + ``fusion``: every view's flat points binned on the extended grid and added into one
+   ``HeightMap``, and what the cameras saw where the map saw nothing (``FrameEvidence``);
+   ``view_evidence``: each view's pixels as ray evidence at the top plane and colour classes;
+2. ``segmentation``: the cells on top of something, cut into segments, apart where colours differ;
 3. ``fitting``: template matches of the objects to the segments (alone, touching, in what is left:
    ``single_fits``, ``touching`` + ``joint_fit``, ``residual_search``) -> ``FittedPoses``;
-4. ``report``: grid poses, confidences, the layout and diagnostics -> ``PerceptionResult``.
+4. ``subcell``: each found object's continuous pose fitted to every view's pixels -> ``SubcellFit``;
+5. ``report``: grid poses rounded from the continuous ones, confidences, the layout and diagnostics,
+   and ``view_requests``: where a closer look would help -> ``PerceptionResult``.
 
 ``Perceiver(problem, workspace)`` holds what does not change between frames (``SceneModel``: the
-scenario's shapes and walls, their coverage templates, the grid's placement); ``perceive(frame,
-T_base_cam)`` runs the stages on one thread. ``problem`` is the scenario perception is told about:
-its objects (shapes, names), its walls and its target poses (the preferred one among rotation bins
-that look the same, so an object sitting at its target reads as at its target).
+scenario's shapes, colours and walls, their coverage templates, the grid's placement);
+``perceive(frame, T_base_cam, prior, extra_views)`` runs the stages on one thread. ``problem`` is
+the scenario perception is told about: its objects (shapes, names, colours), its walls and its
+target poses (the preferred one among rotation bins that look the same, so an object sitting at
+its target reads as at its target).
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -30,6 +37,8 @@ from .config import PerceptionConfig
 from .evidence import frame_height_map, seen_at_top_height
 from .fit_context import FitContext
 from .fitting import fit_poses
+from .frame_checks import frame_problem
+from .fusion import fuse_evidence, fuse_height_maps
 from .height_map import camera_to_grid
 from .kernels import warm_up
 from .matching import MatchConfig
@@ -38,7 +47,9 @@ from .result import Diagnostic, DiagnosticKind, ObjectEstimate, PerceptionResult
 from .scene_model import SceneModel
 from .segmentation import dominant_classes, segment
 from .subcell import body_model, refine_poses
+from .table_plane import TablePlane
 from .view_evidence import stack_views, view_evidence
+from .view_requests import points_to_look_at
 
 __all__ = ["Diagnostic", "DiagnosticKind", "MatchConfig", "ObjectEstimate", "PerceptionConfig", "PerceptionResult",
            "Perceiver"]
@@ -56,17 +67,25 @@ class Perceiver:
         self.scene = SceneModel.build(problem, config)
         self.bodies = [body_model(shape, problem.cell_size) for shape in problem.shapes]
 
-    def perceive(self, frame: DepthFrame, T_base_cam: np.ndarray, prior: list[Pose | None] | None = None) -> PerceptionResult:
-        """Perceive ``frame`` taken from ``T_base_cam``; ``prior`` (optional) is where the objects are
-        expected (e.g. the plan's prediction), used only to break ties between equal fits."""
+    def perceive(self, frame: DepthFrame, T_base_cam: np.ndarray, prior: list[Pose | None] | None = None,
+                 extra_views: Sequence[tuple[DepthFrame, np.ndarray]] = ()) -> PerceptionResult:
+        """Perceive ``frame`` taken from ``T_base_cam``, fused with ``extra_views`` (more frames of the
+        same look, each with its camera pose: closer views, views from above); ``prior`` (optional) is
+        where the objects are expected (e.g. the plan's prediction), used only to break ties."""
         cfg, scene, cell_size = self.config, self.scene, self.workspace.cell_size
         clock = _StageClock()
-        T_grid_cam = camera_to_grid(self.workspace.T_base_grid, T_base_cam)
-        height_map = frame_height_map(frame, T_grid_cam, scene, cell_size, cfg)
+        frames = [(frame, camera_to_grid(self.workspace.T_base_grid, T_base_cam))]
+        frames += [(f, camera_to_grid(self.workspace.T_base_grid, t)) for f, t in extra_views]
+        for k, (f, _) in enumerate(frames):
+            problem = frame_problem(f)
+            if problem is not None:
+                return bad_frame_result(scene, ("" if k == 0 else f"view {k + 1}: ") + problem)
+        maps = [frame_height_map(f, t, scene, cell_size, cfg) for f, t in frames]
+        height_map = fuse_height_maps(maps)
         clock.lap("height_map")
-        evidence = seen_at_top_height(frame, T_grid_cam, height_map, scene, cell_size, cfg)
-        views = [view_evidence(frame, T_grid_cam, height_map.plane, scene.problem.grid_size, cell_size,
-                               cfg.object_height_m, cfg.height, scene.colors)]
+        evidence = fuse_evidence(height_map, [seen_at_top_height(f, t, height_map, scene, cell_size, cfg) for f, t in frames])
+        views = [view_evidence(f, t, m.plane, scene.problem.grid_size, cell_size, cfg.object_height_m, cfg.height, scene.colors)
+                 for (f, t), m in zip(frames, maps)]
         clock.lap("pixels")
         segmentation = segment(height_map, scene.walls, cfg.top_fraction, cfg.min_top_points, evidence.hidden,
                                dominant_classes(sum(v.class_votes for v in views)))
@@ -78,8 +97,20 @@ class Perceiver:
         clock.lap("subcell")
         result = report(scene, evidence, segmentation, fitted, expectation, cfg, cell_size, subcell,
                         with_color=any(v.has_color for v in views))
+        look_at = points_to_look_at(result, scene, expectation, cell_size, cfg.low_confidence)
         clock.lap("result")
-        return replace(result, timings_ms=clock.timings())
+        return replace(result, timings_ms=clock.timings(), look_at=look_at, views=len(frames))
+
+
+def bad_frame_result(scene: SceneModel, problem: str) -> PerceptionResult:
+    """A look that placed nothing because its frame is unfit (``frame_checks``)."""
+    names = scene.problem.names
+    m = scene.problem.grid_size
+    occupancy = np.zeros((m, m), dtype=np.int8)
+    occupancy[scene.walls_grid] = 1
+    objects = tuple(ObjectEstimate(i, names[i], None, 0.0, float("nan"), float("nan")) for i in range(scene.num_objects))
+    return PerceptionResult(objects, None, (Diagnostic(DiagnosticKind.BAD_FRAME, problem),), TablePlane.calibrated(),
+                            occupancy, np.full((m, m), np.nan, dtype=np.float32))
 
 
 class _StageClock:

@@ -26,6 +26,7 @@ class DiagnosticKind(str, Enum):
     LOW_CONFIDENCE = "low_confidence"  # a pose whose fit is poor or barely better than another
     INVALID_LAYOUT = "invalid_layout"  # the poses overlap each other or a wall
     TABLE_PLANE = "table_plane"  # the fitted table disagrees with the calibration, or was not found
+    BAD_FRAME = "bad_frame"  # the frame cannot be perceived from (frame_checks): nothing was placed
 
 
 @dataclass(frozen=True)
@@ -75,6 +76,10 @@ class PerceptionResult:
     occupancy: np.ndarray  # (M, M) int8 like the planner's grid: 0 free, 1 wall, i + 2 object i
     height_map: np.ndarray  # (M, M) float32 mean height above the table of what is on a cell (nan: nothing seen)
     timings_ms: dict[str, float] = field(default_factory=dict)
+    # grid-frame points (x, y, m) where a view from straight above would settle what this look left in
+    # doubt (objects missing where expected, unsure, or blobs), most useful first
+    look_at: tuple[tuple[float, float], ...] = ()
+    views: int = 1  # frames fused into this result
 
     @property
     def ok(self) -> bool:
@@ -99,4 +104,5 @@ class PerceptionResult:
                 "diagnostics": [d.to_json() for d in self.diagnostics],
                 "plane": {"normal": self.plane.normal.tolist(), "offset": self.plane.offset, "fitted": self.plane.fitted,
                           "inliers": self.plane.inliers, "rms_m": self.plane.rms_m},
-                "timings_ms": {k: round(v, 3) for k, v in self.timings_ms.items()}}
+                "timings_ms": {k: round(v, 3) for k, v in self.timings_ms.items()},
+                "look_at": [[round(x, 5), round(y, 5)] for x, y in self.look_at], "views": self.views}

@@ -317,3 +317,45 @@ def test_layout_check_matches_the_problems_own_validation():
         else:
             assert checked_layout(perceiver.scene, poses) == want
     assert errors == 4
+
+
+@pytest.fixture(scope="module")
+def small_scene():
+    p = Problem(shapes=[rect(4, 3), rect(1, 8)], initial=[(20, 20, 0), (40, 30, 0)], target=[(5, 5, 0), (5, 20, 0)])
+    return Scene(p, seed=3)
+
+
+@pytest.mark.parametrize("damage, says", [
+    (lambda f: replace(f, color=f.color[::2, ::2]), "colour frame is 240x320, the depth 480x640"),
+    (lambda f: replace(f, color_timestamp=f.timestamp + 0.5), "colour frame taken 500 ms from the depth"),
+    (lambda f: replace(f, color_timestamp=None), "colour frame has no timestamp"),
+    (lambda f: replace(f, color=np.full_like(f.color, 255)), "colour frame saturated"),
+    (lambda f: replace(f, depth=np.where(np.arange(f.depth.shape[1]) < 50, np.nan, f.depth).astype(np.float32)),
+     "NaN or infinite pixels"),
+    (lambda f: replace(f, depth=np.zeros_like(f.depth)), "valid depth on 0 % of the pixels"),
+])
+def test_a_bad_frame_is_said_in_one_line_and_places_nothing(small_scene, damage, says):
+    s = small_scene
+    result = Perceiver(s.problem, s.cell.workspace).perceive(damage(s.frame), s.T_base_cam)
+    bad = result.of_kind(DiagnosticKind.BAD_FRAME)
+    assert len(bad) == 1 and bad[0].blocking and says in bad[0].message and "\n" not in bad[0].message, result.summary()
+    assert not result.ok and all(o.pose is None and o.continuous is None for o in result.objects)
+
+
+def test_a_frame_without_colour_is_perceived_on_depth_alone(small_scene):
+    s = small_scene
+    result = Perceiver(s.problem, s.cell.workspace).perceive(replace(s.frame, color=None, color_timestamp=None),
+                                                             s.T_base_cam)
+    assert result.ok and result.poses == tuple(s.truth()), result.summary()
+
+
+def test_a_view_from_above_is_fused_with_home(small_scene):
+    """The same look from home twice fuses into one result (two views) with the same poses, and a
+    second view with a bad frame is named as such."""
+    s = small_scene
+    perceiver = Perceiver(s.problem, s.cell.workspace)
+    fused = perceiver.perceive(s.frame, s.T_base_cam, extra_views=[(s.frame, s.T_base_cam)])
+    assert fused.views == 2 and fused.ok and fused.poses == tuple(s.truth()), fused.summary()
+    broken = replace(s.frame, color=s.frame.color[:10])
+    bad = perceiver.perceive(s.frame, s.T_base_cam, extra_views=[(broken, s.T_base_cam)]).of_kind(DiagnosticKind.BAD_FRAME)
+    assert bad and bad[0].message.startswith("view 2: colour frame is 10x640")
