@@ -113,7 +113,7 @@ def _inner(mask: np.ndarray) -> np.ndarray:
 
 def test_rendered_tops_read_as_their_colours():
     """Every palette colour's top within 4 degrees (RGB vector angle) of its nominal colour and
-    brighter than half of it, and at least 8 degrees from the rendered table (measured: 0.4 to 2.6
+    brighter than half of it, and at least 8 degrees from the rendered table (measured: 0.4 to 2.8
     and 9.3 degrees, light blue the closest to the grey table)."""
     n = len(DEFAULT_PALETTE)
     cell = SimWorkcell.build(_problem(n))
