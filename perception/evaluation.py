@@ -13,12 +13,14 @@ object without a sub-cell estimate is scored on the continuous pose its grid pos
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from npmo.calibration.continuous_pose import BIN_DEG, ContinuousPose, of_grid_pose, pose_error
+from npmo.calibration.workspace import shape_centre_offset
 from npmo.policies.footprint import FootprintTable
 from npmo.policies.problem import Pose, Problem
 
@@ -60,6 +62,7 @@ class LayoutScore:
     swaps: int
     iou: float
     missing: int
+    exact_truths: tuple[int, ...] = ()  # the objects (their true poses) some estimate matched exactly
 
 
 def occupancy(problem: Problem, poses) -> np.ndarray:
@@ -90,7 +93,8 @@ def score_layout(problem: Problem, perceived, truth) -> LayoutScore:
         for j in range(n):
             same[i, j] = k == true_keys[j]
     rows, cols = linear_sum_assignment(-same.astype(float))
-    exact = int(sum(same[i, j] for i, j in zip(rows, cols)))
+    exact_truths = tuple(sorted(int(j) for i, j in zip(rows, cols) if same[i, j]))
+    exact = len(exact_truths)
     fps = [set(map(tuple, _footprint(problem.shapes[j], tuple(truth[j])))) for j in range(n)]
     swaps = 0
     for i in range(n):
@@ -106,7 +110,7 @@ def score_layout(problem: Problem, perceived, truth) -> LayoutScore:
     p_occ, t_occ = occupancy(problem, perceived), occupancy(problem, truth)
     union = int(np.sum(p_occ | t_occ))
     iou = float(np.sum(p_occ & t_occ)) / union if union else 1.0
-    return LayoutScore(n, exact, swaps, iou, sum(p is None for p in perceived))
+    return LayoutScore(n, exact, swaps, iou, sum(p is None for p in perceived), exact_truths)
 
 
 # -- continuous poses and whole results -----------------------------------------------------------
@@ -164,10 +168,31 @@ class PerceptionScore:
     yaw_errors_deg: tuple[float, ...]
     no_continuous: int  # found objects without a sub-cell pose (scored on their grid pose's)
     unsure_splits: int  # MERGED diagnostics left blocking
+    near_boundary: int = 0  # objects whose true pose lies within the margins of a rounding boundary
+    exact_clear: int = 0  # exact poses among the other objects (pose_exact where rounding is unambiguous)
 
     @property
     def recall(self) -> float:
         return self.found / max(self.layout.objects, 1)
+
+
+# A true pose this near the line between two grid poses rounds either way under errors the goals allow
+# (the hard suite's goal medians: 0.5 mm, 0.5 degree); ``exact_clear`` leaves such objects out.
+BOUNDARY_MARGIN_M = 0.0005
+BOUNDARY_MARGIN_DEG = 0.5
+
+
+def near_rounding_boundary(shape, pose: ContinuousPose, cell_size: float, margin_m: float = BOUNDARY_MARGIN_M,
+                           margin_deg: float = BOUNDARY_MARGIN_DEG) -> bool:
+    """Whether ``pose`` lies within the margins of where its nearest grid pose changes (half a cell
+    between centres along x or y, half a rotation bin in yaw)."""
+    du, dv = shape_centre_offset(shape)
+
+    def to_half(value: float) -> float:  # distance from value to the nearest k + 0.5
+        return abs(value - math.floor(value) - 0.5)
+
+    return (to_half(pose.x_m / cell_size - du) * cell_size < margin_m or to_half(pose.y_m / cell_size - dv) * cell_size < margin_m
+            or to_half(pose.yaw_deg / BIN_DEG) * BIN_DEG < margin_deg)
 
 
 def score_result(problem: Problem, result: PerceptionResult, truth_poses: Sequence[Pose],
@@ -179,7 +204,10 @@ def score_result(problem: Problem, result: PerceptionResult, truth_poses: Sequen
     pos, yaw = continuous_errors(problem, objects, truth)
     no_continuous = sum(o.pose is not None and o.continuous is None for o in objects)
     unsure = sum(d.kind is DiagnosticKind.MERGED and d.blocking for d in result.diagnostics)
-    return PerceptionScore(layout, sum(o.pose is not None for o in objects), tuple(pos), tuple(yaw), no_continuous, unsure)
+    near = {j for j in range(problem.num_objects) if near_rounding_boundary(problem.shapes[j], truth[j], problem.cell_size)}
+    clear = sum(j not in near for j in layout.exact_truths)
+    return PerceptionScore(layout, sum(o.pose is not None for o in objects), tuple(pos), tuple(yaw), no_continuous, unsure,
+                           len(near), clear)
 
 
 def spread(values: Sequence[float], scale: float = 1.0, digits: int = 4) -> dict[str, float | None]:

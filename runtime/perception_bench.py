@@ -26,7 +26,8 @@ import numpy as np
 
 from npmo.drivers.types import DepthFrame
 from npmo.perception.camera_pose import CameraPoseFromArm
-from npmo.perception.evaluation import PerceptionScore, score_layout, score_result, spread
+from npmo.perception.evaluation import (BOUNDARY_MARGIN_DEG, BOUNDARY_MARGIN_M, PerceptionScore, score_layout, score_result,
+                                        spread)
 from npmo.perception.pipeline import Perceiver
 from npmo.perception.result import PerceptionResult
 from npmo.policies.generator import generate_problem
@@ -40,7 +41,7 @@ from .hard_layouts import KINDS, MAX_OBJECTS, MIN_OBJECTS, hard_layout
 
 SUITES = ("standard", "hard")
 NOISE_SCALES = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0)
-HARD_NOISE_SCALES = (0.0, 2.0, 4.0)  # the hard sweep (each a fused look per layout); x1 is the run itself
+HARD_NOISE_SCALES = (0.0, 1.0, 2.0, 4.0)  # the hard sweep (each a fused look per layout; x1: the run's own look)
 SETTLE_S = 0.2  # s of physics after placing a hard layout (objects come to rest; the truth is read after)
 Progress = Callable[[dict], None] | None
 
@@ -53,7 +54,8 @@ def _depth_only_camera(cell: SimWorkcell) -> SimDepthCamera:
 def _new_figures(score: PerceptionScore) -> dict:
     """The keys both suites add per layout (the hard suite's figures)."""
     return {"recall": round(score.recall, 6), "found": score.found, "unsure_splits": score.unsure_splits,
-            "no_continuous": score.no_continuous, "position_error_mm": spread(score.position_errors_m, 1e3),
+            "no_continuous": score.no_continuous, "near_boundary": score.near_boundary, "exact_clear": score.exact_clear,
+            "position_error_mm": spread(score.position_errors_m, 1e3),
             "yaw_error_deg": spread(score.yaw_errors_deg)}
 
 
@@ -106,6 +108,9 @@ def _pooled(results: list[dict], latencies: list[float]) -> dict:
     return {
         "objects": objects,
         "pose_exact": sum(r["pose_exact"] for r in results) / max(objects, 1),
+        # pose_exact among the objects whose true pose is not within the margins of a rounding boundary
+        "pose_exact_clear": sum(r["exact_clear"] for r in results) / max(objects - sum(r["near_boundary"] for r in results), 1),
+        "near_boundary": sum(r["near_boundary"] for r in results),
         "recall": sum(r["found"] for r in results) / max(objects, 1),
         "iou_mean": float(np.mean([r["iou"] for r in results])) if results else 0.0,
         "identity_swaps": sum(r["identity_swaps"] for r in results),
@@ -273,8 +278,8 @@ def run_hard_suite(layouts: int, seed: int, sweep: bool = True, progress: Progre
             look = take_look(perceiver, views, DepthNoise(), np.random.default_rng([seed, k, 1]))
             score = _score(layout, look, truth)
             for s in sweeper.rows:
-                swept = take_look(perceiver, views, scaled_noise(s), np.random.default_rng([seed, k, 2]))
-                sweeper.add(s, _score(layout, swept, truth), swept.views)
+                swept = look if s == 1.0 else take_look(perceiver, views, scaled_noise(s), np.random.default_rng([seed, k, 2]))
+                sweeper.add(s, score if s == 1.0 else _score(layout, swept, truth), swept.views)
         latencies.append(look.latency_ms)
         frame_latencies.append(look.frame_latency_ms)
         errors[layout.kind][0].extend(score.position_errors_m)
@@ -325,6 +330,8 @@ def format_hard_suite(r: dict) -> str:
         f"{'RGB-D' if r['color'] else 'depth only'}, load average {r['load_average'][0]:.2f}, {r['runtime_s']:.0f} s",
         f"recall (objects found / present)     {r['recall'] * 100:7.2f} %   goal 100 %",
         f"pose exact (nearest grid pose)       {r['pose_exact'] * 100:7.2f} %   goal >= 99.5 %",
+        f"  away from rounding boundaries      {r['pose_exact_clear'] * 100:7.2f} %   ({r['near_boundary']} objects lie within "
+        f"{BOUNDARY_MARGIN_M * 1e3:g} mm or {BOUNDARY_MARGIN_DEG:g} deg of one)",
         _spread_line("position error", r["position_error_mm"], "mm", "median <= 0.5, p95 <= 1.5"),
         _spread_line("yaw error", r["yaw_error_deg"], "deg", "median <= 0.5, p95 <= 2"),
         f"objects without a sub-cell pose      {r['no_continuous']:7d}     (scored on their grid pose)",

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose
-from npmo.perception.evaluation import continuous_errors, score_result, spread, turn_between
+from npmo.perception.evaluation import continuous_errors, near_rounding_boundary, score_result, spread, turn_between
 from npmo.perception.result import Diagnostic, DiagnosticKind, ObjectEstimate, PerceptionResult
 from npmo.perception.table_plane import TablePlane
 from npmo.policies.problem import Problem
@@ -57,6 +57,16 @@ def test_score_result_on_a_synthetic_layout():
     assert score.no_continuous == 1 and score.unsure_splits == 1
     assert score.position_errors_m == pytest.approx((1e-4, 0.0), abs=1e-12)
     assert score.yaw_errors_deg == pytest.approx((1.0, 1.0))
+    assert score.near_boundary == 0 and score.exact_clear == 2
+
+
+def test_near_rounding_boundary():
+    g = of_grid_pose(RECT, (5, 5, 0), C)  # RECT's centre lies on a cell corner (even sides)
+    assert not near_rounding_boundary(RECT, g, C)
+    assert near_rounding_boundary(RECT, ContinuousPose(g.x_m + C / 2 - 4e-4, g.y_m, 0.0), C)  # 0.4 mm short of half a cell
+    assert not near_rounding_boundary(RECT, ContinuousPose(g.x_m + C / 2 - 6e-4, g.y_m, 0.0), C)
+    assert near_rounding_boundary(RECT, ContinuousPose(g.x_m, g.y_m, 7.2), C)  # 0.3 deg from 7.5
+    assert not near_rounding_boundary(RECT, ContinuousPose(g.x_m, g.y_m, 6.8), C)
 
 
 def test_congruent_objects_swapped_are_scored_on_the_body_they_stand_for():
