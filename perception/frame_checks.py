@@ -19,6 +19,7 @@ from npmo.drivers.types import DepthFrame
 MAX_COLOR_DELAY_S = 0.02  # colour exposed further than this from the depth is not the same instant
 MIN_VALID_SHARE = 0.3  # of the pixels the grid covers, at least this share must have depth
 MAX_SATURATED_SHARE = 0.5  # at most this share of colour pixels clipped at 255 (or at 0) in every channel
+SATURATION_STRIDE = 4  # counted on every 4th pixel of every 4th row (a share needs no more)
 
 
 def frame_problem(frame: DepthFrame, window: tuple[int, int, int, int] | None = None) -> str | None:
@@ -56,8 +57,8 @@ def _color_problem(frame: DepthFrame, shape: tuple[int, ...]) -> str | None:
     if delay > MAX_COLOR_DELAY_S:
         return (f"colour frame taken {delay * 1000:.0f} ms from the depth (at most {MAX_COLOR_DELAY_S * 1000:.0f} ms): "
                 "not the same instant")
-    clipped = np.all(color >= 255, axis=2) | np.all(color <= 0, axis=2)
-    share = float(np.mean(clipped))
+    sample = color[::SATURATION_STRIDE, ::SATURATION_STRIDE]
+    share = float(np.mean((sample.min(axis=2) >= 255) | (sample.max(axis=2) <= 0)))
     if share > MAX_SATURATED_SHARE:
         return f"colour frame saturated: {100 * share:.0f} % of the pixels clipped (check exposure and lighting)"
     return None

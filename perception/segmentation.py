@@ -120,18 +120,21 @@ def dominant_classes(votes: np.ndarray, min_votes: int = 3, share: float = 0.6) 
 
 def fill_unknown_classes(classes: np.ndarray, cells: np.ndarray, rounds: int = 3) -> np.ndarray:
     """Unknown (-1) cells of ``cells`` take the most common known class among their 4 neighbours in
-    ``cells``, for ``rounds`` rounds (what stays unknown is a class of its own)."""
-    out = classes.copy()
-    e = out.shape[0]
+    ``cells`` (ties: the lowest class), for ``rounds`` rounds (what stays unknown is a class of its own)."""
+    out = np.where(cells, classes, -1)
+    count = int(out.max()) + 1
+    if count <= 0:
+        return out
     for _ in range(rounds):
-        todo = np.argwhere(cells & (out < 0))
-        if len(todo) == 0:
+        todo = cells & (out < 0)
+        if not todo.any():
             break
-        new = out.copy()
-        for x, y in todo:
-            near = [out[a, b] for a, b in ((x - 1, y), (x + 1, y), (x, y - 1), (x, y + 1))
-                    if 0 <= a < e and 0 <= b < e and cells[a, b] and out[a, b] >= 0]
-            if near:
-                new[x, y] = max(set(near), key=near.count)
-        out = new
+        padded = np.pad(out, 1, constant_values=-1)
+        votes = np.zeros(out.shape + (count,), dtype=np.int16)
+        for near in (padded[:-2, 1:-1], padded[2:, 1:-1], padded[1:-1, :-2], padded[1:-1, 2:]):
+            known = near >= 0
+            votes[known, near[known]] += 1
+        best = votes.argmax(axis=2)
+        fill = todo & (votes.max(axis=2) > 0)
+        out = np.where(fill, best, out)
     return out

@@ -22,14 +22,16 @@ from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose
 from .color_classes import ColorClasses
 from .fitting import FittedPoses
 from .scene_model import SceneModel
-from .subcell_kernels import Body, Neighbours, SearchSteps, ViewStack, score_pose, search_pose
+from .subcell_kernels import Body, Neighbours, SearchSteps, ViewStack, score_falls, search_pose
 
 SAMPLES_PER_CELL = 6  # per side: 36 sample points on each cell of a top face
 BAND_M = 0.003  # only points this near the outline are sampled (a fit starts within half a cell)
 MIN_SEEN_SHARE = 0.25  # of a body's samples, this share must be seen (by some view) to refine it
 NEAR_MARGIN_M = 0.003  # bodies whose bounding circles come this close are neighbours
 PASSES = 2
-STEPS = SearchSteps(start_m=0.0015, start_rad=math.radians(3.0), min_m=0.00004, min_rad=math.radians(0.05), max_rounds=8)
+STEPS = SearchSteps(start_m=0.001, start_rad=math.radians(2.0), min_m=0.00006, min_rad=math.radians(0.06), max_rounds=8)
+# the second pass starts where the first ended, beside neighbours that moved a fraction of a millimetre
+SETTLE_STEPS = STEPS._replace(start_m=STEPS.start_m / 4, start_rad=STEPS.start_rad / 4)
 CURVATURE_STEP_M = 0.0003  # the score's curvature is measured this far (and CURVATURE_STEP_RAD) from the optimum
 CURVATURE_STEP_RAD = math.radians(0.5)
 
@@ -97,18 +99,11 @@ def _neighbours(i: int, poses: dict[int, tuple[float, float, float]], bodies: li
 
 def _sigma(pose: tuple[float, float, float], best: float, body: Body, views: ViewStack,
            neighbours: Neighbours) -> tuple[float, float]:
-    """(sigma_xy m, sigma_yaw rad) from the score's fall-off around the optimum."""
-    def fall(axis: int, step: float) -> float:
-        drops = []
-        for sign in (-1.0, 1.0):
-            q = list(pose)
-            q[axis] += sign * step
-            drops.append(best - score_pose((q[0], q[1], q[2]), body, views, neighbours)[0])
-        return max(float(np.mean(drops)), 1e-6)
-
-    kx = 2 * fall(0, CURVATURE_STEP_M) / CURVATURE_STEP_M ** 2
-    ky = 2 * fall(1, CURVATURE_STEP_M) / CURVATURE_STEP_M ** 2
-    kr = 2 * fall(2, CURVATURE_STEP_RAD) / CURVATURE_STEP_RAD ** 2
+    """(sigma_xy m, sigma_yaw rad) from the score's fall-off around the optimum (its curvature, read as
+    that of a log-likelihood)."""
+    falls = np.maximum(score_falls(pose, best, body, views, neighbours, CURVATURE_STEP_M, CURVATURE_STEP_RAD), 1e-6)
+    kx, ky = 2 * falls[0] / CURVATURE_STEP_M ** 2, 2 * falls[1] / CURVATURE_STEP_M ** 2
+    kr = 2 * falls[2] / CURVATURE_STEP_RAD ** 2
     return math.sqrt(1.0 / kx + 1.0 / ky), 1.0 / math.sqrt(kr)
 
 
@@ -129,7 +124,8 @@ def refine_poses(scene: SceneModel, bodies: list[BodyModel], fitted: FittedPoses
                 continue
             body = Body(bodies[i].samples, colors.object_class[i] if colors is not None else -1)
             neighbours = _neighbours(i, poses, bodies, cell_size)
-            found = search_pose(poses[i], body, views, neighbours, STEPS)
+            steps = STEPS if round_ == 0 else SETTLE_STEPS
+            found = search_pose(poses[i], body, views, neighbours, steps)
             share = min(1.0, found.seen / max(1, len(body.samples)))
             seen[i] = share
             if share < MIN_SEEN_SHARE:

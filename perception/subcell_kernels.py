@@ -58,14 +58,29 @@ class Body(NamedTuple):
 
 
 @njit(cache=True)
-def _inside_neighbour(px, py, nposes, bitmaps, halves, cell):
+def _camera_affine(rots, trans, planes, top_h):
+    """(V, 3, 3): per view, camera coordinates of the top-plane point above grid (x, y) as
+    ``A @ (x, y, 1)`` (the plane's height folded in: z = (top_h - d - n0 x - n1 y) / n2)."""
+    out = np.zeros((rots.shape[0], 3, 3))
+    for v in range(rots.shape[0]):
+        n0, n1, n2, d = planes[v, 0], planes[v, 1], planes[v, 2], planes[v, 3]
+        zx, zy, z0 = -n0 / n2, -n1 / n2, (top_h - d) / n2
+        for r in range(3):
+            out[v, r, 0] = rots[v, r, 0] + rots[v, r, 2] * zx
+            out[v, r, 1] = rots[v, r, 1] + rots[v, r, 2] * zy
+            out[v, r, 2] = rots[v, r, 2] * z0 + trans[v, r]
+    return out
+
+
+@njit(cache=True)
+def _inside_neighbour(px, py, nposes, trig, bitmaps, halves, cell):
     for j in range(nposes.shape[0]):
         dx = px - nposes[j, 0]
         dy = py - nposes[j, 1]
-        c = np.cos(nposes[j, 2])
-        s = np.sin(nposes[j, 2])
-        a = c * dx + s * dy + halves[j, 0]
-        b = -s * dx + c * dy + halves[j, 1]
+        if dx * dx + dy * dy > trig[j, 2]:
+            continue
+        a = trig[j, 0] * dx + trig[j, 1] * dy + halves[j, 0]
+        b = -trig[j, 1] * dx + trig[j, 0] * dy + halves[j, 1]
         if a < 0.0 or b < 0.0:
             continue
         ia = int(a / cell)
@@ -79,6 +94,12 @@ def _inside_neighbour(px, py, nposes, bitmaps, halves, cell):
 def _score(x, y, yaw, samples, my_class, views, neighbours):
     support, free, classes, sizes, origins, intr, rots, trans, planes, top_h = views
     nposes, bitmaps, halves, cell = neighbours
+    cam = _camera_affine(rots, trans, planes, top_h)
+    trig = np.empty((nposes.shape[0], 3))
+    for j in range(nposes.shape[0]):
+        trig[j, 0] = np.cos(nposes[j, 2])
+        trig[j, 1] = np.sin(nposes[j, 2])
+        trig[j, 2] = halves[j, 0] * halves[j, 0] + halves[j, 1] * halves[j, 1]
     c = np.cos(yaw)
     s = np.sin(yaw)
     total = 0.0
@@ -86,17 +107,15 @@ def _score(x, y, yaw, samples, my_class, views, neighbours):
     for k in range(samples.shape[0]):
         gx = x + c * samples[k, 0] - s * samples[k, 1]
         gy = y + s * samples[k, 0] + c * samples[k, 1]
-        if nposes.shape[0] > 0 and _inside_neighbour(gx, gy, nposes, bitmaps, halves, cell):
+        if nposes.shape[0] > 0 and _inside_neighbour(gx, gy, nposes, trig, bitmaps, halves, cell):
             total -= 1.0
             continue
         for v in range(support.shape[0]):
-            n0, n1, n2, d = planes[v, 0], planes[v, 1], planes[v, 2], planes[v, 3]
-            gz = (top_h - d - n0 * gx - n1 * gy) / n2
-            cz = rots[v, 2, 0] * gx + rots[v, 2, 1] * gy + rots[v, 2, 2] * gz + trans[v, 2]
+            cz = cam[v, 2, 0] * gx + cam[v, 2, 1] * gy + cam[v, 2, 2]
             if cz <= 1e-3:
                 continue
-            cx = rots[v, 0, 0] * gx + rots[v, 0, 1] * gy + rots[v, 0, 2] * gz + trans[v, 0]
-            cy = rots[v, 1, 0] * gx + rots[v, 1, 1] * gy + rots[v, 1, 2] * gz + trans[v, 1]
+            cx = cam[v, 0, 0] * gx + cam[v, 0, 1] * gy + cam[v, 0, 2]
+            cy = cam[v, 1, 0] * gx + cam[v, 1, 1] * gy + cam[v, 1, 2]
             col = intr[v, 0] * cx / cz + intr[v, 2] - origins[v, 1]
             row = intr[v, 1] * cy / cz + intr[v, 3] - origins[v, 0]
             r0 = int(np.floor(row))
@@ -152,6 +171,25 @@ def _search(x, y, yaw, samples, my_class, views, neighbours, step_m, step_rad, m
     return x, y, yaw, best, seen, evals
 
 
+@njit(cache=True)
+def _falls(x, y, yaw, best, samples, my_class, views, neighbours, step_m, step_rad):
+    """The score's mean fall a step either side of (x, y, yaw), per axis."""
+    out = np.zeros(3)
+    for axis in range(3):
+        total = 0.0
+        for sign in (-1.0, 1.0):
+            nx, ny, nyaw = x, y, yaw
+            if axis == 0:
+                nx = x + sign * step_m
+            elif axis == 1:
+                ny = y + sign * step_m
+            else:
+                nyaw = yaw + sign * step_rad
+            total += best - _score(nx, ny, nyaw, samples, my_class, views, neighbours)[0]
+        out[axis] = total / 2.0
+    return out
+
+
 class SearchSteps(NamedTuple):
     start_m: float  # first step of x and y
     start_rad: float  # first step of yaw
@@ -183,3 +221,11 @@ def search_pose(start: tuple[float, float, float], body: Body, views: ViewStack,
                   tuple(views), tuple(neighbours), steps.start_m, steps.start_rad, steps.min_m, steps.min_rad,
                   steps.max_rounds)
     return SearchResult(float(out[0]), float(out[1]), float(out[2]), float(out[3]), int(out[4]), int(out[5]))
+
+
+def score_falls(pose: tuple[float, float, float], best: float, body: Body, views: ViewStack, neighbours: Neighbours,
+                step_m: float, step_rad: float) -> np.ndarray:
+    """(3,) how much the score drops, on average, ``step_m`` either side in x and in y and ``step_rad``
+    either side in yaw from ``pose`` (whose score is ``best``)."""
+    return _falls(float(pose[0]), float(pose[1]), float(pose[2]), float(best), body.samples, int(body.color_class),
+                  tuple(views), tuple(neighbours), float(step_m), float(step_rad))

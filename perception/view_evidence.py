@@ -120,7 +120,9 @@ def _add_votes(votes: np.ndarray, rows: np.ndarray, cols: np.ndarray, found: np.
     cells = np.floor(grid / cell_size).astype(np.int64) + pad
     e = votes.shape[0]
     inside = (cells[:, 0] >= 0) & (cells[:, 0] < e) & (cells[:, 1] >= 0) & (cells[:, 1] < e)
-    np.add.at(votes, (cells[inside, 0], cells[inside, 1], found[inside].astype(np.int64)), 1)
+    c = votes.shape[2]
+    flat = (cells[inside, 0] * e + cells[inside, 1]) * c + found[inside].astype(np.int64)
+    votes += np.bincount(flat, minlength=e * e * c).reshape(votes.shape).astype(np.int32)
 
 
 def stack_views(views: list[ViewEvidence], top_height_m: float) -> ViewStack:
