@@ -29,6 +29,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from npmo.calibration.continuous_pose import of_grid_pose
 from npmo.calibration.workspace import Workspace
 from npmo.drivers.types import DepthFrame
 from npmo.policies.problem import Pose, Problem
@@ -71,7 +72,9 @@ class Perceiver:
                  extra_views: Sequence[tuple[DepthFrame, np.ndarray]] = ()) -> PerceptionResult:
         """Perceive ``frame`` taken from ``T_base_cam``, fused with ``extra_views`` (more frames of the
         same look, each with its camera pose: closer views, views from above); ``prior`` (optional) is
-        where the objects are expected (e.g. the plan's prediction), used only to break ties."""
+        where the objects are expected (e.g. the plan's prediction): it breaks ties between equal fits,
+        and an expected object the frame does not show clearly is kept there as long as nothing in the
+        frame contradicts it (``report.kept_where_expected``), with a confidence that says so."""
         cfg, scene, cell_size = self.config, self.scene, self.workspace.cell_size
         clock = _StageClock()
         frames = [(frame, camera_to_grid(self.workspace.T_base_grid, T_base_cam))]
@@ -93,7 +96,10 @@ class Perceiver:
         expectation = scene.expectation(prior, cfg.match.rotation_weight, cfg.match.rotation_cap_bins)
         fitted = fit_poses(FitContext.build(scene, evidence, segmentation, expectation, cfg.match))
         clock.lap("matching")
-        subcell = refine_poses(scene, self.bodies, fitted, stack_views(views, cfg.object_height_m), scene.colors, cell_size)
+        expected = {i: of_grid_pose(scene.problem.shapes[i], q, cell_size) for i, q in enumerate(prior or ())
+                    if q is not None and i not in fitted.fits}
+        subcell = refine_poses(scene, self.bodies, fitted, stack_views(views, cfg.object_height_m), scene.colors, cell_size,
+                               expected)
         clock.lap("subcell")
         result = report(scene, evidence, segmentation, fitted, expectation, cfg, cell_size, subcell,
                         with_color=any(v.has_color for v in views))

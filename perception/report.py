@@ -30,7 +30,15 @@ from .subcell import SubcellFit
 MISSING_OCCLUDED_SHARE = 0.5  # a missing object is "occluded or off the workspace" when this share of its area is unobserved
 CONFIDENCE_MARGIN_CELLS = 2.0  # a best pose this much mismatch (cells) better than the next is fully confident
 CERTAIN_SIGMAS = 2.0  # a sub-cell pose this many sigmas inside its grid pose rounds to it surely
-MERGED_CERTAINTY_SHARE = 0.5  # of that certainty, what counts for an object sharing its segment
+MERGED_CERTAINTY_SHARE = 0.5
+# An expected object the cell-level stages missed is kept when at most this share of its top is
+# contradicted (seen as table, another colour, a neighbour), and at most
+# TRACKED_MAX_CONTRADICTED_SEEN of what was seen of it: hidden (behind a wall, the tool), nothing can
+# say it left; seen as table where it should be, it left. Its confidence is at most TRACKED_CONFIDENCE
+# (its top seen in full), half that when none of its top was seen.
+TRACKED_MAX_CONTRADICTED = 0.05
+TRACKED_MAX_CONTRADICTED_SEEN = 0.25
+TRACKED_CONFIDENCE = 0.6  # of that certainty, what counts for an object sharing its segment
 COVERED_CELL_MIN = 0.5  # a body's cell counts for the segment under it when covered more than this
 
 
@@ -46,7 +54,10 @@ def report(scene: SceneModel, evidence: FrameEvidence, segmentation: Segmentatio
     sharing = Counter(fit.region for fit in fitted.fits.values() if fit.region >= 0)
     for i in range(scene.num_objects):
         fit = fitted.fits.get(i)
-        if fit is None:
+        sub = (subcell or {}).get(i)
+        if fit is None and sub is not None and kept_where_expected(sub):
+            estimate, found = _tracked(scene, i, sub, expectation.rotations[i], cell_size, twins[i])
+        elif fit is None:
             estimate, found = _missing(scene, i, unobserved, twins[i])
         else:
             estimate, found = _estimate(scene, i, fit, expectation.rotations[i], config, cell_size,
@@ -70,6 +81,30 @@ def report(scene: SceneModel, evidence: FrameEvidence, segmentation: Segmentatio
                                           tuple(scene.problem.names)))
     return PerceptionResult(tuple(objects), layout, tuple(diagnostics), height_map.plane, _occupancy(scene, poses),
                             height_map.grid_view(height_map.height).copy())
+
+
+def kept_where_expected(sub: SubcellFit) -> bool:
+    """Is an object the cell-level stages did not find, fitted from where it was expected, still there:
+    its evidence may be weak (hidden by a wall, the tool, a neighbour) but must not contradict it?"""
+    return (sub.tracked and sub.contradicted_share <= TRACKED_MAX_CONTRADICTED
+            and sub.contradicted_share <= TRACKED_MAX_CONTRADICTED_SEEN * sub.seen_share)
+
+
+def _tracked(scene: SceneModel, i: int, sub: SubcellFit, expected_rotation: int, cell_size: float,
+             twins: tuple[int, ...]) -> tuple[ObjectEstimate, list[Diagnostic]]:
+    """An object kept where it was expected (``kept_where_expected``): its grid pose rounded from the
+    fit, a confidence that says how little was seen, and a non-blocking diagnostic saying so."""
+    name, tpl = scene.problem.names[i], scene.templates[i]
+    x, y, r = rounded(scene.problem.shapes[i], sub.pose, cell_size)
+    canonical = tpl.canonical_rotation(r, expected_rotation)
+    pose = (x, y, canonical)
+    continuous = replace(sub.pose, yaw_deg=(sub.pose.yaw_deg + (canonical - r) * BIN_DEG) % 360.0)
+    confidence = TRACKED_CONFIDENCE * (1.0 + sub.supported_share) / 2.0
+    estimate = ObjectEstimate(i, name, pose, confidence, float("nan"), float("nan"), tpl.equivalent_rotations(canonical),
+                              tuple(scene.problem.names[j] for j in twins), -1, sub.seen_share, continuous)
+    why = (f"{name} kept where expected at {list(pose)}: {100 * sub.supported_share:.0f} % of its top seen, "
+           f"{100 * sub.contradicted_share:.0f} % against it")
+    return estimate, [Diagnostic(DiagnosticKind.LOW_CONFIDENCE, why, (name,), blocking=False)]
 
 
 def _missing(scene: SceneModel, i: int, unobserved: int, twins_of: tuple[int, ...]) -> tuple[ObjectEstimate, list[Diagnostic]]:

@@ -22,7 +22,7 @@ from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose
 from .color_classes import ColorClasses
 from .fitting import FittedPoses
 from .scene_model import SceneModel
-from .subcell_kernels import Body, Neighbours, SearchSteps, ViewStack, score_falls, search_pose
+from .subcell_kernels import Body, Neighbours, SearchResult, SearchSteps, ViewStack, score_falls, search_pose
 
 SAMPLES_PER_CELL = 6  # per side: 36 sample points on each cell of a top face
 BAND_M = 0.003  # only points this near the outline are sampled (a fit starts within half a cell)
@@ -74,6 +74,9 @@ class SubcellFit:
     pose: ContinuousPose
     seen_share: float  # of the body's samples, the share some view could tell something about
     refined: bool  # False: too little seen, the grid pose kept
+    tracked: bool = False  # fitted from where it was expected (the cell-level stages had not found it)
+    supported_share: float = 0.0  # of its samples, those seen clearly as its top
+    contradicted_share: float = 0.0  # those seen clearly as not its top (table, another colour, a neighbour)
 
 
 def _has_neighbours(i: int, poses: dict[int, tuple[float, float, float]], bodies: list[BodyModel]) -> bool:
@@ -108,15 +111,20 @@ def _sigma(pose: tuple[float, float, float], best: float, body: Body, views: Vie
 
 
 def refine_poses(scene: SceneModel, bodies: list[BodyModel], fitted: FittedPoses, views: ViewStack,
-                 colors: ColorClasses | None, cell_size: float) -> dict[int, SubcellFit]:
-    """Per object found, its continuous pose (grid frame) fitted to ``views``."""
+                 colors: ColorClasses | None, cell_size: float,
+                 expected: dict[int, ContinuousPose] | None = None) -> dict[int, SubcellFit]:
+    """Per object found, its continuous pose (grid frame) fitted to ``views``; and per object of
+    ``expected`` (objects the cell-level stages did not find, where the prior expects them) its fit
+    from there, marked ``tracked`` (the caller decides whether the evidence keeps it)."""
     shapes = scene.problem.shapes
     start: dict[int, tuple[float, float, float]] = {}
     for i, fit in fitted.fits.items():
         g = of_grid_pose(shapes[i], (fit.x - scene.pad, fit.y - scene.pad, fit.r), cell_size)
         start[i] = (g.x_m, g.y_m, math.radians(g.yaw_deg))
+    for i, q in (expected or {}).items():
+        start.setdefault(i, (q.x_m, q.y_m, math.radians(q.yaw_deg)))
     poses = dict(start)
-    seen: dict[int, float] = {}
+    found: dict[int, SearchResult] = {}
     sigmas: dict[int, tuple[float, float]] = {}
     for round_ in range(PASSES):
         for i in sorted(poses):
@@ -124,19 +132,19 @@ def refine_poses(scene: SceneModel, bodies: list[BodyModel], fitted: FittedPoses
                 continue
             body = Body(bodies[i].samples, colors.object_class[i] if colors is not None else -1)
             neighbours = _neighbours(i, poses, bodies, cell_size)
-            steps = STEPS if round_ == 0 else SETTLE_STEPS
-            found = search_pose(poses[i], body, views, neighbours, steps)
-            share = min(1.0, found.seen / max(1, len(body.samples)))
-            seen[i] = share
-            if share < MIN_SEEN_SHARE:
+            found[i] = search_pose(poses[i], body, views, neighbours, STEPS if round_ == 0 else SETTLE_STEPS)
+            if found[i].seen < MIN_SEEN_SHARE * len(body.samples):
                 poses[i] = start[i]
                 continue
-            poses[i] = (found.x, found.y, found.yaw)
-            sigmas[i] = _sigma(poses[i], found.score, body, views, neighbours)
+            poses[i] = (found[i].x, found[i].y, found[i].yaw)
+            sigmas[i] = _sigma(poses[i], found[i].score, body, views, neighbours)
     out = {}
     half_cell = cell_size / 2
     for i, (x, y, yaw) in poses.items():
-        refined = seen[i] >= MIN_SEEN_SHARE
-        s_xy, s_yaw = sigmas.get(i, (half_cell, math.radians(7.5))) if refined else (half_cell, math.radians(7.5))
-        out[i] = SubcellFit(ContinuousPose(x, y, math.degrees(yaw) % 360.0, s_xy, math.degrees(s_yaw)), seen[i], refined)
+        n = max(1, len(bodies[i].samples))
+        seen = min(1.0, found[i].seen / n)
+        refined = seen >= MIN_SEEN_SHARE
+        s_xy, s_yaw = sigmas[i] if refined else (half_cell, math.radians(7.5))
+        out[i] = SubcellFit(ContinuousPose(x, y, math.degrees(yaw) % 360.0, s_xy, math.degrees(s_yaw)), seen, refined,
+                            i not in fitted.fits, min(1.0, found[i].supported / n), min(1.0, found[i].contradicted / n))
     return out

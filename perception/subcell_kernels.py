@@ -24,6 +24,7 @@ from numba import njit
 # two sides, and at full weight they push the fit off centre by a fraction of a pixel; they still
 # keep a body off the table it would have to cover.
 FREE_WEIGHT = 0.3
+CLEAR_VALUE = 0.5  # a sample's evidence beyond this (either way) is clear support or contradiction
 
 
 class ViewStack(NamedTuple):
@@ -104,11 +105,14 @@ def _score(x, y, yaw, samples, my_class, views, neighbours):
     s = np.sin(yaw)
     total = 0.0
     seen = 0
+    supported = 0
+    contradicted = 0
     for k in range(samples.shape[0]):
         gx = x + c * samples[k, 0] - s * samples[k, 1]
         gy = y + s * samples[k, 0] + c * samples[k, 1]
         if nposes.shape[0] > 0 and _inside_neighbour(gx, gy, nposes, trig, bitmaps, halves, cell):
             total -= 1.0
+            contradicted += 1
             continue
         for v in range(support.shape[0]):
             cz = cam[v, 2, 0] * gx + cam[v, 2, 1] * gy + cam[v, 2, 2]
@@ -138,12 +142,16 @@ def _score(x, y, yaw, samples, my_class, views, neighbours):
             total += value
             if value != 0.0:
                 seen += 1
-    return total, seen
+            if value > CLEAR_VALUE:
+                supported += 1
+            elif value < -CLEAR_VALUE * FREE_WEIGHT:
+                contradicted += 1
+    return total, seen, supported, contradicted
 
 
 @njit(cache=True)
 def _search(x, y, yaw, samples, my_class, views, neighbours, step_m, step_rad, min_step_m, min_step_rad, max_rounds):
-    best, seen = _score(x, y, yaw, samples, my_class, views, neighbours)
+    best, seen, supported, contradicted = _score(x, y, yaw, samples, my_class, views, neighbours)
     evals = 1
     sm = step_m
     sr = step_rad
@@ -159,16 +167,17 @@ def _search(x, y, yaw, samples, my_class, views, neighbours, step_m, step_rad, m
                         ny = y + sign * sm
                     else:
                         nyaw = yaw + sign * sr
-                    value, vseen = _score(nx, ny, nyaw, samples, my_class, views, neighbours)
+                    value, vseen, vsup, vcon = _score(nx, ny, nyaw, samples, my_class, views, neighbours)
                     evals += 1
                     if value > best + 1e-9:
-                        best, seen, x, y, yaw = value, vseen, nx, ny, nyaw
+                        best, seen, supported, contradicted = value, vseen, vsup, vcon
+                        x, y, yaw = nx, ny, nyaw
                         moved = True
             if not moved:
                 break
         sm *= 0.5
         sr *= 0.5
-    return x, y, yaw, best, seen, evals
+    return x, y, yaw, best, seen, evals, supported, contradicted
 
 
 @njit(cache=True)
@@ -205,11 +214,13 @@ class SearchResult(NamedTuple):
     score: float
     seen: int  # samples some view could tell something about (at the best pose, summed over views)
     evaluations: int
+    supported: int  # samples seen clearly as this body's top
+    contradicted: int  # samples seen clearly as no top (the table), another colour's, or inside a neighbour
 
 
 def score_pose(pose: tuple[float, float, float], body: Body, views: ViewStack, neighbours: Neighbours) -> tuple[float, int]:
     """(score, samples seen) of ``body`` at ``pose`` (x m, y m, yaw rad)."""
-    value, seen = _score(float(pose[0]), float(pose[1]), float(pose[2]), body.samples, int(body.color_class),
+    value, seen, _sup, _con = _score(float(pose[0]), float(pose[1]), float(pose[2]), body.samples, int(body.color_class),
                          tuple(views), tuple(neighbours))
     return float(value), int(seen)
 
@@ -220,7 +231,8 @@ def search_pose(start: tuple[float, float, float], body: Body, views: ViewStack,
     out = _search(float(start[0]), float(start[1]), float(start[2]), body.samples, int(body.color_class),
                   tuple(views), tuple(neighbours), steps.start_m, steps.start_rad, steps.min_m, steps.min_rad,
                   steps.max_rounds)
-    return SearchResult(float(out[0]), float(out[1]), float(out[2]), float(out[3]), int(out[4]), int(out[5]))
+    return SearchResult(float(out[0]), float(out[1]), float(out[2]), float(out[3]), int(out[4]), int(out[5]),
+                        int(out[6]), int(out[7]))
 
 
 def score_falls(pose: tuple[float, float, float], best: float, body: Body, views: ViewStack, neighbours: Neighbours,

@@ -359,3 +359,20 @@ def test_a_view_from_above_is_fused_with_home(small_scene):
     broken = replace(s.frame, color=s.frame.color[:10])
     bad = perceiver.perceive(s.frame, s.T_base_cam, extra_views=[(broken, s.T_base_cam)]).of_kind(DiagnosticKind.BAD_FRAME)
     assert bad and bad[0].message.startswith("view 2: colour frame is 10x640")
+
+
+def test_an_expected_object_hidden_behind_a_wall_is_kept_and_one_that_left_is_not():
+    """A 1-cell bar right behind a 5 cm wall (from home the wall hides its top): without a prior it is
+    missing; expected there, nothing contradicts it and it is kept, with a confidence and a diagnostic
+    that say so; expected where the camera sees bare table, it is not kept."""
+    p = Problem(shapes=[rect(10, 1), rect(3, 3)], initial=[(52, 6, 0), (20, 30, 0)], target=[(5, 20, 0), (5, 35, 0)],
+                walls=[(47, j) for j in range(7, 16)] + [(i, 7) for i in range(48, 58)])
+    s = Scene(p, seed=7)
+    perceiver = Perceiver(p, s.cell.workspace)
+    assert perceiver.perceive(s.frame, s.T_base_cam).objects[0].pose is None
+    kept = perceiver.perceive(s.frame, s.T_base_cam, prior=list(s.truth()))
+    assert kept.ok and kept.poses == tuple(s.truth()), kept.summary()
+    assert kept.objects[0].confidence < kept.objects[1].confidence
+    assert any("kept where expected" in d.message and not d.blocking for d in kept.of_kind(DiagnosticKind.LOW_CONFIDENCE))
+    left = perceiver.perceive(s.frame, s.T_base_cam, prior=[(52, 20, 0), (20, 30, 0)])
+    assert left.objects[0].pose is None and left.of_kind(DiagnosticKind.MISSING)
