@@ -5,8 +5,9 @@
   where they were expected (:meth:`Observer._look_closer`);
 - blocking doubts the cycle can settle itself are settled (:meth:`Observer._settle_doubts`);
 - an object seen with low confidence somewhere it was not expected fails the look;
-- a good look is taken as the truth (:meth:`Observer._accept`): twins (identical shapes) keep the
-  identities the plan expects (:func:`keep_identities`), and the layout is compared with the
+- a good look is taken as the truth (:meth:`Observer._accept`): objects perception could not tell
+  apart (identical shapes, of one colour) keep the identities the plan expects
+  (:func:`identity_order`), and the layout is compared with the
   prediction. Each object's continuous estimate (its sub-cell pose, None where perception gave
   none) goes with its grid pose: the cycle decides "at target" on it.
 A failed look is counted; the cycle then looks again from another viewpoint of the relook pattern
@@ -24,7 +25,7 @@ import numpy as np
 
 from npmo.calibration.continuous_pose import ContinuousPose
 from npmo.calibration.workspace import object_pose_in_base
-from npmo.drivers.types import MoveResult
+from npmo.drivers.types import DepthFrame, MoveResult
 from npmo.perception.result import DiagnosticKind, PerceptionResult
 from npmo.policies.footprint import ROTATION_BINS
 from npmo.policies.grid_world import GridWorld
@@ -37,6 +38,11 @@ from .push_path import look_above_path, look_path
 from .session_log import CycleLog, Pose, SessionCounts
 
 BLOB_TOLERANCE_CELLS = 12  # an unexplained blob this small touching an object is that object's edge
+# A closer look (views from straight above, fused with the look's own frame) settles these; others
+# (a bad frame, the table plane, an object off the grid, overlapping poses) it does not
+CLOSER_SETTLES = frozenset({DiagnosticKind.MISSING, DiagnosticKind.MERGED, DiagnosticKind.UNEXPECTED_BLOB})
+CLOSER_VIEWS = 3  # views from above per look at most
+SAME_VIEW_M = 0.03  # points nearer than this are seen by one view from above
 RELOOK_CANDIDATES = 8  # viewpoints of the relook pattern offered to the path check after a failed look
 
 
@@ -75,29 +81,31 @@ def _prior(reference: list[Pose] | None) -> list[Pose | None] | None:
     return cast("list[Pose | None] | None", reference)
 
 
-def keep_identities(shapes, poses: list[Pose], reference: list[Pose]) -> list[Pose]:
-    """Objects of identical shape cannot be told apart by looking: among each such group, give
-    the seen poses to the objects whose expected poses they are nearest (a tracker's choice;
-    perception's own assignment of twins is arbitrary)."""
-    return [poses[j] for j in identity_order(shapes, poses, reference)]
+def interchangeable_groups(result: PerceptionResult) -> list[list[int]]:
+    """Objects the look could not tell apart, in groups (perception's ``interchangeable_with``: of
+    identical shape, and of one colour where the frame had colour)."""
+    index = {o.name: i for i, o in enumerate(result.objects)}
+    groups: list[list[int]] = []
+    for i, o in enumerate(result.objects):
+        members = sorted({i, *(index[n] for n in o.interchangeable_with if n in index)})
+        if len(members) > 1 and members not in groups:
+            groups.append(members)
+    return groups
 
 
-def identity_order(shapes, poses: list[Pose], reference: list[Pose]) -> list[int]:
-    """:func:`keep_identities` as an order: object ``i`` takes the seen pose ``poses[order[i]]``
-    (and with it everything else seen of that body, its continuous pose included)."""
+def identity_order(groups: list[list[int]], poses: list[Pose], reference: list[Pose]) -> list[int]:
+    """Objects perception cannot tell apart (``groups``): within each, give the seen poses to the
+    objects whose expected poses they are nearest (a tracker's choice; perception's own assignment
+    there is arbitrary), as an order: object ``i`` takes the seen pose ``poses[order[i]]`` (and with
+    it everything else seen of that body, its continuous pose included)."""
     from scipy.optimize import linear_sum_assignment
 
     def distance(seen: Pose, want: Pose) -> int:
         turn = min((seen[2] - want[2]) % ROTATION_BINS, (want[2] - seen[2]) % ROTATION_BINS)
         return abs(seen[0] - want[0]) + abs(seen[1] - want[1]) + turn
 
-    groups: dict[tuple, list[int]] = {}
-    for i, shape in enumerate(shapes):
-        groups.setdefault(tuple(sorted(map(tuple, shape))), []).append(i)
     order = list(range(len(poses)))
-    for members in groups.values():
-        if len(members) < 2:
-            continue
+    for members in groups:
         cost = np.array([[distance(poses[j], reference[i]) for j in members] for i in members], dtype=float)
         rows, cols = linear_sum_assignment(cost)
         for r, c in zip(rows, cols):
@@ -115,6 +123,7 @@ class Observer:
         self.continuous: list[ContinuousPose | None] | None = None  # its sub-cell poses, per object
         self.predicted: np.ndarray | None = None  # the plan's prediction, until a look checks it
         self._missing_xy: np.ndarray | None = None  # where the objects a failed look missed were expected
+        self._frame: tuple[DepthFrame, np.ndarray] | None = None  # the last frame read from where the arm was, and its pose
         self._target_grid = world.state_from_poses(parts.problem.target).grid.copy()
 
     def reference(self) -> list[Pose] | None:
@@ -170,6 +179,7 @@ class Observer:
         q = self.p.arm.state().q
         frame = self.p.camera.read()
         t_base_cam = self.p.camera_pose(q)
+        self._frame = (frame, t_base_cam)
         result = self.p.perceiver.perceive(frame, t_base_cam, prior=_prior(reference))
         self.log.add_time("perceive", time.perf_counter() - t0)
         self.log.depth(frame, t_base_cam)
@@ -191,36 +201,44 @@ class Observer:
         return LookFailed("; ".join(blocking) or "incomplete layout", attempts, exhausted)
 
     def _look_closer(self, result: PerceptionResult, reference: list[Pose] | None) -> PerceptionResult | Refused:
-        """When the only trouble is objects not seen (a wall or a neighbour hid them from here), look
-        at each from straight above where it was expected and take it from that frame; the whole
-        layout is then checked for overlaps. Returns the completed result, or ``result`` unchanged."""
-        blocking = [d for d in result.diagnostics if d.blocking]
-        missing = [i for i, o in enumerate(result.objects) if o.pose is None]
-        if not missing or any(d.kind is not DiagnosticKind.MISSING for d in blocking):
+        """When what troubles a look is objects not seen (a wall or a neighbour hid them from here),
+        touching objects split unsurely, or blobs, look from straight above where the missing objects
+        were expected and where perception asks (``result.look_at``), at most ``CLOSER_VIEWS`` views,
+        and perceive this look's frame fused with those views. Returns the fused result, or
+        ``result`` unchanged when no view could be taken."""
+        if not any(d.blocking for d in result.diagnostics) or any(
+                d.blocking and d.kind not in CLOSER_SETTLES for d in result.diagnostics):
             return result
-        objects = list(result.objects)
-        for i in missing:
-            above = look_above_path(self.config.motion, self.expected_xy([i]), self.p.camera_in_pad_xy)
-            path = self.mover.first_acceptable([above])
+        views = []
+        for xy in self._closer_points(result):
+            path = self.mover.first_acceptable([look_above_path(self.config.motion, xy, self.p.camera_in_pad_xy)])
             if path is None:
-                return result
+                continue
             moved = self.mover.move(path, checked=True)
             if isinstance(moved, Refused):
                 return moved
-            if not moved.reached:
-                return result
-            frame = self.p.camera.read()
-            closer = self.p.perceiver.perceive(frame, self.p.camera_pose(self.p.arm.state().q), prior=_prior(reference))
-            if closer.objects[i].pose is None:
-                return result
-            objects[i] = closer.objects[i]
-        poses = [o.pose for o in objects]
-        try:
-            self.world.state_from_poses(poses)
-        except ProblemError:
+            if moved.reached:
+                frame = self.p.camera.read()
+                t_base_cam = self.p.camera_pose(self.p.arm.state().q)
+                self.log.depth(frame, t_base_cam)
+                views.append((frame, t_base_cam))
+        if not views or self._frame is None:
             return result
-        kept = tuple(d for d in result.diagnostics if d.kind is not DiagnosticKind.MISSING)
-        return replace(result, objects=tuple(objects), diagnostics=kept, layout=self.p.problem.with_initial(poses))
+        t0 = time.perf_counter()
+        fused = self.p.perceiver.perceive(*self._frame, prior=_prior(reference), extra_views=views)
+        self.log.add_time("perceive", time.perf_counter() - t0)
+        return fused
+
+    def _closer_points(self, result: PerceptionResult) -> list[np.ndarray]:
+        """Base-frame xy to look at from above: where each missing object was expected, then the points
+        perception asked for; points nearer than ``SAME_VIEW_M`` are one."""
+        points = [self.expected_xy([i]) for i, o in enumerate(result.objects) if o.pose is None]
+        points += [self.p.workspace.grid_to_base(np.array([x, y, 0.0]))[:2] for x, y in result.look_at]
+        out: list[np.ndarray] = []
+        for xy in points:
+            if all(np.linalg.norm(xy - q) > SAME_VIEW_M for q in out):
+                out.append(np.asarray(xy, dtype=float))
+        return out[:CLOSER_VIEWS]
 
     def _settle_doubts(self, result: PerceptionResult, reference: list[Pose] | None) -> PerceptionResult:
         """Blocking doubts the cycle can settle itself, when the layout is otherwise complete:
@@ -256,7 +274,7 @@ class Observer:
         continuous = [o.continuous for o in result.objects]
         reference = self.reference()
         if reference is not None:
-            order = identity_order(self.p.problem.shapes, poses, reference)
+            order = identity_order(interchangeable_groups(result), poses, reference)
             poses, continuous = [poses[j] for j in order], [continuous[j] for j in order]
         mismatch = None
         if self.predicted is not None and reference is not None:

@@ -136,6 +136,7 @@ class FakeEstimate:
     confidence: float = 1.0
     equivalent_rotations: tuple = ()
     continuous: ContinuousPose | None = None
+    interchangeable_with: tuple = ()
 
 
 @dataclass
@@ -144,6 +145,7 @@ class FakeResult:
     layout: object = True
     diagnostics: tuple = ()
     occupancy: np.ndarray = field(default_factory=lambda: np.zeros((64, 64), np.int8))
+    look_at: tuple = ()
 
     @property
     def ok(self) -> bool:  # as PerceptionResult.ok
@@ -155,9 +157,11 @@ class FakePerceiver:
         self.world, self.problem = world, problem
         self.blind = False
         self.looks = 0
+        self.views: list[int] = []  # frames fused per perceive call
 
-    def perceive(self, frame, T_base_cam, prior=None):
+    def perceive(self, frame, T_base_cam, prior=None, extra_views=()):
         self.looks += 1
+        self.views.append(1 + len(extra_views))
         if self.blind:
             from npmo.perception.result import Diagnostic, DiagnosticKind
 
@@ -265,8 +269,8 @@ def test_a_rotation_that_looks_the_same_is_not_a_mismatch(checker):
     world.disturb = {0: (0, 0, 0, 6)}
     original = perceiver.perceive
 
-    def symmetric(frame, T, prior=None):
-        res = original(frame, T, prior)
+    def symmetric(frame, T, prior=None, extra_views=()):
+        res = original(frame, T, prior, extra_views)
         objs = tuple(replace(o, equivalent_rotations=(0, 6, 12, 18)) if i == 0 else o for i, o in enumerate(res.objects))
         return replace(res, objects=objs)
 
@@ -281,7 +285,9 @@ def test_blind_perception_looks_again_from_other_viewpoints_then_recovers_then_f
     perceiver.blind = True
     result = cycle.run()
     assert result.outcome is Outcome.FAULT and "perception failed 3 times" in result.reason and result.recoveries == 1
-    assert perceiver.looks == 12 and result.pushes == 0  # 6 looks, each followed by one from above a missing object
+    # 6 looks, each followed by views from above where the missing objects were expected, fused with it
+    assert perceiver.looks == 12 and result.pushes == 0
+    assert perceiver.views[0] == 1 and perceiver.views[1] > 1
     looks_from = {tuple(np.round(p[-1].T_base_tcp[:3, 3], 3)) for p in arm.paths}
     assert len(looks_from) >= 3  # home and two other viewpoints
     assert Phase.RECOVER in _phases(cycle)
@@ -392,8 +398,8 @@ def test_an_object_hidden_from_home_is_looked_at_from_above_and_the_layout_compl
     original = perceiver.perceive
     home = np.array(RuntimeConfig().motion.home_position_m)
 
-    def hidden_from_home(frame, T, prior=None):
-        res = original(frame, T, prior)
+    def hidden_from_home(frame, T, prior=None, extra_views=()):
+        res = original(frame, T, prior, extra_views)
         if world.pushes >= 1 and np.allclose(arm.tcp[:3, 3], home, atol=1e-6):  # after the first push, from home only
             from npmo.perception.result import Diagnostic, DiagnosticKind
 
@@ -415,11 +421,14 @@ def test_twins_swapped_by_perception_keep_the_identities_the_plan_expects(checke
     cycle, world, arm, perceiver, _ = make_cycle(checker, problem=twins)
     original = perceiver.perceive
 
-    def swapped(frame, T, prior=None):
-        res = original(frame, T, prior)
+    def swapped(frame, T, prior=None, extra_views=()):
+        res = original(frame, T, prior, extra_views)
         objs = list(res.objects)
-        objs[0], objs[1] = (replace(objs[0], pose=objs[1].pose, continuous=objs[1].continuous),
-                            replace(objs[1], pose=objs[0].pose, continuous=objs[0].continuous))
+        # identical shapes of one colour: perception says either may be either
+        objs[0], objs[1] = (replace(objs[0], pose=objs[1].pose, continuous=objs[1].continuous,
+                                    interchangeable_with=(objs[1].name,)),
+                            replace(objs[1], pose=objs[0].pose, continuous=objs[0].continuous,
+                                    interchangeable_with=(objs[0].name,)))
         return replace(res, objects=tuple(objs))
 
     perceiver.perceive = swapped
@@ -434,8 +443,8 @@ def test_a_small_blob_beside_an_object_is_tolerated_a_large_one_is_not(checker, 
     cycle, world, arm, perceiver, _ = make_cycle(checker)
     original = perceiver.perceive
 
-    def with_blob(frame, T, prior=None):
-        res = original(frame, T, prior)
+    def with_blob(frame, T, prior=None, extra_views=()):
+        res = original(frame, T, prior, extra_views)
         if world.pushes >= 1:
             blob = Diagnostic(DiagnosticKind.UNEXPECTED_BLOB, "unexplained blob", ("object 0",), tuple((0, k) for k in range(cells)))
             return replace(res, diagnostics=(blob,))
@@ -532,3 +541,17 @@ def test_a_tolerance_not_below_half_a_cell_is_refused_for_the_grid():
         make_cycle(PathChecker(SafetyLimits()), problem=fine, workspace=Workspace(cell_size=0.003))
     make_cycle(PathChecker(SafetyLimits()), RuntimeConfig().replace(perception=PerceptionSettings(target_tolerance_mm=1.4)),
                problem=fine, workspace=Workspace(cell_size=0.003))
+
+
+def test_only_objects_perception_cannot_tell_apart_take_the_planned_identities():
+    """Identical shapes of different colours are told apart by perception: the tracker leaves its
+    assignment alone; of one colour (interchangeable), it gives each the seen pose nearest its expected one."""
+    from npmo.runtime.observer import identity_order, interchangeable_groups
+
+    seen, expected = [(40, 40, 0), (10, 10, 0), (30, 20, 0)], [(10, 10, 0), (40, 40, 0), (30, 20, 0)]
+    apart = FakeResult((FakeEstimate("a", seen[0]), FakeEstimate("b", seen[1]), FakeEstimate("c", seen[2])))
+    assert interchangeable_groups(apart) == [] and identity_order([], seen, expected) == [0, 1, 2]
+    alike = FakeResult((FakeEstimate("a", seen[0], interchangeable_with=("b",)),
+                        FakeEstimate("b", seen[1], interchangeable_with=("a",)), FakeEstimate("c", seen[2])))
+    groups = interchangeable_groups(alike)
+    assert groups == [[0, 1]] and identity_order(groups, seen, expected) == [1, 0, 2]
