@@ -103,7 +103,7 @@ class Perceiver:
         clock.lap("subcell")
         result = report(scene, evidence, segmentation, fitted, expectation, cfg, cell_size, subcell,
                         with_color=any(v.has_color for v in views))
-        look_at = points_to_look_at(result, scene, expectation, cell_size, cfg.low_confidence)
+        look_at = points_to_look_at(result, scene, expectation, cell_size, cfg.low_confidence, evidence.hidden)
         clock.lap("result")
         return replace(result, timings_ms=clock.timings(), look_at=look_at, views=len(frames))
 

@@ -1,10 +1,13 @@
 """Where a closer look would settle what one look left in doubt: the points a view from straight
 above should centre on (grid frame, metres), most useful first. Objects missing where they were
-expected, objects placed with low confidence (an unsure split among them), and unexplained blobs."""
+expected (without a prior: the largest regions a wall hides), objects placed with low confidence
+(an unsure split among them), and unexplained blobs."""
 
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 from npmo.calibration.continuous_pose import of_grid_pose
 
@@ -13,16 +16,24 @@ from .scene_model import Expectation, SceneModel
 
 MAX_POINTS = 3  # points asked for at most per look
 SAME_POINT_M = 0.02  # points nearer than this are one (one view sees both)
+MIN_HIDDEN_CELLS = 3  # a hidden region smaller than this holds no object worth a view
 
 
 def points_to_look_at(result: PerceptionResult, scene: SceneModel, expectation: Expectation, cell_size: float,
-                      low_confidence: float) -> tuple[tuple[float, float], ...]:
+                      low_confidence: float, hidden: np.ndarray | None = None) -> tuple[tuple[float, float], ...]:
+    """``hidden`` (extended grid): cells where a top would be hidden behind something nearer; with
+    objects missing and no prior saying where, the largest such regions are where they may be."""
     points: list[tuple[float, float]] = []
     pad = scene.pad
+    unplaced = 0
     for estimate in result.objects:
         centre = expectation.prior_centres[estimate.index]
         if estimate.pose is None and centre is not None:
             points.append(((centre[0] - pad) * cell_size, (centre[1] - pad) * cell_size))
+        elif estimate.pose is None:
+            unplaced += 1
+    if unplaced and hidden is not None:
+        points += _hidden_regions(hidden, pad, cell_size, unplaced)
     for estimate in result.objects:
         if estimate.pose is not None and estimate.confidence < low_confidence:
             c = estimate.continuous or of_grid_pose(scene.problem.shapes[estimate.index], estimate.pose, cell_size)
@@ -34,5 +45,17 @@ def points_to_look_at(result: PerceptionResult, scene: SceneModel, expectation: 
     out: list[tuple[float, float]] = []
     for p in points:
         if all(math.dist(p, q) > SAME_POINT_M for q in out):
-            out.append((round(p[0], 5), round(p[1], 5)))
+            out.append((round(float(p[0]), 5), round(float(p[1]), 5)))
     return tuple(out[:MAX_POINTS])
+
+
+def _hidden_regions(hidden: np.ndarray, pad: int, cell_size: float, count: int) -> list[tuple[float, float]]:
+    """Centres (grid frame, m) of the ``count`` largest regions of hidden cells on the grid."""
+    import cv2
+
+    grid = hidden[pad:-pad, pad:-pad] if pad else hidden
+    n, labels, stats, centroids = cv2.connectedComponentsWithStats(grid.astype(np.uint8), connectivity=8)
+    order = sorted(range(1, n), key=lambda k: -stats[k, cv2.CC_STAT_AREA])[:count]
+    # centroids are (column, row) = (grid y, grid x) in cells
+    return [((centroids[k][1] + 0.5) * cell_size, (centroids[k][0] + 0.5) * cell_size) for k in order
+            if stats[k, cv2.CC_STAT_AREA] >= MIN_HIDDEN_CELLS]

@@ -376,3 +376,13 @@ def test_an_expected_object_hidden_behind_a_wall_is_kept_and_one_that_left_is_no
     assert any("kept where expected" in d.message and not d.blocking for d in kept.of_kind(DiagnosticKind.LOW_CONFIDENCE))
     left = perceiver.perceive(s.frame, s.T_base_cam, prior=[(52, 20, 0), (20, 30, 0)])
     assert left.objects[0].pose is None and left.of_kind(DiagnosticKind.MISSING)
+
+
+def test_a_missing_object_makes_perception_ask_for_a_view_above_where_a_wall_hides_it():
+    p = Problem(shapes=[rect(10, 1), rect(3, 3)], initial=[(52, 6, 0), (20, 30, 0)], target=[(5, 20, 0), (5, 35, 0)],
+                walls=[(47, j) for j in range(7, 16)] + [(i, 7) for i in range(48, 58)])
+    s = Scene(p, seed=7)
+    result = Perceiver(p, s.cell.workspace).perceive(s.frame, s.T_base_cam)
+    assert result.objects[0].pose is None and result.look_at
+    truth = s.cell.ground_truth().objects[0].continuous
+    assert min(np.hypot(x - truth.x_m, y - truth.y_m) for x, y in result.look_at) < 0.03
