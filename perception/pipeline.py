@@ -91,7 +91,7 @@ class Perceiver:
                  for (f, t), m in zip(frames, maps)]
         clock.lap("pixels")
         segmentation = segment(height_map, scene.walls, cfg.top_fraction, cfg.min_top_points, evidence.hidden,
-                               dominant_classes(sum(v.class_votes for v in views)))
+                               dominant_classes(np.add.reduce([v.class_votes for v in views])))
         clock.lap("segmentation")
         expectation = scene.expectation(prior, cfg.match.rotation_weight, cfg.match.rotation_cap_bins)
         fitted = fit_poses(FitContext.build(scene, evidence, segmentation, expectation, cfg.match))

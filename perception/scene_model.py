@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from npmo.calibration.workspace import shape_centre_offset
+from npmo.policies.colors import object_colors
 from npmo.policies.footprint import ROTATION_BINS, FootprintTable
 from npmo.policies.problem import Pose, Problem
 
@@ -66,7 +67,7 @@ class SceneModel:
         return cls(problem, pad, templates, [FootprintTable.build(s) for s in problem.shapes],
                    np.array([t.area for t in templates], dtype=np.float64),
                    [shape_centre_offset(s) for s in problem.shapes], twins, walls, grown & ~walls, walls_grid,
-                   max(t.reach for t in templates) + MAP_MARGIN_CELLS, ColorClasses.build(problem.colors))
+                   max(t.reach for t in templates) + MAP_MARGIN_CELLS, ColorClasses.build(object_colors(problem.colors, problem.num_objects)))
 
     @property
     def num_objects(self) -> int:
