@@ -4,7 +4,9 @@ A grid pose equal to the target is not enough: perception rounds a pose to the c
 half a cell beside its target (2.3 mm, turned 3.5 deg) rounds onto it (issue 14). An object is at
 its target when its continuous pose (:class:`~npmo.calibration.continuous_pose.ContinuousPose`,
 the grid frame) lies within ``perception.target_tolerance_mm`` of the target's body centre and
-within ``perception.target_tolerance_deg`` of its yaw, modulo the shape's symmetry. An estimate
+within ``perception.target_tolerance_deg`` of its yaw, modulo the shape's symmetry (for a small
+body, within the turn that moves none of its points more than half the position tolerance, if that
+is more: ``TargetError.yaw_tolerance``). An estimate
 without a continuous pose, or whose one-sigma uncertainty is larger than the tolerance, cannot
 confirm that: it is *not confirmed*, and DONE is never declared on it.
 
@@ -14,6 +16,7 @@ MuJoCo's poses, :mod:`npmo.runtime.sim_session`).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -24,6 +27,7 @@ from npmo.policies.problem import Problem
 from .config import PerceptionSettings
 
 Pose = tuple[int, int, int]
+SMALL_TURN_SHARE = 0.5  # of the position tolerance: how far a turn within the yaw tolerance may move a small body's points
 
 
 @dataclass(frozen=True)
@@ -53,6 +57,15 @@ class TargetError:
     yaw_deg: float | None  # modulo the shape's symmetry
     sigma_xy_m: float = 0.0  # the estimate's one-sigma uncertainty (0 for ground truth)
     sigma_yaw_deg: float = 0.0
+    radius_m: float = 0.0  # the body's bounding circle (0: unknown; the yaw tolerance is then the configured one)
+
+    def yaw_tolerance(self, tolerance: Tolerance) -> float:
+        """The configured yaw tolerance, or, for a small body, the turn that moves none of its points
+        more than half the position tolerance (a 4.5 mm cube turned 18 deg moves its corners 1 mm):
+        turns below that are not worth a push, and a camera cannot measure them on so small a top."""
+        if self.radius_m <= 0:
+            return tolerance.yaw_deg
+        return max(tolerance.yaw_deg, math.degrees(SMALL_TURN_SHARE * tolerance.position_m / self.radius_m))
 
     @property
     def known(self) -> bool:
@@ -60,13 +73,14 @@ class TargetError:
 
     def confirmed(self, tolerance: Tolerance) -> bool:
         """A continuous pose certain enough to decide on: its uncertainty within the tolerance."""
-        return self.known and self.sigma_xy_m <= tolerance.position_m and self.sigma_yaw_deg <= tolerance.yaw_deg
+        return (self.known and self.sigma_xy_m <= tolerance.position_m
+                and self.sigma_yaw_deg <= self.yaw_tolerance(tolerance))
 
     def within(self, tolerance: Tolerance) -> bool:
         """At its target: confirmed, on the target's cell, and within both tolerances."""
         return (self.confirmed(tolerance) and self.on_target_cell and self.position_m is not None
                 and self.yaw_deg is not None and self.position_m <= tolerance.position_m
-                and self.yaw_deg <= tolerance.yaw_deg)
+                and self.yaw_deg <= self.yaw_tolerance(tolerance))
 
     def off_by(self) -> str:
         """``2.1 mm and 4.0 deg``, or ``by an unknown amount``."""
@@ -105,7 +119,15 @@ def target_error(problem: Problem, index: int, grid_pose: Sequence[int], continu
         return TargetError(index, name, on_cell, None, None)
     shape = problem.shapes[index]
     position, yaw = pose_error(shape, continuous, of_grid_pose(shape, (want[0], want[1], want[2]), cell_size))
-    return TargetError(index, name, on_cell, position, yaw, continuous.sigma_xy_m, continuous.sigma_yaw_deg)
+    return TargetError(index, name, on_cell, position, yaw, continuous.sigma_xy_m, continuous.sigma_yaw_deg,
+                       body_radius_m(shape, cell_size))
+
+
+def body_radius_m(shape, cell_size: float) -> float:
+    """The radius of the circle about the body centre that holds its bounding box."""
+    a = [c[0] for c in shape]
+    b = [c[1] for c in shape]
+    return math.hypot((max(a) - min(a) + 1) * cell_size / 2, (max(b) - min(b) + 1) * cell_size / 2)
 
 
 @dataclass(frozen=True)

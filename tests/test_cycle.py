@@ -481,10 +481,10 @@ def test_a_grid_layout_at_target_with_an_object_2_3_mm_off_is_not_done_and_names
 
 def test_an_object_turned_beyond_the_tolerance_is_not_done(checker):
     cycle, world, _, _, _ = make_cycle(checker)
-    world.sub_cell = {2: (0.0, 0.0, -4.0)}
+    world.sub_cell = {2: (0.0, 0.0, -8.0)}  # the 3x3 body's yaw tolerance is 6 deg (TargetError.yaw_tolerance)
     result = cycle.run()
     _never_done(cycle)
-    assert "object 2 is 0.0 mm and 4.0 deg off its target" in result.reason
+    assert "object 2 is 0.0 mm and 8.0 deg off its target" in result.reason
 
 
 def test_objects_within_the_tolerance_are_done_and_the_reason_says_how_far_off(checker):
@@ -520,7 +520,7 @@ def test_an_estimate_more_uncertain_than_the_tolerance_does_not_confirm(checker)
 
 def test_objects_off_by_less_than_a_cell_reach_the_correction_seam(checker):
     cycle, world, _, _, _ = make_cycle(checker)
-    world.sub_cell = {1: (0.0, 0.0021, 0.0), 2: (0.0, 0.0, 5.0)}
+    world.sub_cell = {1: (0.0, 0.0021, 0.0), 2: (0.0, 0.0, 8.0)}
     asked = []
 
     def correct(off):
@@ -529,7 +529,7 @@ def test_objects_off_by_less_than_a_cell_reach_the_correction_seam(checker):
 
     cycle._correct_sub_cell = correct
     result = cycle.run()
-    assert asked == [[("object 1", 2.1, 0.0), ("object 2", 0.0, 5.0)]]
+    assert asked == [[("object 1", 2.1, 0.0), ("object 2", 0.0, 8.0)]]
     assert result.outcome is Outcome.NOT_REACHED
 
 

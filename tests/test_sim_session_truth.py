@@ -66,8 +66,8 @@ def test_an_object_2_3_mm_beside_its_target_is_not_within_tolerance_though_on_it
 
 
 def test_a_turn_beyond_the_tolerance_counts_and_a_half_turn_of_a_symmetric_bar_does_not():
-    turned = _result(_truth(SCENE, SCENE.target, {1: (0.0, 0.0, 3.5)}))
-    assert not turned.within_tolerance and "object 1 is 0.0 mm and 3.5 deg off" in turned.not_within()[0]
+    turned = _result(_truth(SCENE, SCENE.target, {1: (0.0, 0.0, 5.0)}))  # the 6x2 bar's yaw tolerance: 4.0 deg
+    assert not turned.within_tolerance and "object 1 is 0.0 mm and 5.0 deg off" in turned.not_within()[0]
     flipped = _result(_truth(SCENE, SCENE.target, {1: (0.0, 0.0, 180.0)}))  # a rectangle turned 180 deg is the same body
     assert flipped.within_tolerance, flipped.not_within()
 
@@ -101,3 +101,19 @@ def test_mujocos_ground_truth_of_a_scene_built_at_its_targets_is_within_toleranc
     errors = ground_truth_errors(at_target, cell.ground_truth().objects, cell.workspace.cell_size, TOLERANCE)
     assert errors.done, errors.shortfall()
     assert max(e.position_m for e in errors.errors) < 0.5e-3
+
+
+def test_a_small_body_may_turn_as_far_as_moves_its_points_half_the_position_tolerance():
+    """The yaw tolerance of a body is the configured one (3 deg) or the turn that moves none of its
+    points more than 1 mm (half of 2 mm), whichever is more: 18 deg for a 4.5 mm cube, 4 deg for
+    the 6x2 bar, 3 deg for anything longer than 38 mm."""
+    from npmo.runtime.target_check import Tolerance, target_error
+    from npmo.calibration.continuous_pose import of_grid_pose
+
+    tolerance = Tolerance(0.002, 3.0)
+    cube = Problem(shapes=[rect(1, 1), rect(6, 2), rect(12, 1)], initial=[(5, 5, 0), (20, 20, 0), (30, 40, 0)],
+                   target=[(5, 5, 0), (20, 20, 0), (30, 40, 0)])
+    for i, turn, within in ((0, 15.0, True), (0, 20.0, False), (1, 3.8, True), (1, 4.3, False), (2, 3.2, False)):
+        exact = of_grid_pose(cube.shapes[i], cube.target[i], cube.cell_size)
+        turned = type(exact)(exact.x_m, exact.y_m, exact.yaw_deg + turn)
+        assert target_error(cube, i, cube.target[i], turned, cube.cell_size).within(tolerance) is within, (i, turn)
