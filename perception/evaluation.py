@@ -16,12 +16,13 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 from npmo.calibration.continuous_pose import BIN_DEG, ContinuousPose, of_grid_pose, pose_error
 from npmo.calibration.workspace import shape_centre_offset
-from npmo.policies.footprint import FootprintTable
+from npmo.policies.footprint import ROTATION_BINS, footprint_offsets_reference
 from npmo.policies.problem import Pose, Problem
 
 from .result import DiagnosticKind, ObjectEstimate, PerceptionResult
@@ -35,14 +36,27 @@ def body_key(shape, pose: Pose) -> frozenset:
     return frozenset((int(a) + pose[0], int(b) + pose[1], round(float(c), 3)) for (a, b), c in zip(off, cov))
 
 
+@lru_cache(maxsize=8192)
+def _offsets(shape: tuple, r: int) -> np.ndarray:
+    """The footprint's offsets at bin ``r`` (one shape and bin at a time: a bench scores hundreds of
+    poses of its shapes, each of which a FootprintTable would build for all 24 bins)."""
+    out = np.array(footprint_offsets_reference(shape, r), dtype=np.int64).reshape(-1, 2)
+    out.flags.writeable = False
+    return out
+
+
 def _footprint(shape, pose: Pose) -> np.ndarray:
-    t = FootprintTable.build(shape)
     x, y, r = pose
-    return t.offsets[r, : t.counts[r]] + (x, y)
+    return _offsets(tuple(map(tuple, shape)), int(r) % ROTATION_BINS) + (x, y)
 
 
 def _normalised_cover(shape, r: int) -> frozenset:
-    off, cov = shape_templates(tuple(shape)).cells(r)
+    return _cover(tuple(map(tuple, shape)), r)
+
+
+@lru_cache(maxsize=8192)
+def _cover(shape: tuple, r: int) -> frozenset:
+    off, cov = shape_templates(shape).cells(r)
     a0, b0 = off.min(axis=0)
     return frozenset((int(a - a0), int(b - b0), round(float(c), 3)) for (a, b), c in zip(off, cov))
 
@@ -71,9 +85,7 @@ def occupancy(problem: Problem, poses) -> np.ndarray:
     for shape, pose in zip(problem.shapes, poses):
         if pose is None:
             continue
-        t = FootprintTable.build(shape)
-        x, y, r = pose
-        cells = t.offsets[r, : t.counts[r]] + (x, y)
+        cells = _footprint(shape, pose)
         cells = cells[(cells[:, 0] >= 0) & (cells[:, 0] < m) & (cells[:, 1] >= 0) & (cells[:, 1] < m)]
         occ[cells[:, 0], cells[:, 1]] = True
     return occ

@@ -42,6 +42,7 @@ from .hard_layouts import KINDS, MAX_OBJECTS, MIN_OBJECTS, hard_layout
 SUITES = ("standard", "hard")
 NOISE_SCALES = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0)
 HARD_NOISE_SCALES = (0.0, 1.0, 2.0, 4.0)  # the hard sweep (each a fused look per layout; x1: the run's own look)
+HARD_SWEEP_STRIDE = 2  # the hard sweep looks at every other layout (fused looks are slow; the kinds still mix)
 SETTLE_S = 0.2  # s of physics after placing a hard layout (objects come to rest; the truth is read after)
 Progress = Callable[[dict], None] | None
 
@@ -70,10 +71,9 @@ def _wrong(res: PerceptionResult, truth: GroundTruth) -> list[dict]:
 
 
 def _layout_row(k: int, n: int, problem: Problem, res, truth: GroundTruth, latency: float, t_base_cam: np.ndarray,
-                clean: DepthFrame) -> dict:
+                clean: DepthFrame, full: PerceptionScore) -> dict:
     """One standard layout's scores and diagnostics, as the JSON's ``results`` lists them."""
-    sc = score_layout(problem, res.poses, truth.poses)
-    full = score_result(problem, res, truth.poses, [o.continuous for o in truth.objects])
+    sc = full.layout
     assert clean.T_base_camera is not None  # a simulated frame knows its pose
     return {
         "layout": k, "objects": n, "walls": len(problem.walls), "pose_exact": sc.exact,
@@ -176,8 +176,8 @@ def run_perception_bench(layouts: int, seed: int, sweep: bool = True, progress: 
         res = perceiver.perceive(frame, t_base_cam)
         latency = (time.perf_counter() - t0) * 1e3
         latencies.append(latency)
-        results.append(_layout_row(k, n, problem, res, truth, latency, t_base_cam, clean))
         full = score_result(problem, res, truth.poses, [o.continuous for o in truth.objects])
+        results.append(_layout_row(k, n, problem, res, truth, latency, t_base_cam, clean, full))
         errors[0].extend(full.position_errors_m)
         errors[1].extend(full.yaw_errors_deg)
         _sweep_layout(sweep_rows, seed, k, n, problem, perceiver, truth.poses, t_base_cam, clean)
@@ -229,7 +229,8 @@ class _HardSweep:
         return [{"noise_scale": s, "recall": row["found"] / max(row["objects"], 1),
                  "pose_exact": row["exact"] / max(row["objects"], 1), "iou_mean": float(np.mean(row["iou"])),
                  "position_error_mm": spread(row["pos"], 1e3), "yaw_error_deg": spread(row["yaw"]),
-                 "views_per_look_mean": float(np.mean(row["views"]))} for s, row in self.rows.items() if row["iou"]]
+                 "views_per_look_mean": float(np.mean(row["views"])), "layouts": len(row["iou"])}
+                for s, row in self.rows.items() if row["iou"]]
 
 
 def _by_kind(results: list[dict], errors: dict[str, tuple[list[float], list[float]]]) -> dict:
@@ -252,11 +253,39 @@ def _score(layout, look: Look, truth: GroundTruth) -> PerceptionScore:
     return score_result(layout.problem, look.result, truth.poses, [o.continuous for o in truth.objects])
 
 
+class _BenchClock:
+    """Wall seconds the bench spends per part (what dominates its run time)."""
+
+    def __init__(self) -> None:
+        self.parts: dict[str, float] = {}
+        self.last = time.perf_counter()
+
+    def lap(self, part: str) -> None:
+        now = time.perf_counter()
+        self.parts[part] = self.parts.get(part, 0.0) + now - self.last
+        self.last = now
+
+
+def _looks(perceiver: Perceiver, views: BenchViews, layout, truth: GroundTruth, rng_key: list[int],
+           sweeper: _HardSweep | None, clock: _BenchClock) -> tuple[Look, PerceptionScore]:
+    """The layout's fused look at the SR300-like noise, scored, then the sweep's looks (if any)."""
+    look = take_look(perceiver, views, DepthNoise(), np.random.default_rng(rng_key + [1]))
+    score = _score(layout, look, truth)
+    clock.lap("look")
+    if sweeper is None:
+        return look, score
+    for s in sweeper.rows:
+        swept = look if s == 1.0 else take_look(perceiver, views, scaled_noise(s), np.random.default_rng(rng_key + [2]))
+        sweeper.add(s, score if s == 1.0 else _score(layout, swept, truth), swept.views)
+    clock.lap("sweep")
+    return look, score
+
+
 def run_hard_suite(layouts: int, seed: int, sweep: bool = True, progress: Progress = None, color: bool = True) -> dict:
     """The hard suite (see the module): one fused look per layout at the SR300-like noise, and a sweep."""
     from npmo.calibration.robot_model import ToolDownIK
 
-    started = time.perf_counter()
+    started, clock = time.perf_counter(), _BenchClock()
     results: list[dict] = []
     latencies, frame_latencies = [], []
     errors: dict[str, tuple[list[float], list[float]]] = {kind: ([], []) for kind in KINDS}
@@ -265,21 +294,22 @@ def run_hard_suite(layouts: int, seed: int, sweep: bool = True, progress: Progre
     ik: ToolDownIK | None = None
     for k in range(layouts):
         layout = hard_layout(seed, k)
+        clock.lap("layouts")
         cell = SimWorkcell.build(layout.problem)
         cell.place_objects(layout.poses, settle_s=SETTLE_S)
         truth = cell.ground_truth()
         if cam_pose is None:
             cam_pose, ik = CameraPoseFromArm(cell.config.T_tool0_camera), ToolDownIK(cell.tool)
         assert ik is not None
+        clock.lap("simulation")
         perceiver = Perceiver(layout.problem, cell.workspace)
+        clock.lap("perceiver_setup")
         with BenchViews(cell, cam_pose, ik, color=color, seed=seed * 1000 + k) as views:
             if k == 0:
                 take_look(perceiver, views, DepthNoise(), np.random.default_rng([seed, k, 9]))  # warm caches
-            look = take_look(perceiver, views, DepthNoise(), np.random.default_rng([seed, k, 1]))
-            score = _score(layout, look, truth)
-            for s in sweeper.rows:
-                swept = look if s == 1.0 else take_look(perceiver, views, scaled_noise(s), np.random.default_rng([seed, k, 2]))
-                sweeper.add(s, score if s == 1.0 else _score(layout, swept, truth), swept.views)
+                clock.lap("warm_up")
+            swept = sweeper if k % HARD_SWEEP_STRIDE == 0 else None
+            look, score = _looks(perceiver, views, layout, truth, [seed, k], swept, clock)
         latencies.append(look.latency_ms)
         frame_latencies.append(look.frame_latency_ms)
         errors[layout.kind][0].extend(score.position_errors_m)
@@ -295,6 +325,9 @@ def run_hard_suite(layouts: int, seed: int, sweep: bool = True, progress: Progre
         "frame_latency_ms_median": float(np.median(frame_latencies)) if frame_latencies else 0.0,
         "unreachable_views": sum(r["unreachable_views"] for r in results),
         "kinds": _by_kind(results, errors), "noise_sweep": sweeper.figures(),
+        "sweep_layouts": len(range(0, layouts, HARD_SWEEP_STRIDE)) if sweeper.rows else 0,
+        # look and sweep: rendering (views from above, first asked) and perception together
+        "bench_time_s": {part: round(v, 1) for part, v in clock.parts.items()},
         **_environment(seed, started), "results": results,
     }
 
@@ -345,6 +378,8 @@ def format_hard_suite(r: dict) -> str:
     for kind, v in r["kinds"].items():
         lines.append(f"  {kind:<8} recall {v['recall'] * 100:6.2f} %  exact {v['pose_exact'] * 100:6.2f} %  "
                      f"position median {v['position_error_mm']['median']} mm  unsure {v['unsure_splits']}")
+    if r["noise_sweep"]:
+        lines.append(f"  noise sweep on {r['sweep_layouts']} of the layouts (one in {HARD_SWEEP_STRIDE}):")
     for row in r["noise_sweep"]:
         lines.append(f"  noise x{row['noise_scale']:<4g} recall {row['recall'] * 100:6.2f} %  pose exact "
                      f"{row['pose_exact'] * 100:6.2f} %  position median {row['position_error_mm']['median']} mm")
