@@ -37,17 +37,17 @@ from npmo.policies.problem import Pose, Problem
 from .config import PerceptionConfig
 from .evidence import frame_height_map, seen_at_top_height
 from .fit_context import FitContext
-from .fitting import fit_poses
+from .fitting import FittedPoses, fit_poses
 from .frame_checks import frame_problem
 from .fusion import fuse_evidence, fuse_height_maps
-from .height_map import camera_to_grid
+from .height_map import HeightMap, camera_to_grid
 from .kernels import warm_up
-from .matching import MatchConfig
+from .matching import MatchConfig, residual_regions
 from .report import report
 from .result import Diagnostic, DiagnosticKind, ObjectEstimate, PerceptionResult
 from .scene_model import SceneModel
-from .segmentation import dominant_classes, segment
-from .subcell import body_model, refine_poses
+from .segmentation import Segmentation, dominant_classes, segment
+from .subcell import BodyModel, SubcellFit, body_model, coverage_at, refine_poses
 from .table_plane import TablePlane
 from .view_evidence import stack_views, view_evidence
 from .view_requests import points_to_look_at
@@ -100,12 +100,26 @@ class Perceiver:
                     if q is not None and i not in fitted.fits}
         subcell = refine_poses(scene, self.bodies, fitted, stack_views(views, cfg.object_height_m), scene.colors, cell_size,
                                expected)
+        fitted = unexplained_at_subcell_poses(fitted, self.bodies, scene, subcell, segmentation, height_map, cfg, cell_size)
         clock.lap("subcell")
         result = report(scene, evidence, segmentation, fitted, expectation, cfg, cell_size, subcell,
                         with_color=any(v.has_color for v in views))
         look_at = points_to_look_at(result, scene, expectation, cell_size, cfg.low_confidence, evidence.hidden)
         clock.lap("result")
         return replace(result, timings_ms=clock.timings(), look_at=look_at, views=len(frames))
+
+
+def unexplained_at_subcell_poses(fitted: FittedPoses, bodies: list[BodyModel], scene: SceneModel,
+                                 subcell: dict[int, SubcellFit], segmentation: Segmentation, height_map: HeightMap,
+                                 cfg: PerceptionConfig, cell_size: float) -> FittedPoses:
+    """``fitted`` with its residual (what no object explains, for the report's blobs) taken against the
+    bodies at their sub-cell poses: a body turned or moved a fraction of a cell covers parts of cells
+    that no grid pose's template does, which are not unexplained."""
+    covered = coverage_at(bodies, scene.problem.shapes, subcell, height_map.size, scene.pad, cell_size)
+    residual = np.maximum(np.minimum(fitted.residual, np.where(segmentation.top_mask, height_map.top_fraction, 0.0)
+                                     - covered), 0.0).astype(np.float32)
+    labels, regions = residual_regions(residual, cfg.match)
+    return replace(fitted, residual=residual, region_labels=labels, regions=regions)
 
 
 def bad_frame_result(scene: SceneModel, problem: str) -> PerceptionResult:

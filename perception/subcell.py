@@ -148,3 +148,29 @@ def refine_poses(scene: SceneModel, bodies: list[BodyModel], fitted: FittedPoses
         out[i] = SubcellFit(ContinuousPose(x, y, math.degrees(yaw) % 360.0, s_xy, math.degrees(s_yaw)), seen, refined,
                             i not in fitted.fits, min(1.0, found[i].supported / n), min(1.0, found[i].contradicted / n))
     return out
+
+
+COVERAGE_SAMPLES_PER_CELL = 4  # per side: 16 points per cell of a body, binned to measure its coverage
+
+
+def coverage_at(bodies: list[BodyModel], shapes, fits: dict[int, SubcellFit], size: int, pad: int,
+                cell_size: float) -> np.ndarray:
+    """(E, E) float32: the share of each extended-grid cell the bodies cover at their sub-cell poses."""
+    out = np.zeros(size * size, dtype=np.float64)
+    k = (np.arange(COVERAGE_SAMPLES_PER_CELL) + 0.5) / COVERAGE_SAMPLES_PER_CELL
+    su, sv = np.meshgrid(k, k, indexing="ij")
+    within = np.stack([su.ravel(), sv.ravel()], 1)
+    weight = 1.0 / len(within)
+    for i, fit in fits.items():
+        cells = np.array(shapes[i], dtype=np.float64).reshape(-1, 2)
+        local = ((cells - cells.min(axis=0))[:, None, :] + within[None]).reshape(-1, 2) * cell_size
+        local -= np.array(bodies[i].half_extents)
+        yaw = math.radians(fit.pose.yaw_deg)
+        c, s = math.cos(yaw), math.sin(yaw)
+        gx = fit.pose.x_m + c * local[:, 0] - s * local[:, 1]
+        gy = fit.pose.y_m + s * local[:, 0] + c * local[:, 1]
+        ix = np.floor(gx / cell_size).astype(np.int64) + pad
+        iy = np.floor(gy / cell_size).astype(np.int64) + pad
+        ok = (ix >= 0) & (ix < size) & (iy >= 0) & (iy < size)
+        out += np.bincount(ix[ok] * size + iy[ok], minlength=size * size) * weight
+    return np.minimum(out, 1.0).reshape(size, size).astype(np.float32)
