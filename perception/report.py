@@ -29,6 +29,7 @@ from .subcell import SubcellFit
 
 MISSING_OCCLUDED_SHARE = 0.5  # a missing object is "occluded or off the workspace" when this share of its area is unobserved
 CONFIDENCE_MARGIN_CELLS = 2.0  # a best pose this much mismatch (cells) better than the next is fully confident
+UNSURE_YAW_SIGMAS = 0.5  # a sub-cell yaw this uncertain (half a bin, 7.5 deg, one sigma) does not choose the bin
 CERTAIN_SIGMAS = 2.0  # a sub-cell pose this many sigmas inside its grid pose rounds to it surely
 MERGED_CERTAINTY_SHARE = 0.5
 # An expected object the cell-level stages missed is kept when at most this share of its top is
@@ -124,9 +125,15 @@ def _grid_pose(scene: SceneModel, i: int, fit: Fit, expected_rotation: int, cell
     if sub is None:
         return (fit.x - scene.pad, fit.y - scene.pad, tpl.canonical_rotation(fit.r, expected_rotation)), None
     x, y, r = rounded(shape, sub.pose, cell_size)
+    pose = sub.pose
+    if pose.sigma_yaw_deg > UNSURE_YAW_SIGMAS * BIN_DEG:
+        # a top too small to measure its turn (a one-cell cube): the cell-level bin stands, and the yaw
+        # reported is that bin's, with the sub-cell fit's (large) uncertainty saying how little is known
+        r = fit.r
+        pose = replace(pose, yaw_deg=r * BIN_DEG)
     canonical = tpl.canonical_rotation(r, expected_rotation)
     turn = (canonical - r) * BIN_DEG
-    continuous = replace(sub.pose, yaw_deg=(sub.pose.yaw_deg + turn) % 360.0)
+    continuous = replace(pose, yaw_deg=(pose.yaw_deg + turn) % 360.0)
     return (x, y, canonical), continuous
 
 
