@@ -23,6 +23,7 @@ from .fitting import FittedPoses
 from .layout import checked_layout
 from .matching import Fit
 from .result import Diagnostic, DiagnosticKind, ObjectEstimate, PerceptionResult
+from .rounding import without_overlaps
 from .scene_model import Expectation, SceneModel
 from .segmentation import Segmentation
 from .subcell import SubcellFit
@@ -66,6 +67,7 @@ def report(scene: SceneModel, evidence: FrameEvidence, segmentation: Segmentatio
         objects.append(estimate)
         poses.append(estimate.pose)
         diagnostics += found
+    _round_apart(scene, objects, poses, expectation, cell_size)
     by_segment = _objects_by_segment(scene, fitted, segmentation)
     diagnostics += _touching(scene, objects, by_segment, config)
     diagnostics += _blobs(scene, evidence, segmentation, fitted, by_segment, config, cell_size)
@@ -82,6 +84,20 @@ def report(scene: SceneModel, evidence: FrameEvidence, segmentation: Segmentatio
                                           tuple(scene.problem.names)))
     return PerceptionResult(tuple(objects), layout, tuple(diagnostics), height_map.plane, _occupancy(scene, poses),
                             height_map.grid_view(height_map.height).copy())
+
+
+def _round_apart(scene: SceneModel, objects: list[ObjectEstimate], poses: list[Pose | None], expectation: Expectation,
+                 cell_size: float) -> None:
+    """Bodies whose rounded footprints overlap take the nearest grid poses around their continuous
+    ones that do not (``rounding.without_overlaps``); ``objects`` and ``poses`` updated in place."""
+    resolved = without_overlaps(scene, poses, [o.continuous for o in objects], cell_size)
+    for i, (was, now) in enumerate(zip(poses, resolved)):
+        if now is None or now == was:
+            continue
+        tpl = scene.templates[i]
+        r = tpl.canonical_rotation(now[2], expectation.rotations[i])
+        poses[i] = (now[0], now[1], r)
+        objects[i] = replace(objects[i], pose=poses[i], equivalent_rotations=tpl.equivalent_rotations(r))
 
 
 def kept_where_expected(sub: SubcellFit) -> bool:
