@@ -54,6 +54,15 @@ class FitContext:
         """May object i be in ``region`` by its colour (unknown colour: yes)?"""
         return region.color_class < 0 or self.scene.colors.object_class[i] == region.color_class
 
+    def color_allows_cells(self, i: int, labels: np.ndarray, label: int) -> bool:
+        """May object i be in the region ``labels == label`` by its colour: its top cells' most common
+        known class is the object's (or none is known)?"""
+        classes = self.segmentation.cell_classes
+        if classes is None:
+            return True
+        known = classes[(labels == label) & (classes >= 0)]
+        return known.size == 0 or int(np.bincount(known).argmax()) == self.scene.colors.object_class[i]
+
     def unobserved_near(self, region: Segment) -> float:
         """Unobserved cells (walls aside) within ``UNOBSERVED_NEAR_CELLS`` of ``region``'s bounding box."""
         x0, y0, x1, y1 = region.bbox

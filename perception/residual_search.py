@@ -44,7 +44,7 @@ def _best_residual_fit(ctx: FitContext, unassigned: list[int], residual: np.ndar
         if region.area < cfg.residual_min_cell:
             continue
         for i in unassigned:
-            if not ctx.may_hold(i, region, partly_hidden=True):
+            if not ctx.may_hold(i, region, partly_hidden=True) or not ctx.color_allows_cells(i, region_labels, region.label):
                 continue
             tpl = ctx.scene.templates[i]
             du, dv = ctx.scene.centre_offsets[i]

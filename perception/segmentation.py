@@ -33,6 +33,7 @@ class Segmentation:
     segments: tuple[Segment, ...]
     top_mask: np.ndarray  # (E, E) bool
     wall_mask: np.ndarray  # (E, E) bool
+    cell_classes: np.ndarray | None = None  # (E, E) int: each top cell's colour class (-1 unknown); None: no colour
 
 
 def wall_mask(walls, grid_size: int, pad: int) -> np.ndarray:
@@ -104,7 +105,7 @@ def segment(hm: HeightMap, walls: np.ndarray, top_fraction: float = 0.5, min_top
         base = len(out)
         labels[part_labels > 0] = part_labels[part_labels > 0] + base
         out += [replace(sg, label=sg.label + base, color_class=int(k)) for sg in part]
-    return Segmentation(labels, tuple(out), mask, walls)
+    return Segmentation(labels, tuple(out), mask, walls, classes)
 
 
 def dominant_classes(votes: np.ndarray, min_votes: int = 3, share: float = 0.6) -> np.ndarray:

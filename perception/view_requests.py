@@ -34,8 +34,13 @@ def points_to_look_at(result: PerceptionResult, scene: SceneModel, expectation: 
             unplaced += 1
     if unplaced and hidden is not None:
         points += _hidden_regions(hidden, pad, cell_size, unplaced)
+    # objects of an unsure split, and objects kept where expected though little of them was seen (a
+    # low confidence alone, near where the grid pose rounds, is not something a view would change)
+    unsure = {n for d in result.of_kind(DiagnosticKind.MERGED) if d.blocking for n in d.objects}
+    unsure |= {n for d in result.of_kind(DiagnosticKind.LOW_CONFIDENCE) if "kept where expected" in d.message
+               for n in d.objects}
     for estimate in result.objects:
-        if estimate.pose is not None and estimate.confidence < low_confidence:
+        if estimate.pose is not None and estimate.name in unsure and estimate.confidence < low_confidence:
             c = estimate.continuous or of_grid_pose(scene.problem.shapes[estimate.index], estimate.pose, cell_size)
             points.append((c.x_m, c.y_m))
     for d in result.of_kind(DiagnosticKind.UNEXPECTED_BLOB):
