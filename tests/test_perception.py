@@ -386,3 +386,23 @@ def test_a_missing_object_makes_perception_ask_for_a_view_above_where_a_wall_hid
     assert result.objects[0].pose is None and result.look_at
     truth = s.cell.ground_truth().objects[0].continuous
     assert min(np.hypot(x - truth.x_m, y - truth.y_m) for x, y in result.look_at) < 0.03
+
+
+def test_touching_bodies_turned_either_side_of_a_bin_boundary_round_apart():
+    """Two 6x1 bars touching side by side, turned 6 and 8 degrees: rounded one by one (bins 0 and 1)
+    their footprints share cells; the nearest grid poses that do not overlap are taken instead."""
+    from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose, rounded
+    from npmo.perception.rounding import overlapping, without_overlaps
+    from npmo.perception.scene_model import SceneModel
+
+    bar = rect(6, 1)
+    p = Problem(shapes=[bar, bar], initial=[(20, 20, 0), (20, 22, 0)], target=[(5, 5, 0), (5, 10, 0)])
+    scene = SceneModel.build(p, PerceptionConfig())
+    c = p.cell_size
+    centre = of_grid_pose(bar, (20, 20, 0), c)
+    a, b = ContinuousPose(centre.x_m, centre.y_m, 6.0), ContinuousPose(centre.x_m, centre.y_m + c, 8.0)
+    naive = [rounded(bar, a, c), rounded(bar, b, c)]
+    assert overlapping(scene, naive).all()
+    apart = without_overlaps(scene, naive, [a, b], c)
+    assert not overlapping(scene, apart).any() and apart != naive
+    assert without_overlaps(scene, [(20, 20, 0), (30, 30, 0)], [a, b], c) == [(20, 20, 0), (30, 30, 0)]
