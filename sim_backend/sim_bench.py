@@ -31,10 +31,11 @@ def run_sim_bench(objects: int = 20, seed: int = 0, physics_seconds: float = 5.0
     cell.settle(physics_seconds)
     physics_rtf = physics_seconds / (time.perf_counter() - t0)
 
-    # depth rendering at 640 x 480, clean and with the noise model
+    # depth rendering at 640 x 480, clean and with the noise model, and RGB-D (colour aligned, noisy)
     fps = {}
-    for name, noise in (("clean", DepthNoise(enabled=False)), ("noisy", DepthNoise())):
-        with SimDepthCamera(cell, noise=noise) as cam:
+    for name, noise, color in (("clean", DepthNoise(enabled=False), False), ("noisy", DepthNoise(), False),
+                               ("rgbd", DepthNoise(), True)):
+        with SimDepthCamera(cell, noise=noise, color=color) as cam:
             cam.read()
             t0 = time.perf_counter()
             for _ in range(frames):
@@ -58,6 +59,7 @@ def run_sim_bench(objects: int = 20, seed: int = 0, physics_seconds: float = 5.0
         "physics_steps": steps,
         "depth_fps": fps["clean"],
         "depth_fps_noisy": fps["noisy"],
+        "rgbd_fps": fps["rgbd"],
         "scene_build_seconds": build_s,
         "tracking_rms_m": line.tracking_rms_m,
         "tracking_outcome": line.outcome.value,
@@ -74,6 +76,7 @@ def format_sim_bench(r: dict) -> str:
         f"physics real-time factor (rendering off)    {r['realtime_factor']:8.1f} x   goal >= 10 x",
         f"real-time factor with 500 Hz IK streaming   {r['realtime_factor_with_control']:8.1f} x",
         f"depth 640 x 480, clean / with noise         {r['depth_fps']:5.0f} / {r['depth_fps_noisy']:.0f} fps   goal >= 30 fps",
+        f"RGB-D 640 x 480 (aligned colour), noisy     {r['rgbd_fps']:5.0f} fps",
         f"scene build (warm cache)                    {r['scene_build_seconds']:8.3f} s   goal <= 2 s",
         f"tracking, 20 cm line at 0.1 m/s (RMS)       {r['tracking_rms_m'] * 1000:8.3f} mm  goal <= 1 mm ({r['tracking_outcome']})",
     ])

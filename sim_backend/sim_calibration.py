@@ -129,7 +129,8 @@ def run_sim_calibration(config: HandEyeConfig, progress=None, confirm=None) -> S
               f"{sim.joint_noise_rad:g} rad, depth noise {'on' if sim.depth_noise else 'off'}, seed {sim.seed}) from {config.path}")
     rgb = SimRGBCamera(cell, RGBNoise(enabled=sim.pixel_noise_levels > 0, sigma_levels=sim.pixel_noise_levels), seed=sim.seed,
                        report_intrinsics=config.intrinsics == "camera")
-    depth = SimDepthCamera(cell, DepthNoise(enabled=sim.depth_noise), seed=sim.seed + 1)
+    # the calibration reads colour from its own RGB camera: its depth camera renders depth alone
+    depth = SimDepthCamera(cell, DepthNoise(enabled=sim.depth_noise), seed=sim.seed + 1, color=False)
     with SimArm(cell) as arm, rgb, depth:
         rig = SimCalibrationRig(cell, arm, rgb, depth, sim.joint_noise_rad, sim.seed, source)
         outcome = run_handeye(config, rig, confirm=confirm, progress=progress)
