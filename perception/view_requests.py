@@ -16,7 +16,8 @@ from .scene_model import Expectation, SceneModel
 
 MAX_POINTS = 3  # points asked for at most per look
 SAME_POINT_M = 0.02  # points nearer than this are one (one view sees both)
-MIN_HIDDEN_CELLS = 3  # a hidden region smaller than this holds no object worth a view
+MIN_HIDDEN_CELLS = 3
+UNFITTED_SIGMA_CELLS = 0.4  # a sub-cell pose this uncertain (cells, one sigma) was not fitted  # a hidden region smaller than this holds no object worth a view
 
 
 def points_to_look_at(result: PerceptionResult, scene: SceneModel, expectation: Expectation, cell_size: float,
@@ -39,8 +40,14 @@ def points_to_look_at(result: PerceptionResult, scene: SceneModel, expectation: 
     unsure = {n for d in result.of_kind(DiagnosticKind.MERGED) if d.blocking for n in d.objects}
     unsure |= {n for d in result.of_kind(DiagnosticKind.LOW_CONFIDENCE) if "kept where expected" in d.message
                for n in d.objects}
+    # and objects placed whose sub-cell pose could not be fitted (too little of them seen: a half-cell
+    # uncertainty), which "at target" cannot be decided on
+    unsure |= {o.name for o in result.objects if o.pose is not None and o.continuous is not None
+               and o.continuous.sigma_xy_m >= UNFITTED_SIGMA_CELLS * cell_size}
     for estimate in result.objects:
-        if estimate.pose is not None and estimate.name in unsure and estimate.confidence < low_confidence:
+        if estimate.pose is not None and estimate.name in unsure and (
+                estimate.confidence < low_confidence or estimate.continuous is None
+                or estimate.continuous.sigma_xy_m >= UNFITTED_SIGMA_CELLS * cell_size):
             c = estimate.continuous or of_grid_pose(scene.problem.shapes[estimate.index], estimate.pose, cell_size)
             points.append((c.x_m, c.y_m))
     for d in result.of_kind(DiagnosticKind.UNEXPECTED_BLOB):

@@ -1,8 +1,9 @@
 """Looking at the table, and every decision about looking again.
 
 :meth:`Observer.look` reads a frame where the arm is and perceives it, then, in this order:
-- objects not seen (a wall or a neighbour hid them from here) are looked at from straight above
-  where they were expected (:meth:`Observer._look_closer`);
+- objects not seen (a wall or a neighbour hid them from here), unsure splits, blobs, and what
+  perception asks to see closer (``PerceptionResult.look_at``) are looked at from straight above,
+  those views fused with the look's frame (:meth:`Observer._look_closer`);
 - blocking doubts the cycle can settle itself are settled (:meth:`Observer._settle_doubts`);
 - an object seen with low confidence somewhere it was not expected fails the look;
 - a good look is taken as the truth (:meth:`Observer._accept`): objects perception could not tell
@@ -158,7 +159,7 @@ class Observer:
         taken as the layout. ``Refused``: a look from above was refused before motion."""
         reference = self.reference()
         result = self._read(reference)
-        if not result.ok:
+        if not result.ok or result.look_at:
             closer = self._look_closer(result, reference)
             if isinstance(closer, Refused):
                 return closer
@@ -202,12 +203,14 @@ class Observer:
 
     def _look_closer(self, result: PerceptionResult, reference: list[Pose] | None) -> PerceptionResult | Refused:
         """When what troubles a look is objects not seen (a wall or a neighbour hid them from here),
-        touching objects split unsurely, or blobs, look from straight above where the missing objects
-        were expected and where perception asks (``result.look_at``), at most ``CLOSER_VIEWS`` views,
+        touching objects split unsurely, or blobs, or when perception asks for a closer look though
+        the look is good (an object kept where expected, one too little seen to fit below the cell),
+        look from straight above where the missing objects were expected and where perception asks
+        (``result.look_at``), at most ``CLOSER_VIEWS`` views,
         and perceive this look's frame fused with those views. Returns the fused result, or
         ``result`` unchanged when no view could be taken."""
-        if not any(d.blocking for d in result.diagnostics) or any(
-                d.blocking and d.kind not in CLOSER_SETTLES for d in result.diagnostics):
+        blocking = [d for d in result.diagnostics if d.blocking]
+        if any(d.kind not in CLOSER_SETTLES for d in blocking) or not (blocking or result.look_at):
             return result
         views = []
         for xy in self._closer_points(result):
