@@ -67,31 +67,34 @@ def _candidates(shape, pose: ContinuousPose, cell_size: float) -> list[tuple[flo
 def without_overlaps(scene: SceneModel, poses: list[Pose | None], continuous: list[ContinuousPose | None],
                      cell_size: float) -> list[Pose | None]:
     """``poses`` with overlapping bodies moved to the nearest grid poses around their continuous ones
-    that overlap less (module docstring); unchanged where nothing overlaps."""
+    that overlap less (module docstring); unchanged where nothing overlaps. One body moves at a time:
+    of all the moves that lower the overlapping cells, the one that strays least from its continuous
+    pose (so of two touching bodies, the one nearer its rounding boundary gives way)."""
     out = list(poses)
-    for _ in range(ROUNDS):
+    for _ in range(ROUNDS * max(1, len(out))):
         owners = _cells_by_owner(scene, out)
-        clashing = [i for i in range(len(out)) if _clashes_of(scene, out, i, owners) > 0]
+        clashing = {i: _clashes_of(scene, out, i, owners) for i in range(len(out))}
+        clashing = {i: n for i, n in clashing.items() if n > 0 and continuous[i] is not None}
         if not clashing:
             break
-        moved = False
+        total = sum(clashing.values())
+        best: tuple[int, float, int, Pose] | None = None
         for i in clashing:
-            c = continuous[i]
-            if c is None:
-                continue
-            owners = _cells_by_owner(scene, out)
-            best = (_clashes_of(scene, out, i, owners), 0.0, out[i])
-            for cost, q in _candidates(scene.problem.shapes[i], c, cell_size):
+            current = next((cost for cost, q in _candidates(scene.problem.shapes[i], continuous[i], cell_size)
+                            if q == out[i]), 0.0)
+            for cost, q in _candidates(scene.problem.shapes[i], continuous[i], cell_size):  # type: ignore[arg-type]
+                if q == out[i]:
+                    continue
                 trial = list(out)
                 trial[i] = q
-                clashes = _clashes_of(scene, trial, i, _cells_by_owner(scene, trial))
-                if (clashes, cost) < best[:2]:
-                    best = (clashes, cost, q)
-            if best[2] != out[i]:
-                out[i] = best[2]
-                moved = True
-        if not moved:
+                owners_t = _cells_by_owner(scene, trial)
+                after = sum(_clashes_of(scene, trial, j, owners_t) for j in range(len(trial)))
+                key = (after, cost - current, i, q)
+                if after < total and (best is None or key < best):
+                    best = key
+        if best is None:
             break
+        out[best[2]] = best[3]
     return out
 
 
