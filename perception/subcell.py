@@ -130,7 +130,8 @@ def refine_poses(scene: SceneModel, bodies: list[BodyModel], fitted: FittedPoses
         for i in sorted(poses):
             if round_ > 0 and not _has_neighbours(i, poses, bodies):
                 continue
-            body = Body(bodies[i].samples, colors.object_class[i] if colors is not None else -1)
+            body = Body(bodies[i].samples, colors.object_class[i] if colors is not None else -1, bodies[i].bitmap,
+                        np.array(bodies[i].half_extents))
             neighbours = _neighbours(i, poses, bodies, cell_size)
             found[i] = search_pose(poses[i], body, views, neighbours, STEPS if round_ == 0 else SETTLE_STEPS)
             if found[i].seen < MIN_SEEN_SHARE * len(body.samples):

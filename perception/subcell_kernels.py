@@ -40,6 +40,9 @@ class ViewStack(NamedTuple):
     translations: np.ndarray  # (V, 3) float64: t_cam_grid
     planes: np.ndarray  # (V, 4) float64: the table n (grid frame), d: height of p is n.p + d
     top_height: float  # the objects' height (m): the sampled face lies this high above the table
+    points: np.ndarray  # (P, 2) float64: every view's top pixels in the grid frame (m), sorted by x
+    point_classes: np.ndarray  # (P,) int8: their colour classes (-1 unknown)
+    point_weight: float  # what one top pixel no body covers costs (1 / views: each view sees it once)
 
 
 class Neighbours(NamedTuple):
@@ -56,6 +59,8 @@ class Body(NamedTuple):
 
     samples: np.ndarray  # (K, 2) float64: points on its top face, body frame (m), about its centre
     color_class: int  # its colour class (-1: none known)
+    bitmap: np.ndarray  # (A, B) uint8: its cells (local cell a - a_min, b - b_min)
+    half_extents: np.ndarray  # (2,) float64: half its bounding box (m) along its a and b axes
 
 
 @njit(cache=True)
@@ -92,8 +97,42 @@ def _inside_neighbour(px, py, nposes, trig, bitmaps, halves, cell):
 
 
 @njit(cache=True)
-def _score(x, y, yaw, samples, my_class, views, neighbours):
-    support, free, classes, sizes, origins, intr, rots, trans, planes, top_h = views
+def _uncovered(x, y, c, s, my_class, shape, points, pclasses, nposes, trig, bitmaps, halves, cell):
+    """Top pixels of this body's colour (or unknown) near it that neither it nor a neighbour covers:
+    what the body leaves unexplained (without this, a body half hidden behind a wall slides toward
+    the side still seen, where its outline's samples find more support)."""
+    bitmap, half_a, half_b = shape
+    reach = np.sqrt(half_a * half_a + half_b * half_b) + cell
+    lo = np.searchsorted(points[:, 0], x - reach)
+    hi = np.searchsorted(points[:, 0], x + reach)
+    count = 0
+    for k in range(lo, hi):
+        px = points[k, 0]
+        py = points[k, 1]
+        if abs(py - y) > reach:
+            continue
+        if my_class >= 0 and pclasses[k] >= 0 and pclasses[k] != my_class:
+            continue
+        dx = px - x
+        dy = py - y
+        if dx * dx + dy * dy > reach * reach:
+            continue
+        a = c * dx + s * dy + half_a
+        b = -s * dx + c * dy + half_b
+        if a >= 0.0 and b >= 0.0:
+            ia = int(a / cell)
+            ib = int(b / cell)
+            if ia < bitmap.shape[0] and ib < bitmap.shape[1] and bitmap[ia, ib] != 0:
+                continue
+        if nposes.shape[0] > 0 and _inside_neighbour(px, py, nposes, trig, bitmaps, halves, cell):
+            continue
+        count += 1
+    return count
+
+
+@njit(cache=True)
+def _score(x, y, yaw, samples, my_class, shape, views, neighbours):
+    support, free, classes, sizes, origins, intr, rots, trans, planes, top_h, points, pclasses, pweight = views
     nposes, bitmaps, halves, cell = neighbours
     cam = _camera_affine(rots, trans, planes, top_h)
     trig = np.empty((nposes.shape[0], 3))
@@ -146,12 +185,13 @@ def _score(x, y, yaw, samples, my_class, views, neighbours):
                 supported += 1
             elif value < -CLEAR_VALUE * FREE_WEIGHT:
                 contradicted += 1
+    total -= pweight * _uncovered(x, y, c, s, my_class, shape, points, pclasses, nposes, trig, bitmaps, halves, cell)
     return total, seen, supported, contradicted
 
 
 @njit(cache=True)
-def _search(x, y, yaw, samples, my_class, views, neighbours, step_m, step_rad, min_step_m, min_step_rad, max_rounds):
-    best, seen, supported, contradicted = _score(x, y, yaw, samples, my_class, views, neighbours)
+def _search(x, y, yaw, samples, my_class, shape, views, neighbours, step_m, step_rad, min_step_m, min_step_rad, max_rounds):
+    best, seen, supported, contradicted = _score(x, y, yaw, samples, my_class, shape, views, neighbours)
     evals = 1
     sm = step_m
     sr = step_rad
@@ -167,7 +207,7 @@ def _search(x, y, yaw, samples, my_class, views, neighbours, step_m, step_rad, m
                         ny = y + sign * sm
                     else:
                         nyaw = yaw + sign * sr
-                    value, vseen, vsup, vcon = _score(nx, ny, nyaw, samples, my_class, views, neighbours)
+                    value, vseen, vsup, vcon = _score(nx, ny, nyaw, samples, my_class, shape, views, neighbours)
                     evals += 1
                     if value > best + 1e-9:
                         best, seen, supported, contradicted = value, vseen, vsup, vcon
@@ -181,7 +221,7 @@ def _search(x, y, yaw, samples, my_class, views, neighbours, step_m, step_rad, m
 
 
 @njit(cache=True)
-def _falls(x, y, yaw, best, samples, my_class, views, neighbours, step_m, step_rad):
+def _falls(x, y, yaw, best, samples, my_class, shape, views, neighbours, step_m, step_rad):
     """The score's mean fall a step either side of (x, y, yaw), per axis."""
     out = np.zeros(3)
     for axis in range(3):
@@ -194,7 +234,7 @@ def _falls(x, y, yaw, best, samples, my_class, views, neighbours, step_m, step_r
                 ny = y + sign * step_m
             else:
                 nyaw = yaw + sign * step_rad
-            total += best - _score(nx, ny, nyaw, samples, my_class, views, neighbours)[0]
+            total += best - _score(nx, ny, nyaw, samples, my_class, shape, views, neighbours)[0]
         out[axis] = total / 2.0
     return out
 
@@ -220,7 +260,7 @@ class SearchResult(NamedTuple):
 
 def score_pose(pose: tuple[float, float, float], body: Body, views: ViewStack, neighbours: Neighbours) -> tuple[float, int]:
     """(score, samples seen) of ``body`` at ``pose`` (x m, y m, yaw rad)."""
-    value, seen, _sup, _con = _score(float(pose[0]), float(pose[1]), float(pose[2]), body.samples, int(body.color_class),
+    value, seen, _sup, _con = _score(float(pose[0]), float(pose[1]), float(pose[2]), body.samples, int(body.color_class), _shape(body),
                          tuple(views), tuple(neighbours))
     return float(value), int(seen)
 
@@ -228,7 +268,7 @@ def score_pose(pose: tuple[float, float, float], body: Body, views: ViewStack, n
 def search_pose(start: tuple[float, float, float], body: Body, views: ViewStack, neighbours: Neighbours,
                 steps: SearchSteps) -> SearchResult:
     """The pose near ``start`` that maximises the score (coordinate pattern search, halving steps)."""
-    out = _search(float(start[0]), float(start[1]), float(start[2]), body.samples, int(body.color_class),
+    out = _search(float(start[0]), float(start[1]), float(start[2]), body.samples, int(body.color_class), _shape(body),
                   tuple(views), tuple(neighbours), steps.start_m, steps.start_rad, steps.min_m, steps.min_rad,
                   steps.max_rounds)
     return SearchResult(float(out[0]), float(out[1]), float(out[2]), float(out[3]), int(out[4]), int(out[5]),
@@ -239,5 +279,9 @@ def score_falls(pose: tuple[float, float, float], best: float, body: Body, views
                 step_m: float, step_rad: float) -> np.ndarray:
     """(3,) how much the score drops, on average, ``step_m`` either side in x and in y and ``step_rad``
     either side in yaw from ``pose`` (whose score is ``best``)."""
-    return _falls(float(pose[0]), float(pose[1]), float(pose[2]), float(best), body.samples, int(body.color_class),
+    return _falls(float(pose[0]), float(pose[1]), float(pose[2]), float(best), body.samples, int(body.color_class), _shape(body),
                   tuple(views), tuple(neighbours), float(step_m), float(step_rad))
+
+
+def _shape(body: Body) -> tuple:
+    return (body.bitmap, float(body.half_extents[0]), float(body.half_extents[1]))

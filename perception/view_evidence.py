@@ -12,7 +12,7 @@ camera's scattered dropouts and makes the fit's score vary smoothly below the pi
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -41,6 +41,8 @@ class ViewEvidence:
     plane: TablePlane
     has_color: bool
     class_votes: np.ndarray  # (E, E, C) int32: per extended-grid cell, its top pixels of each colour class
+    top_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (N, 2) top pixels, grid frame (m)
+    top_classes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))  # (N,) their colour classes
 
 
 def top_tolerance(object_height_m: float, depth_sigma_m: float) -> float:
@@ -105,8 +107,12 @@ def view_evidence(frame: DepthFrame, T_grid_cam: np.ndarray, plane: TablePlane, 
         found = colors.classify(rgb[rows, cols])
         classes[rows, cols] = np.where(top[rows, cols], found, UNKNOWN)
         _add_votes(votes, rows, cols, found, z, xn, yn, T_grid_cam, cell_size, pad)
+    rows, cols = np.nonzero(top)
+    depth = z[rows, cols].astype(np.float64)
+    cam = np.stack([xn[cols] * depth, yn[rows] * depth, depth], axis=1)
+    points = cam @ T_grid_cam[:2, :3].T + T_grid_cam[:2, 3]
     return ViewEvidence(support, free, classes, (r0, c0), (intr.fx, intr.fy, intr.cx, intr.cy),
-                        np.linalg.inv(T_grid_cam), plane, has_color, votes)
+                        np.linalg.inv(T_grid_cam), plane, has_color, votes, points, classes[rows, cols].copy())
 
 
 def _add_votes(votes: np.ndarray, rows: np.ndarray, cols: np.ndarray, found: np.ndarray, z: np.ndarray,
@@ -136,6 +142,9 @@ def stack_views(views: list[ViewEvidence], top_height_m: float) -> ViewStack:
     for k, v in enumerate(views):
         r, c = v.support.shape
         support[k, :r, :c], free[k, :r, :c], classes[k, :r, :c] = v.support, v.free, v.classes
+    points = np.concatenate([v.top_points for v in views]).astype(np.float64).reshape(-1, 2)
+    point_classes = np.concatenate([v.top_classes for v in views]).astype(np.int8)
+    order = np.argsort(points[:, 0], kind="stable")
     return ViewStack(
         support, free, classes,
         np.array([v.support.shape for v in views], dtype=np.int64),
@@ -144,4 +153,5 @@ def stack_views(views: list[ViewEvidence], top_height_m: float) -> ViewStack:
         np.ascontiguousarray(np.array([v.T_cam_grid[:3, :3] for v in views], dtype=np.float64)),
         np.ascontiguousarray(np.array([v.T_cam_grid[:3, 3] for v in views], dtype=np.float64)),
         np.array([[*v.plane.normal, v.plane.offset] for v in views], dtype=np.float64),
-        float(top_height_m))
+        float(top_height_m), np.ascontiguousarray(points[order]), np.ascontiguousarray(point_classes[order]),
+        1.0 / n)
