@@ -80,9 +80,11 @@ def without_overlaps(scene: SceneModel, poses: list[Pose | None], continuous: li
         total = sum(clashing.values())
         best: tuple[int, float, int, Pose] | None = None
         for i in clashing:
-            current = next((cost for cost, q in _candidates(scene.problem.shapes[i], continuous[i], cell_size)
-                            if q == out[i]), 0.0)
-            for cost, q in _candidates(scene.problem.shapes[i], continuous[i], cell_size):  # type: ignore[arg-type]
+            pose = continuous[i]
+            assert pose is not None  # clashing holds only bodies with a continuous pose
+            options = _candidates(scene.problem.shapes[i], pose, cell_size)
+            current = next((cost for cost, q in options if q == out[i]), 0.0)
+            for cost, q in options:
                 if q == out[i]:
                     continue
                 trial = list(out)
