@@ -17,14 +17,13 @@ import numpy as np
 from npmo.drivers.types import DepthFrame
 
 MAX_COLOR_DELAY_S = 0.02  # colour exposed further than this from the depth is not the same instant
-MIN_VALID_SHARE = 0.3  # of the pixels the grid covers, at least this share must have depth
+MIN_VALID_SHARE = 0.3  # at least this share of the pixels must have depth
 MAX_SATURATED_SHARE = 0.5  # at most this share of colour pixels clipped at 255 (or at 0) in every channel
 SATURATION_STRIDE = 4  # counted on every 4th pixel of every 4th row (a share needs no more)
 
 
-def frame_problem(frame: DepthFrame, window: tuple[int, int, int, int] | None = None) -> str | None:
-    """Why ``frame`` cannot be perceived (one line), or None. ``window`` (rows r0:r1, columns c0:c1):
-    the part of the image that sees the grid, where valid depth is counted."""
+def frame_problem(frame: DepthFrame) -> str | None:
+    """Why ``frame`` cannot be perceived (one line), or None."""
     depth = np.asarray(frame.depth)
     k = frame.intrinsics
     if depth.ndim != 2 or depth.shape != (k.height, k.width):
@@ -34,10 +33,9 @@ def frame_problem(frame: DepthFrame, window: tuple[int, int, int, int] | None = 
     bad = ~np.isfinite(depth)
     if bad.any():
         return f"depth frame has {int(bad.sum())} NaN or infinite pixels (missing depth must read 0)"
-    r0, r1, c0, c1 = window if window is not None else (0, k.height, 0, k.width)
-    seen = depth[r0:r1, c0:c1]
-    if seen.size and float(np.mean(seen > 0)) < MIN_VALID_SHARE:
-        return (f"depth frame has valid depth on {100 * float(np.mean(seen > 0)):.0f} % of the pixels that see the grid "
+    valid = float(np.mean(depth > 0)) if depth.size else 1.0
+    if valid < MIN_VALID_SHARE:
+        return (f"depth frame has valid depth on {100 * valid:.0f} % of the pixels "
                 f"(at least {100 * MIN_VALID_SHARE:.0f} % needed: lens covered, too near, or a dropout)")
     return _color_problem(frame, depth.shape)
 

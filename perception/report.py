@@ -112,12 +112,9 @@ def _tracked(scene: SceneModel, i: int, sub: SubcellFit, expected_rotation: int,
     """An object kept where it was expected (``kept_where_expected``): its grid pose rounded from the
     fit, a confidence that says how little was seen, and a non-blocking diagnostic saying so."""
     name, tpl = scene.problem.names[i], scene.templates[i]
-    x, y, r = rounded(scene.problem.shapes[i], sub.pose, cell_size)
-    canonical = tpl.canonical_rotation(r, expected_rotation)
-    pose = (x, y, canonical)
-    continuous = replace(sub.pose, yaw_deg=(sub.pose.yaw_deg + (canonical - r) * BIN_DEG) % 360.0)
+    pose, continuous = _rounded_canonical(scene, i, sub.pose, expected_rotation, cell_size)
     confidence = TRACKED_CONFIDENCE * (1.0 + sub.supported_share) / 2.0
-    estimate = ObjectEstimate(i, name, pose, confidence, float("nan"), float("nan"), tpl.equivalent_rotations(canonical),
+    estimate = ObjectEstimate(i, name, pose, confidence, float("nan"), float("nan"), tpl.equivalent_rotations(pose[2]),
                               tuple(scene.problem.names[j] for j in twins), -1, sub.seen_share, continuous)
     why = (f"{name} kept where expected at {list(pose)}: {100 * sub.supported_share:.0f} % of its top seen, "
            f"{100 * sub.contradicted_share:.0f} % against it")
@@ -137,20 +134,24 @@ def _grid_pose(scene: SceneModel, i: int, fit: Fit, expected_rotation: int, cell
                sub: SubcellFit | None) -> tuple[Pose, ContinuousPose | None]:
     """The grid pose (rounded from the sub-cell pose where there is one, else the fit's) and the
     continuous pose, both at the rotation, of those that look alike, nearest the expected one."""
-    tpl, shape = scene.templates[i], scene.problem.shapes[i]
     if sub is None:
-        return (fit.x - scene.pad, fit.y - scene.pad, tpl.canonical_rotation(fit.r, expected_rotation)), None
-    x, y, r = rounded(shape, sub.pose, cell_size)
+        return (fit.x - scene.pad, fit.y - scene.pad, scene.templates[i].canonical_rotation(fit.r, expected_rotation)), None
     pose = sub.pose
     if pose.sigma_yaw_deg > UNSURE_YAW_SIGMAS * BIN_DEG:
         # a top too small to measure its turn (a one-cell cube): the cell-level bin stands, and the yaw
         # reported is that bin's, with the sub-cell fit's (large) uncertainty saying how little is known
-        r = fit.r
-        pose = replace(pose, yaw_deg=r * BIN_DEG)
-    canonical = tpl.canonical_rotation(r, expected_rotation)
-    turn = (canonical - r) * BIN_DEG
-    continuous = replace(pose, yaw_deg=(pose.yaw_deg + turn) % 360.0)
-    return (x, y, canonical), continuous
+        pose = replace(pose, yaw_deg=fit.r * BIN_DEG)
+    return _rounded_canonical(scene, i, pose, expected_rotation, cell_size)
+
+
+def _rounded_canonical(scene: SceneModel, i: int, pose: ContinuousPose, expected_rotation: int,
+                       cell_size: float) -> tuple[Pose, ContinuousPose]:
+    """The grid pose ``pose`` rounds to, and ``pose``, both turned to the rotation, of those that look
+    alike, nearest the expected one."""
+    x, y, r = rounded(scene.problem.shapes[i], pose, cell_size)
+    canonical = scene.templates[i].canonical_rotation(r, expected_rotation)
+    turned = replace(pose, yaw_deg=(pose.yaw_deg + (canonical - r) * BIN_DEG) % 360.0)
+    return (x, y, canonical), turned
 
 
 def rounding_certainty(scene: SceneModel, i: int, pose: Pose, continuous: ContinuousPose, cell_size: float) -> float:

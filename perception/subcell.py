@@ -79,15 +79,14 @@ class SubcellFit:
     contradicted_share: float = 0.0  # those seen clearly as not its top (table, another colour, a neighbour)
 
 
-def _has_neighbours(i: int, poses: dict[int, tuple[float, float, float]], bodies: list[BodyModel]) -> bool:
-    return any(j != i and math.hypot(poses[j][0] - poses[i][0], poses[j][1] - poses[i][1])
-               < bodies[i].radius_m + bodies[j].radius_m + NEAR_MARGIN_M for j in poses)
-
-
-def _neighbours(i: int, poses: dict[int, tuple[float, float, float]], bodies: list[BodyModel],
-                cell_size: float) -> Neighbours:
-    near = [j for j in poses if j != i and math.hypot(poses[j][0] - poses[i][0], poses[j][1] - poses[i][1])
+def _near(i: int, poses: dict[int, tuple[float, float, float]], bodies: list[BodyModel]) -> list[int]:
+    """The bodies whose bounding circles come within ``NEAR_MARGIN_M`` of body i's."""
+    return [j for j in poses if j != i and math.hypot(poses[j][0] - poses[i][0], poses[j][1] - poses[i][1])
             < bodies[i].radius_m + bodies[j].radius_m + NEAR_MARGIN_M]
+
+
+def _neighbours(near: list[int], poses: dict[int, tuple[float, float, float]], bodies: list[BodyModel],
+                cell_size: float) -> Neighbours:
     if not near:
         return Neighbours(np.zeros((0, 3)), np.zeros((0, 1, 1), np.uint8), np.zeros((0, 2)), cell_size)
     a = max(bodies[j].bitmap.shape[0] for j in near)
@@ -128,11 +127,12 @@ def refine_poses(scene: SceneModel, bodies: list[BodyModel], fitted: FittedPoses
     sigmas: dict[int, tuple[float, float]] = {}
     for round_ in range(PASSES):
         for i in sorted(poses):
-            if round_ > 0 and not _has_neighbours(i, poses, bodies):
+            near = _near(i, poses, bodies)
+            if round_ > 0 and not near:
                 continue
             body = Body(bodies[i].samples, colors.object_class[i] if colors is not None else -1, bodies[i].bitmap,
                         np.array(bodies[i].half_extents))
-            neighbours = _neighbours(i, poses, bodies, cell_size)
+            neighbours = _neighbours(near, poses, bodies, cell_size)
             found[i] = search_pose(poses[i], body, views, neighbours, STEPS if round_ == 0 else SETTLE_STEPS)
             if found[i].seen < MIN_SEEN_SHARE * len(body.samples):
                 poses[i] = start[i]

@@ -190,6 +190,16 @@ def _score(x, y, yaw, samples, my_class, shape, views, neighbours):
 
 
 @njit(cache=True)
+def _moved(x, y, yaw, axis, sign, step_m, step_rad):
+    """(x, y, yaw) one step along ``axis`` (0 x, 1 y, 2 yaw) in the direction ``sign``."""
+    if axis == 0:
+        return x + sign * step_m, y, yaw
+    if axis == 1:
+        return x, y + sign * step_m, yaw
+    return x, y, yaw + sign * step_rad
+
+
+@njit(cache=True)
 def _search(x, y, yaw, samples, my_class, shape, views, neighbours, step_m, step_rad, min_step_m, min_step_rad, max_rounds):
     best, seen, supported, contradicted = _score(x, y, yaw, samples, my_class, shape, views, neighbours)
     evals = 1
@@ -200,13 +210,7 @@ def _search(x, y, yaw, samples, my_class, shape, views, neighbours, step_m, step
             moved = False
             for axis in range(3):
                 for sign in (-1.0, 1.0):
-                    nx, ny, nyaw = x, y, yaw
-                    if axis == 0:
-                        nx = x + sign * sm
-                    elif axis == 1:
-                        ny = y + sign * sm
-                    else:
-                        nyaw = yaw + sign * sr
+                    nx, ny, nyaw = _moved(x, y, yaw, axis, sign, sm, sr)
                     value, vseen, vsup, vcon = _score(nx, ny, nyaw, samples, my_class, shape, views, neighbours)
                     evals += 1
                     if value > best + 1e-9:
@@ -227,13 +231,7 @@ def _falls(x, y, yaw, best, samples, my_class, shape, views, neighbours, step_m,
     for axis in range(3):
         total = 0.0
         for sign in (-1.0, 1.0):
-            nx, ny, nyaw = x, y, yaw
-            if axis == 0:
-                nx = x + sign * step_m
-            elif axis == 1:
-                ny = y + sign * step_m
-            else:
-                nyaw = yaw + sign * step_rad
+            nx, ny, nyaw = _moved(x, y, yaw, axis, sign, step_m, step_rad)
             total += best - _score(nx, ny, nyaw, samples, my_class, shape, views, neighbours)[0]
         out[axis] = total / 2.0
     return out
@@ -256,13 +254,6 @@ class SearchResult(NamedTuple):
     evaluations: int
     supported: int  # samples seen clearly as this body's top
     contradicted: int  # samples seen clearly as no top (the table), another colour's, or inside a neighbour
-
-
-def score_pose(pose: tuple[float, float, float], body: Body, views: ViewStack, neighbours: Neighbours) -> tuple[float, int]:
-    """(score, samples seen) of ``body`` at ``pose`` (x m, y m, yaw rad)."""
-    value, seen, _sup, _con = _score(float(pose[0]), float(pose[1]), float(pose[2]), body.samples, int(body.color_class), _shape(body),
-                         tuple(views), tuple(neighbours))
-    return float(value), int(seen)
 
 
 def search_pose(start: tuple[float, float, float], body: Body, views: ViewStack, neighbours: Neighbours,

@@ -100,29 +100,29 @@ def view_evidence(frame: DepthFrame, T_grid_cam: np.ndarray, plane: TablePlane, 
     has_color = frame.color is not None and colors is not None and colors.count > 0
     e = grid_size + 2 * pad
     votes = np.zeros((e, e, colors.count if colors is not None else 0), dtype=np.int32)
-    if has_color:
-        assert colors is not None and frame.color is not None
-        rgb = np.asarray(frame.color)[r0:r1, c0:c1]
-        rows, cols = np.nonzero(at_top)
-        found = colors.classify(rgb[rows, cols])
-        classes[rows, cols] = np.where(top[rows, cols], found, UNKNOWN)
-        _add_votes(votes, rows, cols, found, z, xn, yn, T_grid_cam, cell_size, pad)
-    rows, cols = np.nonzero(top)
+    # the pixels at a top's height, where they lie on the grid (once: colour votes count them all,
+    # the sub-cell fit the eroded tops among them)
+    rows, cols = np.nonzero(at_top)
     depth = z[rows, cols].astype(np.float64)
     cam = np.stack([xn[cols] * depth, yn[rows] * depth, depth], axis=1)
     points = cam @ T_grid_cam[:2, :3].T + T_grid_cam[:2, 3]
+    eroded = top[rows, cols]
+    if has_color:
+        assert colors is not None and frame.color is not None
+        rgb = np.asarray(frame.color)[r0:r1, c0:c1]
+        found = colors.classify(rgb[rows, cols])
+        classes[rows, cols] = np.where(eroded, found, UNKNOWN)
+        _add_votes(votes, points, found, cell_size, pad)
     return ViewEvidence(support, free, classes, (r0, c0), (intr.fx, intr.fy, intr.cx, intr.cy),
-                        np.linalg.inv(T_grid_cam), plane, has_color, votes, points, classes[rows, cols].copy())
+                        np.linalg.inv(T_grid_cam), plane, has_color, votes, points[eroded],
+                        classes[rows[eroded], cols[eroded]].copy())
 
 
-def _add_votes(votes: np.ndarray, rows: np.ndarray, cols: np.ndarray, found: np.ndarray, z: np.ndarray,
-               xn: np.ndarray, yn: np.ndarray, T_grid_cam: np.ndarray, cell_size: float, pad: int) -> None:
-    """Count each classified top pixel for its class in the extended-grid cell it sees (in place)."""
+def _add_votes(votes: np.ndarray, points: np.ndarray, found: np.ndarray, cell_size: float, pad: int) -> None:
+    """Count each classified top pixel (grid-frame ``points``, classes ``found``) for its class in the
+    extended-grid cell it sees (in place)."""
     keep = found >= 0
-    rows, cols, found = rows[keep], cols[keep], found[keep]
-    depth = z[rows, cols].astype(np.float64)
-    cam = np.stack([xn[cols] * depth, yn[rows] * depth, depth], axis=1)
-    grid = cam @ T_grid_cam[:2, :3].T + T_grid_cam[:2, 3]
+    grid, found = points[keep], found[keep]
     cells = np.floor(grid / cell_size).astype(np.int64) + pad
     e = votes.shape[0]
     inside = (cells[:, 0] >= 0) & (cells[:, 0] < e) & (cells[:, 1] >= 0) & (cells[:, 1] < e)
