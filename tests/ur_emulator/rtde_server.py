@@ -137,11 +137,15 @@ class RTDEServer(Service):
             self._reply(conn, st, ptype, bytes([rid]) + ",".join(types).encode())
         elif ptype == rp.CONTROL_PACKAGE_START:
             ok = bool(st["outputs"]) or bool(st["inputs"])
-            st["started"] = ok
             for o in st["outputs"]:
                 o.next_t = time.monotonic()
             ctl.log("rtde_start", conn=cid, accepted=ok)
+            # The reply goes out before the first data package, as a real controller sends it: a client
+            # (ur_rtde's sendStart) reads exactly one package for the reply, and a data package that
+            # slipped in first (the sender thread seeing "started" early, on a loaded machine) left it
+            # waiting for a start that never came ("Failed to start RTDE data synchronization").
             self._reply(conn, st, ptype, bytes([1 if ok else 0]))
+            st["started"] = ok
         elif ptype == rp.CONTROL_PACKAGE_PAUSE:
             st["started"] = False
             ctl.log("rtde_pause", conn=cid)
