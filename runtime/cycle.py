@@ -42,7 +42,7 @@ from .mover import Mover, Refused, controller_seconds, judge
 from .next_push import NoPush, PlannedPush, PushChooser
 from .observer import BLOB_TOLERANCE_CELLS, LookFailed, Observer
 from .session_log import CycleLog, CycleRecord, Outcome, SessionCounts, SessionResult
-from .states import PAUSABLE, Next, Phase, StateMachine
+from .states import PAUSABLE, Failure, Next, Phase, StateMachine
 from .target_check import TargetCheck, TargetError, Tolerance, check_targets
 
 __all__ = ["BLOB_TOLERANCE_CELLS", "CycleParts", "CycleRecord", "Next", "Outcome", "RearrangementCycle",
@@ -73,6 +73,7 @@ class RearrangementCycle:
         self.observer = Observer(parts, config, self.world, self.mover, self.log, self.counts)
         self.chooser = PushChooser(self.world, parts.planner, self.log)
         self._action: PlannedPush | None = None
+        self._failure: Failure | None = None  # the class of the fault the session ended on
 
     # -- operator ---------------------------------------------------------------------------
     def request_pause(self) -> None:
@@ -103,12 +104,14 @@ class RearrangementCycle:
         except KeyboardInterrupt:
             self.mover.stop()
             if not m.finished:
+                self._failure = Failure.OPERATOR
                 m.go(Phase.FAULT, "interrupted by the operator (Ctrl-C): arm stopped")
             self._finish(Outcome.INTERRUPTED, "interrupted by the operator", t0)
             raise
         except Exception as exc:  # any fault: stop the arm first, keep the record
             self.mover.stop()
             if not m.finished:
+                self._failure = Failure.INTERNAL
                 m.go(Phase.FAULT, f"{type(exc).__name__}: {exc}")
         last = m.history[-1]
         if m.phase is Phase.DONE:
@@ -122,10 +125,14 @@ class RearrangementCycle:
     def _take(self, nxt: Next) -> None:
         if nxt.phase is Phase.FAULT:
             self.mover.stop()  # every fault stops the arm first
+            self._failure = nxt.failure or Failure.INTERNAL
         self.machine.go(nxt.phase, nxt.reason)
 
     def _finish(self, outcome: Outcome, reason: str, t0: float) -> SessionResult:
-        return self.log.finish(outcome, reason, self.counts, self.observer.layout, self.machine, t0, self._final())
+        failure = None if outcome is Outcome.SOLVED else Failure.OPERATOR if outcome is Outcome.INTERRUPTED else \
+            self._failure
+        return self.log.finish(outcome, reason, self.counts, self.observer.layout, self.machine, t0, self._final(),
+                               failure)
 
     def _final(self) -> TargetCheck | None:
         """Each object's distance from its target in the last layout seen (None before any)."""
@@ -139,10 +146,10 @@ class RearrangementCycle:
         if phase is Phase.PAUSED:
             self._resume.wait()
             if self._abort.is_set():
-                return Next(Phase.FAULT, "aborted by the operator while paused")
+                return Next(Phase.FAULT, "aborted by the operator while paused", Failure.OPERATOR)
             return Next(Phase.HOME, "resumed by the operator: home, then look again")
         if self._abort.is_set():
-            return Next(Phase.FAULT, "aborted by the operator: arm stopped")
+            return Next(Phase.FAULT, "aborted by the operator: arm stopped", Failure.OPERATOR)
         if self._pause.is_set() and phase in PAUSABLE:
             return Next(Phase.PAUSED, "paused by the operator")
         handler = {Phase.HOME: self._home, Phase.PERCEIVE: self._perceive, Phase.PLAN: self._plan,
@@ -155,7 +162,7 @@ class RearrangementCycle:
             self.p.arm.connect()
             self.p.camera.connect()
         except DriverError as exc:
-            return Next(Phase.FAULT, f"could not connect: {exc}")
+            return Next(Phase.FAULT, f"could not connect: {exc}", Failure.CONNECT)
         return Next(Phase.HOME, "arm and camera connected")
 
     def _home(self) -> Next:
@@ -173,11 +180,12 @@ class RearrangementCycle:
         """Look (PERCEIVE and VERIFY); take what was seen, comparing it with a pending prediction, or look again."""
         seen = self.observer.look()
         if isinstance(seen, Refused):
-            return Next(Phase.FAULT, seen.reason)
+            return Next(Phase.FAULT, seen.reason, seen.failure)
         if isinstance(seen, LookFailed):
             limit = self.config.perception.max_attempts
             if seen.exhausted:
-                return self._recover_or_fault(f"perception failed {limit} times: {seen.problem}")
+                return self._recover_or_fault(f"perception failed {limit} times: {seen.problem}",
+                                              Failure.OFF_GRID if seen.off_grid else Failure.PERCEPTION)
             return Next(Phase.PERCEIVE, f"look again ({seen.attempts}/{limit}): {seen.problem}")
         mismatch, record = seen.mismatch, self.log.pending
         if record is not None:
@@ -188,7 +196,7 @@ class RearrangementCycle:
             self.counts.consecutive_mismatches += 1
             if self.counts.consecutive_mismatches >= self.config.cycle.max_consecutive_mismatches:
                 return Next(Phase.FAULT, f"{self.counts.consecutive_mismatches} pushes in a row did not do what was "
-                                         f"planned (last: {mismatch})")
+                                         f"planned (last: {mismatch})", Failure.MISMATCH_STREAK)
         elif record is not None:
             self.counts.consecutive_mismatches = 0
         home = self.chooser.at_target(seen.layout)
@@ -209,7 +217,8 @@ class RearrangementCycle:
         if corrected is not None:
             return corrected
         self._not_reached = True
-        return Next(Phase.FAULT, f"not reached: every object is on its target cell, but {check.shortfall()}")
+        return Next(Phase.FAULT, f"not reached: every object is on its target cell, but {check.shortfall()}",
+                    Failure.NOT_REACHED)
 
     def _correct_sub_cell(self, off: list[TargetError]) -> Next | None:
         """Where corrective pushes go (issue 16): objects on their target cells but off by more than
@@ -220,14 +229,15 @@ class RearrangementCycle:
     def _plan(self) -> Next:
         cfg, pushes = self.config.cycle, self.counts.pushes
         if self.machine.cycle > cfg.max_cycles:
-            return Next(Phase.FAULT, f"reached the limit of {cfg.max_cycles} cycles")
+            return Next(Phase.FAULT, f"reached the limit of {cfg.max_cycles} cycles", Failure.PUSH_LIMIT)
         if pushes >= self.world.t_max:
-            return Next(Phase.FAULT, f"{pushes} pushes without finishing (the episode's limit is {self.world.t_max})")
+            return Next(Phase.FAULT, f"{pushes} pushes without finishing (the episode's limit is {self.world.t_max})",
+                        Failure.PUSH_LIMIT)
         layout = self.observer.layout
         assert layout is not None, "PLAN follows a good look"
         chosen = self.chooser.choose(layout, pushes)
         if isinstance(chosen, NoPush):
-            return Next(Phase.FAULT, chosen.reason)
+            return Next(Phase.FAULT, chosen.reason, Failure.PLANNER)
         self._action = chosen
         return Next(Phase.EXECUTE, f"push {chosen.name} {chosen.primitive} ({len(chosen.path) - 1} cells)")
 
@@ -240,7 +250,7 @@ class RearrangementCycle:
         t0 = time.perf_counter()
         result = self.mover.move(push.waypoints, checked=checked)
         if isinstance(result, Refused):
-            return Next(Phase.FAULT, result.reason)
+            return Next(Phase.FAULT, result.reason, result.failure)
         self.log.add_time("execute", time.perf_counter() - t0)
         record.move, record.sim_seconds = result.outcome.value, controller_seconds(result)
         if result.trace is not None:
@@ -262,17 +272,17 @@ class RearrangementCycle:
     def _after_move(self, result: MoveResult | Refused, doing: str) -> Next | None:
         """None when the move reached its end; else where the cycle goes (a refusal is a fault)."""
         if isinstance(result, Refused):
-            return Next(Phase.FAULT, result.reason)
+            return Next(Phase.FAULT, result.reason, result.failure)
         if result.reached:
             return None
         verdict = judge(result, doing)
         if verdict.recoverable and self.recover_arm_faults:
-            return self._recover_or_fault(verdict.reason)
-        return Next(Phase.FAULT, verdict.reason)  # a stop (an operator must look), or a fault not to recover here
+            return self._recover_or_fault(verdict.reason, verdict.failure)
+        return Next(Phase.FAULT, verdict.reason, verdict.failure)  # a stop (an operator must look), or a fault not to recover here
 
-    def _recover_or_fault(self, reason: str) -> Next:
+    def _recover_or_fault(self, reason: str, failure: Failure) -> Next:
         if self.counts.recoveries >= self.config.cycle.max_recoveries:
-            return Next(Phase.FAULT, f"{reason} (after {self.counts.recoveries} recoveries)")
+            return Next(Phase.FAULT, f"{reason} (after {self.counts.recoveries} recoveries)", failure)
         self.counts.recoveries += 1
         self.observer.predicted = None  # after a fault the prediction means nothing: take what is seen
         return Next(Phase.RECOVER, reason)

@@ -4,12 +4,20 @@ the grid world.
 For each object count and seed, the scene ``generate_problems(N, 1, seed)[0]`` (the same as
 ``npmo sim --objects N --seed S``) is run twice with the same planner settings: open loop in the
 grid world (the planner's own steps) and closed loop in the simulated workcell (recorded to a
-rerun file, so the recording's cost is measured too). A scene succeeds when MuJoCo's ground truth
-has every object upright within the config's target tolerance of its target (continuous pose:
-``success``; to the cell, as before: ``success_cell``). ``wrong_done`` counts the scenes the cycle
-declared solved while the ground truth has an object off its target: a silent wrong result at a
-workcell. Each scene gives every object's final true error (mm, deg). ``pushes_over_plan`` is the
-closed loop's pushes over the grid world's steps, over the scenes both solved. Scenes that are provably infeasible (an
+rerun file, so the recording's cost is measured too). A scene succeeds when the cycle ended DONE
+(outcome ``solved``) and MuJoCo's ground truth agrees: every object upright within the config's
+target tolerance of its target (``success``; the ground truth to the cell, whatever the cycle said:
+``success_cell``). ``wrong_done`` counts the scenes the cycle declared solved while the ground truth
+has an object off its target: a silent wrong result at a workcell. A scene that did not succeed has
+one ``failure_class``: ``wrong_done``; ``off_table`` (the ground truth has an object tipped or off
+the table, whatever the cycle then said); else the cycle's own class
+(:class:`~npmo.runtime.states.Failure`: ``perception``, ``off_grid``, ``mismatch_streak``,
+``protective_stop``, ``not_reached``, ...). Success rates come with Wilson 95 % intervals. Each scene
+gives every object's final true error (mm, deg). ``pushes_over_plan`` is the closed loop's pushes
+over the grid world's steps, over the scenes both solved; ``seconds_per_push`` the session's wall
+time over its pushes; ``planner_wait_fraction`` the share of a session's wall time spent planning
+after its first decision (the arm waits meanwhile). Failed scenes' recordings are kept
+(``keep_dir``) so that a failure can be opened in rerun. Scenes that are provably infeasible (an
 object walled off from its target even alone: ``GridWorld.infeasible_objects``) are skipped and
 the next seed is drawn, so every count has ``seeds`` scenes a planner could solve; the skipped
 seeds are listed.
@@ -17,7 +25,9 @@ seeds are listed.
 
 from __future__ import annotations
 
+import math
 import os
+import shutil
 import tempfile
 import time
 from typing import Callable
@@ -69,7 +79,34 @@ def is_wrong_done(outcome: str, within_tolerance: bool) -> bool:
     return outcome == "solved" and not within_tolerance
 
 
-def run_scene(objects: int, seed: int, config: RuntimeConfig, record_dir: str) -> dict:
+def failure_class(outcome: str, within_tolerance: bool, off_table: bool, failure: str | None) -> str | None:
+    """None for a success (solved, and the ground truth agrees); else the one word the scene failed on."""
+    if outcome == "solved" and within_tolerance:
+        return None
+    if is_wrong_done(outcome, within_tolerance):
+        return "wrong_done"
+    if off_table:
+        return "off_table"
+    return failure or outcome
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval (95 % by default) of a success rate: honest at 0 and n of n."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def planner_wait_seconds(plan_seconds: list[float]) -> float:
+    """The planning time the arm waited for, after the session's first decision."""
+    return float(sum(plan_seconds[1:]))
+
+
+def run_scene(objects: int, seed: int, config: RuntimeConfig, record_dir: str, keep_dir: str | None = None) -> dict:
+    """One scene, open and closed loop; its recording is kept in ``keep_dir`` when it failed."""
     problem = scene(objects, seed)
     t0 = time.perf_counter()
     grid_solved, grid_steps = grid_world_steps(problem, config, seed)
@@ -78,38 +115,50 @@ def run_scene(objects: int, seed: int, config: RuntimeConfig, record_dir: str) -
     t0 = time.perf_counter()
     result = run_sim_session(problem, config, record=record, seed=seed, session_info={"bench": "loop"})
     wall = time.perf_counter() - t0
-    record_bytes = os.path.getsize(record) if os.path.exists(record) else 0
-    if os.path.exists(record):
-        os.remove(record)
     s = result.session
     stages = s.stage_seconds()
     truth = result.to_json()["ground_truth_errors"] or []
+    off_table = any(not e["on_table"] for e in truth)
+    failure = failure_class(s.outcome.value, result.within_tolerance, off_table,
+                            s.failure.value if s.failure else None)
+    record_bytes = os.path.getsize(record) if os.path.exists(record) else 0
+    kept = None
+    if os.path.exists(record):
+        if failure is not None and keep_dir is not None:
+            os.makedirs(keep_dir, exist_ok=True)
+            kept = shutil.move(record, os.path.join(keep_dir, os.path.basename(record)))
+        else:
+            os.remove(record)
+    wait = planner_wait_seconds(stages.get("plan", []))
     return {
-        "objects": objects, "seed": seed, "success": result.within_tolerance, "success_cell": result.at_target,
+        "objects": objects, "seed": seed, "success": failure is None, "success_cell": result.at_target,
         "wrong_done": is_wrong_done(s.outcome.value, result.within_tolerance), "outcome": s.outcome.value,
+        "failure_class": failure, "recording": kept,
         "reason": s.reason, "off_target": result.off_target, "not_within": result.not_within(),
         "true_errors": [{k: e[k] for k in ("name", "position_error_mm", "yaw_error_deg", "on_table", "within_tolerance")}
                         for e in truth],
         "pushes": s.pushes, "mismatches": s.mismatches, "recoveries": s.recoveries,
         "grid_solved": grid_solved, "grid_steps": grid_steps, "grid_seconds": round(grid_s, 3),
         "wall_seconds": round(wall, 2), "sim_seconds": round(result.sim_seconds, 2), "record_bytes": record_bytes,
+        "session_seconds": round(s.wall_seconds, 2), "planner_wait_seconds": round(wait, 3),
         "cycle_seconds": {k: [round(v, 4) for v in stages.get(k, [])] for k in STAGES},
     }
 
 
 def _scene_worker(job) -> dict:
-    objects, seed, config, record_dir = job
-    return run_scene(objects, seed, config, record_dir)
+    objects, seed, config, record_dir, keep_dir = job
+    return run_scene(objects, seed, config, record_dir, keep_dir)
 
 
 def run_loop_bench(objects: list[int], seeds: int, config: RuntimeConfig, first_seed: int = 1, workers: int = 1,
-                   progress: Callable[[dict], None] | None = None) -> dict:
+                   progress: Callable[[dict], None] | None = None, keep_dir: str | None = None) -> dict:
+    """Every count's scenes; ``keep_dir``: where failed scenes' recordings are kept (None: dropped)."""
     jobs, skipped = [], {}
     for n in objects:
         chosen, skipped[str(n)] = feasible_seeds(n, seeds, first_seed)
         jobs += [(n, s) for s in chosen]
     with tempfile.TemporaryDirectory(prefix="npmo-loop-") as record_dir:
-        work = [(n, s, config, record_dir) for n, s in jobs]
+        work = [(n, s, config, record_dir, keep_dir) for n, s in jobs]
         results: list[dict] = []
         t0 = time.perf_counter()
         if workers <= 1:
@@ -129,18 +178,34 @@ def run_loop_bench(objects: list[int], seeds: int, config: RuntimeConfig, first_
     results.sort(key=lambda r: (r["objects"], r["seed"]))
     out = summarise(results, config, wall, workers)
     out["skipped_infeasible_seeds"] = skipped
+    out["kept_recordings"] = keep_dir
     return out
 
 
 def summarise(results: list[dict], config: RuntimeConfig, wall: float, workers: int) -> dict:
-    out: dict = {"success_rate": {}, "success_rate_cell": {}, "wrong_done": {}, "success_rate_where_grid_solved": {},
+    out: dict = {"success_rate": {}, "success_interval_95": {}, "success_rate_cell": {}, "wrong_done": {},
+                 "failure_classes": {}, "success_rate_where_grid_solved": {},
                  "pushes_over_plan": {}, "grid_success_rate": {}, "mismatches_per_scene": {},
+                 "seconds_per_push": {}, "planner_wait_fraction": {},
                  "final_position_error_mm": {}, "final_yaw_error_deg": {}, "cycle_seconds": {}, "results": results}
     for n in sorted({r["objects"] for r in results}):
         rows = [r for r in results if r["objects"] == n]
         both = [r for r in rows if r["success"] and r["grid_solved"] and r["grid_steps"] > 0]
         grid_ok = [r for r in rows if r["grid_solved"]]
-        out["success_rate"][str(n)] = float(np.mean([r["success"] for r in rows]))
+        wins = sum(bool(r["success"]) for r in rows)
+        out["success_rate"][str(n)] = wins / len(rows)
+        out["success_interval_95"][str(n)] = [round(v, 4) for v in wilson_interval(wins, len(rows))]
+        classes: dict[str, int] = {}
+        for r in rows:
+            if r.get("failure_class"):
+                classes[r["failure_class"]] = classes.get(r["failure_class"], 0) + 1
+        out["failure_classes"][str(n)] = dict(sorted(classes.items(), key=lambda kv: (-kv[1], kv[0])))
+        pushed = [r for r in rows if r["pushes"] > 0 and r.get("session_seconds")]
+        out["seconds_per_push"][str(n)] = round(float(np.median([r["session_seconds"] / r["pushes"] for r in pushed])), 3) \
+            if pushed else None
+        session_s = sum(r.get("session_seconds", 0.0) for r in rows)
+        out["planner_wait_fraction"][str(n)] = round(sum(r.get("planner_wait_seconds", 0.0) for r in rows) / session_s, 4) \
+            if session_s > 0 else None
         out["success_rate_cell"][str(n)] = float(np.mean([r["success_cell"] for r in rows]))
         out["wrong_done"][str(n)] = sum(bool(r["wrong_done"]) for r in rows)
         for key, name in (("position_error_mm", "final_position_error_mm"), ("yaw_error_deg", "final_yaw_error_deg")):
@@ -180,16 +245,23 @@ def format_loop_bench(r: dict) -> str:
              f"of the targets (cell: to the cell); wrong done: declared solved, ground truth off",
              f"{'objects':>7s} {'success':>8s} {'goal':>6s} {'cell':>5s} {'wrong done':>10s} {'grid SR':>8s} "
              f"{'SR | grid solved':>17s} {'pushes/plan':>12s} {'goal':>6s} {'mismatch/scene':>15s} "
-             f"{'err p95 mm':>10s} {'deg':>5s}"]
+             f"{'err p95 mm':>10s} {'deg':>5s} {'s/push':>6s} {'plan wait':>9s}"]
     for n in r["success_rate"]:
         ratio = r["pushes_over_plan"][n]
         cond = r["success_rate_where_grid_solved"][n]
         mm, deg = r["final_position_error_mm"][n]["p95"], r["final_yaw_error_deg"][n]["p95"]
-        lines.append(f"{n:>7s} {r['success_rate'][n] * 100:7.0f}% {'>=95%':>6s} {r['success_rate_cell'][n] * 100:4.0f}% "
+        lo, hi = r["success_interval_95"][n]
+        per_push, wait = r["seconds_per_push"][n], r["planner_wait_fraction"][n]
+        lines.append(f"{n:>7s} {r['success_rate'][n] * 100:3.0f}% [{lo * 100:.0f}-{hi * 100:.0f}] {'>=95%':>6s} "
+                     f"{r['success_rate_cell'][n] * 100:4.0f}% "
                      f"{r['wrong_done'][n]:10d} {r['grid_success_rate'][n] * 100:7.0f}% "
                      f"{'-' if cond is None else f'{cond * 100:.0f}%':>17s} {'-' if ratio is None else f'{ratio:.3f}':>12s} "
                      f"{'<=1.2':>6s} {r['mismatches_per_scene'][n]:15.2f} "
-                     f"{'-' if mm is None else f'{mm:.2f}':>10s} {'-' if deg is None else f'{deg:.1f}':>5s}")
+                     f"{'-' if mm is None else f'{mm:.2f}':>10s} {'-' if deg is None else f'{deg:.1f}':>5s} "
+                     f"{'-' if per_push is None else f'{per_push:.1f}':>6s} {'-' if wait is None else f'{wait * 100:.1f}%':>9s}")
+    lines.append("success: [Wilson 95 % interval]; failure classes: " + "; ".join(
+        f"{n} objects: " + (", ".join(f"{k} {v}" for k, v in c.items()) or "none")
+        for n, c in r["failure_classes"].items()))
     lines.append("per-cycle seconds   median     mean      p95")
     for stage, v in r["cycle_seconds"].items():
         if v["median"] is not None:
@@ -200,6 +272,8 @@ def format_loop_bench(r: dict) -> str:
     for x in (x for x in r["results"] if not x["success"]):
         kind = "WRONG DONE" if x["wrong_done"] else "failed"
         truth = f"; ground truth: {'; '.join(x['not_within'])}" if x.get("not_within") else ""
-        lines.append(f"  {kind}: {x['objects']} objects seed {x['seed']}: {x['outcome']}: {x['reason']}"
-                     f" (grid world: {'solved in ' + str(x['grid_steps']) if x['grid_solved'] else 'not solved'}){truth}")
+        kept = f"; recording {x['recording']}" if x.get("recording") else ""
+        lines.append(f"  {kind} [{x.get('failure_class')}]: {x['objects']} objects seed {x['seed']}: {x['outcome']}: "
+                     f"{x['reason']} (grid world: {'solved in ' + str(x['grid_steps']) if x['grid_solved'] else 'not solved'})"
+                     f"{truth}{kept}")
     return "\n".join(lines)

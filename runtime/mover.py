@@ -20,6 +20,7 @@ from npmo.drivers.types import MoveOutcome, MoveResult, Waypoint
 from .config import MotionSettings
 from .cycle_parts import CycleParts
 from .push_path import PushPath, home_path, plan_push
+from .states import Failure
 
 # The pad is round: a push the wrist cannot follow from the first yaw is tried with the wrist
 # turned by these quarter turns, in this order (none, a quarter either way, a half).
@@ -31,6 +32,7 @@ class Refused:
     """A motion refused before it started (a safety stop, the path check, the operator's abort)."""
 
     reason: str
+    failure: Failure = Failure.PATH_REFUSED
 
 
 @dataclass(frozen=True)
@@ -40,13 +42,15 @@ class MoveVerdict:
 
     reason: str
     recoverable: bool
+    failure: Failure
 
 
 def judge(result: MoveResult, doing: str) -> MoveVerdict:
     """The verdict on a move that did not reach its end, while ``doing`` (e.g. "going home")."""
     if result.outcome is MoveOutcome.FAULT:
-        return MoveVerdict(f"the arm faulted while {doing}: {result.reason}", recoverable=True)
-    return MoveVerdict(f"the arm stopped while {doing} ({result.outcome.value}): {result.reason}", recoverable=False)
+        return MoveVerdict(f"the arm faulted while {doing}: {result.reason}", True, Failure.ARM_FAULT)
+    failure = Failure.OPERATOR if result.outcome is MoveOutcome.STOPPED else Failure.PROTECTIVE_STOP
+    return MoveVerdict(f"the arm stopped while {doing} ({result.outcome.value}): {result.reason}", False, failure)
 
 
 def controller_seconds(result: MoveResult) -> float | None:
@@ -68,14 +72,14 @@ class Mover:
         :meth:`first_acceptable`."""
         state = self.p.arm.state()
         if not state.safety.ok:
-            return Refused(f"the arm reports a safety stop ({state.safety}) before moving")
+            return Refused(f"the arm reports a safety stop ({state.safety}) before moving", Failure.PROTECTIVE_STOP)
         if not checked:
             try:
                 self.p.checker.check(waypoints, state.T_base_tcp, state.q)
             except PathRejected as exc:
                 return Refused(f"path refused before motion: {exc}")
         if self._abort.is_set():
-            return Refused("aborted by the operator: arm stopped")
+            return Refused("aborted by the operator: arm stopped", Failure.OPERATOR)
         return self.p.arm.move_path(waypoints)
 
     def stop(self) -> None:

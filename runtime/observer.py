@@ -66,6 +66,7 @@ class LookFailed:
     problem: str
     attempts: int
     exhausted: bool
+    off_grid: bool = False  # among the problems, an object seen partly off the grid
 
 
 def pose(p) -> Pose:
@@ -199,7 +200,8 @@ class Observer:
         exhausted = attempts >= self.config.perception.max_attempts
         if exhausted:
             self.counts.failed_looks = 0
-        return LookFailed("; ".join(blocking) or "incomplete layout", attempts, exhausted)
+        off_grid = any(d.blocking and d.kind is DiagnosticKind.OFF_WORKSPACE for d in result.diagnostics)
+        return LookFailed("; ".join(blocking) or "incomplete layout", attempts, exhausted, off_grid)
 
     def _look_closer(self, result: PerceptionResult, reference: list[Pose] | None) -> PerceptionResult | Refused:
         """When what troubles a look is objects not seen (a wall or a neighbour hid them from here),

@@ -22,7 +22,7 @@ import numpy as np
 
 from npmo.drivers.types import DepthFrame, MotionTrace
 
-from .states import Phase, StateMachine, Transition
+from .states import Failure, Phase, StateMachine, Transition
 from .target_check import TargetCheck
 
 Pose = tuple[int, int, int]
@@ -130,6 +130,7 @@ class SessionResult:
     transitions: list[Transition]
     wall_seconds: float
     final: TargetCheck | None = None  # how far each object was from its target in the last layout seen
+    failure: Failure | None = None  # why it ended without DONE (None when solved)
 
     @property
     def solved(self) -> bool:
@@ -144,7 +145,8 @@ class SessionResult:
 
     def to_json(self) -> dict:
         return {
-            "outcome": self.outcome.value, "reason": self.reason, "pushes": self.pushes, "mismatches": self.mismatches,
+            "outcome": self.outcome.value, "failure": self.failure.value if self.failure else None,
+            "reason": self.reason, "pushes": self.pushes, "mismatches": self.mismatches,
             "recoveries": self.recoveries, "wall_seconds": round(self.wall_seconds, 3),
             "perceived_poses": [list(p) for p in self.perceived_poses] if self.perceived_poses else None,
             "tolerance": self.final.tolerance.to_json() if self.final else None,
@@ -245,7 +247,8 @@ class CycleLog:
 
     # -- the end --------------------------------------------------------------------------------
     def finish(self, outcome: Outcome, reason: str, counts: SessionCounts, layout: list[Pose] | None,
-               machine: StateMachine, t0: float, final: TargetCheck | None = None) -> SessionResult:
+               machine: StateMachine, t0: float, final: TargetCheck | None = None,
+               failure: Failure | None = None) -> SessionResult:
         """The session's result (a push never verified is kept, marked so) and the recorder's summary
         (``final``: each object's distance from its target in the last layout seen)."""
         if self.pending is not None:
@@ -254,11 +257,12 @@ class CycleLog:
             self.pending.timings = dict(self._timings)
             self.pending = None
         result = SessionResult(outcome, reason, counts.pushes, self.records, counts.mismatches, counts.recoveries,
-                               layout, list(machine.history), time.perf_counter() - t0, final)
+                               layout, list(machine.history), time.perf_counter() - t0, final, failure)
         if self._recording:
             stages = result.stage_seconds()
             self.recorder.summary({
-                "outcome": outcome.value, "reason": reason, "pushes": counts.pushes, "cycles": machine.cycle,
+                "outcome": outcome.value, "failure": failure.value if failure else None, "reason": reason,
+                "pushes": counts.pushes, "cycles": machine.cycle,
                 "mismatches": counts.mismatches, "recoveries": counts.recoveries,
                 "wall_seconds": round(result.wall_seconds, 3),
                 "tolerance": final.tolerance.to_json() if final else None,

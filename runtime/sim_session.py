@@ -99,13 +99,15 @@ def ground_truth_errors(problem: Problem, truth: Sequence[ObjectTruth], cell_siz
 
 
 def twin_targets(problem: Problem, poses: Sequence[ContinuousPose], cell_size: float) -> list[tuple[int, int, int]]:
-    """Per object the target it is nearest among those of its identical shapes (each target taken
-    once; an object without a twin keeps its own)."""
+    """Per object the target it is nearest among those of its twins (each target taken once; an
+    object without a twin keeps its own). Twins are identical shapes of one colour: nobody, camera
+    or person, can tell them apart, so which of them stands on which of their targets does not
+    matter. Identical shapes of different colours keep their own targets."""
     from scipy.optimize import linear_sum_assignment
 
     groups: dict[tuple, list[int]] = {}
     for i, shape in enumerate(problem.shapes):
-        groups.setdefault(tuple(sorted(map(tuple, shape))), []).append(i)
+        groups.setdefault((tuple(sorted(map(tuple, shape))), problem.colors[i]), []).append(i)
     out = [_grid_pose(t) for t in problem.target]
     for members in groups.values():
         if len(members) < 2:

@@ -68,12 +68,32 @@ class Transition:
     wall_time: float
 
 
+class Failure(str, Enum):
+    """Why a session ended without DONE, as one word a benchmark or an operator can count by
+    (the reason says the rest)."""
+
+    PERCEPTION = "perception"  # looks failed (missing objects, unsure splits, low confidence, ...)
+    OFF_GRID = "off_grid"  # an object seen partly off the grid
+    MISMATCH_STREAK = "mismatch_streak"  # pushes in a row that did not do what was planned
+    PLANNER = "planner"  # the planner found nothing to push
+    PUSH_LIMIT = "push_limit"  # the episode's push limit or the cycle limit reached
+    NOT_REACHED = "not_reached"  # every object on its target cell, not all within the tolerance
+    PROTECTIVE_STOP = "protective_stop"  # the arm stopped (a protective or emergency stop): an operator's
+    ARM_FAULT = "arm_fault"  # a controller fault (lost link, watchdog) not cleared by recovery
+    PATH_REFUSED = "path_refused"  # a path refused before motion (workspace, reach, speed, safety flags)
+    CONNECT = "connect"  # the arm or the camera could not be connected
+    OPERATOR = "operator"  # aborted or interrupted by the operator
+    INTERNAL = "internal"  # an exception inside the runtime (a bug): the record says which
+
+
 @dataclass(frozen=True)
 class Next:
-    """The transition a phase of the cycle leads to, with its reason (what its handler returns)."""
+    """The transition a phase of the cycle leads to, with its reason (what its handler returns);
+    a transition to FAULT says its ``failure`` class."""
 
     phase: Phase
     reason: str
+    failure: Failure | None = None
 
 
 class StateMachine:

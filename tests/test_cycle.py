@@ -26,7 +26,7 @@ from npmo.policies.problem import Problem
 from npmo.runtime.config import CycleSettings, PerceptionSettings, RuntimeConfig
 from npmo.runtime.cycle import CycleParts, Outcome, RearrangementCycle
 from npmo.runtime.path_check import PathChecker
-from npmo.runtime.states import TRANSITIONS, IllegalTransition, Phase, StateMachine
+from npmo.runtime.states import TRANSITIONS, Failure, IllegalTransition, Phase, StateMachine
 
 SHAPES = [tuple((a, b) for a in range(4) for b in range(4)), tuple((a, b) for a in range(6) for b in range(2)),
           tuple((a, b) for a in range(3) for b in range(3))]
@@ -261,6 +261,7 @@ def test_consecutive_mismatches_stop_in_fault(checker):
     world.disturb = {0: (2, 1, 0, 0), 1: (2, 0, 1, 0), 2: (2, 1, 0, 0)}
     result = cycle.run()
     assert result.outcome is Outcome.FAULT and "2 pushes in a row" in result.reason
+    assert result.failure is Failure.MISMATCH_STREAK
     assert arm.stops >= 1 and cycle.machine.phase is Phase.FAULT
 
 
@@ -285,6 +286,7 @@ def test_blind_perception_looks_again_from_other_viewpoints_then_recovers_then_f
     perceiver.blind = True
     result = cycle.run()
     assert result.outcome is Outcome.FAULT and "perception failed 3 times" in result.reason and result.recoveries == 1
+    assert result.failure is Failure.PERCEPTION
     # 6 looks, each followed by views from above where the missing objects were expected, fused with it
     assert perceiver.looks == 12 and result.pushes == 0
     assert perceiver.views[0] == 1 and perceiver.views[1] > 1
@@ -298,6 +300,7 @@ def test_a_path_the_checker_refuses_is_a_fault_and_never_reaches_the_arm(checker
     cycle, world, arm, _, _ = make_cycle(PathChecker(tight), RuntimeConfig().replace(safety=tight))
     result = cycle.run()
     assert result.outcome is Outcome.FAULT and "path refused before motion" in result.reason
+    assert result.failure is Failure.PATH_REFUSED
     assert result.pushes == 0
     assert all(w.T_base_tcp[2, 3] >= 0.05 for p in arm.paths for w in p), "a refused path reached the arm"
 
@@ -307,6 +310,7 @@ def test_a_protective_stop_mid_push_faults_with_the_arm_stopped(checker):
     arm.outcomes = {1: MoveOutcome.PROTECTIVE_STOP}  # move 0 is home, move 1 the first push
     result = cycle.run()
     assert result.outcome is Outcome.FAULT and "protective_stop" in result.reason
+    assert result.failure is Failure.PROTECTIVE_STOP
     assert arm.stops >= 1 and result.pushes == 1
 
 
@@ -345,6 +349,7 @@ def test_abort_stops_the_arm_at_once_and_ends_interrupted(checker):
     threading.Timer(0.2, cycle.request_abort).start()  # from another thread, as the keyboard does
     result = cycle.run()
     assert result.outcome is Outcome.INTERRUPTED and "aborted by the operator" in result.reason
+    assert result.failure is Failure.OPERATOR
     assert arm.stops >= 1 and result.pushes == 0
     assert _phases(cycle)[-1] is Phase.FAULT
 
@@ -371,6 +376,7 @@ def test_cycle_limit_faults(checker):
     cycle, *_ = make_cycle(checker, config)
     result = cycle.run()
     assert result.outcome is Outcome.FAULT and "limit of 1 cycles" in result.reason and result.pushes == 1
+    assert result.failure is Failure.PUSH_LIMIT
 
 
 def test_a_planner_with_nothing_to_do_faults_and_says_why(checker):
@@ -379,6 +385,7 @@ def test_a_planner_with_nothing_to_do_faults_and_says_why(checker):
     cycle, *_ = make_cycle(checker, problem=walled)
     result = cycle.run()
     assert result.outcome is Outcome.FAULT and "the planner found no action" in result.reason
+    assert result.failure is Failure.PLANNER
     assert "cannot reach the target" in result.reason
 
 
@@ -470,6 +477,7 @@ def test_a_grid_layout_at_target_with_an_object_2_3_mm_off_is_not_done_and_names
     assert world.poses == [tuple(p) for p in PROBLEM.target]  # the grid layout is at target
     _never_done(cycle)
     assert result.outcome is Outcome.NOT_REACHED and not result.solved
+    assert result.failure is Failure.NOT_REACHED
     assert "object 1 is 2.3 mm and 0.0 deg off its target (tolerance 2 mm, 3 deg)" in result.reason
     assert "object 0" not in result.reason and "object 2" not in result.reason
     errors = {e["name"]: e for e in result.to_json()["final_errors"]}
@@ -493,7 +501,7 @@ def test_objects_within_the_tolerance_are_done_and_the_reason_says_how_far_off(c
     cycle.log.status = lines.append
     world.sub_cell = {0: (0.0012, -0.0009, 2.5), 2: (0.0, 0.0019, 0.0)}  # 1.5 mm, 2.5 deg; 1.9 mm
     result = cycle.run()
-    assert result.outcome is Outcome.SOLVED and _phases(cycle)[-1] is Phase.DONE
+    assert result.outcome is Outcome.SOLVED and _phases(cycle)[-1] is Phase.DONE and result.failure is None
     assert "within the tolerance" in result.reason and "worst 1.9 mm, 2.5 deg" in result.reason
     assert any("home (worst" in line for line in lines), lines  # the status lines say how far off
     assert all(e["within_tolerance"] for e in result.to_json()["final_errors"])

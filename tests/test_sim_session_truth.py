@@ -1,5 +1,5 @@
 """The dry run's ground truth on the continuous pose: MuJoCo's body centre and yaw against the
-targets with the config's tolerance (identical shapes may trade places; an object off the table is
+targets with the config's tolerance (twins, identical shapes of one colour, may trade places; an object off the table is
 never within), what the result's JSON and the summary say, and the exit code's criterion."""
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import pytest  # noqa: E402
 
 from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose  # noqa: E402
+from npmo.policies.colors import NAMED_COLORS  # noqa: E402
 from npmo.policies.problem import Problem  # noqa: E402
 from npmo.runtime.commands.sim import final_error_table, format_summary  # noqa: E402
 from npmo.runtime.session_log import Outcome, SessionResult  # noqa: E402
@@ -72,11 +73,21 @@ def test_a_turn_beyond_the_tolerance_counts_and_a_half_turn_of_a_symmetric_bar_d
     assert flipped.within_tolerance, flipped.not_within()
 
 
-def test_identical_shapes_may_trade_places():
+def test_twins_of_one_colour_may_trade_places():
+    twins = Problem(shapes=SCENE.shapes, initial=SCENE.initial, target=SCENE.target,
+                    colors=[NAMED_COLORS["red"], NAMED_COLORS["blue"], NAMED_COLORS["red"]])
     swapped = [SCENE.target[2], SCENE.target[1], SCENE.target[0]]
-    result = _result(_truth(SCENE, swapped, {0: (0.001, 0.0, 0.0)}))
+    result = _result(_truth(twins, swapped, {0: (0.001, 0.0, 0.0)}), twins)
     assert result.within_tolerance, result.not_within()
     assert result.truth.errors[0].position_m == pytest.approx(0.001)
+
+
+def test_identical_shapes_of_different_colours_keep_their_own_targets():
+    assert SCENE.colors[0] != SCENE.colors[2]  # the default palette tells them apart
+    swapped = [SCENE.target[2], SCENE.target[1], SCENE.target[0]]
+    result = _result(_truth(SCENE, swapped))
+    assert not result.within_tolerance
+    assert {line.split(" is ")[0] for line in result.not_within()} == {"object 0", "object 2"}
 
 
 def test_an_object_off_the_table_is_never_within_tolerance():
