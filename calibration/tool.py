@@ -32,7 +32,9 @@ class ToolSpec:
     rod_radius: float = 0.008
     pad_radius: float = 0.002  # a rounded 4 mm tip: it presses inside one 4.5 mm cell, never a touching neighbour
     pad_thickness: float = 0.045  # the tip's length: pressing a 1.5 cm top, the 16 mm rod clears 5 cm walls
-    # The pad's friction: sliding, torsional, rolling (torsional >= ~0.02 lets it turn objects).
+    # The pad's friction: sliding, torsional, rolling. Sliding 1.0: rubber on ABS. Torsional >= ~0.02
+    # lets it turn objects in MuJoCo; that is high for a 4 mm tip (a flat 4 mm rubber tip's patch
+    # gives about 2/3 x 1.0 x 2 mm = 1.3 mm): a known gap of the model, see the README's "Simulation".
     pad_friction: tuple[float, float, float] = (1.0, 0.02, 0.0001)
 
     def T_tool0_pad(self) -> np.ndarray:

@@ -53,7 +53,10 @@ motion:
   home_position_m: [0.31, 0.0, 0.30] # m, base frame: the pad's pose for looking (the camera sees the grid), inside safety's box
   home_yaw_rad: 0.0              # pad yaw at home, rad, in [-2 pi, 2 pi]
   travel_height_m: 0.05          # m the pad stays above object tops while travelling, > 0
-  press_depth_m: 0.001           # m the pad presses into an object's top while sliding, in (0, 0.01]
+  press_depth_m: 0.003           # m below an object's top the pad is commanded to while sliding: the compliant
+                                 # press's travel into its stroke, in (0, 0.01]
+  press_force_n: 3.0             # N the pad presses with while sliding (force mode), in (0, 20], below
+                                 # safety.max_contact_force
   travel_speed: 0.15             # m/s, > 0 and <= safety.max_tcp_speed (as are the three speeds below)
   descend_speed: 0.03            # m/s, pressing down onto the object
   slide_speed: 0.05              # m/s, pushing along the path

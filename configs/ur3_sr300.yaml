@@ -52,7 +52,8 @@ workspace:                       # where the grid should lie (base frame) and wh
   grid_size: 64                  # cells per side, in [2, 1024]; the calibration's must be the same
 
 scene:                           # the real objects and walls
-  object_height_m: 0.015         # m, in (0, 0.1]: the objects' height (the simulated ones' too)
+  object_height_m: 0.015         # m, in (0, 0.1]: the objects' height (the simulated ones' too); tiles: below
+                                 # width / (2 x friction) or a pressed part tips
   wall_height_m: 0.05            # m, in (0, 0.2] and below object_height_m + motion.travel_height_m (the pad
                                  # travels above the walls)
 
@@ -106,7 +107,10 @@ motion:
                                  # is then about 0.42 m above the table: inside the SR300's 0.2-1.5 m)
   home_yaw_rad: 0.0              # pad yaw at home, rad, in [-2 pi, 2 pi]
   travel_height_m: 0.05          # m the pad stays above object tops while travelling, > 0
-  press_depth_m: 0.001           # m the pad presses into an object's top while sliding, in (0, 0.01]
+  press_depth_m: 0.001           # m below an object's top the pad is commanded to while sliding, in (0, 0.01]
+  press_force_n: null            # N the pad presses with while sliding (force mode), in (0, 20], below
+                                 # safety.max_contact_force; null: by position (the ur-rtde backend has no
+                                 # force mode yet and refuses a path that asks for one)
   travel_speed: 0.15             # m/s, > 0 and <= safety.max_tcp_speed (as are the three speeds below)
   descend_speed: 0.03            # m/s, pressing down onto the object
   slide_speed: 0.05              # m/s, pushing along the path

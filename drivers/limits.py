@@ -56,6 +56,9 @@ def check_waypoints(waypoints: list[Waypoint], limits: SafetyLimits, start_posit
             raise PathRejected(f"waypoint {k}: acceleration {wp.acceleration} m/s^2 outside (0, {limits.max_tcp_acceleration}]")
         if not 0 <= wp.blend <= limits.max_blend:
             raise PathRejected(f"waypoint {k}: blend {wp.blend} m outside [0, {limits.max_blend}]")
+        if wp.press_force is not None and not 0 < wp.press_force < limits.max_contact_force:
+            raise PathRejected(f"waypoint {k}: press force {wp.press_force} N outside (0, {limits.max_contact_force}) "
+                               "(the contact limit)")
         if previous is not None and np.linalg.norm(p - previous) > limits.max_step_m:
             raise PathRejected(f"waypoint {k}: a jump of {np.linalg.norm(p - previous):.3f} m exceeds {limits.max_step_m} m")
         previous = p

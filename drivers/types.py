@@ -42,12 +42,15 @@ class ArmState:
 @dataclass(frozen=True)
 class Waypoint:
     """A Cartesian target for the TCP, reached at ``speed`` (m/s) with ``acceleration`` (m/s^2);
-    ``blend`` (m) lets the path round this corner instead of stopping at it."""
+    ``blend`` (m) lets the path round this corner instead of stopping at it. ``press_force`` (N):
+    on the way to this waypoint the tool is compliant along its axis and presses with this force
+    (the UR's force mode; the sim's plunger), None: position control only."""
 
     T_base_tcp: np.ndarray
     speed: float = 0.05
     acceleration: float = 0.5
     blend: float = 0.0
+    press_force: float | None = None
 
 
 class MoveOutcome(Enum):

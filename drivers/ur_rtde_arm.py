@@ -36,7 +36,7 @@ import numpy as np
 
 from .controller_process import ClientSpec, ControllerProcess
 from .dashboard import DashboardConnection
-from .errors import ControllerTimeout, DriverError, NotConnectedError
+from .errors import ControllerTimeout, DriverError, NotConnectedError, PathRejected
 from .interfaces import Arm
 from .limits import SafetyLimits, check_waypoints
 from .types import ArmMode, ArmState, MotionTrace, MoveOutcome, MoveResult, SafetyFlags, Waypoint
@@ -293,6 +293,11 @@ class URArm(Arm):
         stops_before = self._stops  # a stop() from now on (even during the checks) ends this move
         start = self.state()
         check_waypoints(waypoints, self.limits, start_position=start.T_base_tcp[:3, 3])
+        pressing = [k for k, wp in enumerate(waypoints) if wp.press_force is not None]
+        if pressing:  # pressing by position instead could press with tens of newtons
+            raise PathRejected(f"waypoint {pressing[0]}: a force-bounded press ({waypoints[pressing[0]].press_force:g} N) "
+                               "needs the UR's force mode, which this backend does not drive yet; set "
+                               "motion.press_force_n: null to press by position")
         if self._path_check is not None:
             self._path_check(waypoints, start)
         if not start.safety.ok:

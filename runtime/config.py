@@ -105,7 +105,12 @@ class MotionSettings(Schema):
     home_position_m: Position = Field((0.31, 0.0, 0.30), description="m, base frame: the pad for looking (the camera sees the grid)")
     home_yaw_rad: float = Field(0.0, ge=-2 * math.pi, le=2 * math.pi, description="rad (the range catches degrees)")
     travel_height_m: float = Field(0.05, gt=0, description="m the pad stays above object tops while travelling")
-    press_depth_m: float = Field(0.001, gt=0, le=0.01, description="m the pad presses into an object's top while sliding")
+    press_depth_m: float = Field(0.003, gt=0, le=0.01, description="m below an object's top the pad is commanded to while "
+                                 "sliding: the compliant press's travel (the force is press_force_n)")
+    # A few newtons: a 1 g tile on laminate needs 0.3 x (F + 0.01 N) to slide and the rubber pad
+    # grips with 1.0 x F, so any force grips; more only presses harder into the part.
+    press_force_n: float | None = Field(3.0, gt=0, le=20, description="N the pad presses an object's top with while "
+                                        "sliding (force mode; below safety.max_contact_force); null: by position only")
     travel_speed: float = Field(0.15, gt=0, description="m/s, <= safety.max_tcp_speed")
     descend_speed: float = Field(0.03, gt=0, description="m/s, <= safety.max_tcp_speed")
     slide_speed: float = Field(0.05, gt=0, description="m/s, <= safety.max_tcp_speed")
@@ -222,7 +227,7 @@ class WorkspaceSettings(Schema):
 class SceneSettings(Schema):
     """The real objects and walls (the simulation's are sim_backend.scene.SceneConfig's)."""
 
-    object_height_m: float = Field(0.015, gt=0, le=0.1, description="m")
+    object_height_m: float = Field(0.015, gt=0, le=0.1, description="m (tiles: below width / (2 x friction))")
     wall_height_m: float = Field(0.05, gt=0, le=0.2, description="m")
 
 

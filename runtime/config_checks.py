@@ -56,6 +56,9 @@ def cross_check(config: RuntimeConfig, source: str) -> list[str]:
     if not s.inside_box(np.array(m.home_position_m)):
         problems.append(f"motion.home_position_m: {list(m.home_position_m)} is outside the safety workspace box "
                         f"{list(s.workspace_min)}..{list(s.workspace_max)}")
+    if m.press_force_n is not None and m.press_force_n >= s.max_contact_force:
+        problems.append(f"motion.press_force_n: {m.press_force_n:g} N is not below safety.max_contact_force "
+                        f"({s.max_contact_force:g} N): every push would stop the arm")
     if config.backend == "ur3":
         problems.extend(_ur3_problems(config))
     from ..policies.planners import PLANNERS  # here, not at the top: it loads the compiled grid kernels

@@ -271,7 +271,9 @@ def format_loop_bench(r: dict) -> str:
         lines.append("skipped (provably infeasible): " + "; ".join(f"{n} objects seeds {s}" for n, s in skipped.items()))
     for x in (x for x in r["results"] if not x["success"]):
         kind = "WRONG DONE" if x["wrong_done"] else "failed"
-        truth = f"; ground truth: {'; '.join(x['not_within'])}" if x.get("not_within") else ""
+        off = x.get("not_within") or []
+        more = f"; and {len(off) - 3} more" if len(off) > 3 else ""
+        truth = f"; ground truth: {'; '.join(off[:3])}{more}" if off else ""
         kept = f"; recording {x['recording']}" if x.get("recording") else ""
         lines.append(f"  {kind} [{x.get('failure_class')}]: {x['objects']} objects seed {x['seed']}: {x['outcome']}: "
                      f"{x['reason']} (grid world: {'solved in ' + str(x['grid_steps']) if x['grid_solved'] else 'not solved'})"

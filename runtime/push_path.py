@@ -120,7 +120,10 @@ def plan_push(workspace: Workspace, shape, grid_path: np.ndarray, object_height:
     phases: list[str] = []
 
     def add(position, yaw: float, speed: float, phase: str, blend: float = 0.0) -> None:
-        waypoints.append(Waypoint(pad_target(position, yaw), speed, m.acceleration, blend))
+        # descending onto the top and sliding, the tool is compliant along its axis and presses
+        # with the configured force; the commanded depth is the press's travel into its stroke
+        press = m.press_force_n if phase in ("descend", "slide") else None
+        waypoints.append(Waypoint(pad_target(position, yaw), speed, m.acceleration, blend, press))
         phases.append(phase)
 
     start, end = track[0], track[-1]

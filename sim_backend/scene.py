@@ -65,14 +65,17 @@ def _default_home_q() -> tuple[float, ...]:
 class SceneConfig:
     """Everything of the simulated workcell that is not the layout, the workspace or the tool."""
 
-    # objects
-    # m. Low enough that a 4.5 mm bar pressed on top and slid does not tip over (3 cm bars do).
+    # NOT A REAL TABLE (issue 16): the defaults are the slick table the loop was built on. Objects
+    # 1.5 cm tall, 0.1 kg each whatever their size (real parts this size weigh grams), friction
+    # 0.02 (ice is about 0.03): a 4.5 mm bar pressed on top and slid tips over unless friction *
+    # height < half its width minus the press point's offset from its axis. ``laminate_tiles()`` is
+    # a real table (laminate, 5 mm ABS tiles at their density, friction 0.3); on it MuJoCo's
+    # contacts, which scale with the body's mass, let a 1 g tile pressed with newtons sink and tip
+    # (``tests/bench_press_trials.py`` measures it), so it is not the default yet.
     object_height: float = 0.015
-    object_mass: float = 0.1  # kg per object (spread over its boxes by volume)
-    # Sliding, torsional, rolling. A slick (PTFE-like) table: a bar pressed on top and slid tips
-    # over unless friction * height < half its width minus the press point's offset from its axis
-    # (4.5 mm bars, 3 cm tall: below 0.075 when pressed exactly on the axis), so 0.02.
-    object_friction: Vec3 = (0.02, 0.002, 0.0001)
+    object_mass: float | None = 0.1  # kg per object (spread over its boxes by volume); None: object_density
+    object_density: float = 1050.0  # kg/m^3 where object_mass is None (ABS: 1.03-1.07 g/cm^3, suppliers' datasheets)
+    object_friction: Vec3 = (0.02, 0.002, 0.0001)  # sliding, torsional, rolling
     # Object colours are the problem's (``Problem.colors``: a scenario's ``color:``, else the default
     # palette); the table and the walls take these (npmo.policies.colors says where they come from).
     table_rgb: Rgb = TABLE_RGB
@@ -93,6 +96,19 @@ class SceneConfig:
     press_solimp: tuple[float, float, float, float, float] = (0.95, 0.99, 0.001, 0.5, 2.0)
     pad_priority: int = 1
     tool_mass: float = 0.05  # kg, rod and pad together
+    # The pad rides on a compliant plunger along the tool's axis, pushed out by a force actuator:
+    # the sim's counterpart of the UR's force mode (compliant z with a target force), and of an
+    # active constant-force flange. It presses with the force a waypoint asks for
+    # (``Waypoint.press_force``) whatever the arm's position error within the stroke, and with
+    # ``plunger_hold_force`` otherwise (kept extended against its stop). The stroke is a force-
+    # mode press's travel; past it the press turns rigid and the contact limit stops the arm.
+    plunger_stroke_m: float = 0.006
+    plunger_hold_force: float = 0.2  # N
+    plunger_damping: float = 2.0  # N s/m: settles a press in a few ms without bouncing
+    plunger_mass: float = 0.005  # kg, the pad and its slider
+    # its end stop: hard (a mass-scaled soft stop lets a 5 g slider pushed with 3 N overshoot by mm)
+    plunger_limit_solref: tuple[float, float] = (0.004, 1.0)
+    plunger_limit_solimp: tuple[float, float, float, float, float] = (0.99, 0.9999, 0.0002, 0.5, 2.0)
     # wrist camera: T_tool0_camera is the optical frame (x right, y down, z forward), by default the
     # mount by drawing (calibration.tool.CAMERA_OFFSET_XYZ_M)
     T_tool0_camera: np.ndarray = field(default_factory=nominal_camera_mount)
@@ -123,6 +139,19 @@ class SceneConfig:
     T_base_board: np.ndarray | None = None
     board_texture_px_per_square: int = 128
 
+    @classmethod
+    def laminate_tiles(cls, **changes) -> "SceneConfig":
+        """A real table: a high-pressure laminate (melamine) worktop, ABS walls, tiles cut from 5 mm
+        ABS sheet (a stock thickness) at ABS's density (about 1 g per 3 x 3 tile). ABS on ABS and on
+        laminate slides at about 0.3 (plastics on wood, laminate or plastic: 0.25-0.5; MuJoCo takes
+        the larger of two geoms' coefficients, so all carry the same). Pressed on its axis and slid,
+        a one-cell (4.5 mm) bar stays up below 7.5 mm at 0.3; below 5 mm with the press 0.75 mm off
+        its axis (sim-notes, "Press-slip")."""
+        real = dict(object_height=0.005, object_mass=None, object_density=1050.0,
+                    object_friction=(0.3, 0.005, 0.0001), table_friction=(0.3, 0.005, 0.0001),
+                    wall_friction=(0.3, 0.005, 0.0001))
+        return cls(**{**real, **changes})
+
     def __post_init__(self) -> None:
         t = np.asarray(self.T_tool0_camera, dtype=float)
         if t.shape != (4, 4) or not np.allclose(t[:3, :3] @ t[:3, :3].T, np.eye(3), atol=1e-6):
@@ -131,8 +160,9 @@ class SceneConfig:
         for name in ("kp", "torque_limits", "home_q"):
             if len(getattr(self, name)) != len(UR3_JOINTS):
                 raise ValueError(f"{name} needs one value per arm joint ({len(UR3_JOINTS)})")
-        if not (self.object_height > 0 and self.object_mass > 0 and self.wall_height > 0):
-            raise ValueError("object height, object mass and wall height must be positive")
+        if not (self.object_height > 0 and self.object_density > 0 and self.wall_height > 0) or \
+                (self.object_mass is not None and not self.object_mass > 0):
+            raise ValueError("object height, mass or density and wall height must be positive")
         for name in ("table_rgb", "wall_rgb"):
             rgb = getattr(self, name)
             if len(rgb) != 3 or not all(isinstance(v, int) and 0 <= v <= 255 for v in rgb):
@@ -184,6 +214,8 @@ class SceneIndex:
     pad_geom_id: int
     rod_geom_id: int
     pad_site_id: int
+    plunger_actuator_id: int  # the press force (N) along the pad's plunger
+    plunger_qpos_adr: int  # the plunger's position (m, 0 = extended, negative = pressed in)
     camera_id: int
     camera_name: str
     tool0_body_id: int
@@ -331,14 +363,15 @@ def scene_xml(
         assert cfg.T_base_board is not None, "SceneConfig checks a board comes with its pose"
         _add_board(root, worldbody, cfg.board, cfg.T_base_board, cfg)
     _add_tool(bodies["tool0"], tool, cfg)
-    key_qpos = [np.asarray(cfg.home_q, dtype=float)]
+    key_qpos = [np.asarray(cfg.home_q, dtype=float), np.zeros(1)]  # the arm, then the plunger (extended)
     for i, (shape, pose, rgb) in enumerate(zip(problem.shapes, poses, problem.colors)):
         key_qpos += _add_object(worldbody, i, shape, pose, rgb, workspace, cfg)
     _add_walls(worldbody, problem.walls, workspace, cfg)
     _add_actuators(root, joints, cfg)
 
     keyframe = ET.SubElement(root, "keyframe")
-    _sub(keyframe, "key", name="home", qpos=np.concatenate(key_qpos), ctrl=np.asarray(cfg.home_q, dtype=float))
+    _sub(keyframe, "key", name="home", qpos=np.concatenate(key_qpos),
+         ctrl=np.concatenate([np.asarray(cfg.home_q, dtype=float), [cfg.plunger_hold_force]]))
     return ET.tostring(root, encoding="unicode")
 
 
@@ -425,14 +458,20 @@ def _add_tool(tool0: ET.Element, tool: ToolSpec, cfg: SceneConfig) -> None:
         tool0, "geom", name="tool_rod", type="cylinder", size=(tool.rod_radius, rod_len / 2), pos=(0, 0, rod_len / 2),
         mass=cfg.tool_mass * rod_vol / (rod_vol + pad_vol), rgba=(0.7, 0.7, 0.75, 1),
     )
+    # the plunger: a slider along tool0's z (toward the pad), 0 = extended, down to -stroke
+    plunger = _sub(tool0, "body", name="pad_plunger", pos=(0, 0, 0))
+    _sub(plunger, "joint", name=PLUNGER_JOINT, type="slide", axis=(0, 0, 1), range=(-cfg.plunger_stroke_m, 0.0),
+         limited="true", damping=cfg.plunger_damping, armature=0.0, solreflimit=cfg.plunger_limit_solref,
+         solimplimit=cfg.plunger_limit_solimp)
     _sub(
         # a rounded tip (capsule): one contact point on the pressed top, wherever it lands
-        tool0, "geom", name="tool_pad", type="capsule", size=(tool.pad_radius, tool.pad_thickness / 2 - tool.pad_radius),
-        pos=(0, 0, tool.rod_length - tool.pad_thickness / 2), mass=cfg.tool_mass * pad_vol / (rod_vol + pad_vol),
+        plunger, "geom", name="tool_pad", type="capsule", size=(tool.pad_radius, tool.pad_thickness / 2 - tool.pad_radius),
+        pos=(0, 0, tool.rod_length - tool.pad_thickness / 2), mass=cfg.plunger_mass,
         friction=tool.pad_friction, condim=str(cfg.condim), priority=str(cfg.pad_priority),
         solref=cfg.press_solref, solimp=cfg.press_solimp, rgba=(0.1, 0.1, 0.1, 1),
     )
     t_pad = tool.T_tool0_pad()
+    # the arm's TCP: the pad face with the plunger extended (a press compresses the plunger above it)
     _sub(tool0, "site", name="pad", pos=t_pad[:3, 3], quat=_quat(t_pad[:3, :3]), size=(0.002,))
     t_cam = cfg.T_tool0_camera
     r_mj = t_cam[:3, :3] @ np.diag([1.0, -1.0, -1.0])  # optical -> MuJoCo camera (looks along -z, y up)
@@ -471,7 +510,8 @@ def _add_object(worldbody: ET.Element, i: int, shape, pose, rgb: Rgb | None, wor
             body, "geom", name=f"obj_{i}_collision{k}", type="box", group=str(COLLISION_GROUP),
             size=(half[0] - (lo_a + hi_a) / 2, half[1] - (lo_b + hi_b) / 2, half[2]),
             pos=(centre[0] + (lo_a - hi_a) / 2, centre[1] + (lo_b - hi_b) / 2, 0.0),
-            mass=cfg.object_mass * cells / n_cells, friction=cfg.object_friction, condim=str(cfg.condim),
+            mass=cfg.object_density * cells * c * c * h if cfg.object_mass is None else cfg.object_mass * cells / n_cells,
+            friction=cfg.object_friction, condim=str(cfg.condim),
             solref=cfg.press_solref, solimp=cfg.press_solimp, rgba=rgba,
         )
     return [t[:3, 3], q]
@@ -501,6 +541,9 @@ def _add_actuators(root: ET.Element, joints: dict[str, ET.Element], cfg: SceneCo
             actuator, "position", name=name, joint=name, kp=kp, dampratio=cfg.dampratio,
             ctrlrange=(lo, hi), forcerange=(-limit, limit), forcelimited="true",
         )
+    # the press: a force along the plunger (ctrl in N, pushing the pad out toward the table)
+    _sub(actuator, "motor", name=PLUNGER_ACTUATOR, joint=PLUNGER_JOINT, gear=(1,),
+         ctrlrange=(0.0, MAX_PRESS_FORCE_N), ctrllimited="true")
 
 
 def board_texture_path(board: BoardSpec, pixels_per_square: int) -> str:
@@ -543,6 +586,9 @@ def _add_board(root: ET.Element, worldbody: ET.Element, board: BoardSpec, t: np.
 
 
 COLLISION_GROUP = 3  # geom group of the objects' collision boxes: not rendered by default
+PLUNGER_JOINT = "pad_plunger"
+PLUNGER_ACTUATOR = "pad_press"
+MAX_PRESS_FORCE_N = 50.0  # the press actuator's range; the safety limit (max_contact_force) stops the arm first
 
 
 def _outer_sides(shape, a0: int, b0: int, a1: int, b1: int, clearance: float) -> tuple[float, float, float, float]:
@@ -604,6 +650,8 @@ def build_scene(
         pad_geom_id=model.geom("tool_pad").id,
         rod_geom_id=model.geom("tool_rod").id,
         pad_site_id=model.site("pad").id,
+        plunger_actuator_id=model.actuator(PLUNGER_ACTUATOR).id,
+        plunger_qpos_adr=int(model.jnt_qposadr[model.joint(PLUNGER_JOINT).id]),
         camera_id=model.camera("wrist_camera").id,
         camera_name="wrist_camera",
         tool0_body_id=model.body("tool0").id,

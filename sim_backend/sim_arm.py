@@ -210,12 +210,20 @@ class SimArm(Arm):
         self._check_reachable(trajectory, q)
         self._stop.clear()
         self._moving = True
+        press = [self.cell.config.plunger_hold_force if wp.press_force is None else wp.press_force for wp in waypoints]
         try:
-            return self._run(trajectory, q, len(waypoints), t_wall)
+            return self._run(trajectory, q, press, t_wall)
         finally:
             self._moving = False
+            self._press(self.cell.config.plunger_hold_force)
 
-    def _run(self, trajectory: CartesianTrajectory, q_ref: np.ndarray, n_waypoints: int, t_wall: float) -> MoveResult:
+    def _press(self, force: float) -> None:
+        """The plunger's force (N) toward the table: the press of force mode, or the hold."""
+        with self.cell.lock:
+            self.cell.data.ctrl[self.cell.index.plunger_actuator_id] = force
+
+    def _run(self, trajectory: CartesianTrajectory, q_ref: np.ndarray, press: list[float], t_wall: float) -> MoveResult:
+        """Stream the trajectory; ``press``: per waypoint, the plunger's force on the way to it."""
         m, d, i = self.cell.model, self.cell.data, self.cell.index
         dt = m.opt.timestep
         t0_sim = d.time
@@ -226,6 +234,7 @@ class SimArm(Arm):
         tick = 0
         settle_ticks = int(self.config.settle_s / dt)
         n_ticks = int(np.ceil(trajectory.duration / dt))
+        n_waypoints = len(press)
         qd_ref = np.zeros(6)
         while True:
             t = (tick + 1) * dt
@@ -238,6 +247,7 @@ class SimArm(Arm):
                 qd_ref = np.zeros(6)
             with self.cell.lock:
                 d.ctrl[i.actuator_ids] = q_ref + (self._kv / self._kp) * qd_ref
+                d.ctrl[i.plunger_actuator_id] = press[min(done, n_waypoints - 1)]
                 mujoco.mj_step(m, d)
                 measured = d.site_xpos[i.pad_site_id].copy()
                 trip = self._safety_trip()

@@ -252,8 +252,10 @@ def test_ur3_file_loads_with_the_workcells_values():
     assert config.robot.host == "192.168.1.10" and config.robot.rtde_frequency_hz == 125
     assert config.camera == CameraSettings(serial="617205001234")  # the SR300: VGA at 30 fps
     assert config.calibration_file == str(UR3_CONFIG_PATH.parents[1] / "calibrations" / "handeye-ur3.yaml")
-    shared = ("planner", "perception", "motion", "safety", "cycle")
+    shared = ("planner", "perception", "safety", "cycle")
     assert all(getattr(config, s) == getattr(RuntimeConfig(), s) for s in shared)
+    # the workcell presses by position until the ur-rtde backend drives force mode
+    assert config.motion == RuntimeConfig().motion.replace(press_force_n=None, press_depth_m=0.001)
 
 
 def test_ur3_file_differs_from_the_defaults_only_in_the_workcells_own_keys():
@@ -262,7 +264,9 @@ def test_ur3_file_differs_from_the_defaults_only_in_the_workcells_own_keys():
     differing = {f"{s}.{k}" if isinstance(v, dict) else s
                  for s, v in plain.items() for k in (v if isinstance(v, dict) else [None])
                  if (plain[s][k] if k else plain[s]) != (defaults[s][k] if k else defaults[s])}
-    assert differing == {"robot.host", "robot.rtde_frequency_hz", "camera.serial", "calibration_file"}
+    # the press by position until the ur-rtde backend drives force mode
+    assert differing == {"robot.host", "robot.rtde_frequency_hz", "camera.serial", "calibration_file",
+                         "motion.press_depth_m", "motion.press_force_n"}
 
 
 def test_ur3_defaults_are_the_simulations():

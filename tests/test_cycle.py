@@ -100,7 +100,7 @@ class FakeArm(Arm):
         outcome = self.outcomes.get(k, MoveOutcome.REACHED)
         if outcome is MoveOutcome.REACHED:
             self.tcp = waypoints[-1].T_base_tcp.copy()
-            if any(abs(w.T_base_tcp[2, 3] - 0.014) < 1e-6 for w in waypoints):  # a press: the object moved
+            if any(w.press_force is not None for w in waypoints):  # a press: the object moved
                 self.world.push_done()
         return MoveResult(outcome, "fake", 0.01, len(waypoints), self.state())
 

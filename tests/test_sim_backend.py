@@ -30,15 +30,19 @@ def _cell(shapes, initial, walls=()):
     return SimWorkcell.build(problem)
 
 
-def _press_path(cell, centre, moves, yaw0=0.0):
-    """Approach above ``centre``, press, then slide/turn through ``moves`` [(dx, dy, yaw)], lift."""
+PRESS_FORCE = 3.0  # N, the runtime's default (motion.press_force_n)
+
+
+def _press_path(cell, centre, moves, yaw0=0.0, depth=PRESS_DEPTH, force: float | None = PRESS_FORCE):
+    """Approach above ``centre``, press (compliant, ``force`` N), then slide/turn through ``moves``
+    [(dx, dy, yaw)], lift."""
     h = cell.config.object_height
-    press = h - PRESS_DEPTH
+    press = h - depth
     c = np.asarray(centre, dtype=float)
     path = [Waypoint(pad_target(c + (0, 0, h + LIFT), yaw0), 0.1, 0.5),
-            Waypoint(pad_target(c + (0, 0, press), yaw0), 0.03, 0.3)]
+            Waypoint(pad_target(c + (0, 0, press), yaw0), 0.03, 0.3, press_force=force)]
     for dx, dy, yaw in moves:
-        path.append(Waypoint(pad_target(c + (dx, dy, press), yaw), 0.05, 0.3))
+        path.append(Waypoint(pad_target(c + (dx, dy, press), yaw), 0.05, 0.3, press_force=force))
     last = path[-1].T_base_tcp[:3, 3]
     path.append(Waypoint(pad_target((last[0], last[1], h + LIFT), moves[-1][2] if moves else yaw0), 0.05, 0.3))
     return path
@@ -78,6 +82,57 @@ def test_l_shaped_path_and_a_quarter_turn():
     assert abs(turned - 90.0) < 2.0
     truth = cell.ground_truth().objects[0]
     assert truth.on_table and truth.pose[2] == 6  # a quarter turn is 6 rotation bins
+
+
+def _pressed_forces(arm, path) -> tuple[MoveOutcome, np.ndarray]:
+    """The move's outcome and the pad's vertical contact force sampled while it ran (N)."""
+    import threading
+
+    forces: list[float] = []
+    done = threading.Event()
+
+    def watch() -> None:
+        while not done.is_set():
+            forces.append(float(arm.state().tcp_force[2]))
+            done.wait(0.002)
+
+    watcher = threading.Thread(target=watch)
+    watcher.start()
+    try:
+        outcome = arm.move_path(path).outcome
+    finally:
+        done.set()
+        watcher.join()
+    return outcome, np.abs(np.array(forces))
+
+
+@pytest.mark.parametrize("depth", [0.001, 0.004])
+def test_the_press_force_is_the_commanded_one_whatever_the_depth(depth):
+    """Force-bounded pressing: commanded 1 mm or 4 mm into the top (a position error of 3 mm), the
+    pad presses with the waypoints' force, not with what a stiff position servo would give."""
+    cell = _cell([BOX], [(20, 20, 0)])
+    arm = SimArm(cell)
+    with arm:
+        centre = object_pose_in_base(cell.workspace, BOX, (20, 20, 0))[:3, 3]
+        outcome, forces = _pressed_forces(arm, _press_path(cell, centre, [(0.03, 0.0, 0.0)], depth=depth))
+        assert outcome is MoveOutcome.REACHED
+        pressed = forces[forces > 0.5]
+        assert len(pressed) > 20
+        assert abs(np.median(pressed) - PRESS_FORCE) < 0.5 and pressed.max() < 2 * PRESS_FORCE, (np.median(pressed), pressed.max())
+        cell.settle(0.2)
+        moved, _ = _object_xy_yaw(cell, 0)
+        assert moved[0] - centre[0] == pytest.approx(0.03, abs=0.002)
+
+
+def test_a_press_force_at_the_contact_limit_is_rejected_before_motion():
+    cell = _cell([BOX], [(20, 20, 0)])
+    arm = SimArm(cell)
+    with arm:
+        centre = object_pose_in_base(cell.workspace, BOX, (20, 20, 0))[:3, 3]
+        before = cell.data.qpos.copy()
+        with pytest.raises(PathRejected, match="press force 60.0 N"):
+            arm.move_path(_press_path(cell, centre, [(0.03, 0.0, 0.0)], force=60.0))
+        np.testing.assert_array_equal(cell.data.qpos, before)
 
 
 def test_push_into_a_wall_at_speed_is_a_protective_stop_not_a_tunnel():

@@ -19,6 +19,7 @@ from npmo.calibration.workspace import Workspace, object_pose_in_base  # noqa: E
 from npmo.policies.problem import Problem  # noqa: E402
 from npmo.sim_backend import ur3_mjcf  # noqa: E402
 from npmo.sim_backend.scene import (  # noqa: E402
+    PLUNGER_JOINT,
     SceneConfig,
     SceneLayout,
     build_scene,
@@ -136,7 +137,13 @@ def test_scene_contents(scene):
     model, index = scene
     problem = _fixture_problem()
     cfg = SceneConfig()
-    assert model.nu == 6 and len(index.object_body_ids) == problem.num_objects
+    assert model.nu == 7 and len(index.object_body_ids) == problem.num_objects  # six joints and the press
+    # the pad's plunger: a slide along the tool's axis with its stroke, driven by a force (N)
+    plunger = model.joint(PLUNGER_JOINT)
+    np.testing.assert_allclose(plunger.range, (-cfg.plunger_stroke_m, 0.0))
+    assert model.actuator_trntype[index.plunger_actuator_id] == mujoco.mjtTrn.mjTRN_JOINT
+    assert model.actuator_gainprm[index.plunger_actuator_id, 0] == 1.0 and model.actuator_biasprm[index.plunger_actuator_id, 1] == 0.0
+    assert model.geom_bodyid[index.pad_geom_id] == model.body("pad_plunger").id
     assert model.opt.timestep == pytest.approx(0.002)
     assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     assert model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC

@@ -64,6 +64,17 @@ def test_the_arm_contract_holds_against_the_emulator(emulator):
     run_arm_contract(lambda: URArm(make_settings(emulator.host), SafetyLimits()), line_path)
 
 
+def test_a_force_bounded_press_is_refused_before_motion_without_force_mode(emulator):
+    """The backend does not drive the UR's force mode yet: a path that asks for a bounded press force
+    is refused (pressing by position instead could press with tens of newtons), nothing moves."""
+    with URArm(make_settings(emulator.host), SafetyLimits()) as arm:
+        path = line_path(arm.state())
+        path[0] = Waypoint(path[0].T_base_tcp, 0.1, 0.5, 0.002, press_force=3.0)
+        with pytest.raises(PathRejected, match="waypoint 0: a force-bounded press .3 N. needs the UR's force mode"):
+            arm.move_path(path)
+    assert _moves(emulator) == []
+
+
 def test_a_path_is_one_blended_movel_with_clamped_speeds_and_the_pad_as_tcp(emulator):
     with URArm(make_settings(emulator.host), SafetyLimits()) as arm:
         s = arm.state()
