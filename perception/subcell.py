@@ -34,6 +34,8 @@ STEPS = SearchSteps(start_m=0.001, start_rad=math.radians(2.0), min_m=0.00006, m
 SETTLE_STEPS = STEPS._replace(start_m=STEPS.start_m / 4, start_rad=STEPS.start_rad / 4)
 CURVATURE_STEP_M = 0.0003  # the score's curvature is measured this far (and CURVATURE_STEP_RAD) from the optimum
 CURVATURE_STEP_RAD = math.radians(0.5)
+CURVATURE_SCALES = (1.0, 2.0, 4.0)  # the step, and wider where the score is flat over it
+FLAT_FALL = 1e-6  # a score fall below this is none
 
 
 @dataclass(frozen=True)
@@ -103,10 +105,20 @@ def _sigma(pose: tuple[float, float, float], best: float, body: Body, views: Vie
            neighbours: Neighbours) -> tuple[float, float]:
     """(sigma_xy m, sigma_yaw rad) from the score's fall-off around the optimum (its curvature, read as
     that of a log-likelihood)."""
-    falls = np.maximum(score_falls(pose, best, body, views, neighbours, CURVATURE_STEP_M, CURVATURE_STEP_RAD), 1e-6)
-    kx, ky = 2 * falls[0] / CURVATURE_STEP_M ** 2, 2 * falls[1] / CURVATURE_STEP_M ** 2
-    kr = 2 * falls[2] / CURVATURE_STEP_RAD ** 2
-    return math.sqrt(1.0 / kx + 1.0 / ky), 1.0 / math.sqrt(kr)
+    # The score is piecewise constant between pixels: where a step moves no sample across one, the
+    # score does not fall at all and the curvature would read as none (an unbounded sigma). Such an
+    # axis is measured again at twice and four times the step.
+    curvature = np.zeros(3)
+    for scale in CURVATURE_SCALES:
+        steps = np.array([CURVATURE_STEP_M, CURVATURE_STEP_M, CURVATURE_STEP_RAD]) * scale
+        falls = score_falls(pose, best, body, views, neighbours, float(steps[0]), float(steps[2]))
+        todo = curvature == 0
+        curvature[todo] = np.where(falls[todo] > FLAT_FALL, 2 * falls[todo] / steps[todo] ** 2, 0.0)
+        if np.all(curvature > 0):
+            break
+    steps = np.array([CURVATURE_STEP_M, CURVATURE_STEP_M, CURVATURE_STEP_RAD]) * CURVATURE_SCALES[-1]
+    curvature = np.where(curvature > 0, curvature, 2 * FLAT_FALL / steps ** 2)  # flat at every scale
+    return math.sqrt(1.0 / curvature[0] + 1.0 / curvature[1]), 1.0 / math.sqrt(curvature[2])
 
 
 def refine_poses(scene: SceneModel, bodies: list[BodyModel], fitted: FittedPoses, views: ViewStack,

@@ -19,8 +19,9 @@ seen. DONE means done: when every object's grid pose is its target's, each objec
 estimate must also lie within ``perception.target_tolerance_mm`` / ``_deg`` of its target
 (:mod:`~npmo.runtime.target_check`); an object off by less than a cell, or without a sub-cell pose
 to confirm it, ends the session ``not_reached`` (in FAULT, the arm stopped) with each such object
-named and how far off it is, never as solved (:meth:`RearrangementCycle._correct_sub_cell` is where
-corrective pushes will go). Ctrl-C (KeyboardInterrupt) stops the arm, ends the session in FAULT with the record closed,
+named and how far off it is, never as solved. Before that, such an object gets a short corrective
+push from its continuous pose to its target's (:meth:`RearrangementCycle._correct_sub_cell`, at most
+``cycle.max_corrections`` per object), and VERIFY looks again. Ctrl-C (KeyboardInterrupt) stops the arm, ends the session in FAULT with the record closed,
 and re-raises.
 """
 
@@ -34,16 +35,18 @@ import numpy as np
 
 from npmo.drivers.errors import DriverError
 from npmo.drivers.types import MoveResult
+from npmo.calibration.continuous_pose import of_grid_pose, symmetry_deg
 from npmo.policies.grid_world import GridWorld
 
 from .config import ConfigError, RuntimeConfig, tolerance_problems
 from .cycle_parts import CycleParts
 from .mover import Mover, Refused, controller_seconds, judge
+from .push_path import PushPath
 from .next_push import NoPush, PlannedPush, PushChooser
 from .observer import BLOB_TOLERANCE_CELLS, LookFailed, Observer
 from .session_log import CycleLog, CycleRecord, Outcome, SessionCounts, SessionResult
 from .states import PAUSABLE, Failure, Next, Phase, StateMachine
-from .target_check import TargetCheck, TargetError, Tolerance, check_targets
+from .target_check import Correction, TargetCheck, TargetError, Tolerance, check_targets, nearest_turn
 
 __all__ = ["BLOB_TOLERANCE_CELLS", "CycleParts", "CycleRecord", "Next", "Outcome", "RearrangementCycle",
            "SessionResult"]
@@ -73,6 +76,8 @@ class RearrangementCycle:
         self.observer = Observer(parts, config, self.world, self.mover, self.log, self.counts)
         self.chooser = PushChooser(self.world, parts.planner, self.log)
         self._action: PlannedPush | None = None
+        self._correction: Correction | None = None  # a corrective push PLAN hands to EXECUTE
+        self._corrections: dict[int, int] = {}  # corrective pushes so far, per object
         self._failure: Failure | None = None  # the class of the fault the session ended on
 
     # -- operator ---------------------------------------------------------------------------
@@ -221,13 +226,32 @@ class RearrangementCycle:
                     Failure.NOT_REACHED)
 
     def _correct_sub_cell(self, off: list[TargetError]) -> Next | None:
-        """Where corrective pushes go (issue 16): objects on their target cells but off by more than
-        the tolerance (less than a cell), each with its continuous error. Returns the transition to
-        a correction, or None when there is none to make; today there is none."""
-        return None
+        """A corrective push for the object furthest off among those on their target cells but off by
+        more than the tolerance (less than a cell), each with its continuous error: from its
+        continuous pose to its target's. None when there is none to make (none off, or each has had
+        ``cycle.max_corrections``)."""
+        continuous = self.observer.continuous
+        candidates = [e for e in off if continuous is not None and continuous[e.index] is not None
+                      and self._corrections.get(e.index, 0) < self.config.cycle.max_corrections]
+        if not candidates:
+            return None
+        e = max(candidates, key=lambda e: (e.position_m or 0.0, e.yaw_deg or 0.0))
+        assert continuous is not None
+        shape = self.p.problem.shapes[e.index]
+        start = continuous[e.index]
+        assert start is not None
+        x, y, r = (int(v) for v in self.world.targets[e.index])
+        goal = nearest_turn(of_grid_pose(shape, (x, y, r), self.p.workspace.cell_size), start, symmetry_deg(shape))
+        self._corrections[e.index] = self._corrections.get(e.index, 0) + 1
+        self._correction = Correction(e.index, e.name, start, goal)
+        return Next(Phase.PLAN, f"{e.why_not(self.tolerance)}: corrective push {self._corrections[e.index]}/"
+                                f"{self.config.cycle.max_corrections}")
 
     def _plan(self) -> Next:
         cfg, pushes = self.config.cycle, self.counts.pushes
+        if self._correction is not None:
+            c = self._correction
+            return Next(Phase.EXECUTE, f"correct {c.name}: {c.offset_mm():.1f} mm, {c.turn_deg():.1f} deg")
         if self.machine.cycle > cfg.max_cycles:
             return Next(Phase.FAULT, f"reached the limit of {cfg.max_cycles} cycles", Failure.PUSH_LIMIT)
         if pushes >= self.world.t_max:
@@ -242,11 +266,26 @@ class RearrangementCycle:
         return Next(Phase.EXECUTE, f"push {chosen.name} {chosen.primitive} ({len(chosen.path) - 1} cells)")
 
     def _execute(self) -> Next:
+        if self._correction is not None:
+            c = self._correction
+            assert self.observer.layout is not None, "a correction follows a good look"
+            push, checked = self.mover.correction_path(c.obj, c.start, c.goal)
+            layout = np.asarray(self.observer.layout)
+            record = CycleRecord(self.machine.cycle, c.obj, c.name, "correct", 0, "")
+            self.log.action(record, layout[[c.obj, c.obj]], push.pressed_track_base)
+            try:
+                return self._push(push, checked, record, layout.copy(), c.name)
+            finally:
+                self._correction = None
         a = self._action
         assert a is not None, "EXECUTE follows PLAN"
         push, checked = self.mover.push_path(a.obj, a.path)
         record = CycleRecord(self.machine.cycle, a.obj, a.name, a.primitive, len(a.path) - 1, "")
         self.log.action(record, np.asarray(a.path), push.pressed_track_base)
+        return self._push(push, checked, record, a.predicted.poses.copy(), a.name)
+
+    def _push(self, push: PushPath, checked: bool, record: CycleRecord, predicted: np.ndarray, name: str) -> Next:
+        """Move along a push's path; what VERIFY will compare the next look with is ``predicted``."""
         t0 = time.perf_counter()
         result = self.mover.move(push.waypoints, checked=checked)
         if isinstance(result, Refused):
@@ -256,12 +295,12 @@ class RearrangementCycle:
         if result.trace is not None:
             self.log.motion(push.positions, result.trace)
         self.counts.pushes += 1
-        self.observer.predicted = a.predicted.poses.copy()
+        self.observer.predicted = predicted
         self.log.pending = record
         if not result.reached:
             self._close_cycle(record)
-        failed = self._after_move(result, f"pushing {a.name}")
-        return failed or Next(Phase.VERIFY, f"push of {a.name} done in {result.duration_s:.1f} s; look again")
+        failed = self._after_move(result, f"pushing {name}")
+        return failed or Next(Phase.VERIFY, f"push of {name} done in {result.duration_s:.1f} s; look again")
 
     def _recover(self) -> Next:
         self.mover.stop()

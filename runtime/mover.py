@@ -14,12 +14,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from npmo.calibration.continuous_pose import ContinuousPose
 from npmo.drivers.errors import PathRejected
 from npmo.drivers.types import MoveOutcome, MoveResult, Waypoint
 
 from .config import MotionSettings
 from .cycle_parts import CycleParts
-from .push_path import PushPath, home_path, plan_push
+from .push_path import PushPath, home_path, plan_correction, plan_push
 from .states import Failure
 
 # The pad is round: a push the wrist cannot follow from the first yaw is tried with the wrist
@@ -111,8 +112,16 @@ class Mover:
         the wrist's yaw turns (``WRIST_YAW_TURNS``) the check accepts. When none passes, the first is
         returned unchecked (the check before motion then refuses it, naming why)."""
         shape = self.p.problem.shapes[obj]
-        pushes = [plan_push(self.p.workspace, shape, grid_path, self.p.object_height, self.motion,
-                            extra_yaw=turns * np.pi / 2) for turns in WRIST_YAW_TURNS]
+        return self._first_of([plan_push(self.p.workspace, shape, grid_path, self.p.object_height, self.motion,
+                                         extra_yaw=turns * np.pi / 2) for turns in WRIST_YAW_TURNS])
+
+    def correction_path(self, obj: int, start: ContinuousPose, goal: ContinuousPose) -> tuple[PushPath, bool]:
+        """A corrective press-slip from the continuous pose ``start`` to ``goal``, as :meth:`push_path`."""
+        shape = self.p.problem.shapes[obj]
+        return self._first_of([plan_correction(self.p.workspace, shape, start, goal, self.p.object_height, self.motion,
+                                               extra_yaw=turns * np.pi / 2) for turns in WRIST_YAW_TURNS])
+
+    def _first_of(self, pushes: list[PushPath]) -> tuple[PushPath, bool]:
         accepted = self.first_acceptable([p.waypoints for p in pushes])
         if accepted is None:
             return pushes[0], False

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from npmo.calibration.continuous_pose import ContinuousPose
 from npmo.calibration.robot_model import pad_target
 from npmo.calibration.tool import tool_down_rotation
 from npmo.calibration.workspace import Workspace, object_pose_in_base
@@ -113,15 +114,64 @@ def plan_push(workspace: Workspace, shape, grid_path: np.ndarray, object_height:
     offset = -0.5 * (yaws.min() + yaws.max())
     offset = round(offset / (2.0 * math.pi / ROTATION_BINS)) * (2.0 * math.pi / ROTATION_BINS)
     pad_yaws = yaws + offset + extra_yaw
-    press_z = object_height - motion.press_depth_m
-    travel_z = object_height + motion.travel_height_m
-    m = motion
+    kept = _kept_indices(grid_path, motion.waypoint_spacing_cells)
+    moves = np.diff(grid_path, axis=0)
+    # Blend only where the path runs straight on: a controller passes a blended corner at speed (a
+    # jump in velocity), so the pad stops at every corner and every turn.
+    blends = [motion.slide_blend_m if k < len(moves) and np.array_equal(moves[k - 1], moves[k]) and moves[k][2] == 0
+              else 0.0 for k in kept[1:]]
+    waypoints, phases = _press_slide(track[kept], pad_yaws[kept], blends, object_height, motion)
+    track[:, 2] = object_height - motion.press_depth_m
+    return PushPath(waypoints, phases, (u, v), track)
+
+
+CORRECTION_STEP_DEG = 5.0  # a corrective turn is split into steps of at most this (the pressed point's arc)
+
+
+def plan_correction(workspace: Workspace, shape, start: ContinuousPose, goal: ContinuousPose, object_height: float,
+                    motion: MotionSettings, extra_yaw: float = 0.0) -> PushPath:
+    """A short press-slip from the continuous pose ``start`` to ``goal`` (grid frame; the goal's yaw
+    taken nearest the start's): the pressed point slides from where it is to where it belongs while
+    the pad turns by the yaw error, so the body turns about that point and its centre lands on the
+    goal's. ``extra_yaw``: the pad's yaw offset, as for :func:`plan_push`."""
+    u, v = press_point(shape, workspace.cell_size)
+    turn = math.radians((goal.yaw_deg - start.yaw_deg + 180.0) % 360.0 - 180.0)
+    steps = max(1, int(math.ceil(abs(math.degrees(turn)) / CORRECTION_STEP_DEG)))
+    yaw0 = math.radians(start.yaw_deg)
+    points, yaws = [], []
+    for k in range(steps + 1):
+        # the body's pose along the way: yaw interpolated, centre so the pressed point moves straight
+        f = k / steps
+        yaw = yaw0 + f * turn
+        p_start = np.array([start.x_m, start.y_m]) + _rotated((u, v), yaw0)
+        p_goal = np.array([goal.x_m, goal.y_m]) + _rotated((u, v), yaw0 + turn)
+        points.append(np.append(p_start + f * (p_goal - p_start), 0.0))
+        yaws.append(yaw)
+    track = workspace.grid_to_base(np.array(points))
+    grid_yaw = workspace.yaw_of_grid()
+    base_yaws = np.array(yaws) + grid_yaw
+    offset = round(-0.5 * (base_yaws.min() + base_yaws.max()) / (2.0 * math.pi / ROTATION_BINS)) * (2.0 * math.pi / ROTATION_BINS)
+    waypoints, phases = _press_slide(track, base_yaws + offset + extra_yaw, [0.0] * steps, object_height, motion)
+    track[:, 2] = object_height - motion.press_depth_m
+    return PushPath(waypoints, phases, (u, v), track)
+
+
+def _rotated(uv, yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([c * uv[0] - s * uv[1], s * uv[0] + c * uv[1]])
+
+
+def _press_slide(track: np.ndarray, pad_yaws: np.ndarray, blends: list[float], object_height: float,
+                 m: MotionSettings) -> tuple[list[Waypoint], list[str]]:
+    """Travel above the track's first point, descend, slide through the rest (``blends[k]`` at the
+    (k + 1)-th point), lift at the last, go home. Descending and sliding, the tool is compliant along
+    its axis and presses with the configured force; the commanded depth is the press's travel."""
+    press_z = object_height - m.press_depth_m
+    travel_z = object_height + m.travel_height_m
     waypoints: list[Waypoint] = []
     phases: list[str] = []
 
     def add(position, yaw: float, speed: float, phase: str, blend: float = 0.0) -> None:
-        # descending onto the top and sliding, the tool is compliant along its axis and presses
-        # with the configured force; the commanded depth is the press's travel into its stroke
         press = m.press_force_n if phase in ("descend", "slide") else None
         waypoints.append(Waypoint(pad_target(position, yaw), speed, m.acceleration, blend, press))
         phases.append(phase)
@@ -129,17 +179,11 @@ def plan_push(workspace: Workspace, shape, grid_path: np.ndarray, object_height:
     start, end = track[0], track[-1]
     add((start[0], start[1], travel_z), pad_yaws[0], m.travel_speed, "travel")
     add((start[0], start[1], press_z), pad_yaws[0], m.descend_speed, "descend")
-    kept = _kept_indices(grid_path, m.waypoint_spacing_cells)
-    moves = np.diff(grid_path, axis=0)
-    for k in kept[1:]:
-        # Blend only where the path runs straight on: a controller passes a blended corner at
-        # speed (a jump in velocity), so the pad stops at every corner and every turn.
-        straight = k < len(moves) and np.array_equal(moves[k - 1], moves[k]) and moves[k][2] == 0
-        add((track[k][0], track[k][1], press_z), pad_yaws[k], m.slide_speed, "slide", m.slide_blend_m if straight else 0.0)
+    for k in range(1, len(track)):
+        add((track[k][0], track[k][1], press_z), pad_yaws[k], m.slide_speed, "slide", blends[k - 1])
     add((end[0], end[1], travel_z), pad_yaws[-1], m.lift_speed, "lift")
     add(m.home_position_m, m.home_yaw_rad, m.travel_speed, "home")
-    track[:, 2] = press_z
-    return PushPath(waypoints, phases, (u, v), track)
+    return waypoints, phases
 
 
 def home_path(motion: MotionSettings, T_base_tcp: np.ndarray, object_height: float) -> list[Waypoint]:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose, pose_error
@@ -180,3 +180,26 @@ def check_targets(problem: Problem, layout: Sequence[Sequence[int]], continuous:
     """Each object of ``layout`` (grid poses) with its continuous pose against its own target."""
     errors = tuple(target_error(problem, i, layout[i], continuous[i], cell_size) for i in range(problem.num_objects))
     return TargetCheck(errors, tolerance)
+
+
+def nearest_turn(goal: ContinuousPose, start: ContinuousPose, symmetry: float) -> ContinuousPose:
+    """``goal`` with its yaw taken, among those its symmetry makes the same (every ``symmetry``
+    degrees), nearest ``start``'s: a corrective push turns by the least."""
+    steps = round((start.yaw_deg - goal.yaw_deg) / symmetry)
+    return replace(goal, yaw_deg=(goal.yaw_deg + steps * symmetry) % 360.0)
+
+
+@dataclass(frozen=True)
+class Correction:
+    """A corrective push: object ``obj`` from its continuous pose ``start`` to ``goal`` (grid frame)."""
+
+    obj: int
+    name: str
+    start: ContinuousPose
+    goal: ContinuousPose
+
+    def offset_mm(self) -> float:
+        return 1000.0 * math.hypot(self.goal.x_m - self.start.x_m, self.goal.y_m - self.start.y_m)
+
+    def turn_deg(self) -> float:
+        return (self.goal.yaw_deg - self.start.yaw_deg + 180.0) % 360.0 - 180.0

@@ -46,6 +46,7 @@ class FakeWorld:
         # gives no continuous pose at all (only the cell)
         self.sub_cell: dict[int, tuple[float, float, float]] | None = {}
         self.sigma: tuple[float, float] = (0.0002, 0.3)  # one-sigma m, deg of every estimate
+        self.stays_off: set[int] = set()  # objects a corrective push does not move
 
     def continuous(self, problem: Problem, i: int, pose) -> ContinuousPose | None:
         if self.sub_cell is None or pose is None:
@@ -55,6 +56,12 @@ class FakeWorld:
         return ContinuousPose(exact.x_m + dx, exact.y_m + dy, (exact.yaw_deg + dyaw) % 360.0, *self.sigma)
 
     def push_done(self) -> None:
+        correction = self.cycle._correction
+        if correction is not None:  # a corrective push: the body lands where it belongs, unless told otherwise
+            if self.sub_cell and correction.obj in self.sub_cell and correction.obj not in self.stays_off:
+                del self.sub_cell[correction.obj]
+            self.pushes += 1
+            return
         predicted = self.cycle._action.predicted.poses
         self.poses = [tuple(int(v) for v in p) for p in predicted]
         if self.pushes in self.disturb:
@@ -473,6 +480,7 @@ def _never_done(cycle) -> None:
 def test_a_grid_layout_at_target_with_an_object_2_3_mm_off_is_not_done_and_names_it(checker):
     cycle, world, arm, _, recorder = make_cycle(checker)
     world.sub_cell = {1: (0.0023, 0.0, 0.0)}  # beside its target by half a cell: rounds onto it
+    world.stays_off = {1}  # and the corrective pushes do not move it
     result = cycle.run()
     assert world.poses == [tuple(p) for p in PROBLEM.target]  # the grid layout is at target
     _never_done(cycle)
@@ -484,12 +492,15 @@ def test_a_grid_layout_at_target_with_an_object_2_3_mm_off_is_not_done_and_names
     assert errors["object 1"]["position_error_mm"] == pytest.approx(2.3) and not errors["object 1"]["within_tolerance"]
     assert errors["object 0"]["position_error_mm"] == pytest.approx(0.0) and errors["object 0"]["within_tolerance"]
     assert recorder.summaries[-1]["outcome"] == "not_reached" and len(recorder.summaries[-1]["final_errors"]) == 3
-    assert arm.stops >= 1 and result.pushes == _grid_steps(PROBLEM)  # it stopped, it did not push on
+    corrections = RuntimeConfig().cycle.max_corrections
+    assert [c.primitive for c in result.cycles].count("correct") == corrections
+    assert arm.stops >= 1 and result.pushes == _grid_steps(PROBLEM) + corrections  # it stopped, it did not push on
 
 
 def test_an_object_turned_beyond_the_tolerance_is_not_done(checker):
     cycle, world, _, _, _ = make_cycle(checker)
     world.sub_cell = {2: (0.0, 0.0, -8.0)}  # the 3x3 body's yaw tolerance is 6 deg (TargetError.yaw_tolerance)
+    world.stays_off = {2}
     result = cycle.run()
     _never_done(cycle)
     assert "object 2 is 0.0 mm and 8.0 deg off its target" in result.reason
@@ -526,19 +537,19 @@ def test_an_estimate_more_uncertain_than_the_tolerance_does_not_confirm(checker)
     assert "not confirmed: its pose is uncertain by 2.5 mm" in result.reason
 
 
-def test_objects_off_by_less_than_a_cell_reach_the_correction_seam(checker):
-    cycle, world, _, _, _ = make_cycle(checker)
-    world.sub_cell = {1: (0.0, 0.0021, 0.0), 2: (0.0, 0.0, 8.0)}
-    asked = []
-
-    def correct(off):
-        asked.append([(e.name, round(e.position_m * 1e3, 1), round(e.yaw_deg, 1)) for e in off])
-        return None
-
-    cycle._correct_sub_cell = correct
+def test_a_half_cell_error_is_corrected_with_one_short_push_then_done(checker):
+    cycle, world, arm, _, _ = make_cycle(checker)
+    world.sub_cell = {1: (0.0, 0.0021, 0.0), 2: (0.0, 0.0, 8.0)}  # 2.1 mm beside; turned 8 deg
     result = cycle.run()
-    assert asked == [[("object 1", 2.1, 0.0), ("object 2", 0.0, 8.0)]]
-    assert result.outcome is Outcome.NOT_REACHED
+    assert result.outcome is Outcome.SOLVED and result.failure is None
+    corrections = [c for c in result.cycles if c.primitive == "correct"]
+    assert [c.name for c in corrections] == ["object 1", "object 2"]  # the furthest off first, one push each
+    assert result.pushes == _grid_steps(PROBLEM) + 2 and result.mismatches == 0
+    # object 1's push slides the pressed point by the error (2.1 mm along -y), pressing; it turns nothing
+    path = [p for p in arm.paths if any(w.press_force is not None for w in p)][-2]
+    pressed = [w for w in path if w.press_force is not None]
+    slide = pressed[-1].T_base_tcp[:3, 3] - pressed[0].T_base_tcp[:3, 3]
+    assert np.linalg.norm(slide) == pytest.approx(0.0021, abs=2e-5)
 
 
 def test_a_tolerance_not_below_half_a_cell_is_refused_for_the_grid():

@@ -208,3 +208,26 @@ def test_sim_arm_passes_the_arm_contract():
         return [Waypoint(pad_target(p + (0.03, 0.0, 0.0)), 0.05, 0.5), Waypoint(pad_target(p + (0.03, 0.03, 0.0)), 0.05, 0.5)]
 
     run_arm_contract(lambda: SimArm(cell), reachable_path)
+
+
+def test_a_corrective_push_moves_a_body_by_its_continuous_error():
+    """2 mm along x and 6 deg: the pressed point slides straight while the pad turns, so the body
+    turns about that point and its centre lands on the goal's (the low-level policy's correction)."""
+    from dataclasses import replace
+
+    from npmo.runtime.config import MotionSettings
+    from npmo.runtime.push_path import plan_correction
+
+    shape = tuple((a, b) for a in range(6) for b in range(2))  # 27 x 9 mm: the turn moves its centre
+    cell = _cell([shape], [(20, 20, 0)])
+    arm = SimArm(cell)
+    with arm:
+        start = cell.ground_truth().objects[0].continuous
+        goal = replace(start, x_m=start.x_m + 0.002, yaw_deg=(start.yaw_deg + 6.0) % 360)
+        push = plan_correction(cell.workspace, shape, start, goal, cell.config.object_height, MotionSettings())
+        assert push.phases == ["travel", "descend", "slide", "slide", "lift", "home"]  # 6 deg: two steps of 3
+        assert arm.move_path(push.waypoints).outcome is MoveOutcome.REACHED
+        cell.settle(0.2)
+        end = cell.ground_truth().objects[0].continuous
+    assert math.hypot(end.x_m - goal.x_m, end.y_m - goal.y_m) < 0.0004
+    assert abs((end.yaw_deg - goal.yaw_deg + 180) % 360 - 180) < 0.5
