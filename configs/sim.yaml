@@ -81,6 +81,8 @@ cycle:
   max_cycles: 100                # perceive-plan-execute cycles per session, >= 1
   max_consecutive_mismatches: 5  # VERIFY mismatches in a row before FAULT, >= 1 (a push ending a cell off is one)
   max_recoveries: 3              # RECOVER attempts per session before FAULT, >= 0
+  max_corrections: 2             # corrective pushes per object (on its target cell, off it beyond the
+                                 # tolerance) before the session ends not_reached, >= 0
 
 sim:
   realtime: false                # pace the simulation to the wall clock (true) or run as fast as it can

@@ -134,3 +134,5 @@ cycle:
   max_cycles: 100                # perceive-plan-execute cycles per session, >= 1
   max_consecutive_mismatches: 5  # VERIFY mismatches in a row before FAULT, >= 1
   max_recoveries: 3              # RECOVER attempts per session before FAULT, >= 0
+  max_corrections: 2             # corrective pushes per object (on its target cell, off it beyond the
+                                 # tolerance) before the session ends not_reached, >= 0
