@@ -352,7 +352,8 @@ def _config_cell_size(config: RuntimeConfig) -> float:
 
 def _with_backend_sections(data: Any) -> Any:
     """``data`` with a section written empty (``motion:``) as one without keys, and for ur3 its own
-    sections present (a left-out ``camera`` takes the defaults) and no ``sim``."""
+    sections present (a left-out ``camera`` takes the defaults), no ``sim``, and the press by
+    position unless the file says otherwise (the ur-rtde backend does not drive force mode yet)."""
     if not isinstance(data, dict):
         return data
     filled = {k: {} if v is None and k != "calibration_file" else v for k, v in data.items()}
@@ -361,7 +362,15 @@ def _with_backend_sections(data: Any) -> Any:
             if key != "calibration_file":
                 filled.setdefault(key, {})
         filled["sim"] = None
+        motion = filled.get("motion")
+        if motion is None or isinstance(motion, dict):
+            filled["motion"] = {**UR3_PRESS_BY_POSITION, **(motion or {})}
     return filled
+
+
+# The workcell's press until the ur-rtde backend drives the UR's force mode: 1 mm into the top by
+# position (about 13 N on a stiff arm), no press force.
+UR3_PRESS_BY_POSITION: dict[str, Any] = {"press_force_n": None, "press_depth_m": 0.001}
 
 
 def _resolve_paths(config: RuntimeConfig, base_dir: Path) -> RuntimeConfig:

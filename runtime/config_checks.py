@@ -72,6 +72,9 @@ def _ur3_problems(config: RuntimeConfig) -> list[str]:
     r, c, m, s, sc = config.robot, config.camera, config.motion, config.safety, config.scene
     assert r is not None and c is not None and sc is not None  # parse_config fills a ur3 config's sections
     problems = []
+    if m.press_force_n is not None:
+        problems.append(f"motion.press_force_n: {m.press_force_n:g} N needs the UR's force mode, which the ur-rtde "
+                        "backend does not drive yet; leave it out or null (the pad then presses by position)")
     if r.stop_deceleration < m.acceleration:
         problems.append(f"robot.stop_deceleration: {r.stop_deceleration:g} m/s^2 is below motion.acceleration "
                         f"({m.acceleration:g} m/s^2): a stop would take longer than the planned ramp-down")

@@ -256,6 +256,9 @@ def test_ur3_file_loads_with_the_workcells_values():
     assert all(getattr(config, s) == getattr(RuntimeConfig(), s) for s in shared)
     # the workcell presses by position until the ur-rtde backend drives force mode
     assert config.motion == RuntimeConfig().motion.replace(press_force_n=None, press_depth_m=0.001)
+    assert parse_config(UR3_MINIMAL).motion == config.motion
+    with pytest.raises(ConfigError, match=r"motion.press_force_n: 3 N needs the UR's force mode"):
+        parse_config({**UR3_MINIMAL, "motion": {"press_force_n": 3.0}})
 
 
 def test_ur3_file_differs_from_the_defaults_only_in_the_workcells_own_keys():
@@ -264,9 +267,7 @@ def test_ur3_file_differs_from_the_defaults_only_in_the_workcells_own_keys():
     differing = {f"{s}.{k}" if isinstance(v, dict) else s
                  for s, v in plain.items() for k in (v if isinstance(v, dict) else [None])
                  if (plain[s][k] if k else plain[s]) != (defaults[s][k] if k else defaults[s])}
-    # the press by position until the ur-rtde backend drives force mode
-    assert differing == {"robot.host", "robot.rtde_frequency_hz", "camera.serial", "calibration_file",
-                         "motion.press_depth_m", "motion.press_force_n"}
+    assert differing == {"robot.host", "robot.rtde_frequency_hz", "camera.serial", "calibration_file"}
 
 
 def test_ur3_defaults_are_the_simulations():
