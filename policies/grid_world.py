@@ -100,6 +100,10 @@ class GridState:
     success: bool = False
     done: bool = False
     last_action: Action | None = None
+    # Actions the runtime refused to execute from this very layout (a rigid body's sweep would hit
+    # something the rules let it pass): masked out of ``legal_mask``, dropped by every move. Not a
+    # rule of the grid world; planners see fewer choices, nothing else changes.
+    refused: frozenset[Action] = frozenset()
     # Derived from grid and poses, dropped by every move: A* paths and the legality mask.
     _astar_cache: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
     _mask_cache: np.ndarray | None = field(default=None, repr=False)
@@ -108,7 +112,7 @@ class GridState:
         return GridState(
             self.grid.copy(), self.poses.copy(), self.arrived_before.copy(), set(self.seen),
             self.certificates.share(), self.walls_blocked, self.steps, self.total_reward, self.path_length,
-            self.success, self.done, self.last_action, dict(self._astar_cache), self._mask_cache,
+            self.success, self.done, self.last_action, self.refused, dict(self._astar_cache), self._mask_cache,
         )
 
     def layout_key(self) -> bytes:
@@ -267,17 +271,18 @@ class GridWorld:
         return self.slide_path(state, obj, primitive)
 
     def legal_mask(self, state: GridState) -> np.ndarray:
-        """(N, 5) bool: which (object, primitive) actions are legal in ``state``."""
-        if state._mask_cache is not None:
-            return state._mask_cache.copy()
-        mask = np.zeros((self.n, 5), dtype=bool)
-        if state.done:
-            return mask
-        certs = state.certificates.writable()
-        self._workspace.legal_mask(self.stacked_tables, state.grid, state.poses, self.targets, state.walls_blocked,
-                                   certs.kind, certs.bits, mask)
-        state._mask_cache = mask
-        return mask.copy()
+        """(N, 5) bool: which (object, primitive) actions are legal in ``state`` (less those it refused)."""
+        if state._mask_cache is None:
+            mask = np.zeros((self.n, 5), dtype=bool)
+            if not state.done:
+                certs = state.certificates.writable()
+                self._workspace.legal_mask(self.stacked_tables, state.grid, state.poses, self.targets,
+                                           state.walls_blocked, certs.kind, certs.bits, mask)
+            state._mask_cache = mask
+        mask = state._mask_cache.copy()
+        for obj, prim in state.refused:
+            mask[obj, prim] = False
+        return mask
 
     def step(self, state: GridState, obj: int, primitive: int) -> StepResult:
         """Apply (obj, primitive) to ``state`` in place. An illegal action changes nothing."""
@@ -293,6 +298,7 @@ class GridWorld:
     def _apply(self, state: GridState, obj: int, path: np.ndarray, action: Action) -> StepResult:
         state._astar_cache.clear()
         state._mask_cache = None
+        state.refused = frozenset()
         certs = state.certificates.writable()
         was_home, is_home, success = kernels.apply_move(
             state.grid, state.poses, self.targets, self.offsets, self.counts, certs.kind, certs.bits, obj, path[-1]

@@ -42,6 +42,7 @@ from .config import ConfigError, RuntimeConfig, tolerance_problems
 from .cycle_parts import CycleParts
 from .mover import Mover, Refused, controller_seconds, judge
 from .push_path import PushPath
+from .sweep_check import SweepChecker
 from .next_push import NoPush, PlannedPush, PushChooser
 from .observer import BLOB_TOLERANCE_CELLS, LookFailed, Observer
 from .session_log import CycleLog, CycleRecord, Outcome, SessionCounts, SessionResult
@@ -74,7 +75,9 @@ class RearrangementCycle:
         self._abort = threading.Event()
         self.mover = Mover(parts, config.motion, self._abort)
         self.observer = Observer(parts, config, self.world, self.mover, self.log, self.counts)
-        self.chooser = PushChooser(self.world, parts.planner, self.log)
+        sweep = None if config.motion.sweep_clearance_m is None else \
+            SweepChecker(parts.problem, parts.workspace.cell_size, config.motion.sweep_clearance_m)
+        self.chooser = PushChooser(self.world, parts.planner, self.log, sweep)
         self._action: PlannedPush | None = None
         self._correction: Correction | None = None  # a corrective push PLAN hands to EXECUTE
         self._corrections: dict[int, int] = {}  # corrective pushes so far, per object
@@ -259,9 +262,9 @@ class RearrangementCycle:
                         Failure.PUSH_LIMIT)
         layout = self.observer.layout
         assert layout is not None, "PLAN follows a good look"
-        chosen = self.chooser.choose(layout, pushes)
+        chosen = self.chooser.choose(layout, pushes, self.observer.continuous)
         if isinstance(chosen, NoPush):
-            return Next(Phase.FAULT, chosen.reason, Failure.PLANNER)
+            return Next(Phase.FAULT, chosen.reason, Failure.SWEEP_BLOCKED if chosen.sweep_blocked else Failure.PLANNER)
         self._action = chosen
         return Next(Phase.EXECUTE, f"push {chosen.name} {chosen.primitive} ({len(chosen.path) - 1} cells)")
 

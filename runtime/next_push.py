@@ -16,8 +16,11 @@ import numpy as np
 from npmo.policies.grid_world import GridState, GridWorld, Primitive
 from npmo.policies.planners.base import Planner
 
-from .push_path import path_with_margin
+from .push_path import candidate_paths, press_point
 from .session_log import CycleLog, Pose
+from .sweep_check import SweepChecker
+
+MAX_REFUSED = 8  # pushes refused for their sweep before the planner is no longer asked again
 
 
 @dataclass(frozen=True)
@@ -35,11 +38,13 @@ class NoPush:
     """Nothing to push: why (the planner found nothing, or chose an illegal push)."""
 
     reason: str
+    sweep_blocked: bool = False  # every push the planner offered would sweep into something
 
 
 class PushChooser:
-    def __init__(self, world: GridWorld, planner: Planner, log: CycleLog):
-        self.world, self.planner, self.log = world, planner, log
+    def __init__(self, world: GridWorld, planner: Planner, log: CycleLog, sweep: SweepChecker | None = None):
+        self.world, self.planner, self.log, self.sweep = world, planner, log, sweep
+        self.refusals: list[str] = []  # why pushes were refused for their sweep, over the session
         self._seen: set[bytes] = set()  # layouts planned from (the planner's repetition check)
         self._arrived = np.zeros(world.n, dtype=bool)  # objects that have been at their target
 
@@ -49,26 +54,59 @@ class PushChooser:
         self._arrived |= home
         return home
 
-    def choose(self, layout: list[Pose], pushes: int) -> PlannedPush | NoPush:
-        """The planner's push from ``layout`` after ``pushes`` pushes (its time counted as "plan")."""
+    def choose(self, layout: list[Pose], pushes: int, continuous=None) -> PlannedPush | NoPush:
+        """The planner's push from ``layout`` after ``pushes`` pushes (its time counted as "plan"),
+        on a path whose rigid-body sweep is clear (``continuous``: the bodies' sub-cell poses, where
+        perception gave them); a push no path of which sweeps clear is refused and the planner asked
+        for its next-best (the refused actions masked out of its choice)."""
         state = self.world.state_from_poses(layout)
         state.seen |= self._seen
         state.arrived_before[:] = self._arrived
         state.steps = pushes
         self._seen.add(state.layout_key())
-        t0 = time.perf_counter()
-        action = self.planner.act(state.copy())
-        self.log.add_time("plan", time.perf_counter() - t0)
         names = self.world.problem.names
-        if action is None:
-            blocked = self.world.infeasible_objects()
-            why = (f"{', '.join(names[i] for i in blocked)} cannot reach the target even alone"
-                   if blocked else "no legal push leads on")
-            return NoPush(f"the planner found no action: {why}")
-        obj, prim = int(action[0]), int(action[1])
-        path = path_with_margin(self.world, state, obj, prim)
-        predicted = state.copy()
-        primitive = Primitive(prim).name.lower()
-        if not self.world.step(predicted, obj, prim).legal:
-            return NoPush(f"the planner chose an illegal push ({names[obj]}, {primitive})")
-        return PlannedPush(obj, names[obj], primitive, prim, path, predicted)
+        refused: list[str] = []
+        while True:
+            t0 = time.perf_counter()
+            action = self.planner.act(state.copy())
+            self.log.add_time("plan", time.perf_counter() - t0)
+            if action is None:
+                if refused:
+                    return NoPush(f"every push the planner offered would sweep into something: {'; '.join(refused)}",
+                                  sweep_blocked=True)
+                blocked = self.world.infeasible_objects()
+                why = (f"{', '.join(names[i] for i in blocked)} cannot reach the target even alone"
+                       if blocked else "no legal push leads on")
+                return NoPush(f"the planner found no action: {why}")
+            obj, prim = int(action[0]), int(action[1])
+            primitive = Primitive(prim).name.lower()
+            if (obj, prim) in state.refused:
+                return NoPush(f"the planner offered a push refused for its sweep again ({names[obj]}, {primitive})",
+                              sweep_blocked=True)
+            predicted = state.copy()
+            if not self.world.step(predicted, obj, prim).legal:
+                return NoPush(f"the planner chose an illegal push ({names[obj]}, {primitive})")
+            t0 = time.perf_counter()
+            path, hit = self._clear_path(state, obj, prim, layout, continuous)
+            self.log.add_time("plan", time.perf_counter() - t0)  # the sweep check is part of deciding
+            if path is not None:
+                return PlannedPush(obj, names[obj], primitive, prim, path, predicted)
+            refused.append(f"{names[obj]} {primitive}: {hit}")
+            self.refusals.append(refused[-1])
+            state.refused = state.refused | {(obj, prim)}
+            if len(refused) >= MAX_REFUSED:
+                return NoPush(f"{len(refused)} pushes refused for their sweep: {'; '.join(refused)}", sweep_blocked=True)
+
+    def _clear_path(self, state, obj: int, prim: int, layout, continuous) -> tuple[np.ndarray | None, str]:
+        """The first candidate path whose sweep is clear, or None and what the last one hit."""
+        paths = candidate_paths(self.world, state, obj, prim)
+        if self.sweep is None:
+            return paths[0], ""
+        uv = press_point(self.world.problem.shapes[obj], self.sweep.c)
+        hit = None
+        for path in paths:
+            hit = self.sweep.first_hit(obj, path, uv, layout, continuous)
+            if hit is None:
+                return path, ""
+        assert hit is not None
+        return None, hit.describe(self.world.problem.names[obj])

@@ -261,22 +261,28 @@ def look_above_path(motion: MotionSettings, xy: np.ndarray, camera_in_pad_xy: tu
 
 
 def path_with_margin(world, state, obj: int, primitive: int) -> np.ndarray:
-    """The grid path to execute for (obj, primitive): the primitive's own path, except that an A*
-    move takes, when one exists, a path to the same pose that keeps two free cells, else one, from
-    every other object and wall. The rules let footprints touch and turn past each other by the
-    cell; a rigid body turned there reaches past its cells by up to about a cell and shoves the
-    neighbour."""
+    """The grid path to execute for (obj, primitive): the first of :func:`candidate_paths`."""
+    return candidate_paths(world, state, obj, primitive)[0]
+
+
+def candidate_paths(world, state, obj: int, primitive: int) -> list[np.ndarray]:
+    """The grid paths that execute (obj, primitive), in order of preference: for an A* move, paths
+    to the same pose that keep two free cells, then one, from every other object and wall (where
+    they exist and are not much longer), then the primitive's own path; for a slide, its path. The
+    rules let footprints touch and turn past each other by the cell; a rigid body turned there
+    reaches past its cells by up to about a cell and shoves the neighbour."""
     import cv2
 
     from npmo.policies.grid_world import OBJECT_BASE, Primitive
 
     path = world.path(state, obj, primitive)
     if primitive != Primitive.ASTAR or len(path) == 0:
-        return path
+        return [path]
     others = ((state.grid != 0) & (state.grid != obj + OBJECT_BASE)).astype(np.uint8)
+    out = []
     for margin in (2, 1):
         near = cv2.dilate(others, np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)).astype(bool)
         clear = world.astar_path_avoiding(state, obj, near)
         if len(clear) and np.array_equal(clear[-1], path[-1]) and len(clear) <= 2 * len(path) + 10:
-            return clear
-    return path
+            out.append(clear)
+    return out + [path]

@@ -76,6 +76,7 @@ class Failure(str, Enum):
     OFF_GRID = "off_grid"  # an object seen partly off the grid
     MISMATCH_STREAK = "mismatch_streak"  # pushes in a row that did not do what was planned
     PLANNER = "planner"  # the planner found nothing to push
+    SWEEP_BLOCKED = "sweep_blocked"  # every push offered would sweep a rigid body into something
     PUSH_LIMIT = "push_limit"  # the episode's push limit or the cycle limit reached
     NOT_REACHED = "not_reached"  # every object on its target cell, not all within the tolerance
     PROTECTIVE_STOP = "protective_stop"  # the arm stopped (a protective or emergency stop): an operator's
