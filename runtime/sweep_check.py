@@ -48,7 +48,10 @@ class SweepChecker:
         self.size_px = int(math.ceil(problem.grid_size * cell_size / RESOLUTION_M))
         self._body_points = [self._points(shape) for shape in problem.shapes]
         self._outlines = [self._points(shape, outline_only=True) for shape in problem.shapes]
-        self._walls = self._raster([self._wall_points()], grow=clearance_m)[0]
+        walls = np.zeros((self.size_px, self.size_px), np.int16)
+        self._paint(walls, self._wall_points(), 1, clearance_m)
+        self._walls = walls > 0
+        self._cached: tuple | None = None
 
     # -- geometry ------------------------------------------------------------------------------
     def _points(self, shape, outline_only: bool = False) -> np.ndarray:
@@ -99,21 +102,43 @@ class SweepChecker:
         ij = np.floor(xy / RESOLUTION_M).astype(np.int64)
         return ij[:, 0], ij[:, 1]
 
-    def _raster(self, point_sets: list[np.ndarray], grow: float) -> list[np.ndarray]:
-        """One boolean raster per point set, each point's pixel set and grown by ``grow`` (m)."""
+    def _paint(self, labels: np.ndarray, points: np.ndarray, label: int, grow: float) -> None:
+        """Set ``label`` on the free pixels of ``labels`` under ``points``, grown by ``grow`` (m)
+        (dilated in the points' own window, not the whole raster)."""
         import cv2
 
-        out = []
+        if len(points) == 0:
+            return
         radius = int(math.ceil(grow / RESOLUTION_M))
-        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1)) if radius else None
-        for pts in point_sets:
-            img = np.zeros((self.size_px, self.size_px), np.uint8)
-            i, j = self._pixels(pts)
-            ok = (i >= 0) & (i < self.size_px) & (j >= 0) & (j < self.size_px)
-            img[i[ok], j[ok]] = 1
-            grown = cv2.dilate(img, kernel) if kernel is not None else img
-            out.append(np.asarray(grown).astype(bool))
-        return out
+        i, j = self._pixels(points)
+        i0, j0 = max(0, int(i.min()) - radius), max(0, int(j.min()) - radius)
+        i1, j1 = min(self.size_px, int(i.max()) + radius + 1), min(self.size_px, int(j.max()) + radius + 1)
+        if i0 >= i1 or j0 >= j1:
+            return
+        window = np.zeros((i1 - i0, j1 - j0), np.uint8)
+        ok = (i >= i0) & (i < i1) & (j >= j0) & (j < j1)
+        window[i[ok] - i0, j[ok] - j0] = 1
+        if radius:
+            window = np.asarray(cv2.dilate(window, cv2.getStructuringElement(cv2.MORPH_ELLIPSE,
+                                                                             (2 * radius + 1, 2 * radius + 1))))
+        region = labels[i0:i1, j0:j1]
+        region[(window > 0) & (region == 0)] = label
+
+    def obstacles(self, layout: Sequence[Sequence[int]], continuous: Sequence[ContinuousPose | None] | None) -> np.ndarray:
+        """The label raster of a layout: -1 a wall, 1 + i body i grown by the clearance, 0 free (where
+        two grown bodies overlap, in the strip between touching ones, the first keeps the pixel).
+        The last layout's is kept: every candidate path and every refused push of one decision
+        shares it."""
+        key = (np.asarray(layout, dtype=np.int64).tobytes(),
+               None if continuous is None else tuple(None if q is None else (q.x_m, q.y_m, q.yaw_deg) for q in continuous))
+        if self._cached is not None and self._cached[0] == key:
+            return self._cached[1]
+        labels = np.where(self._walls, -1, 0).astype(np.int16)
+        for i in range(self.problem.num_objects):
+            self._paint(labels, self._placed(self._body_points[i], *self._pose_of(i, layout, continuous)), i + 1,
+                        self.clearance_m)
+        self._cached = (key, labels)
+        return labels
 
     # -- the check -----------------------------------------------------------------------------
     def first_hit(self, obj: int, grid_path: np.ndarray, press_point_m: tuple[float, float],
@@ -122,24 +147,19 @@ class SweepChecker:
         """The first obstacle the body of ``obj`` would sweep into along ``grid_path`` ((k, 3) grid
         poses, pressed at ``press_point_m`` in its frame) with the others where ``layout`` (and,
         where given, ``continuous``) has them; None when the sweep is clear."""
-        names = self.problem.names
-        others = [i for i in range(self.problem.num_objects) if i != obj]
-        poses = [self._pose_of(i, layout, continuous) for i in others]
-        labels = np.where(self._walls, -1, 0).astype(np.int16)  # -1 a wall, 1 + k the k-th other body
-        for k, raster in enumerate(self._raster([self._placed(self._body_points[i], *p) for i, p in zip(others, poses)],
-                                                grow=self.clearance_m)):
-            labels[raster & (labels == 0)] = k + 1
+        labels = self.obstacles(layout, continuous)
         body = self._outlines[obj]
         track = [self._pose_of_grid(obj, p) for p in np.asarray(grid_path)]
-        free = self._label(self._placed(body, *track[0]), labels) == 0  # points already inside are not counted
-        body = body[free]
+        own = obj + 1
+        start = self._label(self._placed(body, *track[0]), labels)
+        body = body[(start == 0) | (start == own)]  # points already inside something are not counted
         for k in range(1, len(track)):
             for xy in self._substeps(body, track[k - 1], track[k], press_point_m):
                 hit = self._label(xy, labels)
-                touched = np.flatnonzero(hit != 0)
+                touched = np.flatnonzero((hit != 0) & (hit != own))
                 if touched.size:
                     which = int(hit[touched[0]])
-                    return SweepHit(k, "a wall" if which < 0 else names[others[which - 1]])
+                    return SweepHit(k, "a wall" if which < 0 else self.problem.names[which - 1])
         return None
 
     def _label(self, xy: np.ndarray, labels: np.ndarray) -> np.ndarray:
