@@ -64,8 +64,9 @@ motion:
   acceleration: 0.5              # m/s^2, > 0 and <= safety.max_tcp_acceleration
   slide_blend_m: 0.001           # m blend radius between slide waypoints, >= 0 and <= safety.max_blend
   waypoint_spacing_cells: 4      # the slide keeps every k-th grid pose of the path (and every corner/rotation change), >= 1
-  sweep_clearance_m: 0.0002       # m a pushed body's rigid sweep (turns included, true size) keeps from other
-                                 # bodies and walls, in [0, 0.002]; a push that sweeps closer is not executed; null: no check
+  sweep_clearance_m: null        # m a pushed body's rigid sweep (turns included, true size) keeps from other
+                                 # bodies and walls, in [0, 0.002]; a push that sweeps closer is not executed; null: no
+                                 # check (the default: see the README's "Rigid-body sweeps")
   relook_offset_m: 0.05          # m: a failed look is retried from home moved this far, toward where the missed object was
                                  # expected (else 8 directions in turn), in [0, 0.1]
 

@@ -118,8 +118,9 @@ motion:
   acceleration: 0.5              # m/s^2, > 0 and <= safety.max_tcp_acceleration (and <= robot.stop_deceleration)
   slide_blend_m: 0.001           # m blend radius between slide waypoints, >= 0 and <= safety.max_blend
   waypoint_spacing_cells: 4      # the slide keeps every k-th grid pose of the path (and every corner/rotation change), >= 1
-  sweep_clearance_m: 0.0002       # m a pushed body's rigid sweep (turns included, true size) keeps from other
-                                 # bodies and walls, in [0, 0.002]; a push that sweeps closer is not executed; null: no check
+  sweep_clearance_m: null        # m a pushed body's rigid sweep (turns included, true size) keeps from other
+                                 # bodies and walls, in [0, 0.002]; a push that sweeps closer is not executed; null: no
+                                 # check (the default: see the README's "Rigid-body sweeps")
   relook_offset_m: 0.05          # m: a failed look is retried from home moved this far, in [0, 0.1]
 
 safety:                          # npmo.drivers.limits.SafetyLimits: every path is checked against these before the arm moves

@@ -119,8 +119,11 @@ class MotionSettings(Schema):
     slide_blend_m: float = Field(0.001, ge=0, description="m blend between slide waypoints, <= safety.max_blend")
     waypoint_spacing_cells: Int = Field(4, ge=1, description="the slide keeps every k-th grid pose of the path "
                                         "(and every corner/rotation change)")
-    sweep_clearance_m: float | None = Field(0.0002, ge=0, le=0.002, description="m a pushed body's rigid sweep "
-                                            "must keep from other bodies and walls; null: no sweep check")
+    # Off by default: measured with the check on (npmo bench loop, 5 seeds), the planner, which
+    # knows the grid world's rules and not rigid bodies, offers pushes the check refuses until the
+    # episode's push limit (README, "Rigid-body sweeps").
+    sweep_clearance_m: float | None = Field(None, ge=0, le=0.002, description="m a pushed body's rigid sweep must "
+                                            "keep from other bodies and walls; null: no sweep check")
     relook_offset_m: float = Field(0.05, ge=0, le=0.1, description="m: a failed look is retried from home moved this far "
                                    "(toward what it missed, else 8 directions in turn)")
 

@@ -47,7 +47,11 @@ class SweepChecker:
         self.clearance_m, self.inset = clearance_m, body_inset_m
         self.size_px = int(math.ceil(problem.grid_size * cell_size / RESOLUTION_M))
         self._body_points = [self._points(shape) for shape in problem.shapes]
+        # The swept outline is one more pixel inside: a body ending against a wall or a neighbour,
+        # as every slide does by the rules (0.3 mm and 0.6 mm apart), is not a hit by quantisation.
+        self.inset = body_inset_m + RESOLUTION_M
         self._outlines = [self._points(shape, outline_only=True) for shape in problem.shapes]
+        self.inset = body_inset_m
         walls = np.zeros((self.size_px, self.size_px), np.int16)
         self._paint(walls, self._wall_points(), 1, clearance_m)
         self._walls = walls > 0

@@ -40,6 +40,10 @@ def test_a_slide_along_a_touching_neighbour_and_one_in_the_open_are_clear():
     assert _hit(BAR_BESIDE_SQUARE, 0, [[20, 20 - k, 0] for k in range(3)], clearance=0.0) is None
 
 
+def test_a_slide_that_ends_against_a_wall_as_the_rules_stop_it_is_clear():
+    assert _hit(BAR_BESIDE_SQUARE, 0, [[20 + k, 20, 0] for k in range(8)]) is None  # cells 24..29, the wall at 30
+
+
 def test_a_push_into_a_wall_or_onto_a_neighbour_is_a_hit():
     assert _hit(BAR_BESIDE_SQUARE, 0, [[20 + k, 20, 0] for k in range(9)]).obstacle == "a wall"  # cells 25..30 at x 28
     hit = _hit(BAR_BESIDE_SQUARE, 1, [[20, 22 - k, 0] for k in range(3)])
