@@ -27,6 +27,7 @@ from npmo.policies.problem import Problem
 from .config import PerceptionSettings
 
 Pose = tuple[int, int, int]
+MARGIN_SIGMAS = 2.0  # an estimate counts as within the tolerance when it is, this many sigmas nearer
 SMALL_TURN_SHARE = 0.5  # of the position tolerance: how far a turn within the yaw tolerance may move a small body's points
 
 
@@ -77,10 +78,13 @@ class TargetError:
                 and self.sigma_yaw_deg <= self.yaw_tolerance(tolerance))
 
     def within(self, tolerance: Tolerance) -> bool:
-        """At its target: confirmed, on the target's cell, and within both tolerances."""
+        """At its target: confirmed, on the target's cell, and within both tolerances by a margin of
+        ``MARGIN_SIGMAS`` of its uncertainty (an estimate 1.8 mm off, uncertain by 0.2 mm, is not
+        within 2 mm: MuJoCo had such a body 2.1 mm off). Ground truth has no uncertainty."""
         return (self.confirmed(tolerance) and self.on_target_cell and self.position_m is not None
-                and self.yaw_deg is not None and self.position_m <= tolerance.position_m
-                and self.yaw_deg <= self.yaw_tolerance(tolerance))
+                and self.yaw_deg is not None
+                and self.position_m + MARGIN_SIGMAS * self.sigma_xy_m <= tolerance.position_m
+                and self.yaw_deg + MARGIN_SIGMAS * self.sigma_yaw_deg <= self.yaw_tolerance(tolerance))
 
     def off_by(self) -> str:
         """``2.1 mm and 4.0 deg``, or ``by an unknown amount``."""

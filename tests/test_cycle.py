@@ -510,12 +510,22 @@ def test_objects_within_the_tolerance_are_done_and_the_reason_says_how_far_off(c
     cycle, world, _, _, _ = make_cycle(checker)
     lines: list[str] = []
     cycle.log.status = lines.append
-    world.sub_cell = {0: (0.0012, -0.0009, 2.5), 2: (0.0, 0.0019, 0.0)}  # 1.5 mm, 2.5 deg; 1.9 mm
+    world.sub_cell = {0: (0.0012, -0.0009, 2.0), 2: (0.0, 0.0015, 0.0)}  # 1.5 mm, 2 deg; 1.5 mm (sigma 0.2 mm, 0.3 deg)
     result = cycle.run()
     assert result.outcome is Outcome.SOLVED and _phases(cycle)[-1] is Phase.DONE and result.failure is None
-    assert "within the tolerance" in result.reason and "worst 1.9 mm, 2.5 deg" in result.reason
+    assert "within the tolerance" in result.reason and "worst 1.5 mm, 2.0 deg" in result.reason
+    assert not any(c.primitive == "correct" for c in result.cycles)
     assert any("home (worst" in line for line in lines), lines  # the status lines say how far off
     assert all(e["within_tolerance"] for e in result.to_json()["final_errors"])
+
+
+def test_an_estimate_within_the_tolerance_by_less_than_its_uncertainty_is_corrected_first(checker):
+    """1.8 mm off, uncertain by 0.2 mm: the body may be 2.1 mm off (MuJoCo had one so), so not done yet."""
+    cycle, world, _, _, _ = make_cycle(checker)
+    world.sub_cell = {2: (0.0, 0.0018, 0.0)}
+    result = cycle.run()
+    assert result.outcome is Outcome.SOLVED
+    assert [c.name for c in result.cycles if c.primitive == "correct"] == ["object 2"]
 
 
 def test_without_sub_cell_poses_the_grid_layout_at_target_is_not_confirmed_and_not_done(checker):
