@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from .workspace import shape_centre_offset
 from npmo.policies.footprint import ROTATION_BINS
 
@@ -62,6 +64,17 @@ def symmetry_deg(shape) -> float:
         if quarter == cells:
             return 90.0
     return 180.0
+
+
+def signed_turn_deg(from_deg: float, to_deg: float) -> float:
+    """The turn from one yaw to another, in (-180, 180] degrees."""
+    return (to_deg - from_deg + 180.0) % 360.0 - 180.0
+
+
+def rotate_xy(uv, yaw_rad: float) -> np.ndarray:
+    """(2,) the body-frame point ``uv`` turned by ``yaw_rad`` (into the frame the body's yaw is in)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([c * uv[0] - s * uv[1], s * uv[0] + c * uv[1]])
 
 
 def yaw_difference_deg(a_deg: float, b_deg: float, symmetry: float = 360.0) -> float:

@@ -33,20 +33,20 @@ from typing import Callable
 
 import numpy as np
 
+from npmo.calibration.continuous_pose import of_grid_pose, symmetry_deg
 from npmo.drivers.errors import DriverError
 from npmo.drivers.types import MoveResult
-from npmo.calibration.continuous_pose import of_grid_pose, symmetry_deg
 from npmo.policies.grid_world import GridWorld
 
 from .config import ConfigError, RuntimeConfig, tolerance_problems
 from .cycle_parts import CycleParts
 from .mover import Mover, Refused, controller_seconds, judge
-from .push_path import PushPath
-from .sweep_check import SweepChecker
 from .next_push import NoPush, PlannedPush, PushChooser
 from .observer import BLOB_TOLERANCE_CELLS, LookFailed, Observer
+from .push_path import PushPath
 from .session_log import CycleLog, CycleRecord, Outcome, SessionCounts, SessionResult
 from .states import PAUSABLE, Failure, Next, Phase, StateMachine
+from .sweep_check import SweepChecker
 from .target_check import Correction, TargetCheck, TargetError, Tolerance, check_targets, nearest_turn
 
 __all__ = ["BLOB_TOLERANCE_CELLS", "CycleParts", "CycleRecord", "Next", "Outcome", "RearrangementCycle",
@@ -234,14 +234,14 @@ class RearrangementCycle:
         continuous pose to its target's. None when there is none to make (none off, or each has had
         ``cycle.max_corrections``)."""
         continuous = self.observer.continuous
-        candidates = [e for e in off if continuous is not None and continuous[e.index] is not None
+        if continuous is None:
+            return None
+        candidates = [e for e in off if continuous[e.index] is not None
                       and self._corrections.get(e.index, 0) < self.config.cycle.max_corrections]
         if not candidates:
             return None
         e = max(candidates, key=lambda e: (e.position_m or 0.0, e.yaw_deg or 0.0))
-        assert continuous is not None
-        shape = self.p.problem.shapes[e.index]
-        start = continuous[e.index]
+        shape, start = self.p.problem.shapes[e.index], continuous[e.index]
         assert start is not None
         x, y, r = (int(v) for v in self.world.targets[e.index])
         goal = nearest_turn(of_grid_pose(shape, (x, y, r), self.p.workspace.cell_size), start, symmetry_deg(shape))

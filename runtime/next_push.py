@@ -101,7 +101,7 @@ class PushChooser:
         """The first candidate path whose sweep is clear, or None and what the last one hit."""
         paths = candidate_paths(self.world, state, obj, prim)
         if self.sweep is None:
-            return paths[0], ""
+            return next(paths), ""
         uv = press_point(self.world.problem.shapes[obj], self.sweep.c)
         hit = None
         for path in paths:

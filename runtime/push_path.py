@@ -18,11 +18,12 @@ wrist turns through as little as possible around yaw 0.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 
-from npmo.calibration.continuous_pose import ContinuousPose
+from npmo.calibration.continuous_pose import ContinuousPose, rotate_xy, signed_turn_deg
 from npmo.calibration.robot_model import pad_target
 from npmo.calibration.tool import tool_down_rotation
 from npmo.calibration.workspace import Workspace, object_pose_in_base
@@ -110,10 +111,7 @@ def plan_push(workspace: Workspace, shape, grid_path: np.ndarray, object_height:
     local = np.array([u, v, 0.0, 1.0])
     track = np.array([(object_pose_in_base(workspace, shape, tuple(p)) @ local)[:3] for p in grid_path])
     yaws = _unwrapped_yaws(grid_path, workspace.yaw_of_grid())
-    # The pad is round: any yaw offset presses the same. Centre the wrist's turn on yaw 0.
-    offset = -0.5 * (yaws.min() + yaws.max())
-    offset = round(offset / (2.0 * math.pi / ROTATION_BINS)) * (2.0 * math.pi / ROTATION_BINS)
-    pad_yaws = yaws + offset + extra_yaw
+    pad_yaws = yaws + _wrist_offset(yaws) + extra_yaw
     kept = _kept_indices(grid_path, motion.waypoint_spacing_cells)
     moves = np.diff(grid_path, axis=0)
     # Blend only where the path runs straight on: a controller passes a blended corner at speed (a
@@ -135,30 +133,25 @@ def plan_correction(workspace: Workspace, shape, start: ContinuousPose, goal: Co
     the pad turns by the yaw error, so the body turns about that point and its centre lands on the
     goal's. ``extra_yaw``: the pad's yaw offset, as for :func:`plan_push`."""
     u, v = press_point(shape, workspace.cell_size)
-    turn = math.radians((goal.yaw_deg - start.yaw_deg + 180.0) % 360.0 - 180.0)
+    turn = math.radians(signed_turn_deg(start.yaw_deg, goal.yaw_deg))
     steps = max(1, int(math.ceil(abs(math.degrees(turn)) / CORRECTION_STEP_DEG)))
     yaw0 = math.radians(start.yaw_deg)
-    points, yaws = [], []
-    for k in range(steps + 1):
-        # the body's pose along the way: yaw interpolated, centre so the pressed point moves straight
-        f = k / steps
-        yaw = yaw0 + f * turn
-        p_start = np.array([start.x_m, start.y_m]) + _rotated((u, v), yaw0)
-        p_goal = np.array([goal.x_m, goal.y_m]) + _rotated((u, v), yaw0 + turn)
-        points.append(np.append(p_start + f * (p_goal - p_start), 0.0))
-        yaws.append(yaw)
-    track = workspace.grid_to_base(np.array(points))
-    grid_yaw = workspace.yaw_of_grid()
-    base_yaws = np.array(yaws) + grid_yaw
-    offset = round(-0.5 * (base_yaws.min() + base_yaws.max()) / (2.0 * math.pi / ROTATION_BINS)) * (2.0 * math.pi / ROTATION_BINS)
-    waypoints, phases = _press_slide(track, base_yaws + offset + extra_yaw, [0.0] * steps, object_height, motion)
+    # the pressed point moves straight from where it is to where it belongs, the yaw turns evenly
+    p_start = np.array([start.x_m, start.y_m]) + rotate_xy((u, v), yaw0)
+    p_goal = np.array([goal.x_m, goal.y_m]) + rotate_xy((u, v), yaw0 + turn)
+    f = np.linspace(0.0, 1.0, steps + 1)[:, None]
+    track = workspace.grid_to_base(np.c_[p_start + f * (p_goal - p_start), np.zeros(steps + 1)])
+    yaws = yaw0 + f[:, 0] * turn + workspace.yaw_of_grid()
+    waypoints, phases = _press_slide(track, yaws + _wrist_offset(yaws) + extra_yaw, [0.0] * steps, object_height, motion)
     track[:, 2] = object_height - motion.press_depth_m
     return PushPath(waypoints, phases, (u, v), track)
 
 
-def _rotated(uv, yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([c * uv[0] - s * uv[1], s * uv[0] + c * uv[1]])
+def _wrist_offset(yaws: np.ndarray) -> float:
+    """The pad is round: any yaw offset presses the same. The offset (a whole rotation bin) that
+    centres the wrist's turn on yaw 0."""
+    step = 2.0 * math.pi / ROTATION_BINS
+    return round(-0.5 * (yaws.min() + yaws.max()) / step) * step
 
 
 def _press_slide(track: np.ndarray, pad_yaws: np.ndarray, blends: list[float], object_height: float,
@@ -262,27 +255,26 @@ def look_above_path(motion: MotionSettings, xy: np.ndarray, camera_in_pad_xy: tu
 
 def path_with_margin(world, state, obj: int, primitive: int) -> np.ndarray:
     """The grid path to execute for (obj, primitive): the first of :func:`candidate_paths`."""
-    return candidate_paths(world, state, obj, primitive)[0]
+    return next(candidate_paths(world, state, obj, primitive))
 
 
-def candidate_paths(world, state, obj: int, primitive: int) -> list[np.ndarray]:
-    """The grid paths that execute (obj, primitive), in order of preference: for an A* move, paths
-    to the same pose that keep two free cells, then one, from every other object and wall (where
-    they exist and are not much longer), then the primitive's own path; for a slide, its path. The
-    rules let footprints touch and turn past each other by the cell; a rigid body turned there
-    reaches past its cells by up to about a cell and shoves the neighbour."""
+def candidate_paths(world, state, obj: int, primitive: int) -> Iterator[np.ndarray]:
+    """The grid paths that execute (obj, primitive), in order of preference, each searched only
+    when asked for: for an A* move, paths to the same pose that keep two free cells, then one, from
+    every other object and wall (where they exist and are not much longer), then the primitive's
+    own path; for a slide, its path. The rules let footprints touch and turn past each other by the
+    cell; a rigid body turned there reaches past its cells by up to about a cell and shoves the
+    neighbour."""
     import cv2
 
     from npmo.policies.grid_world import OBJECT_BASE, Primitive
 
     path = world.path(state, obj, primitive)
-    if primitive != Primitive.ASTAR or len(path) == 0:
-        return [path]
-    others = ((state.grid != 0) & (state.grid != obj + OBJECT_BASE)).astype(np.uint8)
-    out = []
-    for margin in (2, 1):
-        near = cv2.dilate(others, np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)).astype(bool)
-        clear = world.astar_path_avoiding(state, obj, near)
-        if len(clear) and np.array_equal(clear[-1], path[-1]) and len(clear) <= 2 * len(path) + 10:
-            out.append(clear)
-    return out + [path]
+    if primitive == Primitive.ASTAR and len(path):
+        others = ((state.grid != 0) & (state.grid != obj + OBJECT_BASE)).astype(np.uint8)
+        for margin in (2, 1):
+            near = cv2.dilate(others, np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)).astype(bool)
+            clear = world.astar_path_avoiding(state, obj, near)
+            if len(clear) and np.array_equal(clear[-1], path[-1]) and len(clear) <= 2 * len(path) + 10:
+                yield clear
+    yield path

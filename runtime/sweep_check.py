@@ -20,7 +20,7 @@ from typing import Sequence
 
 import numpy as np
 
-from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose
+from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose, rotate_xy
 from npmo.policies.footprint import ROTATION_BINS
 from npmo.policies.problem import Problem
 
@@ -44,21 +44,19 @@ class SweepChecker:
         if clearance_m < 0 or body_inset_m < 0:
             raise ValueError("the sweep's clearance and the bodies' inset must not be negative")
         self.problem, self.c = problem, cell_size
-        self.clearance_m, self.inset = clearance_m, body_inset_m
+        self.clearance_m = clearance_m
         self.size_px = int(math.ceil(problem.grid_size * cell_size / RESOLUTION_M))
-        self._body_points = [self._points(shape) for shape in problem.shapes]
+        self._body_points = [self._points(shape, body_inset_m) for shape in problem.shapes]
         # The swept outline is one more pixel inside: a body ending against a wall or a neighbour,
         # as every slide does by the rules (0.3 mm and 0.6 mm apart), is not a hit by quantisation.
-        self.inset = body_inset_m + RESOLUTION_M
-        self._outlines = [self._points(shape, outline_only=True) for shape in problem.shapes]
-        self.inset = body_inset_m
+        self._outlines = [self._points(shape, body_inset_m + RESOLUTION_M, outline_only=True) for shape in problem.shapes]
         walls = np.zeros((self.size_px, self.size_px), np.int16)
         self._paint(walls, self._wall_points(), 1, clearance_m)
         self._walls = walls > 0
         self._cached: tuple | None = None
 
     # -- geometry ------------------------------------------------------------------------------
-    def _points(self, shape, outline_only: bool = False) -> np.ndarray:
+    def _points(self, shape, inset: float, outline_only: bool = False) -> np.ndarray:
         """(n, 2) sample points of a body in its frame (origin at the centre of its cells' bounding
         box), its outer faces ``inset`` inside its cells: every cell filled, or (``outline_only``)
         only the outer faces (enough for a sweep in fine steps: nothing gets inside unseen)."""
@@ -71,10 +69,10 @@ class SweepChecker:
         out = []
         for a, b in sorted(cells):
             # each side moved in by the inset where it is an outer face
-            lo_a = -half + (self.inset if (a - 1, b) not in cells else 0.0)
-            hi_a = half - (self.inset if (a + 1, b) not in cells else 0.0)
-            lo_b = -half + (self.inset if (a, b - 1) not in cells else 0.0)
-            hi_b = half - (self.inset if (a, b + 1) not in cells else 0.0)
+            lo_a = -half + (inset if (a - 1, b) not in cells else 0.0)
+            hi_a = half - (inset if (a + 1, b) not in cells else 0.0)
+            lo_b = -half + (inset if (a, b - 1) not in cells else 0.0)
+            hi_b = half - (inset if (a, b + 1) not in cells else 0.0)
             xs, ys = np.clip(line, lo_a, hi_a), np.clip(line, lo_b, hi_b)
             if outline_only:
                 sides = [np.c_[np.full(k, lo_a), ys] if (a - 1, b) not in cells else None,
@@ -176,21 +174,16 @@ class SweepChecker:
                   press: tuple[float, float]):
         """The body's points from pose ``a`` to ``b``: the pressed point straight, the yaw linear."""
         turn = (b[2] - a[2] + math.pi) % (2 * math.pi) - math.pi
-        pa = np.array(a[:2]) + self._rot(press, a[2])
-        pb = np.array(b[:2]) + self._rot(press, a[2] + turn)
+        pa = np.array(a[:2]) + rotate_xy(press, a[2])
+        pb = np.array(b[:2]) + rotate_xy(press, a[2] + turn)
         reach = float(np.max(np.linalg.norm(body - press, axis=1))) if len(body) else 0.0
         travel = float(np.linalg.norm(pb - pa)) + abs(turn) * reach
         n = max(1, int(math.ceil(travel / (RESOLUTION_M / 2))))
         for s in range(1, n + 1):
             f = s / n
             yaw = a[2] + f * turn
-            centre = pa + f * (pb - pa) - self._rot(press, yaw)
+            centre = pa + f * (pb - pa) - rotate_xy(press, yaw)
             yield self._placed(body, float(centre[0]), float(centre[1]), yaw)
-
-    @staticmethod
-    def _rot(uv, yaw: float) -> np.ndarray:
-        c, s = math.cos(yaw), math.sin(yaw)
-        return np.array([c * uv[0] - s * uv[1], s * uv[0] + c * uv[1]])
 
     def _pose_of_grid(self, i: int, pose) -> tuple[float, float, float]:
         p = of_grid_pose(self.problem.shapes[i], (int(pose[0]), int(pose[1]), int(pose[2]) % ROTATION_BINS), self.c)

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
-from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose, pose_error
+from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose, pose_error, signed_turn_deg
 from npmo.policies.problem import Problem
 
 from .config import PerceptionSettings
@@ -206,4 +206,4 @@ class Correction:
         return 1000.0 * math.hypot(self.goal.x_m - self.start.x_m, self.goal.y_m - self.start.y_m)
 
     def turn_deg(self) -> float:
-        return (self.goal.yaw_deg - self.start.yaw_deg + 180.0) % 360.0 - 180.0
+        return signed_turn_deg(self.start.yaw_deg, self.goal.yaw_deg)
