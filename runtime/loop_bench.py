@@ -135,7 +135,8 @@ def run_scene(objects: int, seed: int, config: RuntimeConfig, record_dir: str, k
         "wrong_done": is_wrong_done(s.outcome.value, result.within_tolerance), "outcome": s.outcome.value,
         "failure_class": failure, "recording": kept,
         "reason": s.reason, "off_target": result.off_target, "not_within": result.not_within(),
-        "true_errors": [{k: e[k] for k in ("name", "position_error_mm", "yaw_error_deg", "on_table", "within_tolerance")}
+        "true_errors": [{k: e[k] for k in ("name", "position_error_mm", "yaw_error_deg", "on_table", "off_table_why",
+                                     "within_tolerance")}
                         for e in truth],
         "pushes": s.pushes, "mismatches": s.mismatches, "recoveries": s.recoveries,
         "grid_solved": grid_solved, "grid_steps": grid_steps, "grid_seconds": round(grid_s, 3),

@@ -27,11 +27,12 @@ from npmo.policies.footprint import footprint_cells
 from npmo.policies.problem import Problem
 from npmo.sim_backend.depth_noise import DepthNoise
 from npmo.sim_backend.sim_arm import SimArm, SimArmConfig
+from npmo.sim_backend.scene import SceneConfig
 from npmo.sim_backend.sim_camera import SimDepthCamera
 from npmo.sim_backend.workcell import ObjectTruth, SimWorkcell
 
 from .assembly import Backends, assemble_cycle
-from .config import RuntimeConfig
+from .config import RuntimeConfig, SimSettings
 from .cycle import RearrangementCycle, SessionResult
 from .path_check import PathChecker
 from .target_check import TargetCheck, Tolerance, target_error
@@ -46,6 +47,7 @@ class SimSessionResult:
     sim_seconds: float  # simulated time the session took
     truth: TargetCheck | None = None  # ground truth: each object's continuous distance from its target
     off_table: list[str] = field(default_factory=list)  # ground truth: objects not upright on the table in the grid
+    off_table_why: dict[str, str] = field(default_factory=dict)  # name -> tipped, outside the grid, lifted
 
     @property
     def within_tolerance(self) -> bool:
@@ -54,7 +56,8 @@ class SimSessionResult:
 
     def not_within(self) -> list[str]:
         """Ground truth: why each object that is not within the tolerance is not, one clause each."""
-        out = [f"{name} is not upright on the table" for name in self.off_table]
+        out = [f"{name} is not upright on the table" + (f" ({why})" if (why := self.off_table_why.get(name)) else "")
+               for name in self.off_table]
         if self.truth is not None:
             out += [e.why_not(self.truth.tolerance) for e in self.truth.errors
                     if not e.within(self.truth.tolerance) and e.name not in self.off_table]
@@ -63,7 +66,8 @@ class SimSessionResult:
     def to_json(self) -> dict:
         errors: list[dict[str, Any]] | None = None
         if self.truth is not None:
-            errors = [{**e, "on_table": e["name"] not in self.off_table} for e in self.truth.to_json()]
+            errors = [{**e, "on_table": e["name"] not in self.off_table, "off_table_why": self.off_table_why.get(e["name"], "")}
+                      for e in self.truth.to_json()]
         return {**self.session.to_json(), "ground_truth_at_target": self.at_target, "off_target": self.off_target,
                 "ground_truth_within_tolerance": self.within_tolerance, "ground_truth_errors": errors,
                 "build_seconds": round(self.build_seconds, 3), "sim_seconds": round(self.sim_seconds, 3)}
@@ -129,6 +133,11 @@ def _grid_pose(p: Sequence[int]) -> tuple[int, int, int]:
     return (int(p[0]), int(p[1]), int(p[2]))
 
 
+def scene_config(sim: SimSettings) -> SceneConfig:
+    """The simulated workcell's physics for the config's ``sim.table``."""
+    return SceneConfig.laminate_tiles() if sim.table == "laminate" else SceneConfig()
+
+
 def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None = None,
                     status: Callable[[str], None] | None = None, seed: int = 0,
                     session_info: dict | None = None, record_frames: str | None = None) -> SimSessionResult:
@@ -145,7 +154,7 @@ def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None 
     if record_frames is not None:
         check_new_recording(record_frames)
     t0 = time.perf_counter()
-    cell = SimWorkcell.build(problem)
+    cell = SimWorkcell.build(problem, config=scene_config(config.sim_section()))
     cell.settle(0.2)
     recorder = None
     if record is not None:
@@ -180,4 +189,5 @@ def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None 
     truth = cell.ground_truth().objects
     errors = ground_truth_errors(problem, truth, cell.workspace.cell_size, Tolerance.of(config.perception))
     off_table = [problem.names[i] for i, t in enumerate(truth) if not t.on_table]
-    return SimSessionResult(session, ok, off, build_s, cell.time - sim_t0, errors, off_table)
+    why = {problem.names[i]: t.why_off_table for i, t in enumerate(truth) if not t.on_table}
+    return SimSessionResult(session, ok, off, build_s, cell.time - sim_t0, errors, off_table, why)

@@ -69,9 +69,8 @@ class SceneConfig:
     # 1.5 cm tall, 0.1 kg each whatever their size (real parts this size weigh grams), friction
     # 0.02 (ice is about 0.03): a 4.5 mm bar pressed on top and slid tips over unless friction *
     # height < half its width minus the press point's offset from its axis. ``laminate_tiles()`` is
-    # a real table (laminate, 5 mm ABS tiles at their density, friction 0.3); on it MuJoCo's
-    # contacts, which scale with the body's mass, let a 1 g tile pressed with newtons sink and tip
-    # (``tests/bench_press_trials.py`` measures it), so it is not the default yet.
+    # a real table (laminate, 5 mm ABS tiles at their density, friction 0.3, rigid contacts, a flat
+    # pad, a 0.5 ms step): the runtime config's ``sim.table: laminate``.
     object_height: float = 0.015
     object_mass: float | None = 0.1  # kg per object (spread over its boxes by volume); None: object_density
     object_density: float = 1050.0  # kg/m^3 where object_mass is None (ABS: 1.03-1.07 g/cm^3, suppliers' datasheets)
@@ -90,11 +89,15 @@ class SceneConfig:
     table_thickness: float = 0.04
     wall_height: float = 0.05
     wall_friction: Vec3 = (0.02, 0.002, 0.0001)
+    # the table's and the walls' contact softness (MuJoCo's defaults; two geoms' are averaged)
+    surface_solref: tuple[float, float] = (0.02, 1.0)
+    surface_solimp: tuple[float, float, float, float, float] = (0.9, 0.95, 0.001, 0.5, 2.0)
     # contacts of the pressed pad and the objects (and the pad's priority over them)
     condim: int = 4
     press_solref: tuple[float, float] = (0.01, 1.0)
     press_solimp: tuple[float, float, float, float, float] = (0.95, 0.99, 0.001, 0.5, 2.0)
     pad_priority: int = 1
+    pad_face_half_m: float | None = None  # None: a rounded tip; else a flat square face this half-wide
     tool_mass: float = 0.05  # kg, rod and pad together
     # The pad rides on a compliant plunger along the tool's axis, pushed out by a force actuator:
     # the sim's counterpart of the UR's force mode (compliant z with a target force), and of an
@@ -142,14 +145,31 @@ class SceneConfig:
     @classmethod
     def laminate_tiles(cls, **changes) -> "SceneConfig":
         """A real table: a high-pressure laminate (melamine) worktop, ABS walls, tiles cut from 5 mm
-        ABS sheet (a stock thickness) at ABS's density (about 1 g per 3 x 3 tile). ABS on ABS and on
-        laminate slides at about 0.3 (plastics on wood, laminate or plastic: 0.25-0.5; MuJoCo takes
-        the larger of two geoms' coefficients, so all carry the same). Pressed on its axis and slid,
-        a one-cell (4.5 mm) bar stays up below 7.5 mm at 0.3; below 5 mm with the press 0.75 mm off
-        its axis (sim-notes, "Press-slip")."""
+        ABS sheet (a stock thickness) at ABS's density (0.1 g per cell: 4.5 x 4.5 x 5 mm). ABS on ABS
+        and on laminate slides at about 0.3 (plastics on wood, laminate or plastic: 0.25-0.5; MuJoCo
+        takes the larger of two geoms' coefficients, so all carry the same). Pressed on its axis and
+        slid, a one-cell (4.5 mm) bar stays up below 7.5 mm at 0.3; below 5 mm with the press 0.75 mm
+        off its axis (sim-notes, "Press-slip").
+
+        Three things MuJoCo needs for gram parts pressed with newtons (``tests/bench_press_trials.py
+        --table laminate`` measures them; with any one missing, slid bars tip or fly off):
+
+        - contacts of rigid bodies: MuJoCo's contact is a spring whose stiffness scales with the
+          body's mass, so a 0.1 g tile pressed with 3 N sinks ~2 mm into the table with its default
+          softness. A time constant of 4 ms (twice the step it must exceed) and an impedance of 0.9999
+          leave ~0.1 mm (ABS on laminate: microns; the sim's floor);
+        - a flat pad face (a 3 mm square rubber tip: ``pad_face_half_m``), as a press-slip tool's
+          pad is: a rounded tip's single contact lets a pressed tile roll under it;
+        - a 0.5 ms step: a 1 g tile's rotational inertia is so small that one 2 ms step of
+          unbalanced contact forces, when its trailing corners lift, spins it 20 deg.
+        """
+        rigid_solimp = (0.99, 0.9999, 0.0005, 0.5, 2.0)
         real = dict(object_height=0.005, object_mass=None, object_density=1050.0,
                     object_friction=(0.3, 0.005, 0.0001), table_friction=(0.3, 0.005, 0.0001),
-                    wall_friction=(0.3, 0.005, 0.0001))
+                    wall_friction=(0.3, 0.005, 0.0001),
+                    press_solref=(0.004, 1.0), press_solimp=rigid_solimp,
+                    surface_solref=(0.004, 1.0), surface_solimp=rigid_solimp,
+                    pad_face_half_m=0.0015, timestep=0.0005)
         return cls(**{**real, **changes})
 
     def __post_init__(self) -> None:
@@ -432,10 +452,19 @@ def _tune_arm(root: ET.Element, bodies: dict[str, ET.Element], joints: dict[str,
 def _add_table(worldbody: ET.Element, cfg: SceneConfig) -> None:
     """The table (top at z = 0) and the light above it."""
     tx, ty = cfg.table_size
+    # The top is a plane: MuJoCo's box-box collision between a 1.2 m table and a 5 mm tile can pick
+    # a wrong face for a step, and the tile jumps 4 mm into the table (a pressed tile then tips). A
+    # plane's contacts with a box are exact. The slab under it is drawn only.
     _sub(
-        worldbody, "geom", name="table", type="box", size=(tx / 2, ty / 2, cfg.table_thickness / 2),
-        pos=(cfg.table_centre_xy[0], cfg.table_centre_xy[1], -cfg.table_thickness / 2),
+        worldbody, "geom", name="table", type="plane", size=(tx / 2, ty / 2, 0.01),
+        pos=(cfg.table_centre_xy[0], cfg.table_centre_xy[1], 0.0),
         friction=cfg.table_friction, condim=str(cfg.condim), rgba=_rgba(cfg.table_rgb), material=MATTE,
+        solref=cfg.surface_solref, solimp=cfg.surface_solimp,
+    )
+    _sub(
+        worldbody, "geom", name="table_slab", type="box", size=(tx / 2, ty / 2, cfg.table_thickness / 2 - 0.0005),
+        pos=(cfg.table_centre_xy[0], cfg.table_centre_xy[1], -cfg.table_thickness / 2 - 0.0005),
+        contype="0", conaffinity="0", rgba=_rgba(cfg.table_rgb), material=MATTE,
     )
     # Ceiling panels: a directional light from above, tilted ~15 deg (towards -x, +y) so that the
     # walls' and objects' sides read darker than the tops (0.4 to 0.55 of their colour), as under room
@@ -463,9 +492,12 @@ def _add_tool(tool0: ET.Element, tool: ToolSpec, cfg: SceneConfig) -> None:
     _sub(plunger, "joint", name=PLUNGER_JOINT, type="slide", axis=(0, 0, 1), range=(-cfg.plunger_stroke_m, 0.0),
          limited="true", damping=cfg.plunger_damping, armature=0.0, solreflimit=cfg.plunger_limit_solref,
          solimplimit=cfg.plunger_limit_solimp)
+    if cfg.pad_face_half_m is None:  # a rounded tip (capsule): one contact point on the pressed top, wherever it lands
+        shape = dict(type="capsule", size=(tool.pad_radius, tool.pad_thickness / 2 - tool.pad_radius))
+    else:
+        shape = dict(type="box", size=(cfg.pad_face_half_m, cfg.pad_face_half_m, tool.pad_thickness / 2))
     _sub(
-        # a rounded tip (capsule): one contact point on the pressed top, wherever it lands
-        plunger, "geom", name="tool_pad", type="capsule", size=(tool.pad_radius, tool.pad_thickness / 2 - tool.pad_radius),
+        plunger, "geom", name="tool_pad", **shape,
         pos=(0, 0, tool.rod_length - tool.pad_thickness / 2), mass=cfg.plunger_mass,
         friction=tool.pad_friction, condim=str(cfg.condim), priority=str(cfg.pad_priority),
         solref=cfg.press_solref, solimp=cfg.press_solimp, rgba=(0.1, 0.1, 0.1, 1),
@@ -527,6 +559,7 @@ def _add_walls(worldbody: ET.Element, walls, workspace: Workspace, cfg: SceneCon
         _sub(
             worldbody, "geom", name=f"wall_{k}", type="box", size=half, pos=centre, quat=q_grid,
             friction=cfg.wall_friction, condim=str(cfg.condim), rgba=_rgba(cfg.wall_rgb), material=MATTE,
+            solref=cfg.surface_solref, solimp=cfg.surface_solimp,
         )
 
 

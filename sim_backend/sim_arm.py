@@ -78,6 +78,10 @@ class SimArmConfig:
     # (about 13 N per mm): in contact, the pad may end up to this far above its target.
     press_shortfall_m: float = 0.004
     trace_rate_hz: float = 50.0  # MoveResult.trace samples (commanded and measured TCP, joints)
+    # The controller's period: a UR e-Series streams joint targets and runs its safety checks at
+    # 500 Hz (CB3: 125 Hz). Physics may step finer (SceneConfig.timestep); the targets, the IK and
+    # the safety checks run once per period, as on the controller.
+    control_period_s: float = 0.002
     torque_limits: tuple[float, ...] = UR3_TORQUE_LIMITS_NM
 
 
@@ -225,7 +229,8 @@ class SimArm(Arm):
     def _run(self, trajectory: CartesianTrajectory, q_ref: np.ndarray, press: list[float], t_wall: float) -> MoveResult:
         """Stream the trajectory; ``press``: per waypoint, the plunger's force on the way to it."""
         m, d, i = self.cell.model, self.cell.data, self.cell.index
-        dt = m.opt.timestep
+        substeps = max(1, int(round(self.config.control_period_s / m.opt.timestep)))
+        dt = m.opt.timestep * substeps  # one control tick
         t0_sim = d.time
         errors_sq: list[float] = []
         self._trace = []
@@ -248,7 +253,8 @@ class SimArm(Arm):
             with self.cell.lock:
                 d.ctrl[i.actuator_ids] = q_ref + (self._kv / self._kp) * qd_ref
                 d.ctrl[i.plunger_actuator_id] = press[min(done, n_waypoints - 1)]
-                mujoco.mj_step(m, d)
+                for _ in range(substeps):
+                    mujoco.mj_step(m, d)
                 measured = d.site_xpos[i.pad_site_id].copy()
                 trip = self._safety_trip()
                 if trip is not None:

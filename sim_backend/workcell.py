@@ -36,6 +36,8 @@ class ObjectTruth:
     on_table: bool  # upright, resting on the table inside the grid
     # where the body centre is and how it is turned, in the grid frame (``perception.continuous_pose``)
     continuous: ContinuousPose = ContinuousPose(0.0, 0.0, 0.0)
+    why_off_table: str = ""  # what is wrong where ``on_table`` is False: tipped, outside the grid, lifted
+
 
 
 @dataclass(frozen=True)
@@ -45,6 +47,18 @@ class GroundTruth:
     @property
     def poses(self) -> list[tuple[int, int, int]]:
         return [o.pose for o in self.objects]
+
+
+def off_table_reason(tilt_rad: float, centre_grid: np.ndarray, side_m: float, object_height_m: float) -> str:
+    """Why a body is not upright on the table inside the grid (empty when it is): its tilt, its
+    centre ``centre_grid`` (grid frame) outside the grid, or lifted (resting on another body)."""
+    if tilt_rad >= math.radians(10):
+        return f"tipped {math.degrees(tilt_rad):.0f} deg"
+    if not (0 <= centre_grid[0] <= side_m and 0 <= centre_grid[1] <= side_m):
+        return f"outside the grid (centre at {centre_grid[0] * 1e3:.0f}, {centre_grid[1] * 1e3:.0f} mm)"
+    if centre_grid[2] >= object_height_m:
+        return f"lifted {centre_grid[2] * 1e3:.0f} mm (on another body)"
+    return ""
 
 
 class SimWorkcell:
@@ -123,9 +137,9 @@ class SimWorkcell:
                 pose, pos_err, yaw_err = nearest_grid_pose(self.workspace, shape, t)
                 tilt = math.acos(max(-1.0, min(1.0, float(t[2, 2]))))
                 g = self.workspace.base_to_grid(t[:3, 3])
-                on_table = tilt < math.radians(10) and 0 <= g[0] <= side and 0 <= g[1] <= side and g[2] < self.config.object_height
+                why = off_table_reason(tilt, g, side, self.config.object_height)
                 t_grid = np.linalg.inv(self.workspace.T_base_grid) @ t
                 yaw = math.degrees(math.atan2(t_grid[1, 0], t_grid[0, 0])) % 360.0
-                out.append(ObjectTruth(pose, pos_err, yaw_err, tilt, bool(on_table),
-                                       ContinuousPose(float(t_grid[0, 3]), float(t_grid[1, 3]), yaw)))
+                out.append(ObjectTruth(pose, pos_err, yaw_err, tilt, not why,
+                                       ContinuousPose(float(t_grid[0, 3]), float(t_grid[1, 3]), yaw), why))
             return GroundTruth(tuple(out))

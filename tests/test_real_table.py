@@ -1,0 +1,59 @@
+"""The laminate table (``sim.table: laminate``, ``SceneConfig.laminate_tiles``): 5 mm ABS tiles at
+their density, friction 0.3. Pressed with the runtime's force and slid, or turned about the pressed
+point, a tile follows the pad without tipping: with MuJoCo's default contacts, a rounded tip or a
+2 ms step it did not (``tests/bench_press_trials.py`` prints every trial)."""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+from bench_press_trials import SHAPES, trial  # noqa: E402
+
+from npmo.runtime.config import SimSettings  # noqa: E402
+from npmo.runtime.sim_session import scene_config  # noqa: E402
+from npmo.sim_backend.scene import SceneConfig  # noqa: E402
+from npmo.sim_backend.workcell import off_table_reason  # noqa: E402
+
+PRESS_N = 3.0  # the runtime's motion.press_force_n
+DEPTH_M = 0.003  # its motion.press_depth_m
+
+
+@pytest.mark.parametrize("shape, move", [("bar 1x2", "slide"), ("square 3x3", "slide"), ("L", "turn"),
+                                         ("bar 2x8", "slide")])
+def test_a_pressed_tile_follows_the_pad_without_tipping(shape, move):
+    row = trial(SceneConfig.laminate_tiles(), SHAPES[shape], move, PRESS_N, DEPTH_M)
+    assert row["outcome"] == "reached"
+    assert row["max_tilt_deg"] < 5.0, row
+    assert row["error_mm"] < 1.0 and abs(row["yaw_error_deg"]) < 1.0, row
+
+
+def test_the_laminate_preset_is_a_real_table():
+    cfg = SceneConfig.laminate_tiles()
+    assert min(cfg.object_friction[0], cfg.table_friction[0], cfg.wall_friction[0]) >= 0.25
+    # a tile stays up under a press-slide when height < width / (2 friction): 4.5 mm wide at 0.3
+    assert cfg.object_height < 0.0045 / (2 * cfg.table_friction[0])
+    assert cfg.object_mass is None and 1000 <= cfg.object_density <= 1100  # ABS, not a chosen mass
+    assert cfg.pad_face_half_m is not None  # a flat rubber face, not a rounded tip
+
+
+def test_the_config_chooses_the_table():
+    assert scene_config(SimSettings(table="laminate")).object_height == SceneConfig.laminate_tiles().object_height
+    slick = scene_config(SimSettings(table="slick"))
+    assert (slick.object_height, slick.table_friction) == (SceneConfig().object_height, SceneConfig().table_friction)
+
+
+def test_why_a_body_is_off_the_table():
+    side, h = 0.3, 0.005
+    assert off_table_reason(0.0, np.array([0.1, 0.1, h / 2]), side, h) == ""
+    assert off_table_reason(math.radians(90), np.array([0.1, 0.1, h / 2]), side, h).startswith("tipped 90")
+    assert off_table_reason(0.0, np.array([0.31, 0.1, h / 2]), side, h).startswith("outside the grid")
+    assert off_table_reason(0.0, np.array([0.1, 0.1, 1.5 * h]), side, h).startswith("lifted")
