@@ -80,6 +80,7 @@ class RearrangementCycle:
         self.chooser = PushChooser(self.world, parts.planner, self.log, sweep)
         self._action: PlannedPush | None = None
         self._correction: Correction | None = None  # a corrective push PLAN hands to EXECUTE
+        self._pushed: tuple[int, int, tuple[int, ...]] | None = None  # the last push: object, primitive, predicted pose
         self._corrections: dict[int, int] = {}  # corrective pushes so far, per object
         self._failure: Failure | None = None  # the class of the fault the session ended on
 
@@ -199,6 +200,13 @@ class RearrangementCycle:
         if record is not None:
             record.mismatch = mismatch
             self._close_cycle(record)
+        if mismatch is not None and self._pushed is not None:
+            obj, prim, want = self._pushed
+            if tuple(int(v) for v in seen.layout[obj]) != want:
+                self.chooser.push_failed(obj, prim)
+        elif record is not None:
+            self.chooser.push_as_predicted()
+        self._pushed = None
         if mismatch is not None:
             self.counts.mismatches += 1
             self.counts.consecutive_mismatches += 1
@@ -285,10 +293,12 @@ class RearrangementCycle:
         push, checked = self.mover.push_path(a.obj, a.path)
         record = CycleRecord(self.machine.cycle, a.obj, a.name, a.primitive, len(a.path) - 1, "")
         self.log.action(record, np.asarray(a.path), push.pressed_track_base)
-        return self._push(push, checked, record, a.predicted.poses.copy(), a.name)
+        return self._push(push, checked, record, a.predicted.poses.copy(), a.name, a)
 
-    def _push(self, push: PushPath, checked: bool, record: CycleRecord, predicted: np.ndarray, name: str) -> Next:
-        """Move along a push's path; what VERIFY will compare the next look with is ``predicted``."""
+    def _push(self, push: PushPath, checked: bool, record: CycleRecord, predicted: np.ndarray, name: str,
+              pushed: PlannedPush | None = None) -> Next:
+        """Move along a push's path; what VERIFY will compare the next look with is ``predicted``
+        (``pushed``: the planner's push, None for a correction)."""
         t0 = time.perf_counter()
         result = self.mover.move(push.waypoints, checked=checked)
         if isinstance(result, Refused):
@@ -299,6 +309,7 @@ class RearrangementCycle:
             self.log.motion(push.positions, result.trace)
         self.counts.pushes += 1
         self.observer.predicted = predicted
+        self._pushed = None if pushed is None else (pushed.obj, pushed.prim, tuple(int(v) for v in predicted[pushed.obj]))
         self.log.pending = record
         if not result.reached:
             self._close_cycle(record)

@@ -47,6 +47,18 @@ class PushChooser:
         self.refusals: list[str] = []  # why pushes were refused for their sweep, over the session
         self._seen: set[bytes] = set()  # layouts planned from (the planner's repetition check)
         self._arrived = np.zeros(world.n, dtype=bool)  # objects that have been at their target
+        # Pushes that did not take their object where planned, in the present streak of mismatches
+        # (a body jammed on a wall corner, or caught by a neighbour): the planner, which knows only
+        # the grid world, would offer the same push from the layout it left, again and again.
+        self._failed: set[tuple[int, int]] = set()
+
+    def push_failed(self, obj: int, prim: int) -> None:
+        """The push (``obj``, ``prim``) did not take its object where planned: not offered again
+        until a push goes as predicted."""
+        self._failed.add((obj, prim))
+
+    def push_as_predicted(self) -> None:
+        self._failed.clear()
 
     def at_target(self, layout: list[Pose]) -> np.ndarray:
         """Which objects of ``layout`` are at their targets (and remembered as having arrived)."""
@@ -63,6 +75,7 @@ class PushChooser:
         state.seen |= self._seen
         state.arrived_before[:] = self._arrived
         state.steps = pushes
+        state.refused = state.refused | frozenset(self._failed)
         self._seen.add(state.layout_key())
         names = self.world.problem.names
         refused: list[str] = []

@@ -21,6 +21,7 @@ from typing import Any, Callable
 import numpy as np
 
 from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose, pose_error
+from npmo.calibration.tool import ToolSpec
 
 from npmo.drivers.interfaces import DepthCamera
 from npmo.policies.footprint import footprint_cells
@@ -32,7 +33,7 @@ from npmo.sim_backend.sim_camera import SimDepthCamera
 from npmo.sim_backend.workcell import ObjectTruth, SimWorkcell
 
 from .assembly import Backends, assemble_cycle
-from .config import RuntimeConfig, SimSettings
+from .config import ConfigError, RuntimeConfig, SimSettings
 from .cycle import RearrangementCycle, SessionResult
 from .path_check import PathChecker
 from .target_check import TargetCheck, Tolerance, target_error
@@ -154,7 +155,11 @@ def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None 
     if record_frames is not None:
         check_new_recording(record_frames)
     t0 = time.perf_counter()
-    cell = SimWorkcell.build(problem, config=scene_config(config.sim_section()))
+    scene_cfg = scene_config(config.sim_section())
+    problem_text = scene_cfg.rod_clearance_problem(ToolSpec(), config.motion.press_depth_m)
+    if problem_text:
+        raise ConfigError(f"sim.table: {problem_text}")
+    cell = SimWorkcell.build(problem, config=scene_cfg)
     cell.settle(0.2)
     recorder = None
     if record is not None:

@@ -169,8 +169,21 @@ class SceneConfig:
                     wall_friction=(0.3, 0.005, 0.0001),
                     press_solref=(0.004, 1.0), press_solimp=rigid_solimp,
                     surface_solref=(0.004, 1.0), surface_solimp=rigid_solimp,
-                    pad_face_half_m=0.0015, timestep=0.0005)
+                    pad_face_half_m=0.0015, timestep=0.0005,
+                    # fixtures as tall as the parts need: pressing a 5 mm top, the tool's 45 mm tip
+                    # puts its 16 mm rod 47 mm up, which a 5 cm wall beside the part would stop
+                    wall_height=0.03)
         return cls(**{**real, **changes})
+
+    def rod_clearance_problem(self, tool: ToolSpec, press_depth_m: float, margin_m: float = 0.005) -> str:
+        """Why the tool's rod would hit the walls while its pad presses a top (empty if it would not):
+        the tip must reach from above the walls to ``press_depth_m`` below an object's top."""
+        rod_bottom = self.object_height - press_depth_m + tool.pad_thickness
+        if rod_bottom >= self.wall_height + margin_m:
+            return ""
+        return (f"the tool's {tool.pad_thickness * 1e3:g} mm tip, pressing a {self.object_height * 1e3:g} mm top, "
+                f"puts its rod {rod_bottom * 1e3:.0f} mm up: not {margin_m * 1e3:g} mm above the "
+                f"{self.wall_height * 1e3:g} mm walls")
 
     def __post_init__(self) -> None:
         t = np.asarray(self.T_tool0_camera, dtype=float)

@@ -262,6 +262,25 @@ def test_a_disturbed_push_is_a_counted_mismatch_and_the_next_plan_starts_from_wh
     assert "mismatch: object 2" in verify[0].reason
 
 
+def test_a_push_that_left_its_object_short_is_not_offered_again_from_where_it_ended(checker):
+    cycle, world, arm, perceiver, _ = make_cycle(checker)
+    first: list = []
+    orig = cycle.chooser.choose
+
+    def choose(layout, pushes, continuous=None):
+        chosen = orig(layout, pushes, continuous)
+        first.append((chosen.obj, chosen.prim))
+        if len(first) == 1:  # the first push jams: its object ends one cell short of the plan
+            world.disturb = {0: (chosen.obj, 1, 0, 0)}
+        return chosen
+
+    cycle.chooser.choose = choose
+    result = cycle.run()
+    assert result.cycles[0].mismatch and result.cycles[0].name in result.cycles[0].mismatch
+    assert first[1] != first[0]  # the planner was not offered the jammed push again
+    assert result.outcome is Outcome.SOLVED
+
+
 def test_consecutive_mismatches_stop_in_fault(checker):
     config = RuntimeConfig().replace(cycle=CycleSettings(max_consecutive_mismatches=2))
     cycle, world, arm, _, _ = make_cycle(checker, config)

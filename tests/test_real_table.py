@@ -57,3 +57,11 @@ def test_why_a_body_is_off_the_table():
     assert off_table_reason(math.radians(90), np.array([0.1, 0.1, h / 2]), side, h).startswith("tipped 90")
     assert off_table_reason(0.0, np.array([0.31, 0.1, h / 2]), side, h).startswith("outside the grid")
     assert off_table_reason(0.0, np.array([0.1, 0.1, 1.5 * h]), side, h).startswith("lifted")
+
+
+def test_the_tools_rod_clears_the_walls_while_pressing():
+    from npmo.calibration.tool import ToolSpec
+    for cfg in (SceneConfig(), SceneConfig.laminate_tiles()):
+        assert cfg.rod_clearance_problem(ToolSpec(), DEPTH_M) == ""
+    tall_walls = SceneConfig.laminate_tiles(wall_height=0.05)  # the rod 47 mm up hit them (a protective stop)
+    assert "walls" in tall_walls.rod_clearance_problem(ToolSpec(), DEPTH_M)

@@ -29,7 +29,7 @@ def greedy_action(world: GridWorld, state: GridState, rng: np.random.Generator |
     if rng is not None:
         rng.shuffle(off)
     for i in off:
-        if len(world.astar_path(state, i)) > 0:
+        if (i, int(Primitive.ASTAR)) not in state.refused and len(world.astar_path(state, i)) > 0:
             return i, int(Primitive.ASTAR)
     mask = world.legal_mask(state)
     slides = [(i, d) for i in off for d in range(4) if mask[i, d]]
