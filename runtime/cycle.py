@@ -290,7 +290,8 @@ class RearrangementCycle:
                 self._correction = None
         a = self._action
         assert a is not None, "EXECUTE follows PLAN"
-        push, checked = self.mover.push_path(a.obj, a.path)
+        continuous = self.observer.continuous
+        push, checked = self.mover.push_path(a.obj, a.path, None if continuous is None else continuous[a.obj])
         record = CycleRecord(self.machine.cycle, a.obj, a.name, a.primitive, len(a.path) - 1, "")
         self.log.action(record, np.asarray(a.path), push.pressed_track_base)
         return self._push(push, checked, record, a.predicted.poses.copy(), a.name, a)

@@ -107,13 +107,14 @@ class Mover:
         state = self.p.arm.state()
         return self.move(home_path(self.motion, state.T_base_tcp, self.p.object_height))
 
-    def push_path(self, obj: int, grid_path: np.ndarray) -> tuple[PushPath, bool]:
-        """The press-slip path for ``grid_path`` and whether it passed the path check: the first of
-        the wrist's yaw turns (``WRIST_YAW_TURNS``) the check accepts. When none passes, the first is
-        returned unchecked (the check before motion then refuses it, naming why)."""
+    def push_path(self, obj: int, grid_path: np.ndarray, start: ContinuousPose | None = None) -> tuple[PushPath, bool]:
+        """The press-slip path for ``grid_path`` (from the body's continuous pose ``start``, where
+        known: :func:`plan_push`) and whether it passed the path check: the first of the wrist's yaw
+        turns (``WRIST_YAW_TURNS``) the check accepts. When none passes, the first is returned
+        unchecked (the check before motion then refuses it, naming why)."""
         shape = self.p.problem.shapes[obj]
         return self._first_of([plan_push(self.p.workspace, shape, grid_path, self.p.object_height, self.motion,
-                                         extra_yaw=turns * np.pi / 2) for turns in WRIST_YAW_TURNS])
+                                         extra_yaw=turns * np.pi / 2, start=start) for turns in WRIST_YAW_TURNS])
 
     def correction_path(self, obj: int, start: ContinuousPose, goal: ContinuousPose) -> tuple[PushPath, bool]:
         """A corrective press-slip from the continuous pose ``start`` to ``goal``, as :meth:`push_path`."""

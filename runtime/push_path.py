@@ -23,7 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from npmo.calibration.continuous_pose import ContinuousPose, rotate_xy, signed_turn_deg
+from npmo.calibration.continuous_pose import (BIN_DEG, ContinuousPose, of_grid_pose, rotate_xy, signed_turn_deg,
+                                              symmetry_deg)
 from npmo.calibration.robot_model import pad_target
 from npmo.calibration.tool import tool_down_rotation
 from npmo.calibration.workspace import Workspace, object_pose_in_base
@@ -100,10 +101,29 @@ def _kept_indices(grid_path: np.ndarray, spacing: int) -> list[int]:
     return sorted(keep)
 
 
+def start_offset(workspace: Workspace, shape, grid_pose, start: ContinuousPose, uv) -> tuple[np.ndarray, float]:
+    """How far the body at its continuous pose ``start`` is from the grid pose ``grid_pose`` it
+    rounds to: (3,) the pressed point's offset in the base frame, and the yaw offset (rad, the
+    smallest modulo the shape's symmetry)."""
+    nominal = of_grid_pose(shape, tuple(int(v) for v in grid_pose), workspace.cell_size)
+    sym = symmetry_deg(shape)
+    turn = math.radians((start.yaw_deg - nominal.yaw_deg + sym / 2) % sym - sym / 2)
+    yaw = math.radians(nominal.yaw_deg)
+    seen = np.array([start.x_m, start.y_m]) + rotate_xy(uv, yaw + turn)
+    planned = np.array([nominal.x_m, nominal.y_m]) + rotate_xy(uv, yaw)
+    return workspace.T_base_grid[:3, :2] @ (seen - planned), turn
+
+
 def plan_push(workspace: Workspace, shape, grid_path: np.ndarray, object_height: float, motion: MotionSettings,
-              extra_yaw: float = 0.0) -> PushPath:
+              extra_yaw: float = 0.0, start: ContinuousPose | None = None) -> PushPath:
     """The press-slip path that moves an object of ``shape`` through ``grid_path`` ((k, 3) poses);
-    ``extra_yaw`` turns the (round) pad's yaw by that much throughout, for a wrist out of reach."""
+    ``extra_yaw`` turns the (round) pad's yaw by that much throughout, for a wrist out of reach.
+
+    ``start``: where the body is (its continuous pose, from perception), when it is off the grid
+    pose it rounds to. The pad then presses the body's pressed point where it is, and the offset
+    (position and yaw) fades out along the path, so that the body ends on the path's last pose: an
+    object a couple of millimetres off its cell no longer ends a couple of millimetres (or, rounded,
+    a cell) off its goal. An offset of a cell or more is not faded (the grid pose would be another)."""
     grid_path = np.asarray(grid_path, dtype=np.int64).reshape(-1, 3)
     if len(grid_path) < 2:
         raise ValueError("a grid path needs at least two poses")
@@ -113,6 +133,12 @@ def plan_push(workspace: Workspace, shape, grid_path: np.ndarray, object_height:
     yaws = _unwrapped_yaws(grid_path, workspace.yaw_of_grid())
     pad_yaws = yaws + _wrist_offset(yaws) + extra_yaw
     kept = _kept_indices(grid_path, motion.waypoint_spacing_cells)
+    if start is not None and start.sigma_xy_m <= workspace.cell_size / 4:  # an estimate good enough to press by
+        offset, turn = start_offset(workspace, shape, grid_path[0], start, (u, v))
+        if np.linalg.norm(offset) < workspace.cell_size and abs(math.degrees(turn)) < BIN_DEG:
+            fade = 1.0 - _progress(track, len(track))
+            track += fade[:, None] * offset
+            pad_yaws = pad_yaws + fade * turn
     moves = np.diff(grid_path, axis=0)
     # Blend only where the path runs straight on: a controller passes a blended corner at speed (a
     # jump in velocity), so the pad stops at every corner and every turn.
@@ -121,6 +147,16 @@ def plan_push(workspace: Workspace, shape, grid_path: np.ndarray, object_height:
     waypoints, phases = _press_slide(track[kept], pad_yaws[kept], blends, object_height, motion)
     track[:, 2] = object_height - motion.press_depth_m
     return PushPath(waypoints, phases, (u, v), track)
+
+
+def _progress(points: np.ndarray, n: int) -> np.ndarray:
+    """(n,) how far along ``points`` each is, 0 at the first and 1 at the last: by the distance
+    travelled, or, where the points do not move (a turn on the spot), by their index."""
+    steps = np.linalg.norm(np.diff(points[:, :2], axis=0), axis=1)
+    total = float(steps.sum())
+    if total < 1e-9:
+        return np.linspace(0.0, 1.0, n)
+    return np.concatenate([[0.0], np.cumsum(steps) / total])
 
 
 CORRECTION_STEP_DEG = 5.0  # a corrective turn is split into steps of at most this (the pressed point's arc)

@@ -161,7 +161,9 @@ class SceneConfig:
         - a flat pad face (a 3 mm square rubber tip: ``pad_face_half_m``), as a press-slip tool's
           pad is: a rounded tip's single contact lets a pressed tile roll under it;
         - a 0.5 ms step: a 1 g tile's rotational inertia is so small that one 2 ms step of
-          unbalanced contact forces, when its trailing corners lift, spins it 20 deg.
+          unbalanced contact forces, when its trailing corners lift, spins it 20 deg;
+        - friction as stiff as the contact (``impratio`` 10): at 1 a pressed tile creeps ~1 mm
+          behind the pad over a 10 cm slide.
         """
         rigid_solimp = (0.99, 0.9999, 0.0005, 0.5, 2.0)
         real = dict(object_height=0.005, object_mass=None, object_density=1050.0,
@@ -170,6 +172,9 @@ class SceneConfig:
                     press_solref=(0.004, 1.0), press_solimp=rigid_solimp,
                     surface_solref=(0.004, 1.0), surface_solimp=rigid_solimp,
                     pad_face_half_m=0.0015, timestep=0.0005,
+                    # friction as stiff as the contact (MuJoCo's elliptic cones let a pressed tile
+                    # creep ~1 mm behind the pad over a 10 cm slide at 1; 10 is its manipulation value)
+                    impratio=10.0,
                     # fixtures as tall as the parts need: pressing a 5 mm top, the tool's 45 mm tip
                     # puts its 16 mm rod 47 mm up, which a 5 cm wall beside the part would stop
                     wall_height=0.03)

@@ -65,3 +65,36 @@ def test_the_tools_rod_clears_the_walls_while_pressing():
         assert cfg.rod_clearance_problem(ToolSpec(), DEPTH_M) == ""
     tall_walls = SceneConfig.laminate_tiles(wall_height=0.05)  # the rod 47 mm up hit them (a protective stop)
     assert "walls" in tall_walls.rod_clearance_problem(ToolSpec(), DEPTH_M)
+
+
+@pytest.mark.parametrize("from_where_it_is", [True, False])
+def test_a_push_from_a_body_off_its_cell_ends_on_the_goal(from_where_it_is):
+    """A 3 x 3 tile 1.8 mm and 4 deg off its cell, pushed 20 cells along x and 10 along y: pressed
+    where it is, with the offset faded out along the path, it ends on the goal; pressed where its
+    cell says, it keeps the offset (the control case, so the test can tell them apart)."""
+    from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose, pose_error
+    from npmo.policies.problem import Problem
+    from npmo.runtime.config import MotionSettings
+    from npmo.runtime.push_path import plan_push
+    from npmo.sim_backend.sim_arm import SimArm
+    from npmo.sim_backend.workcell import SimWorkcell
+
+    shape = SHAPES["square 3x3"]
+    cell = SimWorkcell.build(Problem(shapes=[shape], initial=[(15, 15, 0)], target=[(35, 25, 0)]),
+                             config=SceneConfig.laminate_tiles())
+    c = cell.workspace.cell_size
+    nominal = of_grid_pose(shape, (15, 15, 0), c)
+    start = ContinuousPose(nominal.x_m + 0.0015, nominal.y_m - 0.001, 4.0, 0.0002, 0.3)
+    cell.place_objects([start])
+    path = np.array([(15 + k, 15, 0) for k in range(21)] + [(35, 15 + k, 0) for k in range(1, 11)])
+    push = plan_push(cell.workspace, shape, path, cell.config.object_height, MotionSettings(),
+                     start=start if from_where_it_is else None)
+    with SimArm(cell) as arm:
+        assert arm.move_path(push.waypoints).outcome.value == "reached"
+    cell.settle(0.2)
+    truth = cell.ground_truth().objects[0].continuous
+    error_m, yaw_deg = pose_error(shape, truth, of_grid_pose(shape, (35, 25, 0), c))
+    if from_where_it_is:
+        assert error_m < 0.0007 and yaw_deg < 1.0, (error_m, yaw_deg, truth)
+    else:
+        assert error_m > 0.0012 or yaw_deg > 3.0, (error_m, yaw_deg)
