@@ -43,6 +43,7 @@ from .cycle_parts import CycleParts
 from .mover import Mover, Refused, controller_seconds, judge
 from .next_push import NoPush, PlannedPush, PushChooser
 from .observer import BLOB_TOLERANCE_CELLS, LookFailed, Observer
+from .pull_back import nearest_free_pose
 from .push_path import PushPath
 from .session_log import CycleLog, CycleRecord, Outcome, SessionCounts, SessionResult
 from .states import PAUSABLE, Failure, Next, Phase, StateMachine
@@ -81,6 +82,8 @@ class RearrangementCycle:
         self._action: PlannedPush | None = None
         self._correction: Correction | None = None  # a corrective push PLAN hands to EXECUTE
         self._pushed: tuple[int, int, tuple[int, ...]] | None = None  # the last push: object, primitive, predicted pose
+        self._correction_predicts = True  # False for a push back inside the grid
+        self._pull_backs: dict[int, int] = {}  # object -> pushes back inside the grid so far
         self._corrections: dict[int, int] = {}  # corrective pushes so far, per object
         self._failure: Failure | None = None  # the class of the fault the session ended on
 
@@ -191,6 +194,9 @@ class RearrangementCycle:
         if isinstance(seen, Refused):
             return Next(Phase.FAULT, seen.reason, seen.failure)
         if isinstance(seen, LookFailed):
+            pulled = self._pull_back(seen)
+            if pulled is not None:
+                return pulled
             limit = self.config.perception.max_attempts
             if seen.exhausted:
                 return self._recover_or_fault(f"perception failed {limit} times: {seen.problem}",
@@ -258,6 +264,28 @@ class RearrangementCycle:
         return Next(Phase.PLAN, f"{e.why_not(self.tolerance)}: corrective push {self._corrections[e.index]}/"
                                 f"{self.config.cycle.max_corrections}")
 
+    def _pull_back(self, seen: LookFailed) -> Next | None:
+        """A corrective push back inside for an object seen partly off the grid (when that is all
+        that is wrong with the look), to the nearest free grid pose; at most ``cycle.max_corrections``
+        per object. None when there is none to make."""
+        if self.observer.layout is None:
+            return None
+        for i, start in seen.off_grid_poses.items():
+            if self._pull_backs.get(i, 0) >= self.config.cycle.max_corrections:
+                continue
+            goal = nearest_free_pose(self.p.problem, i, start, seen.other_poses, self.p.workspace.cell_size)
+            if goal is None:
+                continue
+            shape = self.p.problem.shapes[i]
+            target = nearest_turn(of_grid_pose(shape, goal, self.p.workspace.cell_size), start, symmetry_deg(shape))
+            self._pull_backs[i] = self._pull_backs.get(i, 0) + 1
+            self._correction = Correction(i, self.p.problem.names[i], start, target)
+            self._correction_predicts = False
+            self.counts.failed_looks = 0
+            return Next(Phase.PLAN, f"{self.p.problem.names[i]} lies partly off the grid: pushing it back to "
+                                    f"{list(goal)} ({self._pull_backs[i]}/{self.config.cycle.max_corrections})")
+        return None
+
     def _plan(self) -> Next:
         cfg, pushes = self.config.cycle, self.counts.pushes
         if self._correction is not None:
@@ -284,10 +312,10 @@ class RearrangementCycle:
             layout = np.asarray(self.observer.layout)
             record = CycleRecord(self.machine.cycle, c.obj, c.name, "correct", 0, "")
             self.log.action(record, layout[[c.obj, c.obj]], push.pressed_track_base)
-            try:
-                return self._push(push, checked, record, layout.copy(), c.name)
+            try:  # a push back inside predicts nothing of the rest: the next look is taken as it is
+                return self._push(push, checked, record, layout.copy() if self._correction_predicts else None, c.name)
             finally:
-                self._correction = None
+                self._correction, self._correction_predicts = None, True
         a = self._action
         assert a is not None, "EXECUTE follows PLAN"
         continuous = self.observer.continuous
@@ -296,7 +324,7 @@ class RearrangementCycle:
         self.log.action(record, np.asarray(a.path), push.pressed_track_base)
         return self._push(push, checked, record, a.predicted.poses.copy(), a.name, a)
 
-    def _push(self, push: PushPath, checked: bool, record: CycleRecord, predicted: np.ndarray, name: str,
+    def _push(self, push: PushPath, checked: bool, record: CycleRecord, predicted: np.ndarray | None, name: str,
               pushed: PlannedPush | None = None) -> Next:
         """Move along a push's path; what VERIFY will compare the next look with is ``predicted``
         (``pushed``: the planner's push, None for a correction)."""
@@ -310,7 +338,8 @@ class RearrangementCycle:
             self.log.motion(push.positions, result.trace)
         self.counts.pushes += 1
         self.observer.predicted = predicted
-        self._pushed = None if pushed is None else (pushed.obj, pushed.prim, tuple(int(v) for v in predicted[pushed.obj]))
+        self._pushed = None if pushed is None or predicted is None else \
+            (pushed.obj, pushed.prim, tuple(int(v) for v in predicted[pushed.obj]))
         self.log.pending = record
         if not result.reached:
             self._close_cycle(record)

@@ -19,7 +19,7 @@ A failed look is counted; the cycle then looks again from another viewpoint of t
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import cast
 
 import numpy as np
@@ -67,6 +67,10 @@ class LookFailed:
     attempts: int
     exhausted: bool
     off_grid: bool = False  # among the problems, an object seen partly off the grid
+    # When objects partly off the grid are the look's only problem: each one's continuous pose, and
+    # every other object's grid pose (what a push back inside must keep clear of)
+    off_grid_poses: dict[int, ContinuousPose] = field(default_factory=dict)
+    other_poses: dict[int, Pose] = field(default_factory=dict)
 
 
 def pose(p) -> Pose:
@@ -201,7 +205,24 @@ class Observer:
         if exhausted:
             self.counts.failed_looks = 0
         off_grid = any(d.blocking and d.kind is DiagnosticKind.OFF_WORKSPACE for d in result.diagnostics)
-        return LookFailed("; ".join(blocking) or "incomplete layout", attempts, exhausted, off_grid)
+        off_poses, others = self._off_grid_only(result, low)
+        return LookFailed("; ".join(blocking) or "incomplete layout", attempts, exhausted, off_grid, off_poses, others)
+
+    def _off_grid_only(self, result: PerceptionResult, low: list[str]) -> tuple[dict[int, ContinuousPose], dict[int, Pose]]:
+        """The continuous poses of the objects seen partly off the grid, and every other object's
+        grid pose, when those objects are all that is wrong with the look (else two empty dicts)."""
+        blocking = [d for d in result.diagnostics if d.blocking]
+        if low or not blocking or any(d.kind is not DiagnosticKind.OFF_WORKSPACE for d in blocking):
+            return {}, {}
+        names = self.p.problem.names
+        off = {names.index(n) for d in blocking for n in d.objects if n in names}
+        if any(o.pose is None for o in result.objects):
+            return {}, {}
+        poses = {i: result.objects[i].continuous for i in off}
+        if any(c is None for c in poses.values()):
+            return {}, {}
+        others = {i: pose(o.pose) for i, o in enumerate(result.objects) if i not in off}
+        return {i: c for i, c in poses.items() if c is not None}, others
 
     def _look_closer(self, result: PerceptionResult, reference: list[Pose] | None) -> PerceptionResult | Refused:
         """When what troubles a look is objects not seen (a wall or a neighbour hid them from here),

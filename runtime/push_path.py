@@ -105,7 +105,7 @@ def start_offset(workspace: Workspace, shape, grid_pose, start: ContinuousPose, 
     """How far the body at its continuous pose ``start`` is from the grid pose ``grid_pose`` it
     rounds to: (3,) the pressed point's offset in the base frame, and the yaw offset (rad, the
     smallest modulo the shape's symmetry)."""
-    nominal = of_grid_pose(shape, tuple(int(v) for v in grid_pose), workspace.cell_size)
+    nominal = of_grid_pose(shape, (int(grid_pose[0]), int(grid_pose[1]), int(grid_pose[2])), workspace.cell_size)
     sym = symmetry_deg(shape)
     turn = math.radians((start.yaw_deg - nominal.yaw_deg + sym / 2) % sym - sym / 2)
     yaw = math.radians(nominal.yaw_deg)

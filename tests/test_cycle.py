@@ -57,6 +57,13 @@ class FakeWorld:
 
     def push_done(self) -> None:
         correction = self.cycle._correction
+        if correction is not None and not self.cycle._correction_predicts:  # a push back inside the grid
+            from npmo.calibration.continuous_pose import rounded
+
+            self.poses[correction.obj] = rounded(self.cycle.p.problem.shapes[correction.obj], correction.goal,
+                                                 self.cycle.p.problem.cell_size)
+            self.pushes += 1
+            return
         if correction is not None:  # a corrective push: the body lands where it belongs, unless told otherwise
             if self.sub_cell and correction.obj in self.sub_cell and correction.obj not in self.stays_off:
                 del self.sub_cell[correction.obj]
@@ -174,8 +181,18 @@ class FakePerceiver:
 
             return FakeResult(tuple(FakeEstimate(n, None, 0.0) for n in self.problem.names), layout=None,
                               diagnostics=(Diagnostic(DiagnosticKind.MISSING, "object 0 not found"),))
-        return FakeResult(tuple(FakeEstimate(n, p, continuous=self.world.continuous(self.problem, i, p))
-                                for i, (n, p) in enumerate(zip(self.problem.names, self.world.poses))))
+        estimates = tuple(FakeEstimate(n, p, continuous=self.world.continuous(self.problem, i, p))
+                          for i, (n, p) in enumerate(zip(self.problem.names, self.world.poses)))
+        from npmo.perception.result import Diagnostic, DiagnosticKind
+        from npmo.policies.footprint import footprint_cells
+
+        g = self.problem.grid_size
+        off = [e.name for i, e in enumerate(estimates)
+               if any(not (0 <= a < g and 0 <= b < g) for a, b in footprint_cells(self.problem.shapes[i], *e.pose))]
+        if off:
+            return FakeResult(estimates, layout=None, diagnostics=tuple(
+                Diagnostic(DiagnosticKind.OFF_WORKSPACE, f"{n} lies partly off the grid", (n,)) for n in off))
+        return FakeResult(estimates)
 
 
 class FakeRecorder:
@@ -279,6 +296,28 @@ def test_a_push_that_left_its_object_short_is_not_offered_again_from_where_it_en
     assert result.cycles[0].mismatch and result.cycles[0].name in result.cycles[0].mismatch
     assert first[1] != first[0]  # the planner was not offered the jammed push again
     assert result.outcome is Outcome.SOLVED
+
+
+def test_an_object_bumped_partly_off_the_grid_is_pushed_back_inside_and_the_session_goes_on(checker):
+    cycle, world, arm, perceiver, _ = make_cycle(checker)
+    bumped: list[int] = []
+    orig = cycle.chooser.choose
+
+    def choose(layout, pushes, continuous=None):
+        chosen = orig(layout, pushes, continuous)
+        if not bumped:  # the first push bumps another object to x = 1: a 3- or 4-cell body then leaves the grid
+            j = next(i for i in range(3) if i != chosen.obj)
+            bumped.append(j)
+            world.disturb = {0: (j, 1 - world.poses[j][0], 0, 0)}
+        return chosen
+
+    cycle.chooser.choose = choose
+    result = cycle.run()
+    assert result.outcome is Outcome.SOLVED, result.reason
+    name = PROBLEM.names[bumped[0]]
+    pulled = [t for t in cycle.machine.history if "partly off the grid: pushing it back" in t.reason]
+    assert len(pulled) == 1 and name in pulled[0].reason
+    assert any(c.primitive == "correct" and c.name == name for c in result.cycles)
 
 
 def test_consecutive_mismatches_stop_in_fault(checker):
