@@ -91,5 +91,6 @@ sim:
   realtime: false                # pace the simulation to the wall clock (true) or run as fast as it can
   depth_noise: true              # add the depth camera's noise model to rendered frames
   camera_seed: 0                 # seed of the depth noise, >= 0
-  table: slick                   # slick: 15 mm, 0.1 kg parts on friction 0.02 (ice; not a real table); laminate:
-                                 # 5 mm ABS tiles on a laminate worktop at friction 0.3 (a real one)
+  table: laminate                # laminate: 5 mm ABS tiles on a laminate worktop at friction 0.3 (a real table);
+                                 # slick: 15 mm, 0.1 kg parts on friction 0.02 (ice, not a real one: the table
+                                 # the loop was first built on, kept to compare)

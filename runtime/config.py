@@ -157,7 +157,7 @@ class SimSettings(Schema):
     realtime: bool = Field(False, description="pace the simulation to the wall clock")
     depth_noise: bool = Field(True, description="the depth camera's noise model on rendered frames")
     camera_seed: Int = Field(0, ge=0, description="seed of the depth noise")
-    table: Literal["laminate", "slick"] = Field("slick", description="laminate: a real table (5 mm ABS tiles on a "
+    table: Literal["laminate", "slick"] = Field("laminate", description="laminate: a real table (5 mm ABS tiles on a "
                                                 "laminate worktop, friction 0.3); slick: 15 mm, 0.1 kg parts at "
                                                 "friction 0.02 (ice), the table the loop was built on (not a real one)")
 

@@ -27,13 +27,14 @@ and re-raises.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from typing import Callable
 
 import numpy as np
 
-from npmo.calibration.continuous_pose import of_grid_pose, symmetry_deg
+from npmo.calibration.continuous_pose import BIN_DEG, of_grid_pose, signed_turn_deg, symmetry_deg
 from npmo.drivers.errors import DriverError
 from npmo.drivers.types import MoveResult
 from npmo.policies.grid_world import GridWorld
@@ -52,6 +53,9 @@ from .target_check import Correction, TargetCheck, TargetError, Tolerance, check
 
 __all__ = ["BLOB_TOLERANCE_CELLS", "CycleParts", "CycleRecord", "Next", "Outcome", "RearrangementCycle",
            "SessionResult"]
+
+SHORT_PUSH_CELLS = 0.9  # a push whose object stops nearer its predicted pose than this (cells) gets a correction
+
 
 class RearrangementCycle:
     def __init__(self, parts: CycleParts, config: RuntimeConfig, status: Callable[[str], None] | None = None,
@@ -83,6 +87,9 @@ class RearrangementCycle:
         self._correction: Correction | None = None  # a corrective push PLAN hands to EXECUTE
         self._pushed: tuple[int, int, tuple[int, ...]] | None = None  # the last push: object, primitive, predicted pose
         self._correction_predicts = True  # False for a push back inside the grid
+        self._correction_layout: np.ndarray | None = None  # a short push's correction: verified against this
+        self._predicted: np.ndarray | None = None  # the last planner's push's predicted layout
+        self._short_corrected = False  # its corrective push for stopping short has been made
         self._pull_backs: dict[int, int] = {}  # object -> pushes back inside the grid so far
         self._corrections: dict[int, int] = {}  # corrective pushes so far, per object
         self._failure: Failure | None = None  # the class of the fault the session ended on
@@ -206,6 +213,9 @@ class RearrangementCycle:
         if record is not None:
             record.mismatch = mismatch
             self._close_cycle(record)
+        short = self._short_of_plan(seen.layout) if mismatch is not None else None
+        if short is not None:
+            return short
         if mismatch is not None and self._pushed is not None:
             obj, prim, want = self._pushed
             if tuple(int(v) for v in seen.layout[obj]) != want:
@@ -264,6 +274,31 @@ class RearrangementCycle:
         return Next(Phase.PLAN, f"{e.why_not(self.tolerance)}: corrective push {self._corrections[e.index]}/"
                                 f"{self.config.cycle.max_corrections}")
 
+    def _short_of_plan(self, layout: list) -> Next | None:
+        """After a push whose object stopped less than a cell from its predicted pose (a large
+        tile lags the pad by a few per cent of a long slide) while every other object is where the
+        plan said: a corrective push onto the predicted pose, to be verified against the same
+        prediction, instead of a mismatch and a replan. Once per push. None otherwise."""
+        pushed, continuous = self._pushed, self.observer.continuous
+        if pushed is None or self._predicted is None or continuous is None or self._short_corrected:
+            return None
+        obj, _, want = pushed
+        start = continuous[obj]
+        if start is None or any(tuple(int(v) for v in layout[j]) != tuple(int(v) for v in self._predicted[j])
+                                for j in range(len(layout)) if j != obj):
+            return None
+        shape, cell = self.p.problem.shapes[obj], self.p.workspace.cell_size
+        goal = nearest_turn(of_grid_pose(shape, (want[0], want[1], want[2]), cell), start, symmetry_deg(shape))
+        offset_m = math.hypot(goal.x_m - start.x_m, goal.y_m - start.y_m)
+        if offset_m >= SHORT_PUSH_CELLS * cell or abs(signed_turn_deg(start.yaw_deg, goal.yaw_deg)) >= BIN_DEG:
+            return None
+        self._short_corrected = True
+        self._correction = Correction(obj, self.p.problem.names[obj], start, goal)
+        self._correction_layout = self._predicted.copy()
+        self.observer.predicted = None
+        name = self.p.problem.names[obj]
+        return Next(Phase.PLAN, f"{name} stopped {offset_m * 1e3:.1f} mm short of its predicted pose: corrective push")
+
     def _pull_back(self, seen: LookFailed) -> Next | None:
         """A corrective push back inside for an object seen partly off the grid (when that is all
         that is wrong with the look), to the nearest free grid pose; at most ``cycle.max_corrections``
@@ -312,10 +347,14 @@ class RearrangementCycle:
             layout = np.asarray(self.observer.layout)
             record = CycleRecord(self.machine.cycle, c.obj, c.name, "correct", 0, "")
             self.log.action(record, layout[[c.obj, c.obj]], push.pressed_track_base)
-            try:  # a push back inside predicts nothing of the rest: the next look is taken as it is
-                return self._push(push, checked, record, layout.copy() if self._correction_predicts else None, c.name)
+            # a correction onto a push's prediction is verified against it; a push back inside the
+            # grid predicts nothing of the rest (the next look is taken as it is)
+            predicted = self._correction_layout if self._correction_layout is not None else \
+                layout.copy() if self._correction_predicts else None
+            try:
+                return self._push(push, checked, record, predicted, c.name)
             finally:
-                self._correction, self._correction_predicts = None, True
+                self._correction, self._correction_predicts, self._correction_layout = None, True, None
         a = self._action
         assert a is not None, "EXECUTE follows PLAN"
         continuous = self.observer.continuous
@@ -338,8 +377,11 @@ class RearrangementCycle:
             self.log.motion(push.positions, result.trace)
         self.counts.pushes += 1
         self.observer.predicted = predicted
-        self._pushed = None if pushed is None or predicted is None else \
-            (pushed.obj, pushed.prim, tuple(int(v) for v in predicted[pushed.obj]))
+        if pushed is not None and predicted is not None:  # a planner's push: what VERIFY holds it to
+            self._pushed = (pushed.obj, pushed.prim, tuple(int(v) for v in predicted[pushed.obj]))
+            self._predicted, self._short_corrected = predicted.copy(), False
+        elif self._correction_layout is None:  # a correction of its own (on target, back inside the grid)
+            self._pushed, self._predicted = None, None
         self.log.pending = record
         if not result.reached:
             self._close_cycle(record)

@@ -148,15 +148,16 @@ class Observer:
     # -- looking again ------------------------------------------------------------------------
     def move_to_look_again(self) -> MoveResult | Refused:
         """To the next viewpoint of the relook pattern the arm can reach from here (toward where
-        the missed objects were expected); when none passes the check, the last one, which the
-        check before motion then refuses."""
+        the missed objects were expected); when none passes the check (out of reach where the
+        objects were missed), home, to look from there again: an unreachable viewpoint is not a
+        reason to stop the session."""
         candidates = []
         for _ in range(RELOOK_CANDIDATES):
             self.counts.relooks += 1
             candidates.append(look_path(self.config.motion, self.counts.relooks, self._missing_xy,
                                         camera_in_pad_xy=self.p.camera_in_pad_xy))
         path = self.mover.first_acceptable(candidates)
-        return self.mover.move(candidates[-1]) if path is None else self.mover.move(path, checked=True)
+        return self.mover.go_home() if path is None else self.mover.move(path, checked=True)
 
     # -- looking --------------------------------------------------------------------------------
     def look(self) -> Seen | LookFailed | Refused:

@@ -57,16 +57,14 @@ class FakeWorld:
 
     def push_done(self) -> None:
         correction = self.cycle._correction
-        if correction is not None and not self.cycle._correction_predicts:  # a push back inside the grid
+        if correction is not None:  # a corrective push: the body lands where it belongs, unless told otherwise
             from npmo.calibration.continuous_pose import rounded
 
-            self.poses[correction.obj] = rounded(self.cycle.p.problem.shapes[correction.obj], correction.goal,
-                                                 self.cycle.p.problem.cell_size)
-            self.pushes += 1
-            return
-        if correction is not None:  # a corrective push: the body lands where it belongs, unless told otherwise
-            if self.sub_cell and correction.obj in self.sub_cell and correction.obj not in self.stays_off:
-                del self.sub_cell[correction.obj]
+            if correction.obj not in self.stays_off:
+                if self.sub_cell and correction.obj in self.sub_cell:
+                    del self.sub_cell[correction.obj]
+                self.poses[correction.obj] = rounded(self.cycle.p.problem.shapes[correction.obj], correction.goal,
+                                                     self.cycle.p.problem.cell_size)
             self.pushes += 1
             return
         predicted = self.cycle._action.predicted.poses
@@ -317,6 +315,31 @@ def test_an_object_bumped_partly_off_the_grid_is_pushed_back_inside_and_the_sess
     name = PROBLEM.names[bumped[0]]
     pulled = [t for t in cycle.machine.history if "partly off the grid: pushing it back" in t.reason]
     assert len(pulled) == 1 and name in pulled[0].reason
+    assert any(c.primitive == "correct" and c.name == name for c in result.cycles)
+
+
+def test_a_push_that_stops_short_by_less_than_a_cell_is_corrected_not_counted_as_a_mismatch(checker):
+    cycle, world, arm, perceiver, _ = make_cycle(checker)
+    shorted: list[int] = []
+    orig = cycle.chooser.choose
+
+    def choose(layout, pushes, continuous=None):
+        chosen = orig(layout, pushes, continuous)
+        if not shorted and chosen.path[-1][0] != chosen.path[0][0]:  # a push that moves along x
+            shorted.append(chosen.obj)
+            step = 1 if chosen.path[-1][0] > chosen.path[0][0] else -1
+            # the body stops 2.5 mm short: rounded, on the cell before the predicted one
+            world.disturb = {world.pushes: (chosen.obj, -step, 0, 0)}
+            world.sub_cell[chosen.obj] = (step * 0.002, 0.0, 0.0)
+        return chosen
+
+    cycle.chooser.choose = choose
+    result = cycle.run()
+    assert shorted and result.outcome is Outcome.SOLVED, result.reason
+    name = PROBLEM.names[shorted[0]]
+    short = [t for t in cycle.machine.history if "short of its predicted pose" in t.reason]
+    assert len(short) == 1 and name in short[0].reason
+    assert result.mismatches == 0  # corrected onto the plan's pose, verified against it: no replan
     assert any(c.primitive == "correct" and c.name == name for c in result.cycles)
 
 

@@ -47,7 +47,8 @@ def test_the_cycle_puts_every_object_at_its_target_in_mujoco(session):
     result, _, lines = session
     s = result.session
     assert result.at_target, (s.reason, result.off_target)
-    assert s.outcome.value == "solved" and s.pushes == 3 and s.mismatches == 0
+    planned = [c for c in s.cycles if c.primitive != "correct"]  # and corrective pushes, at most 2 an object
+    assert s.outcome.value == "solved" and len(planned) == 3 and s.pushes <= 3 + 2 * 3 and s.mismatches == 0
     assert len(lines) == s.pushes and all("push" in line for line in lines)
     assert all(c.move == "reached" and c.sim_seconds > 0 for c in s.cycles)
 
