@@ -277,21 +277,31 @@ def test_a_disturbed_push_is_a_counted_mismatch_and_the_next_plan_starts_from_wh
     assert "mismatch: object 2" in verify[0].reason
 
 
-def test_a_push_that_left_its_object_short_is_not_offered_again_from_where_it_ended(checker):
-    cycle, world, arm, perceiver, _ = make_cycle(checker)
-    first: list = []
+def disturb_once(cycle, disturb) -> list:
+    """Wrap the cycle's push chooser: ``disturb(chosen)`` is called for each push chosen until it
+    returns True (it then set up what the fake world does to that push). Returns every push chosen."""
+    chosen_all: list = []
     orig = cycle.chooser.choose
+    done = [False]
 
     def choose(layout, pushes, continuous=None):
         chosen = orig(layout, pushes, continuous)
-        first.append((chosen.obj, chosen.prim))
-        if len(first) == 1:  # the first push jams: its object ends one cell short of the plan
-            world.disturb = {0: (chosen.obj, 1, 0, 0)}
+        chosen_all.append(chosen)
+        if not done[0]:
+            done[0] = bool(disturb(chosen))
         return chosen
 
     cycle.chooser.choose = choose
+    return chosen_all
+
+
+def test_a_push_that_left_its_object_short_is_not_offered_again_from_where_it_ended(checker):
+    cycle, world, arm, perceiver, _ = make_cycle(checker)
+    # the first push jams: its object ends one cell short of the plan
+    chosen = disturb_once(cycle, lambda push: world.disturb.update({0: (push.obj, 1, 0, 0)}) or True)
     result = cycle.run()
     assert result.cycles[0].mismatch and result.cycles[0].name in result.cycles[0].mismatch
+    first = [(c.obj, c.prim) for c in chosen]
     assert first[1] != first[0]  # the planner was not offered the jammed push again
     assert result.outcome is Outcome.SOLVED
 
@@ -299,17 +309,14 @@ def test_a_push_that_left_its_object_short_is_not_offered_again_from_where_it_en
 def test_an_object_bumped_partly_off_the_grid_is_pushed_back_inside_and_the_session_goes_on(checker):
     cycle, world, arm, perceiver, _ = make_cycle(checker)
     bumped: list[int] = []
-    orig = cycle.chooser.choose
 
-    def choose(layout, pushes, continuous=None):
-        chosen = orig(layout, pushes, continuous)
-        if not bumped:  # the first push bumps another object to x = 1: a 3- or 4-cell body then leaves the grid
-            j = next(i for i in range(3) if i != chosen.obj)
-            bumped.append(j)
-            world.disturb = {0: (j, 1 - world.poses[j][0], 0, 0)}
-        return chosen
+    def bump(push) -> bool:  # the first push bumps another object to x = 1: a 3- or 4-cell body then leaves the grid
+        j = next(i for i in range(3) if i != push.obj)
+        bumped.append(j)
+        world.disturb = {0: (j, 1 - world.poses[j][0], 0, 0)}
+        return True
 
-    cycle.chooser.choose = choose
+    disturb_once(cycle, bump)
     result = cycle.run()
     assert result.outcome is Outcome.SOLVED, result.reason
     name = PROBLEM.names[bumped[0]]
@@ -321,19 +328,18 @@ def test_an_object_bumped_partly_off_the_grid_is_pushed_back_inside_and_the_sess
 def test_a_push_that_stops_short_by_less_than_a_cell_is_corrected_not_counted_as_a_mismatch(checker):
     cycle, world, arm, perceiver, _ = make_cycle(checker)
     shorted: list[int] = []
-    orig = cycle.chooser.choose
 
-    def choose(layout, pushes, continuous=None):
-        chosen = orig(layout, pushes, continuous)
-        if not shorted and chosen.path[-1][0] != chosen.path[0][0]:  # a push that moves along x
-            shorted.append(chosen.obj)
-            step = 1 if chosen.path[-1][0] > chosen.path[0][0] else -1
-            # the body stops 2.5 mm short: rounded, on the cell before the predicted one
-            world.disturb = {world.pushes: (chosen.obj, -step, 0, 0)}
-            world.sub_cell[chosen.obj] = (step * 0.002, 0.0, 0.0)
-        return chosen
+    def stop_short(push) -> bool:
+        if push.path[-1][0] == push.path[0][0]:
+            return False  # wait for a push that moves along x
+        shorted.append(push.obj)
+        step = 1 if push.path[-1][0] > push.path[0][0] else -1
+        # the body stops 2.5 mm short: rounded, on the cell before the predicted one
+        world.disturb = {world.pushes: (push.obj, -step, 0, 0)}
+        world.sub_cell[push.obj] = (step * 0.002, 0.0, 0.0)
+        return True
 
-    cycle.chooser.choose = choose
+    disturb_once(cycle, stop_short)
     result = cycle.run()
     assert shorted and result.outcome is Outcome.SOLVED, result.reason
     name = PROBLEM.names[shorted[0]]
