@@ -43,7 +43,7 @@ CB3 = (3, 15, 7, 106331)  # the workcell's controller (configs/ur3_sr300.yaml): 
 @pytest.fixture(scope="module")
 def dry_run(tmp_path_factory):
     """A MuJoCo dry run of SCENE with its depth frames recorded, and the workcell files to replay it."""
-    from npmo.runtime.sim_session import run_sim_session
+    from npmo.runtime.sim_session import run_sim_session, scene_config
     from npmo.sim_backend.workcell import SimWorkcell
 
     root = tmp_path_factory.mktemp("workcell")
@@ -51,7 +51,7 @@ def dry_run(tmp_path_factory):
     frames = root / "dry.frames"
     result = run_sim_session(SCENE, config, record_frames=str(frames))
     assert result.at_target and result.session.outcome.value == "solved"
-    cell = SimWorkcell.build(SCENE)
+    cell = SimWorkcell.build(SCENE, config=scene_config(config.sim_section()))  # the table the frames show
     meta = FrameFileReader(frames).info.intrinsics
     calibration = Calibration(
         T_tool0_camera=cell.config.T_tool0_camera,
@@ -78,6 +78,8 @@ def write_config(dry_run, host: str, name: str, **changes) -> str:
         "mount": {"nominal_xyz_m": [float(v) for v in mount]},
         "workspace": {"nominal_grid_origin_m": [float(v) for v in cell.workspace.T_base_grid[:3, 3]]},
         "planner": {"name": "greedy"},
+        # the parts and walls of the table the frames were recorded on
+        "scene": {"object_height_m": cell.config.object_height, "wall_height_m": cell.config.wall_height},
     }
     for key, value in changes.items():
         data.setdefault(key, {}).update(value)
