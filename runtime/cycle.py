@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import threading
+from dataclasses import dataclass
 import time
 from typing import Callable
 
@@ -53,6 +54,21 @@ from .target_check import Correction, TargetCheck, TargetError, Tolerance, check
 
 __all__ = ["BLOB_TOLERANCE_CELLS", "CycleParts", "CycleRecord", "Next", "Outcome", "RearrangementCycle",
            "SessionResult"]
+
+@dataclass
+class LastPush:
+    """The planner's last push, as VERIFY judges it: the object, its primitive, the predicted layout,
+    and whether a corrective push for stopping short of it has been made."""
+
+    obj: int
+    prim: int
+    predicted: np.ndarray  # (N, 3) grid poses
+    corrected: bool = False
+
+    @property
+    def want(self) -> tuple[int, ...]:
+        return tuple(int(v) for v in self.predicted[self.obj])
+
 
 SHORT_PUSH_CELLS = 0.9  # a push whose object stops nearer its predicted pose than this (cells) gets a correction
 
@@ -85,11 +101,7 @@ class RearrangementCycle:
         self.chooser = PushChooser(self.world, parts.planner, self.log, sweep)
         self._action: PlannedPush | None = None
         self._correction: Correction | None = None  # a corrective push PLAN hands to EXECUTE
-        self._pushed: tuple[int, int, tuple[int, ...]] | None = None  # the last push: object, primitive, predicted pose
-        self._correction_predicts = True  # False for a push back inside the grid
-        self._correction_layout: np.ndarray | None = None  # a short push's correction: verified against this
-        self._predicted: np.ndarray | None = None  # the last planner's push's predicted layout
-        self._short_corrected = False  # its corrective push for stopping short has been made
+        self._last_push: LastPush | None = None  # the planner's last push, until VERIFY has judged it
         self._pull_backs: dict[int, int] = {}  # object -> pushes back inside the grid so far
         self._corrections: dict[int, int] = {}  # corrective pushes so far, per object
         self._failure: Failure | None = None  # the class of the fault the session ended on
@@ -216,13 +228,12 @@ class RearrangementCycle:
         short = self._short_of_plan(seen.layout) if mismatch is not None else None
         if short is not None:
             return short
-        if mismatch is not None and self._pushed is not None:
-            obj, prim, want = self._pushed
-            if tuple(int(v) for v in seen.layout[obj]) != want:
-                self.chooser.push_failed(obj, prim)
+        last, self._last_push = self._last_push, None
+        if mismatch is not None and last is not None:
+            if tuple(int(v) for v in seen.layout[last.obj]) != last.want:
+                self.chooser.push_failed(last.obj, last.prim)
         elif record is not None:
             self.chooser.push_as_predicted()
-        self._pushed = None
         if mismatch is not None:
             self.counts.mismatches += 1
             self.counts.consecutive_mismatches += 1
@@ -270,7 +281,9 @@ class RearrangementCycle:
         x, y, r = (int(v) for v in self.world.targets[e.index])
         goal = nearest_turn(of_grid_pose(shape, (x, y, r), self.p.workspace.cell_size), start, symmetry_deg(shape))
         self._corrections[e.index] = self._corrections.get(e.index, 0) + 1
-        self._correction = Correction(e.index, e.name, start, goal)
+        layout = self.observer.layout
+        assert layout is not None, "a correction follows a good look"
+        self._correction = Correction(e.index, e.name, start, goal, np.asarray(layout).copy())
         return Next(Phase.PLAN, f"{e.why_not(self.tolerance)}: corrective push {self._corrections[e.index]}/"
                                 f"{self.config.cycle.max_corrections}")
 
@@ -279,12 +292,12 @@ class RearrangementCycle:
         tile lags the pad by a few per cent of a long slide) while every other object is where the
         plan said: a corrective push onto the predicted pose, to be verified against the same
         prediction, instead of a mismatch and a replan. Once per push. None otherwise."""
-        pushed, continuous = self._pushed, self.observer.continuous
-        if pushed is None or self._predicted is None or continuous is None or self._short_corrected:
+        last, continuous = self._last_push, self.observer.continuous
+        if last is None or continuous is None or last.corrected:
             return None
-        obj, _, want = pushed
+        obj, want = last.obj, last.want
         start = continuous[obj]
-        if start is None or any(tuple(int(v) for v in layout[j]) != tuple(int(v) for v in self._predicted[j])
+        if start is None or any(tuple(int(v) for v in layout[j]) != tuple(int(v) for v in last.predicted[j])
                                 for j in range(len(layout)) if j != obj):
             return None
         shape, cell = self.p.problem.shapes[obj], self.p.workspace.cell_size
@@ -292,10 +305,8 @@ class RearrangementCycle:
         offset_m = math.hypot(goal.x_m - start.x_m, goal.y_m - start.y_m)
         if offset_m >= SHORT_PUSH_CELLS * cell or abs(signed_turn_deg(start.yaw_deg, goal.yaw_deg)) >= BIN_DEG:
             return None
-        self._short_corrected = True
-        self._correction = Correction(obj, self.p.problem.names[obj], start, goal)
-        self._correction_layout = self._predicted.copy()
-        self.observer.predicted = None
+        last.corrected = True
+        self._correction = Correction(obj, self.p.problem.names[obj], start, goal, last.predicted.copy(), True)
         name = self.p.problem.names[obj]
         return Next(Phase.PLAN, f"{name} stopped {offset_m * 1e3:.1f} mm short of its predicted pose: corrective push")
 
@@ -314,8 +325,7 @@ class RearrangementCycle:
             shape = self.p.problem.shapes[i]
             target = nearest_turn(of_grid_pose(shape, goal, self.p.workspace.cell_size), start, symmetry_deg(shape))
             self._pull_backs[i] = self._pull_backs.get(i, 0) + 1
-            self._correction = Correction(i, self.p.problem.names[i], start, target)
-            self._correction_predicts = False
+            self._correction = Correction(i, self.p.problem.names[i], start, target)  # verify: the look as it is
             self.counts.failed_looks = 0
             return Next(Phase.PLAN, f"{self.p.problem.names[i]} lies partly off the grid: pushing it back to "
                                     f"{list(goal)} ({self._pull_backs[i]}/{self.config.cycle.max_corrections})")
@@ -347,26 +357,26 @@ class RearrangementCycle:
             layout = np.asarray(self.observer.layout)
             record = CycleRecord(self.machine.cycle, c.obj, c.name, "correct", 0, "")
             self.log.action(record, layout[[c.obj, c.obj]], push.pressed_track_base)
-            # a correction onto a push's prediction is verified against it; a push back inside the
-            # grid predicts nothing of the rest (the next look is taken as it is)
-            predicted = self._correction_layout if self._correction_layout is not None else \
-                layout.copy() if self._correction_predicts else None
+            if not c.of_last_push:
+                self._last_push = None
             try:
-                return self._push(push, checked, record, predicted, c.name)
+                return self._push(push, checked, record, c.verify, c.name)
             finally:
-                self._correction, self._correction_predicts, self._correction_layout = None, True, None
+                self._correction = None
         a = self._action
         assert a is not None, "EXECUTE follows PLAN"
         continuous = self.observer.continuous
         push, checked = self.mover.push_path(a.obj, a.path, None if continuous is None else continuous[a.obj])
         record = CycleRecord(self.machine.cycle, a.obj, a.name, a.primitive, len(a.path) - 1, "")
         self.log.action(record, np.asarray(a.path), push.pressed_track_base)
-        return self._push(push, checked, record, a.predicted.poses.copy(), a.name, a)
+        predicted = a.predicted.poses.copy()
+        self._last_push = LastPush(a.obj, a.prim, predicted.copy())
+        return self._push(push, checked, record, predicted, a.name)
 
-    def _push(self, push: PushPath, checked: bool, record: CycleRecord, predicted: np.ndarray | None, name: str,
-              pushed: PlannedPush | None = None) -> Next:
+    def _push(self, push: PushPath, checked: bool, record: CycleRecord, predicted: np.ndarray | None,
+              name: str) -> Next:
         """Move along a push's path; what VERIFY will compare the next look with is ``predicted``
-        (``pushed``: the planner's push, None for a correction)."""
+        (None: nothing, the look is taken as it is)."""
         t0 = time.perf_counter()
         result = self.mover.move(push.waypoints, checked=checked)
         if isinstance(result, Refused):
@@ -377,11 +387,6 @@ class RearrangementCycle:
             self.log.motion(push.positions, result.trace)
         self.counts.pushes += 1
         self.observer.predicted = predicted
-        if pushed is not None and predicted is not None:  # a planner's push: what VERIFY holds it to
-            self._pushed = (pushed.obj, pushed.prim, tuple(int(v) for v in predicted[pushed.obj]))
-            self._predicted, self._short_corrected = predicted.copy(), False
-        elif self._correction_layout is None:  # a correction of its own (on target, back inside the grid)
-            self._pushed, self._predicted = None, None
         self.log.pending = record
         if not result.reached:
             self._close_cycle(record)

@@ -195,12 +195,16 @@ def nearest_turn(goal: ContinuousPose, start: ContinuousPose, symmetry: float) -
 
 @dataclass(frozen=True)
 class Correction:
-    """A corrective push: object ``obj`` from its continuous pose ``start`` to ``goal`` (grid frame)."""
+    """A corrective push: object ``obj`` from its continuous pose ``start`` to ``goal`` (grid frame).
+    ``verify``: the layout VERIFY holds it to (None: the next look is taken as it is);
+    ``of_last_push``: it finishes the planner's last push (which stopped short), not a push of its own."""
 
     obj: int
     name: str
     start: ContinuousPose
     goal: ContinuousPose
+    verify: Any = None  # (N, 3) grid poses
+    of_last_push: bool = False
 
     def offset_mm(self) -> float:
         return 1000.0 * math.hypot(self.goal.x_m - self.start.x_m, self.goal.y_m - self.start.y_m)
