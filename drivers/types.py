@@ -58,6 +58,9 @@ class MoveOutcome(Enum):
     STOPPED = "stopped"  # stop() was called
     PROTECTIVE_STOP = "protective_stop"  # a contact force, joint torque or workspace limit tripped
     FAULT = "fault"  # the controller failed (lost connection, IK failure mid-path, ...)
+    # A force-mode press lost the surface it pressed (the pad dropped past the press's travel: it
+    # slid off the top of a part that stopped): the arm stopped, still low, and is otherwise fine.
+    PRESS_LOST = "press_lost"
 
 
 @dataclass(frozen=True)

@@ -37,7 +37,7 @@ import numpy as np
 
 from npmo.calibration.continuous_pose import BIN_DEG, of_grid_pose, signed_turn_deg, symmetry_deg
 from npmo.drivers.errors import DriverError
-from npmo.drivers.types import MoveResult
+from npmo.drivers.types import MoveOutcome, MoveResult
 from npmo.policies.grid_world import GridWorld
 
 from .config import ConfigError, RuntimeConfig, tolerance_problems
@@ -388,6 +388,13 @@ class RearrangementCycle:
         self.counts.pushes += 1
         self.observer.predicted = predicted
         self.log.pending = record
+        if result.outcome is MoveOutcome.PRESS_LOST:  # nothing wrong with the arm: lift, look, plan again
+            self._close_cycle(record)
+            self.observer.predicted = None
+            if self._last_push is not None:
+                self.chooser.push_failed(self._last_push.obj, self._last_push.prim)
+                self._last_push = None
+            return Next(Phase.HOME, f"pushing {name}: {result.reason}; home, look again")
         if not result.reached:
             self._close_cycle(record)
         failed = self._after_move(result, f"pushing {name}")

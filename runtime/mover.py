@@ -50,6 +50,8 @@ def judge(result: MoveResult, doing: str) -> MoveVerdict:
     """The verdict on a move that did not reach its end, while ``doing`` (e.g. "going home")."""
     if result.outcome is MoveOutcome.FAULT:
         return MoveVerdict(f"the arm faulted while {doing}: {result.reason}", True, Failure.ARM_FAULT)
+    if result.outcome is MoveOutcome.PRESS_LOST:
+        return MoveVerdict(f"the press lost its top while {doing}: {result.reason}", True, Failure.ARM_FAULT)
     failure = Failure.OPERATOR if result.outcome is MoveOutcome.STOPPED else Failure.PROTECTIVE_STOP
     return MoveVerdict(f"the arm stopped while {doing} ({result.outcome.value}): {result.reason}", False, failure)
 

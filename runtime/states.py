@@ -44,7 +44,7 @@ TRANSITIONS: dict[Phase, frozenset[Phase]] = {
     P.HOME: frozenset({P.PERCEIVE, P.PAUSED, P.RECOVER, P.FAULT}),
     P.PERCEIVE: frozenset({P.PERCEIVE, P.PLAN, P.DONE, P.PAUSED, P.RECOVER, P.FAULT}),
     P.PLAN: frozenset({P.EXECUTE, P.PAUSED, P.FAULT}),
-    P.EXECUTE: frozenset({P.VERIFY, P.RECOVER, P.FAULT}),
+    P.EXECUTE: frozenset({P.VERIFY, P.HOME, P.RECOVER, P.FAULT}),  # HOME: a press lost its top (lift, look again)
     P.VERIFY: frozenset({P.PLAN, P.DONE, P.PERCEIVE, P.PAUSED, P.RECOVER, P.FAULT}),
     P.PAUSED: frozenset({P.HOME, P.FAULT}),
     P.RECOVER: frozenset({P.HOME, P.FAULT}),

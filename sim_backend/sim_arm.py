@@ -82,6 +82,15 @@ class SimArmConfig:
     # 500 Hz (CB3: 125 Hz). Physics may step finer (SceneConfig.timestep); the targets, the IK and
     # the safety checks run once per period, as on the controller.
     control_period_s: float = 0.002
+    # A press has hold of a top once its plunger is this far in; it has lost the top (the pad slid
+    # off a part that stopped, and would ram its side) when, still pressing, it is back out to this.
+    press_held_m: float = 0.0015
+    press_lost_m: float = 0.0003
+    # Or when the pad, pressing, meets sideways resistance beyond what friction on a top can give
+    # (a few newtons at the press force): it is pushing a jammed part's side, or a wall. Stopping
+    # here keeps a push that went wrong far below the 60 N contact limit (the UR's TCP force
+    # estimate serves the same check at the workcell).
+    press_side_force_n: float = 10.0
     torque_limits: tuple[float, ...] = UR3_TORQUE_LIMITS_NM
 
 
@@ -241,6 +250,7 @@ class SimArm(Arm):
         n_ticks = int(np.ceil(trajectory.duration / dt))
         n_waypoints = len(press)
         qd_ref = np.zeros(6)
+        held = False  # the press has had hold of a top during this move
         while True:
             t = (tick + 1) * dt
             target, done = trajectory.sample(min(t, trajectory.duration))
@@ -256,6 +266,23 @@ class SimArm(Arm):
                 for _ in range(substeps):
                     mujoco.mj_step(m, d)
                 measured = d.site_xpos[i.pad_site_id].copy()
+                force = press[min(done, n_waypoints - 1)]
+                stroke = -float(d.qpos[i.plunger_qpos_adr])  # how far the plunger is pushed in
+                if force <= self.cell.config.plunger_hold_force:
+                    held = False
+                elif stroke >= self.config.press_held_m:
+                    held = True
+                elif held and stroke <= self.config.press_lost_m:
+                    self._hold()
+                    return self._result(MoveOutcome.PRESS_LOST, f"the pad lost the pressed top (its plunger back out to "
+                                        f"{stroke * 1e3:.1f} mm while pressing): stopped", t_wall, done, errors_sq)
+                if force > self.cell.config.plunger_hold_force:
+                    side = float(np.linalg.norm(self._pad_force()[:2]))
+                    if side > self.config.press_side_force_n:
+                        self._hold()
+                        return self._result(MoveOutcome.PRESS_LOST, f"the pressing pad met {side:.0f} N of sideways "
+                                            "resistance (a jammed part's side, or a wall): stopped", t_wall, done,
+                                            errors_sq)
                 trip = self._safety_trip()
                 if trip is not None:
                     self._protective_stop = True

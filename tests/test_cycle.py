@@ -349,6 +349,17 @@ def test_a_push_that_stops_short_by_less_than_a_cell_is_corrected_not_counted_as
     assert any(c.primitive == "correct" and c.name == name for c in result.cycles)
 
 
+def test_a_press_that_lost_its_top_goes_home_looks_again_and_does_not_count_as_a_recovery(checker):
+    cycle, world, arm, perceiver, _ = make_cycle(checker)
+    arm.outcomes = {1: MoveOutcome.PRESS_LOST}  # move 0 is home, move 1 the first push
+    result = cycle.run()
+    assert any(w.press_force is not None for w in arm.paths[1])
+    assert result.outcome is Outcome.SOLVED, result.reason
+    lost = [t for t in cycle.machine.history if t.source is Phase.EXECUTE and t.target is Phase.HOME]
+    assert len(lost) == 1 and "home, look again" in lost[0].reason
+    assert result.recoveries == 0
+
+
 def test_consecutive_mismatches_stop_in_fault(checker):
     config = RuntimeConfig().replace(cycle=CycleSettings(max_consecutive_mismatches=2))
     cycle, world, arm, _, _ = make_cycle(checker, config)

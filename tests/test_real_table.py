@@ -98,3 +98,34 @@ def test_a_push_from_a_body_off_its_cell_ends_on_the_goal(from_where_it_is):
         assert error_m < 0.0007 and yaw_deg < 1.0, (error_m, yaw_deg, truth)
     else:
         assert error_m > 0.0012 or yaw_deg > 3.0, (error_m, yaw_deg)
+
+
+def test_a_press_that_slides_off_a_jammed_tile_stops_as_press_lost_not_at_the_contact_limit():
+    """A tile pushed into a wall jams; the pad slides over its top and off its edge. The arm stops
+    as soon as the plunger runs back out (PRESS_LOST), before the pad, now low, rams anything."""
+    from npmo.calibration.robot_model import pad_target
+    from npmo.calibration.workspace import object_pose_in_base
+    from npmo.drivers import Waypoint
+    from npmo.drivers.types import MoveOutcome
+    from npmo.policies.problem import Problem
+    from npmo.runtime.push_path import press_point
+    from npmo.sim_backend.sim_arm import SimArm
+    from npmo.sim_backend.workcell import SimWorkcell
+
+    shape = SHAPES["bar 1x2"]
+    walls = tuple((23, y) for y in range(14, 28))
+    cell = SimWorkcell.build(Problem(shapes=[shape], initial=[(20, 20, 0)], target=[(20, 20, 0)], walls=walls),
+                             config=SceneConfig.laminate_tiles())
+    cell.settle(0.2)
+    u, v = press_point(shape, cell.workspace.cell_size)
+    pressed = (object_pose_in_base(cell.workspace, shape, (20, 20, 0)) @ np.array([u, v, 0.0, 1.0]))[:3]
+    h = cell.config.object_height
+    toward_wall = cell.workspace.T_base_grid[:3, 0] * 0.03  # grid +x, 3 cm: through the wall's cells
+
+    def at(offset, press: bool) -> Waypoint:
+        return Waypoint(pad_target(pressed + offset, 0.0), 0.03, 0.3, press_force=PRESS_N if press else None)
+
+    path = [at((0, 0, h + 0.02), False), at((0, 0, h - DEPTH_M - h + h), True), at(toward_wall + (0, 0, h - DEPTH_M - h + h), True)]
+    with SimArm(cell) as arm:
+        result = arm.move_path(path)
+    assert result.outcome is MoveOutcome.PRESS_LOST, result.reason
