@@ -157,7 +157,10 @@ class Observer:
             candidates.append(look_path(self.config.motion, self.counts.relooks, self._missing_xy,
                                         camera_in_pad_xy=self.p.camera_in_pad_xy))
         path = self.mover.first_acceptable(candidates)
-        return self.mover.go_home() if path is None else self.mover.move(path, checked=True)
+        moved = self.mover.go_home() if path is None else self.mover.move(path, checked=True)
+        if path is not None and isinstance(moved, Refused):  # the arm's own check refused what the runtime's passed
+            return self.mover.go_home()
+        return moved
 
     # -- looking --------------------------------------------------------------------------------
     def look(self) -> Seen | LookFailed | Refused:

@@ -223,9 +223,10 @@ def home_path(motion: MotionSettings, T_base_tcp: np.ndarray, object_height: flo
     travel_z = object_height + motion.travel_height_m
     path = []
     if p[2] < travel_z:
-        lift = t.copy()
-        lift[2, 3] = travel_z
-        path.append(Waypoint(lift, motion.lift_speed, motion.acceleration))
+        # tool down at the yaw it has: after a press stopped against a jammed part the wrist may be
+        # tilted by a fraction of a degree, and a lift keeping that tilt is not a straight-down path
+        yaw = math.atan2(t[1, 0], t[0, 0])
+        path.append(Waypoint(pad_target((p[0], p[1], travel_z), yaw), motion.lift_speed, motion.acceleration))
     path.append(Waypoint(pad_target(motion.home_position_m, motion.home_yaw_rad), motion.travel_speed, motion.acceleration))
     return path
 

@@ -96,9 +96,13 @@ def test_home_path_lifts_straight_up_keeping_the_yaw_first():
     t[:3, 3] = (0.4, 0.05, 0.014)
     path = home_path(MOTION, t, H)
     assert len(path) == 2
-    np.testing.assert_allclose(path[0].T_base_tcp[:3, :3], t[:3, :3])
+    np.testing.assert_allclose(path[0].T_base_tcp[:3, :3], t[:3, :3], atol=1e-12)
     np.testing.assert_allclose(path[0].T_base_tcp[:2, 3], t[:2, 3])
     assert path[0].T_base_tcp[2, 3] == pytest.approx(H + MOTION.travel_height_m)
+    tilted = t.copy()  # a wrist tilted 0.5 deg by a press that stopped against a jammed part: lifted tool down
+    c, s_ = np.cos(np.radians(0.5)), np.sin(np.radians(0.5))
+    tilted[:3, :3] = t[:3, :3] @ np.array([[1, 0, 0], [0, c, -s_], [0, s_, c]])
+    np.testing.assert_allclose(home_path(MOTION, tilted, H)[0].T_base_tcp[:3, :3], t[:3, :3], atol=1e-4)
     high = t.copy()
     high[2, 3] = 0.25
     assert len(home_path(MOTION, high, H)) == 1
