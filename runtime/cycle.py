@@ -29,8 +29,8 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass
 import time
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -54,6 +54,7 @@ from .target_check import Correction, TargetCheck, TargetError, Tolerance, check
 
 __all__ = ["BLOB_TOLERANCE_CELLS", "CycleParts", "CycleRecord", "Next", "Outcome", "RearrangementCycle",
            "SessionResult"]
+
 
 @dataclass
 class LastPush:
