@@ -157,10 +157,11 @@ class Observer:
             candidates.append(look_path(self.config.motion, self.counts.relooks, self._missing_xy,
                                         camera_in_pad_xy=self.p.camera_in_pad_xy))
         path = self.mover.first_acceptable(candidates)
-        moved = self.mover.go_home() if path is None else self.mover.move(path, checked=True)
-        if path is not None and isinstance(moved, Refused):  # the arm's own check refused what the runtime's passed
-            return self.mover.go_home()
-        return moved
+        if path is not None:
+            moved = self.mover.move(path, checked=True)
+            if not isinstance(moved, Refused):  # else the arm's own check refused what the runtime's passed
+                return moved
+        return self.mover.go_home()
 
     # -- looking --------------------------------------------------------------------------------
     def look(self) -> Seen | LookFailed | Refused:
@@ -222,11 +223,11 @@ class Observer:
         off = {names.index(n) for d in blocking for n in d.objects if n in names}
         if any(o.pose is None for o in result.objects):
             return {}, {}
-        poses = {i: result.objects[i].continuous for i in off}
-        if any(c is None for c in poses.values()):
+        poses = {i: c for i in off if (c := result.objects[i].continuous) is not None}
+        if len(poses) < len(off):
             return {}, {}
         others = {i: pose(o.pose) for i, o in enumerate(result.objects) if i not in off}
-        return {i: c for i, c in poses.items() if c is not None}, others
+        return poses, others
 
     def _look_closer(self, result: PerceptionResult, reference: list[Pose] | None) -> PerceptionResult | Refused:
         """When what troubles a look is objects not seen (a wall or a neighbour hid them from here),

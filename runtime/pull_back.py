@@ -9,7 +9,6 @@ every other object; the planner then goes on from there.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 
 from npmo.calibration.continuous_pose import BIN_DEG, ContinuousPose, of_grid_pose, pose_error, rounded
@@ -43,6 +42,6 @@ def nearest_free_pose(problem: Problem, obj: int, start: ContinuousPose, others:
                 key = (round(dist / cell_size, 6), turn)
                 if best is None or key < best[:2]:
                     best = (key[0], key[1], (x, y, r))
-    if best is None or best[1] > 1.5 * BIN_DEG or math.isnan(best[0]):
+    if best is None or best[1] > 1.5 * BIN_DEG:
         return None
     return best[2]

@@ -136,7 +136,7 @@ def plan_push(workspace: Workspace, shape, grid_path: np.ndarray, object_height:
     if start is not None and start.sigma_xy_m <= workspace.cell_size / 4:  # an estimate good enough to press by
         offset, turn = start_offset(workspace, shape, grid_path[0], start, (u, v))
         if np.linalg.norm(offset) < workspace.cell_size and abs(math.degrees(turn)) < BIN_DEG:
-            fade = 1.0 - _progress(track, len(track))
+            fade = 1.0 - _progress(track)
             track += fade[:, None] * offset
             pad_yaws = pad_yaws + fade * turn
     moves = np.diff(grid_path, axis=0)
@@ -149,13 +149,13 @@ def plan_push(workspace: Workspace, shape, grid_path: np.ndarray, object_height:
     return PushPath(waypoints, phases, (u, v), track)
 
 
-def _progress(points: np.ndarray, n: int) -> np.ndarray:
-    """(n,) how far along ``points`` each is, 0 at the first and 1 at the last: by the distance
+def _progress(points: np.ndarray) -> np.ndarray:
+    """How far along ``points`` each is, 0 at the first and 1 at the last: by the distance
     travelled, or, where the points do not move (a turn on the spot), by their index."""
     steps = np.linalg.norm(np.diff(points[:, :2], axis=0), axis=1)
     total = float(steps.sum())
     if total < 1e-9:
-        return np.linspace(0.0, 1.0, n)
+        return np.linspace(0.0, 1.0, len(points))
     return np.concatenate([[0.0], np.cumsum(steps) / total])
 
 

@@ -188,9 +188,11 @@ class SimArm(Arm):
             raise PathRejected(f"waypoint {done}: pose at {p} m is not "
                                f"reachable with the tool (IK error {result.position_error_m * 1000:.1f} mm)")
 
-    def _safety_trip(self) -> str | None:
+    def _safety_trip(self, pad_force: np.ndarray | None = None) -> str | None:
+        """Why the controller would stop now (None: nothing); ``pad_force``: the pad's contact force
+        when the caller has it for this step already."""
         d, i = self.cell.data, self.cell.index
-        force = np.linalg.norm(self._pad_force())
+        force = np.linalg.norm(self._pad_force() if pad_force is None else pad_force)
         if force > self.limits.max_contact_force:
             return f"contact force {force:.0f} N at the pad exceeds {self.limits.max_contact_force:.0f} N"
         torque = np.abs(d.actuator_force[i.actuator_ids])
@@ -276,14 +278,15 @@ class SimArm(Arm):
                     self._hold()
                     return self._result(MoveOutcome.PRESS_LOST, f"the pad lost the pressed top (its plunger back out to "
                                         f"{stroke * 1e3:.1f} mm while pressing): stopped", t_wall, done, errors_sq)
+                pad_force = self._pad_force()  # once a tick: the press check and the safety check share it
                 if force > self.cell.config.plunger_hold_force:
-                    side = float(np.linalg.norm(self._pad_force()[:2]))
+                    side = float(np.linalg.norm(pad_force[:2]))
                     if side > self.config.press_side_force_n:
                         self._hold()
                         return self._result(MoveOutcome.PRESS_LOST, f"the pressing pad met {side:.0f} N of sideways "
                                             "resistance (a jammed part's side, or a wall): stopped", t_wall, done,
                                             errors_sq)
-                trip = self._safety_trip()
+                trip = self._safety_trip(pad_force)
                 if trip is not None:
                     self._protective_stop = True
                     self._hold()
