@@ -70,7 +70,7 @@ class SceneConfig:
     # 0.02 (ice is about 0.03): a 4.5 mm bar pressed on top and slid tips over unless friction *
     # height < half its width minus the press point's offset from its axis. ``laminate_tiles()`` is
     # a real table (laminate, 5 mm ABS tiles at their density, friction 0.3, rigid contacts, a flat
-    # pad, a 0.5 ms step): the runtime config's ``sim.table: laminate``.
+    # pad, a 0.25 ms step): the runtime config's ``sim.table: laminate``.
     object_height: float = 0.015
     object_mass: float | None = 0.1  # kg per object (spread over its boxes by volume); None: object_density
     object_density: float = 1050.0  # kg/m^3 where object_mass is None (ABS: 1.03-1.07 g/cm^3, suppliers' datasheets)
@@ -160,8 +160,12 @@ class SceneConfig:
           leave ~0.1 mm (ABS on laminate: microns; the sim's floor);
         - a flat pad face (a 3 mm square rubber tip: ``pad_face_half_m``), as a press-slip tool's
           pad is: a rounded tip's single contact lets a pressed tile roll under it;
-        - a 0.5 ms step: a 1 g tile's rotational inertia is so small that one 2 ms step of
-          unbalanced contact forces, when its trailing corners lift, spins it 20 deg;
+        - a 0.25 ms step: a 1 g tile's rotational inertia is so small that one 2 ms step of
+          unbalanced contact forces, when its trailing corners lift, spins it 20 deg; at 0.5 ms a
+          pressed 6 x 4 tile creeps 4 mm behind the pad over a 22 cm slide (the press trials'
+          ``long`` move), a numerical slip (rubber on ABS under 3 N does not creep) that over a
+          planner's 60 cm paths walked the pad off a 9 mm bar's edge and tipped it; at 0.25 ms it
+          is under 0.25 mm for every shape;
         - friction as stiff as the contact (``impratio`` 10): at 1 a pressed tile creeps ~1 mm
           behind the pad over a 10 cm slide.
         """
@@ -171,7 +175,7 @@ class SceneConfig:
                     wall_friction=(0.3, 0.005, 0.0001),
                     press_solref=(0.004, 1.0), press_solimp=rigid_solimp,
                     surface_solref=(0.004, 1.0), surface_solimp=rigid_solimp,
-                    pad_face_half_m=0.0015, timestep=0.0005,
+                    pad_face_half_m=0.0015, timestep=0.00025,
                     # friction as stiff as the contact (MuJoCo's elliptic cones let a pressed tile
                     # creep ~1 mm behind the pad over a 10 cm slide at 1; 10 is its manipulation value)
                     impratio=10.0,

@@ -28,12 +28,21 @@ DEPTH_M = 0.003  # its motion.press_depth_m
 
 
 @pytest.mark.parametrize("shape, move", [("bar 1x2", "slide"), ("square 3x3", "slide"), ("L", "turn"),
-                                         ("bar 2x8", "slide")])
+                                         ("bar 2x8", "slide"), ("tile 6x4", "long"), ("bar 2x13", "long")])
 def test_a_pressed_tile_follows_the_pad_without_tipping(shape, move):
     row = trial(SceneConfig.laminate_tiles(), SHAPES[shape], move, PRESS_N, DEPTH_M)
     assert row["outcome"] == "reached"
     assert row["max_tilt_deg"] < 5.0, row
     assert row["error_mm"] < 1.0 and abs(row["yaw_error_deg"]) < 1.0, row
+
+
+def test_a_coarser_physics_step_lets_a_pressed_tile_creep_behind_the_pad():
+    """The control for the long slides above: at 0.5 ms the same 6 x 4 tile ends mm behind the pad
+    (MuJoCo's numerical slip, which walked the pad off long bars in the loop)."""
+    import dataclasses
+    row = trial(dataclasses.replace(SceneConfig.laminate_tiles(), timestep=0.0005), SHAPES["tile 6x4"], "long",
+                PRESS_N, DEPTH_M)
+    assert row["error_mm"] > 2.0, row
 
 
 def test_the_laminate_preset_is_a_real_table():
