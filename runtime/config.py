@@ -124,6 +124,12 @@ class MotionSettings(Schema):
     # episode's push limit (README, "Rigid-body sweeps").
     sweep_clearance_m: float | None = Field(None, ge=0, le=0.002, description="m a pushed body's rigid sweep must "
                                             "keep from other bodies and walls; null: no sweep check")
+    # The camera is 0.12 m above the pad: 0.27 m above the table here, clear of the SR300's 0.2 m
+    # minimum range over 3 cm walls. From there the yaw of tiles of 1 to 4 cells is measured to 0.6 deg
+    # (median; p95 2.4) where from home it is 2.7 (p95 6.4): ``tests/bench_close_look.py``.
+    close_look_height_m: float = Field(0.15, ge=0.05, le=0.5, description="m, base frame: the pad's height for "
+                                       "a close look from straight above objects that a look left unconfirmed "
+                                       "at their targets (the camera is higher by the mount)")
     relook_offset_m: float = Field(0.05, ge=0, le=0.1, description="m: a failed look is retried from home moved this far "
                                    "(toward what it missed, else 8 directions in turn)")
 

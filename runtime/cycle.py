@@ -254,6 +254,14 @@ class RearrangementCycle:
         within the tolerance; otherwise a correction, or the end, not reached, naming each object
         that is not at its target (the planner has nothing left to do on the grid)."""
         assert check is not None, "a good look was taken"
+        doubtful = [e.index for e in check.errors if not e.within(self.tolerance)]
+        if doubtful and not check.done:
+            closer = self.observer.confirm_closer(doubtful)
+            if isinstance(closer, Refused):
+                return Next(Phase.FAULT, closer.reason, closer.failure)
+            if closer:
+                check = self._final()
+                assert check is not None
         if check.done:
             return Next(Phase.DONE, f"every object is within the tolerance of its target after {self.counts.pushes} "
                                     f"pushes ({check.worst()})")

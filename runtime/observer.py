@@ -271,6 +271,54 @@ class Observer:
                 out.append(np.asarray(xy, dtype=float))
         return out[:CLOSER_VIEWS]
 
+    def confirm_closer(self, objects: list[int]) -> bool | Refused:
+        """Look at ``objects`` (each on its target cell, its estimate not confirmed within the
+        tolerance: a small top's yaw is barely measurable from home) from straight above at
+        ``motion.close_look_height_m``, at most ``CLOSER_VIEWS`` views, and perceive the last look's
+        frame fused with them. When the fused look agrees with the layout (every grid pose the
+        same: nothing moved, the arm only moved in the air), its sharper continuous poses replace
+        the look's and True is returned; else nothing changes (False)."""
+        if self._frame is None or self.layout is None or self.continuous is None or not objects:
+            return False
+        points: list[np.ndarray] = []
+        for i in objects:
+            c = self.continuous[i]
+            xy = self.expected_xy([i]) if c is None else self.p.workspace.grid_to_base(np.array([c.x_m, c.y_m, 0.0]))[:2]
+            if all(np.linalg.norm(xy - q) > SAME_VIEW_M for q in points):
+                points.append(np.asarray(xy, dtype=float))
+        motion = self.config.motion
+        views = []
+        for xy in points[:CLOSER_VIEWS]:
+            path = self.mover.first_acceptable([look_above_path(motion, xy, self.p.camera_in_pad_xy,
+                                                                motion.close_look_height_m)])
+            if path is None:
+                continue
+            moved = self.mover.move(path, checked=True)
+            if isinstance(moved, Refused):
+                return moved
+            if moved.reached:
+                frame = self.p.camera.read()
+                t_base_cam = self.p.camera_pose(self.p.arm.state().q)
+                self.log.depth(frame, t_base_cam)
+                views.append((frame, t_base_cam))
+        self.counts.close_looks += len(views)
+        if not views:
+            return False
+        t0 = time.perf_counter()
+        fused = self.p.perceiver.perceive(*self._frame, prior=_prior(self.layout), extra_views=views)
+        self.log.add_time("perceive", time.perf_counter() - t0)
+        if fused.layout is None or not fused.ok:
+            return False
+        poses = [pose(o.pose) for o in fused.objects]
+        continuous = [o.continuous for o in fused.objects]
+        order = identity_order(interchangeable_groups(fused), poses, self.layout)
+        poses, continuous = [poses[j] for j in order], [continuous[j] for j in order]
+        if not all(same_pose(seen, want, fused.objects[j].equivalent_rotations)
+                   for seen, want, j in zip(poses, self.layout, order)):
+            return False
+        self.continuous = continuous
+        return True
+
     def _settle_doubts(self, result: PerceptionResult, reference: list[Pose] | None) -> PerceptionResult:
         """Blocking doubts the cycle can settle itself, when the layout is otherwise complete:
         a split of touching objects perception was unsure of, when its best split is the one the

@@ -267,10 +267,12 @@ def look_path(motion: MotionSettings, attempt: int, toward_xy: np.ndarray | None
     return [Waypoint(pad_target((pad_xy[0], pad_xy[1], home[2]), yaw), motion.travel_speed, motion.acceleration)]
 
 
-def look_above_path(motion: MotionSettings, xy: np.ndarray, camera_in_pad_xy: tuple[float, float]) -> list[Waypoint]:
-    """Put the camera straight above ``xy`` (base frame) at looking height: nothing standing beside
-    a low object hides it from there. Of the four quarter-turn yaws, the one whose pad position is
-    nearest home (and within reach, ``LOOK_MAX_RADIUS_M``)."""
+def look_above_path(motion: MotionSettings, xy: np.ndarray, camera_in_pad_xy: tuple[float, float],
+                    height_m: float | None = None) -> list[Waypoint]:
+    """Put the camera straight above ``xy`` (base frame) at looking height (the pad at ``height_m``
+    where given: a close look): nothing standing beside a low object hides it from there. Of the
+    four quarter-turn yaws, the one whose pad position is nearest home (and within reach,
+    ``LOOK_MAX_RADIUS_M``)."""
     home = np.asarray(motion.home_position_m, dtype=float)
     best: tuple[float, np.ndarray, float] | None = None  # (cost, pad xy, yaw)
     for k in range(4):
@@ -287,7 +289,8 @@ def look_above_path(motion: MotionSettings, xy: np.ndarray, camera_in_pad_xy: tu
         pad = pad * min(1.0, LOOK_MAX_RADIUS_M / max(float(np.linalg.norm(pad)), 1e-9))
         best = (0.0, pad, motion.home_yaw_rad)
     _, pad, yaw = best
-    return [Waypoint(pad_target((pad[0], pad[1], home[2]), yaw), motion.travel_speed, motion.acceleration)]
+    z = home[2] if height_m is None else height_m
+    return [Waypoint(pad_target((pad[0], pad[1], z), yaw), motion.travel_speed, motion.acceleration)]
 
 
 def path_with_margin(world, state, obj: int, primitive: int) -> np.ndarray:

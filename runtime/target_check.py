@@ -102,7 +102,12 @@ class TargetError:
             return (f"{self.name} is not confirmed: its pose is uncertain by {self.sigma_xy_m * 1e3:.1f} mm and "
                     f"{self.sigma_yaw_deg:.1f} deg ({tolerance.text()})")
         where = "off its target" if self.on_target_cell else "off its target (not on its target cell)"
-        return f"{self.name} is {self.off_by()} {where} ({tolerance.text()})"
+        unsure = ""
+        assert self.position_m is not None and self.yaw_deg is not None
+        if (self.on_target_cell and self.position_m <= tolerance.position_m
+                and self.yaw_deg <= self.yaw_tolerance(tolerance)):  # within, but not by its uncertainty's margin
+            unsure = f", uncertain by {self.sigma_xy_m * 1e3:.1f} mm and {self.sigma_yaw_deg:.1f} deg"
+        return f"{self.name} is {self.off_by()} {where}{unsure} ({tolerance.text()})"
 
     def to_json(self, tolerance: Tolerance) -> dict[str, Any]:
         return {"object": self.index, "name": self.name, "on_target_cell": self.on_target_cell,

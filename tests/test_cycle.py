@@ -645,6 +645,52 @@ def test_an_estimate_more_uncertain_than_the_tolerance_does_not_confirm(checker)
     assert "not confirmed: its pose is uncertain by 2.5 mm" in result.reason
 
 
+def _sharper_when_close(world, perceiver, close_sigma=(0.0002, 0.3), disagree: bool = False) -> list[int]:
+    """The perceiver's estimates get ``close_sigma`` when views from close above are fused (a
+    small top's yaw, barely measurable from home, is measured there); ``disagree``: those fused
+    looks put object 0 a cell off. Returns the frames fused per such call."""
+    original, fused = perceiver.perceive, []
+
+    def perceive(frame, T, prior=None, extra_views=()):
+        if not extra_views:
+            return original(frame, T, prior, extra_views)
+        fused.append(1 + len(extra_views))
+        home_sigma, world.sigma = world.sigma, close_sigma
+        try:
+            res = original(frame, T, prior, extra_views)
+        finally:
+            world.sigma = home_sigma
+        if disagree:
+            x, y, r = res.objects[0].pose
+            res = replace(res, objects=(replace(res.objects[0], pose=(x + 1, y, r)),) + tuple(res.objects[1:]))
+        return res
+
+    perceiver.perceive = perceive
+    return fused
+
+
+def test_objects_unconfirmed_from_home_are_looked_at_from_close_above_then_done(checker):
+    cycle, world, arm, perceiver, _ = make_cycle(checker)
+    world.sigma = (0.0002, 4.0)  # from home every yaw is uncertain by 4 deg: 2 sigma exceeds the tolerance
+    fused = _sharper_when_close(world, perceiver)
+    result = cycle.run()
+    assert result.outcome is Outcome.SOLVED and result.failure is None
+    assert fused and cycle.counts.close_looks >= 1
+    close_z = RuntimeConfig().motion.close_look_height_m
+    assert any(len(p) == 1 and p[0].T_base_tcp[2, 3] == pytest.approx(close_z) for p in arm.paths)
+    assert not any(c.primitive == "correct" for c in result.cycles)  # nothing was off: only uncertain
+
+
+def test_a_close_look_that_contradicts_the_layout_is_not_taken(checker):
+    cycle, world, _, perceiver, _ = make_cycle(checker)
+    world.sigma = (0.0002, 4.0)
+    fused = _sharper_when_close(world, perceiver, disagree=True)
+    result = cycle.run()
+    assert fused and Phase.DONE not in _phases(cycle)
+    assert result.outcome is Outcome.NOT_REACHED
+    assert "object 0 is 0.0 mm and 0.0 deg off its target, uncertain by 0.2 mm and 4.0 deg" in result.reason
+
+
 def test_a_half_cell_error_is_corrected_with_one_short_push_then_done(checker):
     cycle, world, arm, _, _ = make_cycle(checker)
     world.sub_cell = {1: (0.0, 0.0021, 0.0), 2: (0.0, 0.0, 8.0)}  # 2.1 mm beside; turned 8 deg
