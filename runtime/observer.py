@@ -240,9 +240,24 @@ class Observer:
         blocking = [d for d in result.diagnostics if d.blocking]
         if any(d.kind not in CLOSER_SETTLES for d in blocking) or not (blocking or result.look_at):
             return result
+        views = self._views_above(self._closer_points(result))
+        if isinstance(views, Refused):
+            return views
+        if not views or self._frame is None:
+            return result
+        t0 = time.perf_counter()
+        fused = self.p.perceiver.perceive(*self._frame, prior=_prior(reference), extra_views=views)
+        self.log.add_time("perceive", time.perf_counter() - t0)
+        return fused
+
+    def _views_above(self, points: list[np.ndarray], height_m: float | None = None
+                     ) -> list[tuple[DepthFrame, np.ndarray]] | Refused:
+        """A frame (and its camera pose) from straight above each of ``points`` (base xy) the path
+        check lets the arm reach, the pad at ``height_m`` (None: looking height); each recorded."""
         views = []
-        for xy in self._closer_points(result):
-            path = self.mover.first_acceptable([look_above_path(self.config.motion, xy, self.p.camera_in_pad_xy)])
+        for xy in points:
+            path = self.mover.first_acceptable([look_above_path(self.config.motion, xy, self.p.camera_in_pad_xy,
+                                                                height_m)])
             if path is None:
                 continue
             moved = self.mover.move(path, checked=True)
@@ -253,12 +268,7 @@ class Observer:
                 t_base_cam = self.p.camera_pose(self.p.arm.state().q)
                 self.log.depth(frame, t_base_cam)
                 views.append((frame, t_base_cam))
-        if not views or self._frame is None:
-            return result
-        t0 = time.perf_counter()
-        fused = self.p.perceiver.perceive(*self._frame, prior=_prior(reference), extra_views=views)
-        self.log.add_time("perceive", time.perf_counter() - t0)
-        return fused
+        return views
 
     def _closer_points(self, result: PerceptionResult) -> list[np.ndarray]:
         """Base-frame xy to look at from above: where each missing object was expected, then the points
@@ -286,21 +296,9 @@ class Observer:
             xy = self.expected_xy([i]) if c is None else self.p.workspace.grid_to_base(np.array([c.x_m, c.y_m, 0.0]))[:2]
             if all(np.linalg.norm(xy - q) > SAME_VIEW_M for q in points):
                 points.append(np.asarray(xy, dtype=float))
-        motion = self.config.motion
-        views = []
-        for xy in points[:CLOSER_VIEWS]:
-            path = self.mover.first_acceptable([look_above_path(motion, xy, self.p.camera_in_pad_xy,
-                                                                motion.close_look_height_m)])
-            if path is None:
-                continue
-            moved = self.mover.move(path, checked=True)
-            if isinstance(moved, Refused):
-                return moved
-            if moved.reached:
-                frame = self.p.camera.read()
-                t_base_cam = self.p.camera_pose(self.p.arm.state().q)
-                self.log.depth(frame, t_base_cam)
-                views.append((frame, t_base_cam))
+        views = self._views_above(points[:CLOSER_VIEWS], self.config.motion.close_look_height_m)
+        if isinstance(views, Refused):
+            return views
         self.counts.close_looks += len(views)
         if not views:
             return False
