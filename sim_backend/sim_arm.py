@@ -91,6 +91,12 @@ class SimArmConfig:
     # here keeps a push that went wrong far below the 60 N contact limit (the UR's TCP force
     # estimate serves the same check at the workcell).
     press_side_force_n: float = 10.0
+    # A stop (stop(), a lost press) decelerates as the workcell backend's stopL does
+    # (``UrRtdeArmConfig.stop_deceleration``): the pad's speed at this many m/s^2 and its turn at as
+    # many rad/s^2 (URScript reads a tool acceleration as rad/s^2 for rotations). Holding the joints
+    # at once instead stopped a pad turning at 0.8 rad/s within a tick: 12 Nm at the wrist, a
+    # protective stop of the sim's own making.
+    stop_deceleration: float = 1.0
     torque_limits: tuple[float, ...] = UR3_TORQUE_LIMITS_NM
 
 
@@ -210,6 +216,43 @@ class SimArm(Arm):
         d, i = self.cell.data, self.cell.index
         d.ctrl[i.actuator_ids] = d.qpos[i.arm_qpos_adr]
 
+    def _brake(self, substeps: int) -> str | None:
+        """Decelerate to rest along the way the arm was moving (every joint's speed ramped down
+        together, over the time ``stop_deceleration`` gives the pad's speed and turn), then hold;
+        the safety checks run every tick. Returns why the controller stopped it meanwhile, if it did."""
+        m, d, i = self.cell.model, self.cell.data, self.cell.index
+        dt = m.opt.timestep * substeps
+        qd = d.qvel[i.arm_dof_adr].copy()
+        jac_p, jac_r = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_jacSite(m, d, jac_p, jac_r, i.pad_site_id)
+        v = float(np.linalg.norm(jac_p[:, i.arm_dof_adr] @ qd))
+        w = float(np.linalg.norm(jac_r[:, i.arm_dof_adr] @ qd))
+        ticks = int(np.ceil(max(v, w) / self.config.stop_deceleration / dt))
+        q_ref = d.qpos[i.arm_qpos_adr].copy()
+        for k in range(ticks):
+            qd_ref = qd * (1.0 - (k + 1) / ticks)
+            q_ref = q_ref + qd_ref * dt
+            d.ctrl[i.actuator_ids] = q_ref + (self._kv / self._kp) * qd_ref
+            for _ in range(substeps):
+                mujoco.mj_step(m, d)
+            trip = self._safety_trip()
+            if trip is not None:
+                self._protective_stop = True
+                self._hold()
+                return trip
+        self._hold()
+        return None
+
+    def _stopped(self, outcome: MoveOutcome, reason: str, substeps: int, t_wall: float, done: int,
+                 errors_sq: list[float]) -> MoveResult:
+        """A stop that is not the controller's: brake (see :meth:`_brake`), then report ``outcome``,
+        or the protective stop that braking ran into."""
+        trip = self._brake(substeps)
+        if trip is not None:
+            return self._result(MoveOutcome.PROTECTIVE_STOP, f"{trip} (while stopping: {reason})", t_wall, done,
+                                errors_sq)
+        return self._result(outcome, reason, t_wall, done, errors_sq)
+
     def move_path(self, waypoints: list[Waypoint]) -> MoveResult:
         self._require()
         t_wall = time.perf_counter()
@@ -275,26 +318,24 @@ class SimArm(Arm):
                 elif stroke >= self.config.press_held_m:
                     held = True
                 elif held and stroke <= self.config.press_lost_m:
-                    self._hold()
-                    return self._result(MoveOutcome.PRESS_LOST, f"the pad lost the pressed top (its plunger back out to "
-                                        f"{stroke * 1e3:.1f} mm while pressing): stopped", t_wall, done, errors_sq)
+                    return self._stopped(MoveOutcome.PRESS_LOST, f"the pad lost the pressed top (its plunger back out "
+                                         f"to {stroke * 1e3:.1f} mm while pressing): stopped", substeps, t_wall, done,
+                                         errors_sq)
                 pad_force = self._pad_force()  # once a tick: the press check and the safety check share it
                 if force > self.cell.config.plunger_hold_force:
                     side = float(np.linalg.norm(pad_force[:2]))
                     if side > self.config.press_side_force_n:
-                        self._hold()
-                        return self._result(MoveOutcome.PRESS_LOST, f"the pressing pad met {side:.0f} N of sideways "
-                                            "resistance (a jammed part's side, or a wall): stopped", t_wall, done,
-                                            errors_sq)
+                        return self._stopped(MoveOutcome.PRESS_LOST, f"the pressing pad met {side:.0f} N of sideways "
+                                             "resistance (a jammed part's side, or a wall): stopped", substeps, t_wall,
+                                             done, errors_sq)
                 trip = self._safety_trip(pad_force)
                 if trip is not None:
                     self._protective_stop = True
                     self._hold()
                     return self._result(MoveOutcome.PROTECTIVE_STOP, trip, t_wall, done, errors_sq)
                 if self._stop.is_set():
-                    self._hold()
                     self._stop.clear()
-                    return self._result(MoveOutcome.STOPPED, "stop() was called", t_wall, done, errors_sq)
+                    return self._stopped(MoveOutcome.STOPPED, "stop() was called", substeps, t_wall, done, errors_sq)
             if tick < n_ticks:
                 errors_sq.append(float(np.sum((measured - target[:3, 3]) ** 2)))
             if tick % trace_every == 0:

@@ -157,6 +157,34 @@ def test_push_into_a_wall_at_speed_is_a_protective_stop_not_a_tunnel():
     assert t[0, 3] + half <= wall_x + 0.0015, "the object went into or through the wall (beyond soft-contact give)"
 
 
+def test_a_stop_mid_turn_brakes_the_wrist_within_its_torque_and_the_next_move_runs():
+    """A pad turning at full speed (0.8 rad/s) when stopped: held at once, the wrist's servo took
+    12 Nm in the next move's first tick (a protective stop, seen going home after a lost press);
+    braked as stopL does, the wrist stays within its torque and the next move runs."""
+    cell = _cell([BOX], [(20, 20, 0)])
+    d, i = cell.data, cell.index
+    with SimArm(cell) as arm:
+        above = object_pose_in_base(cell.workspace, BOX, (20, 20, 0))[:3, 3] + (0, 0, 0.01)
+        assert arm.move_path([Waypoint(pad_target(above, 0.0), 0.1, 0.5)]).outcome is MoveOutcome.REACHED
+        ticks, wrist = {"n": 0}, {"speed": 0.0, "torque": 0.0}
+        pad_force = arm._pad_force
+
+        def watch():
+            ticks["n"] += 1
+            if ticks["n"] == 1000:  # 2 s into a 3 rad turn: at full speed
+                wrist["speed"] = abs(float(d.qvel[i.arm_dof_adr][5]))
+                arm.stop()
+            wrist["torque"] = max(wrist["torque"], abs(float(d.actuator_force[i.actuator_ids][5])))
+            return pad_force()
+
+        arm._pad_force = watch
+        assert arm.move_path([Waypoint(pad_target(above, 3.0), 0.1, 0.5)]).outcome is MoveOutcome.STOPPED
+        lift = arm.move_path([Waypoint(pad_target(above + (0, 0, 0.04), 3.0), 0.1, 0.5)])
+        assert wrist["speed"] > 0.7
+        assert lift.outcome is MoveOutcome.REACHED and arm.state().safety.ok, lift.reason
+        assert wrist["torque"] < 5.0, wrist
+
+
 def test_unreachable_or_unsafe_paths_are_rejected_before_motion():
     cell = _cell([BOX], [(20, 20, 0)])
     with SimArm(cell) as arm:
