@@ -99,7 +99,7 @@ class RearrangementCycle:
         self.observer = Observer(parts, config, self.world, self.mover, self.log, self.counts)
         sweep = None if config.motion.sweep_clearance_m is None else \
             SweepChecker(parts.problem, parts.workspace.cell_size, config.motion.sweep_clearance_m)
-        self.chooser = PushChooser(self.world, parts.planner, self.log, sweep)
+        self.chooser = PushChooser(self.world, parts.planner, self.log, sweep, self.mover.checked_push_path)
         self._action: PlannedPush | None = None
         self._correction: Correction | None = None  # a corrective push PLAN hands to EXECUTE
         self._last_push: LastPush | None = None  # the planner's last push, until VERIFY has judged it
@@ -354,7 +354,9 @@ class RearrangementCycle:
         assert layout is not None, "PLAN follows a good look"
         chosen = self.chooser.choose(layout, pushes, self.observer.continuous)
         if isinstance(chosen, NoPush):
-            return Next(Phase.FAULT, chosen.reason, Failure.SWEEP_BLOCKED if chosen.sweep_blocked else Failure.PLANNER)
+            failure = Failure.PATH_REFUSED if chosen.out_of_reach else \
+                Failure.SWEEP_BLOCKED if chosen.sweep_blocked else Failure.PLANNER
+            return Next(Phase.FAULT, chosen.reason, failure)
         self._action = chosen
         return Next(Phase.EXECUTE, f"push {chosen.name} {chosen.primitive} ({len(chosen.path) - 1} cells)")
 
@@ -375,7 +377,10 @@ class RearrangementCycle:
         a = self._action
         assert a is not None, "EXECUTE follows PLAN"
         continuous = self.observer.continuous
-        push, checked = self.mover.push_path(a.obj, a.path, None if continuous is None else continuous[a.obj])
+        if a.arm_path is not None:  # checked when chosen, from here
+            push, checked = a.arm_path, True
+        else:
+            push, checked = self.mover.push_path(a.obj, a.path, None if continuous is None else continuous[a.obj])
         record = CycleRecord(self.machine.cycle, a.obj, a.name, a.primitive, len(a.path) - 1, "")
         self.log.action(record, np.asarray(a.path), push.pressed_track_base)
         predicted = a.predicted.poses.copy()

@@ -118,6 +118,20 @@ class Mover:
         return self._first_of([plan_push(self.p.workspace, shape, grid_path, self.p.object_height, self.motion,
                                          extra_yaw=turns * np.pi / 2, start=start) for turns in WRIST_YAW_TURNS])
 
+    def checked_push_path(self, obj: int, grid_path: np.ndarray, start: ContinuousPose | None
+                          ) -> tuple[PushPath, str | None]:
+        """:meth:`push_path`, with why the path check refuses it from where the arm is (None: it
+        passes): the planner's choice is refused, not the session faulted, when the arm cannot make it."""
+        push, checked = self.push_path(obj, grid_path, start)
+        if checked:
+            return push, None
+        state = self.p.arm.state()
+        try:
+            self.p.checker.check(push.waypoints, state.T_base_tcp, state.q)
+        except PathRejected as exc:
+            return push, str(exc)
+        return push, None
+
     def correction_path(self, obj: int, start: ContinuousPose, goal: ContinuousPose) -> tuple[PushPath, bool]:
         """A corrective press-slip from the continuous pose ``start`` to ``goal``, as :meth:`push_path`."""
         shape = self.p.problem.shapes[obj]

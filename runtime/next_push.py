@@ -3,24 +3,33 @@
 The planner is asked from the state the grid world builds from what was seen, with the session's
 history added (the layouts already planned from, the objects that have been at their target, the
 pushes so far), so a closed loop plans as one episode would. A choice the grid world calls illegal
-is refused here, before any path is made for the arm.
+is refused here, before any path is made for the arm. A push none of whose candidate paths the
+arm can make (its rigid-body sweep runs into something, or the path check refuses the press-slip:
+out of reach, outside the workspace) is refused too, and the planner is asked for its next-best,
+that push masked out of its choice.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from npmo.calibration.continuous_pose import ContinuousPose
 from npmo.policies.grid_world import GridState, GridWorld, Primitive
 from npmo.policies.planners.base import Planner
 
-from .push_path import candidate_paths, press_point
+from .push_path import PushPath, candidate_paths, press_point
 from .session_log import CycleLog, Pose
 from .sweep_check import SweepChecker
 
-MAX_REFUSED = 8  # pushes refused for their sweep before the planner is no longer asked again
+MAX_REFUSED = 8  # pushes refused (sweep, reach) before the planner is no longer asked again
+# (obj, grid path, its body's continuous pose or None) -> the arm's press-slip for it, and why the
+# path check refuses it (None: it passes)
+ArmPath = Callable[[int, np.ndarray, ContinuousPose | None], tuple[PushPath, str | None]]
+REACH_REFUSAL = "the arm's path check refuses its press-slip"
 
 
 @dataclass(frozen=True)
@@ -31,6 +40,7 @@ class PlannedPush:
     prim: int
     path: np.ndarray  # (k, 3) grid poses, the start included: k - 1 cells
     predicted: GridState  # the state after the push, as the grid world predicts it
+    arm_path: PushPath | None = None  # the press-slip the path check passed (None: no arm check was asked for)
 
 
 @dataclass(frozen=True)
@@ -39,11 +49,13 @@ class NoPush:
 
     reason: str
     sweep_blocked: bool = False  # every push the planner offered would sweep into something
+    out_of_reach: bool = False  # ... or the arm's path check refused its press-slip
 
 
 class PushChooser:
-    def __init__(self, world: GridWorld, planner: Planner, log: CycleLog, sweep: SweepChecker | None = None):
-        self.world, self.planner, self.log, self.sweep = world, planner, log, sweep
+    def __init__(self, world: GridWorld, planner: Planner, log: CycleLog, sweep: SweepChecker | None = None,
+                 arm_path: ArmPath | None = None):
+        self.world, self.planner, self.log, self.sweep, self.arm_path = world, planner, log, sweep, arm_path
         self.refusals: list[str] = []  # why pushes were refused for their sweep, over the session
         self._seen: set[bytes] = set()  # layouts planned from (the planner's repetition check)
         self._arrived = np.zeros(world.n, dtype=bool)  # objects that have been at their target
@@ -85,8 +97,8 @@ class PushChooser:
             self.log.add_time("plan", time.perf_counter() - t0)
             if action is None:
                 if refused:
-                    return NoPush(f"every push the planner offered would sweep into something: {'; '.join(refused)}",
-                                  sweep_blocked=True)
+                    return self._all_refused(f"every push the planner offered was refused: {'; '.join(refused)}",
+                                             refused)
                 blocked = self.world.infeasible_objects()
                 why = (f"{', '.join(names[i] for i in blocked)} cannot reach the target even alone"
                        if blocked else "no legal push leads on")
@@ -94,32 +106,43 @@ class PushChooser:
             obj, prim = int(action[0]), int(action[1])
             primitive = Primitive(prim).name.lower()
             if (obj, prim) in state.refused:
-                return NoPush(f"the planner offered a push refused for its sweep again ({names[obj]}, {primitive})",
-                              sweep_blocked=True)
+                return self._all_refused(f"the planner offered a refused push again ({names[obj]}, {primitive})",
+                                         refused)
             predicted = state.copy()
             if not self.world.step(predicted, obj, prim).legal:
                 return NoPush(f"the planner chose an illegal push ({names[obj]}, {primitive})")
             t0 = time.perf_counter()
-            path, hit = self._clear_path(state, obj, prim, layout, continuous)
-            self.log.add_time("plan", time.perf_counter() - t0)  # the sweep check is part of deciding
+            path, arm_path, why = self._clear_path(state, obj, prim, layout, continuous)
+            self.log.add_time("plan", time.perf_counter() - t0)  # the sweep and path checks are part of deciding
             if path is not None:
-                return PlannedPush(obj, names[obj], primitive, prim, path, predicted)
-            refused.append(f"{names[obj]} {primitive}: {hit}")
+                return PlannedPush(obj, names[obj], primitive, prim, path, predicted, arm_path)
+            refused.append(f"{names[obj]} {primitive}: {why}")
             self.refusals.append(refused[-1])
             state.refused = state.refused | {(obj, prim)}
             if len(refused) >= MAX_REFUSED:
-                return NoPush(f"{len(refused)} pushes refused for their sweep: {'; '.join(refused)}", sweep_blocked=True)
+                return self._all_refused(f"{len(refused)} pushes refused: {'; '.join(refused)}", refused)
 
-    def _clear_path(self, state, obj: int, prim: int, layout, continuous) -> tuple[np.ndarray | None, str]:
-        """The first candidate path whose sweep is clear, or None and what the last one hit."""
-        paths = candidate_paths(self.world, state, obj, prim)
-        if self.sweep is None:
-            return next(paths), ""
-        uv = press_point(self.world.problem.shapes[obj], self.sweep.c)
-        hit = None
-        for path in paths:
-            hit = self.sweep.first_hit(obj, path, uv, layout, continuous)
-            if hit is None:
-                return path, ""
-        assert hit is not None
-        return None, hit.describe(self.world.problem.names[obj])
+    def _all_refused(self, reason: str, refused: list[str]) -> NoPush:
+        out_of_reach = any(REACH_REFUSAL in r for r in refused)
+        return NoPush(reason, sweep_blocked=not out_of_reach, out_of_reach=out_of_reach)
+
+    def _clear_path(self, state, obj: int, prim: int, layout, continuous
+                    ) -> tuple[np.ndarray | None, PushPath | None, str]:
+        """The first candidate path whose sweep is clear and whose press-slip the arm's path check
+        passes (that press-slip with it), or None and why the last candidate was refused."""
+        name = self.world.problem.names[obj]
+        uv = press_point(self.world.problem.shapes[obj], self.world.problem.cell_size)
+        why = ""
+        for path in candidate_paths(self.world, state, obj, prim):
+            if self.sweep is not None:
+                hit = self.sweep.first_hit(obj, path, uv, layout, continuous)
+                if hit is not None:
+                    why = hit.describe(name)
+                    continue
+            if self.arm_path is None:
+                return path, None, ""
+            arm_path, rejected = self.arm_path(obj, path, None if continuous is None else continuous[obj])
+            if rejected is None:
+                return path, arm_path, ""
+            why = f"{REACH_REFUSAL}: {rejected}"
+        return None, None, why

@@ -400,11 +400,12 @@ def test_blind_perception_looks_again_from_other_viewpoints_then_recovers_then_f
     assert Phase.RECOVER in _phases(cycle)
 
 
-def test_a_path_the_checker_refuses_is_a_fault_and_never_reaches_the_arm(checker):
+def test_pushes_the_checker_refuses_are_refused_until_a_fault_and_never_reach_the_arm(checker):
     tight = SafetyLimits(workspace_min=(0.15, -0.30, 0.05), workspace_max=(0.58, 0.30, 0.40))  # no pressing allowed
     cycle, world, arm, _, _ = make_cycle(PathChecker(tight), RuntimeConfig().replace(safety=tight))
     result = cycle.run()
-    assert result.outcome is Outcome.FAULT and "path refused before motion" in result.reason
+    assert result.outcome is Outcome.FAULT and "the arm's path check refuses its press-slip" in result.reason
+    assert "leaves the workspace box" in result.reason
     assert result.failure is Failure.PATH_REFUSED
     assert result.pushes == 0
     assert all(w.T_base_tcp[2, 3] >= 0.05 for p in arm.paths for w in p), "a refused path reached the arm"

@@ -94,7 +94,28 @@ def test_when_every_offered_push_sweeps_into_something_the_session_is_told_why()
     chooser = PushChooser(world, Scripted(world, [turn]), Log(), SweepChecker(BAR_BESIDE_SQUARE, CELL, 0.0002))
     chosen = chooser.choose(list(BAR_BESIDE_SQUARE.initial), 0)
     assert isinstance(chosen, NoPush) and chosen.sweep_blocked
-    assert chosen.reason.startswith("every push the planner offered would sweep into something: object 0 astar")
+    assert chosen.reason.startswith("every push the planner offered was refused: object 0 astar: object 0 would sweep")
+
+
+def test_a_push_the_arm_cannot_make_is_refused_and_the_next_best_is_taken():
+    """The arm's path check refuses object 0's press-slip (out of reach, say): the planner is asked
+    again with it masked out, object 1's push is taken with the press-slip that passed; with every
+    offered push out of reach the session is told why (``out_of_reach``), not faulted mid-motion."""
+    world = GridWorld(BAR_BESIDE_SQUARE)
+    turn, away = (0, int(Primitive.ASTAR)), (1, int(Primitive.ASTAR))
+    checked: list[int] = []
+
+    def arm_path(obj, path, start):
+        checked.append(obj)
+        return f"press-slip of {obj}", ("waypoint 3: [0.49, 0.08, 0.00] m is not reachable" if obj == 0 else None)
+
+    planner = Scripted(world, [turn, away])
+    chosen = PushChooser(world, planner, Log(), arm_path=arm_path).choose(list(BAR_BESIDE_SQUARE.initial), 0)
+    assert isinstance(chosen, PlannedPush) and (chosen.obj, chosen.prim) == away
+    assert chosen.arm_path == "press-slip of 1" and planner.asked == [set(), {turn}]
+    assert checked.count(0) >= 1  # every candidate path of object 0 was tried first
+    alone = PushChooser(world, Scripted(world, [turn]), Log(), arm_path=arm_path).choose(list(BAR_BESIDE_SQUARE.initial), 0)
+    assert isinstance(alone, NoPush) and alone.out_of_reach and "is not reachable" in alone.reason
 
 
 def test_a_refused_push_is_dropped_by_the_next_move():
