@@ -400,7 +400,7 @@ class RearrangementCycle:
         if result.trace is not None:
             self.log.motion(push.positions, result.trace)
         self.counts.pushes += 1
-        self.observer.predicted = predicted
+        self.observer.predicted, self.observer.pushed = predicted, record.object
         self.log.pending = record
         if result.outcome is MoveOutcome.PRESS_LOST:  # nothing wrong with the arm: lift, look, plan again
             self._close_cycle(record)

@@ -24,7 +24,7 @@ from typing import cast
 
 import numpy as np
 
-from npmo.calibration.continuous_pose import ContinuousPose
+from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose, pose_error
 from npmo.calibration.workspace import object_pose_in_base
 from npmo.drivers.types import DepthFrame, MoveResult
 from npmo.perception.result import DiagnosticKind, PerceptionResult
@@ -45,6 +45,13 @@ CLOSER_SETTLES = frozenset({DiagnosticKind.MISSING, DiagnosticKind.MERGED, Diagn
 CLOSER_VIEWS = 3  # views from above per look at most
 SAME_VIEW_M = 0.03  # points nearer than this are seen by one view from above
 RELOOK_CANDIDATES = 8  # viewpoints of the relook pattern offered to the path check after a failed look
+# An object the last push did not move, seen a cell or a rotation bin beside its expected pose while
+# its body lies this near that pose, was nudged (a neighbour's push brushed it, or it sits where
+# the cells round either way): it keeps its expected grid pose, and its continuous pose says where
+# it is. Counted as a mismatch, each such nudge took the cycle nearer its fault limit, and a layout
+# of 20 objects has a few every push.
+NUDGE_CELLS = 0.6
+NUDGE_DEG = 9.0
 
 
 @dataclass(frozen=True)
@@ -131,6 +138,7 @@ class Observer:
         self._missing_xy: np.ndarray | None = None  # where the objects a failed look missed were expected
         self._frame: tuple[DepthFrame, np.ndarray] | None = None  # the last frame read from where the arm was, and its pose
         self._target_grid = world.state_from_poses(parts.problem.target).grid.copy()
+        self.pushed: int | None = None  # the object the last push moved (with ``predicted``)
 
     def reference(self) -> list[Pose] | None:
         """Where the objects should be: the plan's prediction, else the last layout seen."""
@@ -356,15 +364,43 @@ class Observer:
         mismatch = None
         if self.predicted is not None and reference is not None:
             wrong = []
+            nudged = []
             for i, (seen, want) in enumerate(zip(poses, reference)):
                 if same_pose(seen, want, result.objects[i].equivalent_rotations):
                     # indistinguishable rotations: keep the planned one (the continuous pose stays as
                     # seen: it is compared with the target modulo the shape's symmetry)
                     poses[i] = want
                     continue
+                if i != self.pushed and self._nudged(i, seen, want, continuous[i]):
+                    nudged.append((i, seen))
+                    poses[i] = want
+                    continue
                 wrong.append(f"{self.p.problem.names[i]} at {list(seen)}, predicted {list(want)}")
+            if nudged and not self._valid(poses):  # the expected cells are taken now: take what was seen
+                for i, seen in nudged:
+                    poses[i] = seen
+                    wrong.append(f"{self.p.problem.names[i]} at {list(seen)}, predicted {list(reference[i])}")
+                nudged = []
+            self.counts.nudges += len(nudged)
             if wrong:
                 mismatch = "; ".join(wrong)
         self.layout, self.continuous = poses, continuous
-        self.predicted = None
+        self.predicted, self.pushed = None, None
         return Seen(poses, mismatch, continuous)
+
+    def _nudged(self, i: int, seen: Pose, want: Pose, body: ContinuousPose | None) -> bool:
+        """Object ``i`` seen at ``seen``, a cell or a bin beside ``want``, with its body within
+        ``NUDGE_CELLS`` and ``NUDGE_DEG`` of ``want``'s (see ``NUDGE_CELLS``)."""
+        if body is None or max(abs(seen[0] - want[0]), abs(seen[1] - want[1])) > 1 \
+                or (seen[2] - want[2]) % ROTATION_BINS not in (0, 1, ROTATION_BINS - 1):
+            return False
+        shape, cell = self.p.problem.shapes[i], self.p.workspace.cell_size
+        distance, turn = pose_error(shape, body, of_grid_pose(shape, want, cell))
+        return distance <= NUDGE_CELLS * cell and turn <= NUDGE_DEG
+
+    def _valid(self, poses: list[Pose]) -> bool:
+        try:
+            self.world.state_from_poses(poses)
+        except ProblemError:
+            return False
+        return True

@@ -101,6 +101,7 @@ class SessionCounts:
     failed_looks: int = 0  # in a row, since the last good look (reset when the cycle recovers)
     doubts_settled: int = 0  # blocking perception doubts the cycle settled itself (see observer.settle_doubts)
     relooks: int = 0  # viewpoints offered after failed looks, over the session (the pattern goes on)
+    nudges: int = 0  # objects seen a cell or bin beside their expected pose, kept there (observer.NUDGE_CELLS)
     close_looks: int = 0  # views from close above objects unconfirmed at their targets (observer.confirm_closer)
 
 

@@ -349,6 +349,28 @@ def test_a_push_that_stops_short_by_less_than_a_cell_is_corrected_not_counted_as
     assert any(c.primitive == "correct" and c.name == name for c in result.cycles)
 
 
+@pytest.mark.parametrize("body_off_m, nudge", [(-0.0025, True), (0.0, False)])
+def test_a_neighbour_nudged_less_than_a_cell_keeps_its_pose_and_is_no_mismatch(checker, body_off_m, nudge):
+    """After the first push a neighbour is seen one cell along x: its body 2.0 mm from its expected
+    pose (brushed, or where the cells round either way) keeps that pose, no mismatch; its body on
+    the new cell's centre (4.5 mm off, a real bump) is a mismatch as before."""
+    cycle, world, arm, perceiver, _ = make_cycle(checker)
+    bumped: list[int] = []
+
+    def bump_a_neighbour(push) -> bool:
+        j = next(k for k in range(len(PROBLEM.shapes)) if k != push.obj)
+        bumped.append(j)
+        world.disturb = {world.pushes: (j, 1, 0, 0)}  # rounded a cell along x
+        world.sub_cell[j] = (body_off_m, 0.0, 0.0)
+        return True
+
+    disturb_once(cycle, bump_a_neighbour)
+    result = cycle.run()
+    assert bumped
+    assert (result.mismatches == 0) is nudge, result.mismatches
+    assert (cycle.counts.nudges >= 1) is nudge
+
+
 def test_a_press_that_lost_its_top_goes_home_looks_again_and_does_not_count_as_a_recovery(checker):
     cycle, world, arm, perceiver, _ = make_cycle(checker)
     arm.outcomes = {1: MoveOutcome.PRESS_LOST}  # move 0 is home, move 1 the first push
