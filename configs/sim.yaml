@@ -67,6 +67,8 @@ motion:
   sweep_clearance_m: null        # m a pushed body's rigid sweep (turns included, true size) keeps from other
                                  # bodies and walls, in [0, 0.002]; a push that sweeps closer is not executed; null: no
                                  # check (the default: see the README's "Rigid-body sweeps")
+  close_look_height_m: 0.15      # m, base frame: the pad's height for a close look from straight above objects a look
+                                 # left unconfirmed at their targets (the camera 0.12 m higher), in [0.05, 0.5]
   relook_offset_m: 0.05          # m: a failed look is retried from home moved this far, toward where the missed object was
                                  # expected (else 8 directions in turn), in [0, 0.1]
 
