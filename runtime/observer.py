@@ -322,8 +322,21 @@ class Observer:
         if not all(same_pose(seen, want, fused.objects[j].equivalent_rotations)
                    for seen, want, j in zip(poses, self.layout, order)):
             return False
-        self.continuous = continuous
+        # per object the sharper of the two estimates of one still scene (a top at a close view's
+        # edge, seen obliquely, can come out less certain than from home)
+        self.continuous = [self._sharper(old, new) for old, new in zip(self.continuous, continuous)]
         return True
+
+    def _sharper(self, a: ContinuousPose | None, b: ContinuousPose | None) -> ContinuousPose | None:
+        """Of two estimates of one body, the one less uncertain relative to the target tolerance."""
+        if a is None or b is None:
+            return a or b
+        p = self.config.perception
+
+        def doubt(c: ContinuousPose) -> float:
+            return max(c.sigma_xy_m * 1e3 / p.target_tolerance_mm, c.sigma_yaw_deg / p.target_tolerance_deg)
+
+        return b
 
     def _settle_doubts(self, result: PerceptionResult, reference: list[Pose] | None) -> PerceptionResult:
         """Blocking doubts the cycle can settle itself, when the layout is otherwise complete:

@@ -714,6 +714,17 @@ def test_a_close_look_that_contradicts_the_layout_is_not_taken(checker):
     assert "object 0 is 0.0 mm and 0.0 deg off its target, uncertain by 0.2 mm and 4.0 deg" in result.reason
 
 
+def test_a_close_look_less_certain_than_the_look_leaves_the_estimates_as_they_were(checker):
+    """Per object the sharper estimate is kept: a top seen obliquely at a close view's edge can
+    come out less certain than from home (a 4.5 mm cube at 31 deg where home said 6)."""
+    cycle, world, _, perceiver, _ = make_cycle(checker)
+    world.sigma = (0.0002, 4.0)
+    fused = _sharper_when_close(world, perceiver, close_sigma=(0.0002, 30.0))
+    result = cycle.run()
+    assert fused and result.outcome is Outcome.NOT_REACHED
+    assert "uncertain by 0.2 mm and 4.0 deg" in result.reason and "30.0 deg" not in result.reason
+
+
 def test_a_half_cell_error_is_corrected_with_one_short_push_then_done(checker):
     cycle, world, arm, _, _ = make_cycle(checker)
     world.sub_cell = {1: (0.0, 0.0021, 0.0), 2: (0.0, 0.0, 8.0)}  # 2.1 mm beside; turned 8 deg
