@@ -336,7 +336,7 @@ class Observer:
         def doubt(c: ContinuousPose) -> float:
             return max(c.sigma_xy_m * 1e3 / p.target_tolerance_mm, c.sigma_yaw_deg / p.target_tolerance_deg)
 
-        return b
+        return b if doubt(b) <= doubt(a) else a
 
     def _settle_doubts(self, result: PerceptionResult, reference: list[Pose] | None) -> PerceptionResult:
         """Blocking doubts the cycle can settle itself, when the layout is otherwise complete:

@@ -21,7 +21,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
-from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose, pose_error, signed_turn_deg
+from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose, pose_error, rounded, signed_turn_deg
+from npmo.policies.footprint import footprint_cells
 from npmo.policies.problem import Problem
 
 from .config import PerceptionSettings
@@ -53,12 +54,15 @@ class TargetError:
 
     index: int
     name: str
-    on_target_cell: bool  # its grid pose is the target's
+    on_target_cell: bool  # its pose covers the target's cells (its continuous pose rounded, where known)
     position_m: float | None  # body centre to the target's (None: no continuous pose)
     yaw_deg: float | None  # modulo the shape's symmetry
     sigma_xy_m: float = 0.0  # the estimate's one-sigma uncertainty (0 for ground truth)
     sigma_yaw_deg: float = 0.0
     radius_m: float = 0.0  # the body's bounding circle (0: unknown; the yaw tolerance is then the configured one)
+    # the layout's grid pose is the target's (the planner is done with it), whatever the continuous
+    # pose rounds to; ``on_target_cell`` is where the continuous pose rounds, when there is one
+    grid_at_target: bool | None = None
 
     def yaw_tolerance(self, tolerance: Tolerance) -> float:
         """The configured yaw tolerance, or, for a small body, the turn that moves none of its points
@@ -67,6 +71,10 @@ class TargetError:
         if self.radius_m <= 0:
             return tolerance.yaw_deg
         return max(tolerance.yaw_deg, math.degrees(SMALL_TURN_SHARE * tolerance.position_m / self.radius_m))
+
+    @property
+    def at_target_in_grid(self) -> bool:
+        return self.on_target_cell if self.grid_at_target is None else self.grid_at_target
 
     @property
     def known(self) -> bool:
@@ -127,9 +135,14 @@ def target_error(problem: Problem, index: int, grid_pose: Sequence[int], continu
     if continuous is None:
         return TargetError(index, name, on_cell, None, None)
     shape = problem.shapes[index]
+    # on the target's cell where the body is: its continuous pose rounded (the layout may keep a
+    # nudged object on its expected pose, and a small body's yaw tolerance passes half a bin), on
+    # the target's cells at any turn that covers them (a symmetric body); ground truth rounds so too
+    cells = sorted(footprint_cells(shape, *rounded(shape, continuous, cell_size)))
+    rounds_on = cells == sorted(footprint_cells(shape, *want))
     position, yaw = pose_error(shape, continuous, of_grid_pose(shape, (want[0], want[1], want[2]), cell_size))
-    return TargetError(index, name, on_cell, position, yaw, continuous.sigma_xy_m, continuous.sigma_yaw_deg,
-                       body_radius_m(shape, cell_size))
+    return TargetError(index, name, rounds_on, position, yaw, continuous.sigma_xy_m, continuous.sigma_yaw_deg,
+                       body_radius_m(shape, cell_size), grid_at_target=on_cell)
 
 
 def body_radius_m(shape, cell_size: float) -> float:
@@ -156,9 +169,11 @@ class TargetCheck:
         return all(e.on_target_cell for e in self.errors)
 
     def off_sub_cell(self) -> list[TargetError]:
-        """Objects confirmed on their target's cell but off it beyond the tolerance: less than a
-        cell off (what a corrective push would fix)."""
-        return [e for e in self.errors if e.on_target_cell and e.confirmed(self.tolerance) and not e.within(self.tolerance)]
+        """Objects at their target's grid pose in the layout, confirmed, but off it beyond the
+        tolerance: less than a cell off (what a corrective push would fix), their continuous pose
+        perhaps rounding to the next cell or bin."""
+        return [e for e in self.errors if e.at_target_in_grid and e.confirmed(self.tolerance)
+                and not e.within(self.tolerance)]
 
     def unconfirmed(self) -> list[TargetError]:
         return [e for e in self.errors if not e.confirmed(self.tolerance)]
@@ -170,7 +185,7 @@ class TargetCheck:
     def worst(self, on_target_cell_only: bool = True) -> str:
         """How far off the objects (on their target cells) are: ``worst 1.2 mm, 0.8 deg``, with the
         count of those without a sub-cell pose; empty when there are none."""
-        rows = [e for e in self.errors if e.on_target_cell or not on_target_cell_only]
+        rows = [e for e in self.errors if e.at_target_in_grid or not on_target_cell_only]
         known = [e for e in rows if e.position_m is not None and e.yaw_deg is not None]
         parts = []
         if known:

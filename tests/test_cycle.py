@@ -607,7 +607,9 @@ def test_a_grid_layout_at_target_with_an_object_2_3_mm_off_is_not_done_and_names
     _never_done(cycle)
     assert result.outcome is Outcome.NOT_REACHED and not result.solved
     assert result.failure is Failure.NOT_REACHED
-    assert "object 1 is 2.3 mm and 0.0 deg off its target (tolerance 2 mm, 3 deg)" in result.reason
+    # 2.3 mm is past half a cell: the body rounds onto the next cell, whatever the layout keeps
+    assert "object 1 is 2.3 mm and 0.0 deg off its target (not on its target cell) (tolerance 2 mm, 3 deg)" \
+        in result.reason
     assert "object 0" not in result.reason and "object 2" not in result.reason
     errors = {e["name"]: e for e in result.to_json()["final_errors"]}
     assert errors["object 1"]["position_error_mm"] == pytest.approx(2.3) and not errors["object 1"]["within_tolerance"]
@@ -723,6 +725,20 @@ def test_a_close_look_less_certain_than_the_look_leaves_the_estimates_as_they_we
     result = cycle.run()
     assert fused and result.outcome is Outcome.NOT_REACHED
     assert "uncertain by 0.2 mm and 4.0 deg" in result.reason and "30.0 deg" not in result.reason
+
+
+def test_a_small_body_turned_past_half_a_bin_on_its_target_cell_is_corrected_not_done(checker):
+    """A 1 x 2 tile's yaw tolerance is 11 deg (a turn that moves its corners 1 mm), but turned 8.3
+    deg it rounds onto the next rotation bin: ground truth has it off its target cell, so DONE on
+    the layout's cell (which keeps it on its target) would be wrong (MuJoCo: 10 objects seed 14).
+    It is corrected first."""
+    tile = Problem(shapes=[((0, 0), (1, 0)), SHAPES[2]], initial=[(10, 10, 0), (50, 50, 0)],
+                   target=[(30, 40, 0), (20, 20, 0)])
+    cycle, world, _, _, _ = make_cycle(checker, problem=tile)
+    world.sub_cell = {0: (0.0, 0.0, 8.3)}
+    result = cycle.run()
+    assert result.outcome is Outcome.SOLVED
+    assert [c.name for c in result.cycles if c.primitive == "correct"] == ["object 0"]
 
 
 def test_a_half_cell_error_is_corrected_with_one_short_push_then_done(checker):
