@@ -6,7 +6,7 @@ its target when its continuous pose (:class:`~npmo.calibration.continuous_pose.C
 the grid frame) lies within ``perception.target_tolerance_mm`` of the target's body centre and
 within ``perception.target_tolerance_deg`` of its yaw, modulo the shape's symmetry (for a small
 body, within the turn that moves none of its points more than half the position tolerance, if that
-is more: ``TargetError.yaw_tolerance``). An estimate
+is more, up to half a rotation bin: ``TargetError.yaw_tolerance``). An estimate
 without a continuous pose, or whose one-sigma uncertainty is larger than the tolerance, cannot
 confirm that: it is *not confirmed*, and DONE is never declared on it.
 
@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
-from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose, pose_error, rounded, signed_turn_deg
+from npmo.calibration.continuous_pose import BIN_DEG, ContinuousPose, of_grid_pose, pose_error, rounded, signed_turn_deg
 from npmo.policies.footprint import footprint_cells
 from npmo.policies.problem import Problem
 
@@ -67,10 +67,13 @@ class TargetError:
     def yaw_tolerance(self, tolerance: Tolerance) -> float:
         """The configured yaw tolerance, or, for a small body, the turn that moves none of its points
         more than half the position tolerance (a 4.5 mm cube turned 18 deg moves its corners 1 mm):
-        turns below that are not worth a push, and a camera cannot measure them on so small a top."""
+        turns below that are not worth a push, and a camera cannot measure them on so small a top.
+        Never more than half a rotation bin: a body turned further rounds onto the next bin, off its
+        target's cells (with the estimate's margin, the cycle and ground truth then agree)."""
         if self.radius_m <= 0:
             return tolerance.yaw_deg
-        return max(tolerance.yaw_deg, math.degrees(SMALL_TURN_SHARE * tolerance.position_m / self.radius_m))
+        small = math.degrees(SMALL_TURN_SHARE * tolerance.position_m / self.radius_m)
+        return max(tolerance.yaw_deg, min(small, BIN_DEG / 2))
 
     @property
     def at_target_in_grid(self) -> bool:

@@ -728,10 +728,10 @@ def test_a_close_look_less_certain_than_the_look_leaves_the_estimates_as_they_we
 
 
 def test_a_small_body_turned_past_half_a_bin_on_its_target_cell_is_corrected_not_done(checker):
-    """A 1 x 2 tile's yaw tolerance is 11 deg (a turn that moves its corners 1 mm), but turned 8.3
-    deg it rounds onto the next rotation bin: ground truth has it off its target cell, so DONE on
-    the layout's cell (which keeps it on its target) would be wrong (MuJoCo: 10 objects seed 14).
-    It is corrected first."""
+    """A 1 x 2 tile turned 8.3 deg moves its corners under 1 mm (11 deg would), but it rounds onto
+    the next rotation bin: ground truth has it off its target cell, so DONE on the layout's cell
+    (which keeps it on its target) would be wrong (MuJoCo: 10 objects seed 14). Its yaw tolerance
+    stops at half a bin, and it is corrected first."""
     tile = Problem(shapes=[((0, 0), (1, 0)), SHAPES[2]], initial=[(10, 10, 0), (50, 50, 0)],
                    target=[(30, 40, 0), (20, 20, 0)])
     cycle, world, _, _, _ = make_cycle(checker, problem=tile)
@@ -739,6 +739,17 @@ def test_a_small_body_turned_past_half_a_bin_on_its_target_cell_is_corrected_not
     result = cycle.run()
     assert result.outcome is Outcome.SOLVED
     assert [c.name for c in result.cycles if c.primitive == "correct"] == ["object 0"]
+
+
+def test_a_small_bodys_yaw_tolerance_stops_at_half_a_bin():
+    from npmo.runtime.target_check import Tolerance, body_radius_m, target_error
+
+    tile = Problem(shapes=[((0, 0), (1, 0)), ((0, 0),)], initial=[(10, 10, 0), (20, 20, 0)],
+                   target=[(10, 10, 0), (20, 20, 0)])
+    tol = Tolerance(0.002, 3.0)
+    for i in range(2):  # a 1 x 2 tile, a 4.5 mm cube: their corners' turn allows 11 and 18 deg
+        e = target_error(tile, i, (10, 10, 0) if i == 0 else (20, 20, 0), ContinuousPose(0.0, 0.0, 0.0), 0.0045)
+        assert body_radius_m(tile.shapes[i], 0.0045) < 0.0052 and e.yaw_tolerance(tol) == 7.5
 
 
 def test_a_half_cell_error_is_corrected_with_one_short_push_then_done(checker):
