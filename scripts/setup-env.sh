@@ -1,8 +1,13 @@
 # Sourced by the README's commands: creates or updates the virtual environment and sets the
 # environment variables npmo needs. Idempotent; reinstalls only when pyproject.toml changed.
-set -euo pipefail
+# The scripts that source it fail fast (errexit, nounset, pipefail); an interactive shell that
+# sources it keeps its own options, and a failed set-up returns instead of closing it.
+[[ $- == *i* ]] || set -euo pipefail
 NPMO_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 export NPMO_ROOT
+VENV="$NPMO_ROOT/.venv"
+_npmo_install() (
+set -euo pipefail
 PY="${NPMO_PYTHON:-python3.11}"
 command -v "$PY" >/dev/null 2>&1 || PY=python3
 if ! "$PY" -c 'import sys; assert sys.version_info[:2] == (3, 11)' 2>/dev/null; then
@@ -22,7 +27,6 @@ if [ -n "$missing" ]; then
   echo "npmo: installing Debian packages:$missing" >&2
   apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing >/dev/null
 fi
-VENV="$NPMO_ROOT/.venv"
 STAMP="$VENV/.npmo-installed"
 WANT="$(cat "$NPMO_ROOT/pyproject.toml" | sha256sum | cut -d' ' -f1)"
 if [ ! -x "$VENV/bin/python" ]; then
@@ -35,6 +39,13 @@ if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$WANT" ]; then
   "$VENV/bin/python" -c 'import npmo.policies, numba, yaml, gymnasium, mujoco, placo, pinocchio, open3d, cv2, scipy, rerun, rtde_control, rtde_receive' || { echo "npmo: dependency install failed" >&2; exit 1; }
   echo "$WANT" > "$STAMP"
 fi
+)
+if ! _npmo_install; then
+  unset -f _npmo_install
+  echo "npmo: set-up failed (see above)" >&2
+  return 1 2>/dev/null || exit 1
+fi
+unset -f _npmo_install
 export PATH="$VENV/bin:$PATH"
 # Compiled kernels are cached beside the sources; planners use one CPU thread by design.
 export NUMBA_NUM_THREADS="${NUMBA_NUM_THREADS:-1}"
