@@ -6,7 +6,8 @@ its target when its continuous pose (:class:`~npmo.calibration.continuous_pose.C
 the grid frame) lies within ``perception.target_tolerance_mm`` of the target's body centre and
 within ``perception.target_tolerance_deg`` of its yaw, modulo the shape's symmetry (for a small
 body, within the turn that moves none of its points more than half the position tolerance, if that
-is more, up to half a rotation bin: ``TargetError.yaw_tolerance``). An estimate
+is more, up to half a rotation bin where the next bin covers other cells:
+``TargetError.yaw_tolerance``). An estimate
 without a continuous pose, or whose one-sigma uncertainty is larger than the tolerance, cannot
 confirm that: it is *not confirmed*, and DONE is never declared on it.
 
@@ -22,7 +23,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from npmo.calibration.continuous_pose import BIN_DEG, ContinuousPose, of_grid_pose, pose_error, rounded, signed_turn_deg
-from npmo.policies.footprint import footprint_cells
+from npmo.policies.footprint import ROTATION_BINS, footprint_cells
 from npmo.policies.problem import Problem
 
 from .config import PerceptionSettings
@@ -63,17 +64,21 @@ class TargetError:
     # the layout's grid pose is the target's (the planner is done with it), whatever the continuous
     # pose rounds to; ``on_target_cell`` is where the continuous pose rounds, when there is one
     grid_at_target: bool | None = None
+    # its footprint changes a rotation bin either side of the target's (a 1 x 2 tile's does, a
+    # cube's does not): its yaw tolerance then stops at half a bin
+    bin_matters: bool = True
 
     def yaw_tolerance(self, tolerance: Tolerance) -> float:
         """The configured yaw tolerance, or, for a small body, the turn that moves none of its points
         more than half the position tolerance (a 4.5 mm cube turned 18 deg moves its corners 1 mm):
         turns below that are not worth a push, and a camera cannot measure them on so small a top.
-        Never more than half a rotation bin: a body turned further rounds onto the next bin, off its
-        target's cells (with the estimate's margin, the cycle and ground truth then agree)."""
+        Never more than half a rotation bin where the next bin covers other cells: a body turned
+        further rounds onto it, off its target's cells (with the estimate's margin, the cycle and
+        ground truth then agree)."""
         if self.radius_m <= 0:
             return tolerance.yaw_deg
         small = math.degrees(SMALL_TURN_SHARE * tolerance.position_m / self.radius_m)
-        return max(tolerance.yaw_deg, min(small, BIN_DEG / 2))
+        return max(tolerance.yaw_deg, min(small, BIN_DEG / 2) if self.bin_matters else small)
 
     @property
     def at_target_in_grid(self) -> bool:
@@ -142,10 +147,13 @@ def target_error(problem: Problem, index: int, grid_pose: Sequence[int], continu
     # nudged object on its expected pose, and a small body's yaw tolerance passes half a bin), on
     # the target's cells at any turn that covers them (a symmetric body); ground truth rounds so too
     cells = sorted(footprint_cells(shape, *rounded(shape, continuous, cell_size)))
-    rounds_on = cells == sorted(footprint_cells(shape, *want))
+    target_cells = sorted(footprint_cells(shape, *want))
+    rounds_on = cells == target_cells
+    bin_matters = any(sorted(footprint_cells(shape, want[0], want[1], (want[2] + d) % ROTATION_BINS)) != target_cells
+                      for d in (-1, 1))
     position, yaw = pose_error(shape, continuous, of_grid_pose(shape, (want[0], want[1], want[2]), cell_size))
     return TargetError(index, name, rounds_on, position, yaw, continuous.sigma_xy_m, continuous.sigma_yaw_deg,
-                       body_radius_m(shape, cell_size), grid_at_target=on_cell)
+                       body_radius_m(shape, cell_size), grid_at_target=on_cell, bin_matters=bin_matters)
 
 
 def body_radius_m(shape, cell_size: float) -> float:

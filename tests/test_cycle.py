@@ -747,9 +747,12 @@ def test_a_small_bodys_yaw_tolerance_stops_at_half_a_bin():
     tile = Problem(shapes=[((0, 0), (1, 0)), ((0, 0),)], initial=[(10, 10, 0), (20, 20, 0)],
                    target=[(10, 10, 0), (20, 20, 0)])
     tol = Tolerance(0.002, 3.0)
-    for i in range(2):  # a 1 x 2 tile, a 4.5 mm cube: their corners' turn allows 11 and 18 deg
-        e = target_error(tile, i, (10, 10, 0) if i == 0 else (20, 20, 0), ContinuousPose(0.0, 0.0, 0.0), 0.0045)
-        assert body_radius_m(tile.shapes[i], 0.0045) < 0.0052 and e.yaw_tolerance(tol) == 7.5
+    # a 1 x 2 tile's corners allow 11 deg, but the next bin covers other cells: 7.5; a 4.5 mm
+    # cube's allow 18 deg, and every bin covers its one cell: 18
+    for i, want in ((0, 7.5), (1, 18.0)):
+        e = target_error(tile, i, tile.target[i], ContinuousPose(0.0, 0.0, 0.0), 0.0045)
+        assert body_radius_m(tile.shapes[i], 0.0045) < 0.0052
+        assert e.yaw_tolerance(tol) == pytest.approx(want, abs=0.1), (i, e.yaw_tolerance(tol))
 
 
 def test_a_half_cell_error_is_corrected_with_one_short_push_then_done(checker):

@@ -116,8 +116,8 @@ def test_mujocos_ground_truth_of_a_scene_built_at_its_targets_is_within_toleranc
 
 def test_a_small_body_may_turn_as_far_as_moves_its_points_half_the_position_tolerance():
     """The yaw tolerance of a body is the configured one (3 deg) or the turn that moves none of its
-    points more than 1 mm (half of 2 mm), whichever is more, up to half a rotation bin (7.5 deg,
-    past which the body rounds onto the next bin): 18 deg, so 7.5, for a 4.5 mm cube, 4 deg for
+    points more than 1 mm (half of 2 mm), whichever is more, up to half a rotation bin where the
+    next bin covers other cells: 18 deg for a 4.5 mm cube (every bin covers its cell), 4 deg for
     the 6x2 bar, 3 deg for anything longer than 38 mm."""
     from npmo.runtime.target_check import Tolerance, target_error
     from npmo.calibration.continuous_pose import of_grid_pose
@@ -125,7 +125,7 @@ def test_a_small_body_may_turn_as_far_as_moves_its_points_half_the_position_tole
     tolerance = Tolerance(0.002, 3.0)
     cube = Problem(shapes=[rect(1, 1), rect(6, 2), rect(12, 1)], initial=[(5, 5, 0), (20, 20, 0), (30, 40, 0)],
                    target=[(5, 5, 0), (20, 20, 0), (30, 40, 0)])
-    for i, turn, within in ((0, 7.0, True), (0, 8.0, False), (1, 3.8, True), (1, 4.3, False), (2, 3.2, False)):
+    for i, turn, within in ((0, 15.0, True), (0, 20.0, False), (1, 3.8, True), (1, 4.3, False), (2, 3.2, False)):
         exact = of_grid_pose(cube.shapes[i], cube.target[i], cube.cell_size)
         turned = type(exact)(exact.x_m, exact.y_m, exact.yaw_deg + turn)
         assert target_error(cube, i, cube.target[i], turned, cube.cell_size).within(tolerance) is within, (i, turn)
