@@ -92,11 +92,13 @@ class SimArmConfig:
     # estimate serves the same check at the workcell).
     press_side_force_n: float = 10.0
     # A stop (stop(), a lost press) decelerates as the workcell backend's stopL does
-    # (``UrRtdeArmConfig.stop_deceleration``): the pad's speed at this many m/s^2 and its turn at as
-    # many rad/s^2 (URScript reads a tool acceleration as rad/s^2 for rotations). Holding the joints
-    # at once instead stopped a pad turning at 0.8 rad/s within a tick: 12 Nm at the wrist, a
-    # protective stop of the sim's own making.
+    # (``UrRtdeArmConfig.stop_deceleration``): the pad's speed at this many m/s^2; its turn at
+    # ``stop_angular_deceleration`` rad/s^2. Holding the joints at once instead stopped a pad
+    # turning at 0.8 rad/s within a tick: 12 Nm at the wrist, a protective stop of the sim's own
+    # making. The turn is stopped within 0.1 s (under 2 Nm at the wrist): braked at 1 rad/s^2
+    # over 0.8 s, the pad, still sliding, ran into a part's side at 120 N (20 objects seed 10).
     stop_deceleration: float = 1.0
+    stop_angular_deceleration: float = 10.0
     torque_limits: tuple[float, ...] = UR3_TORQUE_LIMITS_NM
 
 
@@ -218,7 +220,7 @@ class SimArm(Arm):
 
     def _brake(self, substeps: int) -> str | None:
         """Decelerate to rest along the way the arm was moving (every joint's speed ramped down
-        together, over the time ``stop_deceleration`` gives the pad's speed and turn), then hold;
+        together, over the time the stop decelerations give the pad's speed and turn), then hold;
         the safety checks run every tick. Returns why the controller stopped it meanwhile, if it did."""
         m, d, i = self.cell.model, self.cell.data, self.cell.index
         dt = m.opt.timestep * substeps
@@ -227,7 +229,7 @@ class SimArm(Arm):
         mujoco.mj_jacSite(m, d, jac_p, jac_r, i.pad_site_id)
         v = float(np.linalg.norm(jac_p[:, i.arm_dof_adr] @ qd))
         w = float(np.linalg.norm(jac_r[:, i.arm_dof_adr] @ qd))
-        ticks = int(np.ceil(max(v, w) / self.config.stop_deceleration / dt))
+        ticks = int(np.ceil(max(v / self.config.stop_deceleration, w / self.config.stop_angular_deceleration) / dt))
         q_ref = d.qpos[i.arm_qpos_adr].copy()
         for k in range(ticks):
             qd_ref = qd * (1.0 - (k + 1) / ticks)
