@@ -114,23 +114,28 @@ class Mover:
         known: :func:`plan_push`) and whether it passed the path check: the first of the wrist's yaw
         turns (``WRIST_YAW_TURNS``) the check accepts. When none passes, the first is returned
         unchecked (the check before motion then refuses it, naming why)."""
+        return self._first_of(self._push_variants(obj, grid_path, start))
+
+    def _push_variants(self, obj: int, grid_path: np.ndarray, start: ContinuousPose | None) -> list[PushPath]:
+        """The press-slip for ``grid_path`` at each of the wrist's yaw turns (``WRIST_YAW_TURNS``)."""
         shape = self.p.problem.shapes[obj]
-        return self._first_of([plan_push(self.p.workspace, shape, grid_path, self.p.object_height, self.motion,
-                                         extra_yaw=turns * np.pi / 2, start=start) for turns in WRIST_YAW_TURNS])
+        return [plan_push(self.p.workspace, shape, grid_path, self.p.object_height, self.motion,
+                          extra_yaw=turns * np.pi / 2, start=start) for turns in WRIST_YAW_TURNS]
 
     def checked_push_path(self, obj: int, grid_path: np.ndarray, start: ContinuousPose | None
                           ) -> tuple[PushPath, str | None]:
         """:meth:`push_path`, with why the path check refuses it from where the arm is (None: it
         passes): the planner's choice is refused, not the session faulted, when the arm cannot make it."""
-        push, checked = self.push_path(obj, grid_path, start)
-        if checked:
-            return push, None
+        pushes = self._push_variants(obj, grid_path, start)
         state = self.p.arm.state()
-        try:
-            self.p.checker.check(push.waypoints, state.T_base_tcp, state.q)
-        except PathRejected as exc:
-            return push, str(exc)
-        return push, None
+        first_reason: str | None = None
+        for push in pushes:  # each checked once; the first refusal's reason is the one reported
+            try:
+                self.p.checker.check(push.waypoints, state.T_base_tcp, state.q)
+                return push, None
+            except PathRejected as exc:
+                first_reason = first_reason or str(exc)
+        return pushes[0], first_reason
 
     def correction_path(self, obj: int, start: ContinuousPose, goal: ContinuousPose) -> tuple[PushPath, bool]:
         """A corrective press-slip from the continuous pose ``start`` to ``goal``, as :meth:`push_path`."""
