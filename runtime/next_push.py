@@ -91,6 +91,7 @@ class PushChooser:
         self._seen.add(state.layout_key())
         names = self.world.problem.names
         refused: list[str] = []
+        out_of_reach = False  # the arm's path check refused one of the pushes offered
         while True:
             t0 = time.perf_counter()
             action = self.planner.act(state.copy())
@@ -98,7 +99,7 @@ class PushChooser:
             if action is None:
                 if refused:
                     return self._all_refused(f"every push the planner offered was refused: {'; '.join(refused)}",
-                                             refused)
+                                             out_of_reach)
                 blocked = self.world.infeasible_objects()
                 why = (f"{', '.join(names[i] for i in blocked)} cannot reach the target even alone"
                        if blocked else "no legal push leads on")
@@ -107,32 +108,35 @@ class PushChooser:
             primitive = Primitive(prim).name.lower()
             if (obj, prim) in state.refused:
                 return self._all_refused(f"the planner offered a refused push again ({names[obj]}, {primitive})",
-                                         refused)
+                                         out_of_reach)
             predicted = state.copy()
             if not self.world.step(predicted, obj, prim).legal:
                 return NoPush(f"the planner chose an illegal push ({names[obj]}, {primitive})")
             t0 = time.perf_counter()
-            path, arm_path, why = self._clear_path(state, obj, prim, layout, continuous)
+            path, arm_path, why, unreachable = self._clear_path(state, obj, prim, layout, continuous)
             self.log.add_time("plan", time.perf_counter() - t0)  # the sweep and path checks are part of deciding
             if path is not None:
                 return PlannedPush(obj, names[obj], primitive, prim, path, predicted, arm_path)
             refused.append(f"{names[obj]} {primitive}: {why}")
+            out_of_reach = out_of_reach or unreachable
             self.refusals.append(refused[-1])
             state.refused = state.refused | {(obj, prim)}
             if len(refused) >= MAX_REFUSED:
-                return self._all_refused(f"{len(refused)} pushes refused: {'; '.join(refused)}", refused)
+                return self._all_refused(f"{len(refused)} pushes refused: {'; '.join(refused)}", out_of_reach)
 
-    def _all_refused(self, reason: str, refused: list[str]) -> NoPush:
-        out_of_reach = any(REACH_REFUSAL in r for r in refused)
+    @staticmethod
+    def _all_refused(reason: str, out_of_reach: bool) -> NoPush:
+        """Nothing left to push: ``out_of_reach`` when the arm's path check refused any of it."""
         return NoPush(reason, sweep_blocked=not out_of_reach, out_of_reach=out_of_reach)
 
     def _clear_path(self, state, obj: int, prim: int, layout, continuous
-                    ) -> tuple[np.ndarray | None, PushPath | None, str]:
+                    ) -> tuple[np.ndarray | None, PushPath | None, str, bool]:
         """The first candidate path whose sweep is clear and whose press-slip the arm's path check
-        passes (that press-slip with it), or None and why the last candidate was refused."""
+        passes (that press-slip with it), or None, why the last candidate was refused, and whether
+        the path check refused any."""
         name = self.world.problem.names[obj]
         uv = press_point(self.world.problem.shapes[obj], self.world.problem.cell_size)
-        why = ""
+        why, unreachable = "", False
         for path in candidate_paths(self.world, state, obj, prim):
             if self.sweep is not None:
                 hit = self.sweep.first_hit(obj, path, uv, layout, continuous)
@@ -140,9 +144,9 @@ class PushChooser:
                     why = hit.describe(name)
                     continue
             if self.arm_path is None:
-                return path, None, ""
+                return path, None, "", False
             arm_path, rejected = self.arm_path(obj, path, None if continuous is None else continuous[obj])
             if rejected is None:
-                return path, arm_path, ""
-            why = f"{REACH_REFUSAL}: {rejected}"
-        return None, None, why
+                return path, arm_path, "", False
+            why, unreachable = f"{REACH_REFUSAL}: {rejected}", True
+        return None, None, why, unreachable
