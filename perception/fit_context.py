@@ -63,6 +63,15 @@ class FitContext:
         known = classes[(labels == label) & (classes >= 0)]
         return known.size == 0 or int(np.bincount(known).argmax()) == self.scene.colors.object_class[i]
 
+    def color_known_in_cells(self, i: int, labels: np.ndarray, label: int) -> bool:
+        """Do the region ``labels == label``'s top cells have known colour classes, most of them object
+        i's (a positive match, unlike ``color_allows_cells``, which an unknown colour passes)?"""
+        classes = self.segmentation.cell_classes
+        if classes is None:
+            return False
+        known = classes[(labels == label) & (classes >= 0)]
+        return known.size > 0 and int(np.bincount(known).argmax()) == self.scene.colors.object_class[i]
+
     def unobserved_near(self, region: Segment) -> float:
         """Unobserved cells (walls aside) within ``UNOBSERVED_NEAR_CELLS`` of ``region``'s bounding box."""
         x0, y0, x1, y1 = region.bbox

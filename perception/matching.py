@@ -50,6 +50,10 @@ class MatchConfig:
     joint_anchor_candidates: int = 8  # a body with at most this many candidates is an anchor (fits in few places)
     containment: float = 0.8  # inside a residual region: this share of the seen model must be explained
     min_visible: float = 0.4  # and at least this share of the body seen
+    # a region of the object's own colour and area needs only this share: a long bar turned half a
+    # rotation bin (7.5 deg) is off by a cell at its ends in the bin's template (the sub-cell fit
+    # then finds its turn), and nothing else of that colour and size is there to take its place
+    containment_matched: float = 0.0
     rotation_weight: float = 0.25  # cost per rotation bin away from the expected one (prior, else target): decides
     # between bins the camera cannot tell apart (a 1-cell cube turned 15 degrees moves its corners 0.5 mm)
     rotation_cap_bins: int = 2  # that cost stops growing this many bins away
@@ -194,7 +198,10 @@ def assign(costs: np.ndarray, accept: np.ndarray) -> list[tuple[int, int]]:
 
 
 def residual_regions(resid: np.ndarray, cfg: MatchConfig) -> tuple[np.ndarray, list[Segment]]:
-    return components(resid > cfg.residual_min_cell, resid)
+    """What no fit explains, as 8-connected regions: a thin bar turned near 45 deg covers cells that touch
+    only at their corners, and 4-connectivity would cut it into pieces none of which holds it (touching
+    objects are kept apart by the segmentation's 4-connectivity, not here)."""
+    return components(resid > cfg.residual_min_cell, resid, connectivity=8)
 
 
 SUBSET_MAX_OBJECTS = 14  # area_subsets considers the largest this many objects (2^14 subsets)

@@ -51,9 +51,14 @@ def _best_residual_fit(ctx: FitContext, unassigned: list[int], residual: np.ndar
             cells = np.unique(np.floor(region_cells[region.label] + 0.5 - (du, dv)).astype(np.int64), axis=0)
             fit = maps.fit(tpl, i, (0, 0), evidence, labels, region.label, 0.0, cells=cells,
                            rot_pen=ctx.expectation.rotation_penalties[i])
-            gain = -fit.cost  # sum (2 c f - c^2) o over the region
+            # sum (2 c f - c^2) o over the region; the rotation penalty (the prior's tie-break between
+            # bins) is not evidence: with it, a thin bar turned 4 bins (0.5 of its ~7 cells) fell short
+            gain = -(fit.cost - float(ctx.expectation.rotation_penalties[i][fit.r]))
             seen = fit.visible * float((tpl.coverage[fit.r] ** 2).sum())
-            if seen <= 0 or gain < cfg.containment * seen or fit.visible < cfg.min_visible:
+            matched = (ctx.color_known_in_cells(i, region_labels, region.label)
+                       and abs(region.area - ctx.scene.areas[i]) <= cfg.area_tol_frac * ctx.scene.areas[i] + cfg.area_tol_cells)
+            containment = cfg.containment_matched if matched else cfg.containment
+            if seen <= 0 or gain < containment * seen or fit.visible < cfg.min_visible:
                 continue
             fit.region = -1
             distance = ctx.expectation.distance_to_prior(i, fit.x, fit.y)

@@ -4,7 +4,10 @@ A cell is *on top* of something when it was observed and more than ``top_fractio
 points lie higher than the height map's top height. Wall cells (known from the scenario) are
 never part of a segment: what is seen there is the wall. Segments are the 4-connected components
 of the remaining top cells (joined across cells where a top would be hidden behind a wall); objects
-that touch share one segment, which matching splits.
+that touch share one segment, which matching splits. A cell partly on top (above ``EDGE_FRACTION``,
+not above ``top_fraction``) beside exactly one segment belongs to it: a body lying a fraction of a
+cell off the grid covers a row of cells partly, and without them a one-cell bar 0.4 cell off has
+about half its area and matches no object.
 """
 
 from __future__ import annotations
@@ -14,6 +17,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .height_map import HeightMap
+
+EDGE_FRACTION = 0.2  # a cell this much on top, beside one segment, is that segment's edge (see the module)
 
 
 @dataclass(frozen=True)
@@ -50,11 +55,12 @@ def top_cells(hm: HeightMap, walls: np.ndarray, top_fraction: float = 0.5, min_t
     return hm.observed & (hm.top_fraction > top_fraction) & (hm.top >= min_top_points) & ~walls
 
 
-def components(mask: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, list[Segment]]:
-    """4-connected components of ``mask`` with their weighted areas and centroids."""
+def components(mask: np.ndarray, weights: np.ndarray, connectivity: int = 4) -> tuple[np.ndarray, list[Segment]]:
+    """Connected components of ``mask`` (4- or 8-connected) with their weighted areas and centroids."""
     import cv2
 
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=4, ltype=cv2.CV_32S)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=connectivity,
+                                                           ltype=cv2.CV_32S)
     if n <= 1:
         return labels, []
     flat = labels.ravel()
@@ -96,7 +102,7 @@ def segment(hm: HeightMap, walls: np.ndarray, top_fraction: float = 0.5, min_top
     weights = np.where(mask, hm.top_fraction, 0.0)
     if cell_classes is None or not np.any(cell_classes[cells] >= 0):
         labels, segs = components(cells, weights)
-        return Segmentation(labels, tuple(segs), mask, walls)
+        return _with_edge_cells(hm, walls, min_top_points, Segmentation(labels, tuple(segs), mask, walls))
     classes = fill_unknown_classes(np.where(cells, cell_classes, -1), cells)
     labels = np.zeros(cells.shape, dtype=np.int32)
     out: list[Segment] = []
@@ -105,7 +111,43 @@ def segment(hm: HeightMap, walls: np.ndarray, top_fraction: float = 0.5, min_top
         base = len(out)
         labels[part_labels > 0] = part_labels[part_labels > 0] + base
         out += [replace(sg, label=sg.label + base, color_class=int(k)) for sg in part]
-    return Segmentation(labels, tuple(out), mask, walls, classes)
+    return _with_edge_cells(hm, walls, min_top_points, Segmentation(labels, tuple(out), mask, walls, classes))
+
+
+def _with_edge_cells(hm: HeightMap, walls: np.ndarray, min_top_points: int, seg: Segmentation) -> Segmentation:
+    """``seg`` with its segments' edge cells (the module's): cells partly on top whose 4-neighbours in
+    segments are all of one segment join it (never two segments joined), and the segments' areas,
+    centroids, moments and boxes taken again."""
+    if not seg.segments:
+        return seg
+    weak = hm.observed & (hm.top_fraction > EDGE_FRACTION) & (hm.top >= min_top_points) & ~walls & (seg.labels == 0)
+    if not weak.any():
+        return seg
+    padded = np.pad(seg.labels, 1)
+    near = np.stack([padded[:-2, 1:-1], padded[2:, 1:-1], padded[1:-1, :-2], padded[1:-1, 2:]])
+    top = near.max(axis=0)
+    low = np.where(near > 0, near, np.iinfo(np.int32).max).min(axis=0)
+    join = weak & (top > 0) & (top == low)
+    if not join.any():
+        return seg
+    labels = np.where(join, top, seg.labels).astype(np.int32)
+    mask = seg.top_mask | join
+    weights = np.where(mask, hm.top_fraction, 0.0)
+    segments = tuple(_restated(sg, labels, weights) if np.any(join & (labels == sg.label)) else sg for sg in seg.segments)
+    return replace(seg, labels=labels, segments=segments, top_mask=mask)
+
+
+def _restated(sg: Segment, labels: np.ndarray, weights: np.ndarray) -> Segment:
+    """``sg``'s cell count, weighted area, centroid, moments and box over its cells in ``labels``."""
+    xs, ys = np.nonzero(labels == sg.label)
+    w = weights[xs, ys].astype(np.float64)
+    a = max(float(w.sum()), 1e-9)
+    cx, cy = xs + 0.5, ys + 0.5
+    mx, my = float((w * cx).sum() / a), float((w * cy).sum() / a)
+    moments = (float((w * cx * cx).sum() / a - mx * mx), float((w * cy * cy).sum() / a - my * my),
+               float((w * cx * cy).sum() / a - mx * my))
+    return replace(sg, cells=int(xs.size), area=float(w.sum()), centroid=(mx, my),
+                   bbox=(int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max())), moments=moments)
 
 
 def dominant_classes(votes: np.ndarray, min_votes: int = 3, share: float = 0.6) -> np.ndarray:

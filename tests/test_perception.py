@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import replace
 
@@ -406,3 +407,69 @@ def test_touching_bodies_turned_either_side_of_a_bin_boundary_round_apart():
     apart = without_overlaps(scene, naive, [a, b], c)
     assert not overlapping(scene, apart).any() and apart != naive
     assert without_overlaps(scene, [(20, 20, 0), (30, 30, 0)], [a, b], c) == [(20, 20, 0), (30, 30, 0)]
+
+
+def _laminate_look(shapes, poses_mm_deg, prior, seed: int = 3, expect: bool = True):
+    """Perceive 5 mm tiles on the laminate table placed at continuous poses (mm, mm, deg; grid frame),
+    RGB-D from home, with ``prior`` (grid poses; the scenario's initial layout) as the expected layout
+    (``expect``; else none, a session's first look); returns (result, truth)."""
+    from npmo.calibration.continuous_pose import ContinuousPose
+
+    config = SceneConfig.laminate_tiles()
+    n = len(shapes)
+    p = Problem(shapes=shapes, initial=list(prior), target=[(32, 12 + 24 * k, 0) for k in range(n)])
+    cell = SimWorkcell.build(p, config=config)
+    cell.place_objects([ContinuousPose(x * 1e-3, y * 1e-3, yaw) for x, y, yaw in poses_mm_deg])
+    with SimDepthCamera(cell, noise=DepthNoise(), seed=seed, color=True) as cam:
+        frame = cam.read()
+    t_base_cam = CameraPoseFromArm(cell.config.T_tool0_camera)(cell.index.arm_q(cell.data))
+    perceiver = Perceiver(p, cell.workspace, PerceptionConfig.for_object_height(config.object_height, config.wall_height))
+    return perceiver.perceive(frame, t_base_cam, list(prior) if expect else None), cell.ground_truth()
+
+
+def _centre_mm(shape, pose, dx_mm: float = 0.0, dy_mm: float = 0.0, yaw: float = 0.0):
+    """The body centre of ``shape`` at grid pose ``pose`` (rotation 0), moved and turned (mm, mm, deg)."""
+    from npmo.calibration.continuous_pose import of_grid_pose
+
+    c = of_grid_pose(shape, pose, 0.0045)
+    return c.x_m * 1e3 + dx_mm, c.y_m * 1e3 + dy_mm, yaw % 360
+
+
+def _assert_found_near_truth(result, truth, obj: int, mm: float = 1.0, deg: float = 2.0) -> None:
+    got, true = result.objects[obj].continuous, truth.objects[obj].continuous
+    assert result.objects[obj].pose is not None and got is not None, [d.message for d in result.diagnostics]
+    assert math.hypot(got.x_m - true.x_m, got.y_m - true.y_m) < mm * 1e-3
+    assert abs((got.yaw_deg - true.yaw_deg + 180) % 360 - 180) < deg
+    assert not result.of_kind(DiagnosticKind.MISSING) and not result.of_kind(DiagnosticKind.UNEXPECTED_BLOB)
+
+
+def test_a_thin_bar_knocked_to_56_degrees_is_found_where_it_went():
+    """A 1 x 9 bar knocked out of its expected pose and turned 56 deg covers cells that touch only at
+    their corners: what no fit explains is one 8-connected region, not two blobs of 3 cells, and the
+    prior's rotation tie-break does not count against the region's evidence."""
+    shapes = [rect(1, 9), rect(4, 4)]
+    prior = [(47, 26, 0), (20, 40, 0)]
+    result, truth = _laminate_look(shapes, [(239.6, 109.9, 55.9), (99.0, 189.0, 0.0)], prior)
+    _assert_found_near_truth(result, truth, 0)
+
+
+def test_a_long_bar_a_fraction_of_a_cell_off_its_row_is_one_segment_of_its_area():
+    """A 23 x 1 bar 0.4 cell off its row covers two rows of cells, one of them less than half: those
+    partly covered cells are its segment's edge, so the segment has the bar's area (a first look: no
+    expected layout to fall back on)."""
+    shapes = [rect(23, 1), rect(3, 3)]
+    prior = [(30, 44, 0), (10, 10, 0)]
+    result, truth = _laminate_look(shapes, [_centre_mm(shapes[0], prior[0], 0.0, -0.4 * 4.5),
+                                            _centre_mm(shapes[1], prior[1])], prior, expect=False)
+    _assert_found_near_truth(result, truth, 0)
+
+
+def test_a_long_bar_turned_half_a_rotation_bin_is_found_in_its_own_colour():
+    """A 15 x 1 bar turned 7 deg (half way between bins): the bin's template is off a cell at its
+    ends, but a region of the bar's colour and area is the bar, and the sub-cell fit finds its turn (a
+    first look: no expected layout to fall back on)."""
+    shapes = [rect(15, 1), rect(2, 2)]
+    prior = [(20, 33, 0), (40, 40, 0)]
+    result, truth = _laminate_look(shapes, [_centre_mm(shapes[0], prior[0], 0.0, 0.0, -7.0),
+                                            _centre_mm(shapes[1], prior[1])], prior, expect=False)
+    _assert_found_near_truth(result, truth, 0)
