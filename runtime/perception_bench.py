@@ -26,6 +26,7 @@ import numpy as np
 
 from npmo.drivers.types import DepthFrame
 from npmo.perception.camera_pose import CameraPoseFromArm
+from npmo.perception.config import PerceptionConfig
 from npmo.perception.evaluation import (BOUNDARY_MARGIN_DEG, BOUNDARY_MARGIN_M, PerceptionScore, score_layout, score_result,
                                         spread)
 from npmo.perception.pipeline import Perceiver
@@ -33,6 +34,7 @@ from npmo.perception.result import PerceptionResult
 from npmo.policies.generator import generate_problem
 from npmo.policies.problem import Problem
 from npmo.sim_backend.depth_noise import DepthNoise
+from npmo.sim_backend.scene import SceneConfig
 from npmo.sim_backend.sim_camera import SimDepthCamera
 from npmo.sim_backend.workcell import GroundTruth, SimWorkcell
 
@@ -40,11 +42,21 @@ from .bench_views import BenchViews, Look, scaled_noise, take_look
 from .hard_layouts import KINDS, MAX_OBJECTS, MIN_OBJECTS, hard_layout
 
 SUITES = ("standard", "hard")
+TABLES = ("laminate", "slick")  # the runtime config's ``sim.table`` values (laminate: its default)
 NOISE_SCALES = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0)
 HARD_NOISE_SCALES = (0.0, 1.0, 2.0, 4.0)  # the hard sweep (each a fused look per layout; x1: the run's own look)
 HARD_SWEEP_STRIDE = 2  # the hard sweep looks at every other layout (fused looks are slow; the kinds still mix)
 SETTLE_S = 0.2  # s of physics after placing a hard layout (objects come to rest; the truth is read after)
 Progress = Callable[[dict], None] | None
+
+
+def table_scene(table: str) -> tuple[SceneConfig, PerceptionConfig]:
+    """The workcell physics of ``table`` (as ``sim.table`` names them) and perception's defaults for its
+    objects and walls (laminate: 5 mm tiles, 3 cm walls; slick: 15 mm parts, 5 cm walls)."""
+    if table not in TABLES:
+        raise ValueError(f"unknown table {table!r}: expected one of {', '.join(TABLES)}")
+    scene = SceneConfig.laminate_tiles() if table == "laminate" else SceneConfig()
+    return scene, PerceptionConfig.for_object_height(scene.object_height, scene.wall_height)
 
 
 def _depth_only_camera(cell: SimWorkcell) -> SimDepthCamera:
@@ -131,9 +143,9 @@ def _environment(seed: int, started: float) -> dict:
 
 
 def _summary(layouts: int, seed: int, results: list[dict], latencies: list[float], sweep_rows: dict,
-             errors: tuple[list[float], list[float]], started: float) -> dict:
+             errors: tuple[list[float], list[float]], started: float, table: str) -> dict:
     return {
-        "suite": "standard", "layouts": layouts, **_pooled(results, latencies),
+        "suite": "standard", "table": table, "layouts": layouts, **_pooled(results, latencies),
         "position_error_mm": spread(errors[0], 1e3), "yaw_error_deg": spread(errors[1]),
         "noise_sweep": [{"noise_scale": s, "pose_exact": row["exact"] / max(row["objects"], 1),
                          "iou_mean": float(np.mean(row["iou"]))} for s, row in sweep_rows.items()],
@@ -143,13 +155,14 @@ def _summary(layouts: int, seed: int, results: list[dict], latencies: list[float
 
 
 def run_perception_bench(layouts: int, seed: int, sweep: bool = True, progress: Progress = None,
-                         suite: str = "standard", color: bool = True) -> dict:
-    """The ``suite``'s figures on ``layouts`` layouts of ``seed`` (``color``: the hard suite's frames
-    carry colour; the standard suite's never do)."""
+                         suite: str = "standard", color: bool = True, table: str = "laminate") -> dict:
+    """The ``suite``'s figures on ``layouts`` layouts of ``seed`` on ``table`` (``color``: the hard
+    suite's frames carry colour; the standard suite's never do)."""
     if suite == "hard":
-        return run_hard_suite(layouts, seed, sweep, progress, color)
+        return run_hard_suite(layouts, seed, sweep, progress, color, table)
     if suite != "standard":
         raise ValueError(f"unknown suite {suite!r}: expected one of {', '.join(SUITES)}")
+    scene_cfg, perception_cfg = table_scene(table)
     started = time.perf_counter()
     results = []
     sweep_rows = {s: {"objects": 0, "exact": 0, "iou": []} for s in NOISE_SCALES} if sweep else {}
@@ -160,14 +173,14 @@ def run_perception_bench(layouts: int, seed: int, sweep: bool = True, progress: 
         rng = np.random.default_rng([seed, k])
         n = int(rng.integers(MIN_OBJECTS, MAX_OBJECTS + 1))
         problem = generate_problem(n, rng)
-        cell = SimWorkcell.build(problem)
+        cell = SimWorkcell.build(problem, config=scene_cfg)
         if cam_pose is None:
             cam_pose = CameraPoseFromArm(cell.config.T_tool0_camera)
         with _depth_only_camera(cell) as cam:
             clean = cam.read()
         truth = cell.ground_truth()
         t_base_cam = cam_pose(cell.index.arm_q(cell.data))
-        perceiver = Perceiver(problem, cell.workspace)
+        perceiver = Perceiver(problem, cell.workspace, perception_cfg)
         noise_rng = np.random.default_rng([seed, k, 1])
         frame = DepthFrame(DepthNoise().apply(clean.depth, noise_rng), clean.intrinsics, clean.timestamp)
         if k == 0:
@@ -183,7 +196,7 @@ def run_perception_bench(layouts: int, seed: int, sweep: bool = True, progress: 
         _sweep_layout(sweep_rows, seed, k, n, problem, perceiver, truth.poses, t_base_cam, clean)
         if progress:
             progress(results[-1])
-    return _summary(layouts, seed, results, latencies, sweep_rows, errors, started)
+    return _summary(layouts, seed, results, latencies, sweep_rows, errors, started, table)
 
 
 # -- the hard suite ------------------------------------------------------------------------------------
@@ -281,8 +294,10 @@ def _looks(perceiver: Perceiver, views: BenchViews, layout, truth: GroundTruth, 
     return look, score
 
 
-def run_hard_suite(layouts: int, seed: int, sweep: bool = True, progress: Progress = None, color: bool = True) -> dict:
-    """The hard suite (see the module): one fused look per layout at the SR300-like noise, and a sweep."""
+def run_hard_suite(layouts: int, seed: int, sweep: bool = True, progress: Progress = None, color: bool = True,
+                   table: str = "laminate") -> dict:
+    """The hard suite (see the module) on ``table``: one fused look per layout at the SR300-like noise,
+    and a sweep."""
     from npmo.calibration.robot_model import ToolDownIK
 
     started, clock = time.perf_counter(), _BenchClock()
@@ -292,17 +307,18 @@ def run_hard_suite(layouts: int, seed: int, sweep: bool = True, progress: Progre
     sweeper = _HardSweep(HARD_NOISE_SCALES if sweep else ())
     cam_pose: CameraPoseFromArm | None = None
     ik: ToolDownIK | None = None
+    scene_cfg, perception_cfg = table_scene(table)
     for k in range(layouts):
-        layout = hard_layout(seed, k)
+        layout = hard_layout(seed, k, scene_cfg)
         clock.lap("layouts")
-        cell = SimWorkcell.build(layout.problem)
+        cell = SimWorkcell.build(layout.problem, config=scene_cfg)
         cell.place_objects(layout.poses, settle_s=SETTLE_S)
         truth = cell.ground_truth()
         if cam_pose is None:
             cam_pose, ik = CameraPoseFromArm(cell.config.T_tool0_camera), ToolDownIK(cell.tool)
         assert ik is not None
         clock.lap("simulation")
-        perceiver = Perceiver(layout.problem, cell.workspace)
+        perceiver = Perceiver(layout.problem, cell.workspace, perception_cfg)
         clock.lap("perceiver_setup")
         with BenchViews(cell, cam_pose, ik, color=color, seed=seed * 1000 + k) as views:
             if k == 0:
@@ -320,7 +336,7 @@ def run_hard_suite(layouts: int, seed: int, sweep: bool = True, progress: Progre
     pos = [e for kind in KINDS for e in errors[kind][0]]
     yaw = [e for kind in KINDS for e in errors[kind][1]]
     return {
-        "suite": "hard", "layouts": layouts, "color": color, **_pooled(results, latencies),
+        "suite": "hard", "table": table, "layouts": layouts, "color": color, **_pooled(results, latencies),
         "position_error_mm": spread(pos, 1e3), "yaw_error_deg": spread(yaw),
         "frame_latency_ms_median": float(np.median(frame_latencies)) if frame_latencies else 0.0,
         "unreachable_views": sum(r["unreachable_views"] for r in results),
@@ -343,7 +359,8 @@ def format_perception_bench(r: dict) -> str:
     if r.get("suite") == "hard":
         return format_hard_suite(r)
     lines = [
-        f"perception on {r['layouts']} generated layouts ({r['objects']} objects, seed {r['seed']}), noisy depth from home, "
+        f"perception on {r['layouts']} generated layouts ({r['objects']} objects, seed {r['seed']}, {r['table']} table), "
+        f"noisy depth from home, "
         f"load average {r['load_average'][0]:.2f}",
         f"pose exact (cell and rotation bin)   {r['pose_exact'] * 100:7.2f} %   goal >= 98 %",
         f"occupancy IoU, mean                  {r['iou_mean']:7.4f}     goal >= 0.97",
@@ -359,7 +376,8 @@ def format_perception_bench(r: dict) -> str:
 def format_hard_suite(r: dict) -> str:
     kinds = ", ".join(f"{v['layouts']} {k}" for k, v in r["kinds"].items())
     lines = [
-        f"perception, hard suite: {r['layouts']} layouts ({kinds}; {r['objects']} objects, seed {r['seed']}), "
+        f"perception, hard suite: {r['layouts']} layouts ({kinds}; {r['objects']} objects, seed {r['seed']}, "
+        f"{r['table']} table), "
         f"{'RGB-D' if r['color'] else 'depth only'}, load average {r['load_average'][0]:.2f}, {r['runtime_s']:.0f} s",
         f"recall (objects found / present)     {r['recall'] * 100:7.2f} %   goal 100 %",
         f"pose exact (nearest grid pose)       {r['pose_exact'] * 100:7.2f} %   goal >= 99.5 %",

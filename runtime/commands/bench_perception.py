@@ -21,6 +21,9 @@ def register(what) -> None:
     p.add_argument("--json", metavar="OUT", required=True, help="figures and per-layout results as JSON (never overwritten)")
     p.add_argument("--plot", metavar="OUT.png", help="plot of accuracy against noise (never overwritten)")
     p.add_argument("--no-sweep", action="store_true", help="skip the noise sweep")
+    p.add_argument("--table", choices=("laminate", "slick"), default="laminate",
+                   help="the workcell's table and parts, as sim.table names them (default laminate: 5 mm ABS tiles "
+                        "on a laminate worktop, 3 cm walls; slick: 15 mm parts, 5 cm walls)")
     p.add_argument("--depth-only", action="store_true", help="hard suite: frames without colour (the standard suite's never have it)")
     p.set_defaults(func=run)
 
@@ -48,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
             bar.update(1)
 
         result = run_perception_bench(args.layouts, args.seed, sweep=not args.no_sweep, progress=progress,
-                                      suite=args.suite, color=not args.depth_only)
+                                      suite=args.suite, color=not args.depth_only, table=args.table)
     print(format_perception_bench(result))
     write_json(args.json, result, indent=1)
     if args.plot:
