@@ -342,14 +342,15 @@ class RearrangementCycle:
 
     def _plan(self) -> Next:
         cfg, pushes = self.config.cycle, self.counts.pushes
-        if self._correction is not None:
-            c = self._correction
-            return Next(Phase.EXECUTE, f"correct {c.name}: {c.offset_mm():.1f} mm, {c.turn_deg():.1f} deg")
+        # the limits count every push, corrections and pull-backs too
         if self.machine.cycle > cfg.max_cycles:
             return Next(Phase.FAULT, f"reached the limit of {cfg.max_cycles} cycles", Failure.PUSH_LIMIT)
         if pushes >= self.world.t_max:
             return Next(Phase.FAULT, f"{pushes} pushes without finishing (the episode's limit is {self.world.t_max})",
                         Failure.PUSH_LIMIT)
+        if self._correction is not None:
+            c = self._correction
+            return Next(Phase.EXECUTE, f"correct {c.name}: {c.offset_mm():.1f} mm, {c.turn_deg():.1f} deg")
         layout = self.observer.layout
         assert layout is not None, "PLAN follows a good look"
         chosen = self.chooser.choose(layout, pushes, self.observer.continuous)

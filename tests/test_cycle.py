@@ -770,6 +770,17 @@ def test_a_half_cell_error_is_corrected_with_one_short_push_then_done(checker):
     assert np.linalg.norm(slide) == pytest.approx(0.0021, abs=2e-5)
 
 
+def test_a_correction_past_the_push_limit_is_not_made(checker):
+    """The episode's push limit counts corrections: a session that used its pushes on the grid ends
+    there, at the limit, rather than pushing once more to correct."""
+    cycle, world, arm, _, _ = make_cycle(checker)
+    world.sub_cell = {1: (0.0, 0.0021, 0.0)}
+    cycle.world.t_max = _grid_steps(PROBLEM)
+    result = cycle.run()
+    assert result.outcome is Outcome.FAULT and result.failure is Failure.PUSH_LIMIT
+    assert result.pushes == _grid_steps(PROBLEM) and not [c for c in result.cycles if c.primitive == "correct"]
+
+
 def test_a_tolerance_not_below_half_a_cell_is_refused_for_the_grid():
     from npmo.runtime.config import ConfigError
 
