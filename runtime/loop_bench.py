@@ -170,7 +170,10 @@ def run_loop_bench(objects: list[int], seeds: int, config: RuntimeConfig, first_
         else:
             import multiprocessing as mp
 
-            with mp.get_context("spawn").Pool(workers) as pool:  # spawn: EGL and numba do not survive a fork
+            from .worker_exit import exit_with_parent
+
+            # spawn: EGL and numba do not survive a fork; the workers end with this process, however it ends
+            with mp.get_context("spawn").Pool(workers, initializer=exit_with_parent) as pool:
                 for r in pool.imap_unordered(_scene_worker, work):
                     results.append(r)
                     if progress:
