@@ -88,6 +88,8 @@ cycle:
   max_recoveries: 3              # RECOVER attempts per session before FAULT, >= 0
   max_corrections: 2             # corrective pushes per object (on its target cell, off it beyond the
                                  # tolerance) before the session ends not_reached, >= 0
+  plan_ahead: true               # plan the next decision from the predicted layout while a push runs (used
+                                 # when the look after it agrees, else planned afresh)
 
 sim:
   realtime: false                # pace the simulation to the wall clock (true) or run as fast as it can

@@ -157,6 +157,8 @@ class CycleSettings(Schema):
     max_recoveries: Int = Field(3, ge=0, description="RECOVER attempts in a session before FAULT")
     max_corrections: Int = Field(2, ge=0, description="corrective pushes per object (on its target cell, off it "
                                  "beyond the tolerance) before the session ends not_reached")
+    plan_ahead: bool = Field(True, description="plan the next decision from the predicted layout while a push runs "
+                             "(used when the look after it agrees, else planned afresh)")
 
 
 class SimSettings(Schema):

@@ -44,6 +44,7 @@ from .config import ConfigError, RuntimeConfig, tolerance_problems
 from .cycle_parts import CycleParts
 from .mover import Mover, Refused, controller_seconds, judge
 from .next_push import NoPush, PlannedPush, PushChooser
+from .plan_ahead import AheadPlanner
 from .observer import BLOB_TOLERANCE_CELLS, LookFailed, Observer
 from .pull_back import nearest_free_pose
 from .push_path import PushPath
@@ -99,7 +100,8 @@ class RearrangementCycle:
         self.observer = Observer(parts, config, self.world, self.mover, self.log, self.counts)
         sweep = None if config.motion.sweep_clearance_m is None else \
             SweepChecker(parts.problem, parts.workspace.cell_size, config.motion.sweep_clearance_m)
-        self.chooser = PushChooser(self.world, parts.planner, self.log, sweep, self.mover.checked_push_path)
+        planner = AheadPlanner(parts.planner) if config.cycle.plan_ahead else parts.planner
+        self.chooser = PushChooser(self.world, planner, self.log, sweep, self.mover.checked_push_path)
         self._action: PlannedPush | None = None
         self._correction: Correction | None = None  # a corrective push PLAN hands to EXECUTE
         self._last_push: LastPush | None = None  # the planner's last push, until VERIFY has judged it
@@ -161,6 +163,10 @@ class RearrangementCycle:
         self.machine.go(nxt.phase, nxt.reason)
 
     def _finish(self, outcome: Outcome, reason: str, t0: float) -> SessionResult:
+        self.chooser.settle()
+        if isinstance(self.chooser.planner, AheadPlanner):
+            ahead = self.chooser.planner.counts
+            self.counts.plans_ahead_used, self.counts.plans_ahead_discarded = ahead.used, ahead.discarded
         failure = None if outcome is Outcome.SOLVED else Failure.OPERATOR if outcome is Outcome.INTERRUPTED else \
             self._failure
         return self.log.finish(outcome, reason, self.counts, self.observer.layout, self.machine, t0, self._final(),
@@ -386,6 +392,7 @@ class RearrangementCycle:
         self.log.action(record, np.asarray(a.path), push.pressed_track_base)
         predicted = a.predicted.poses.copy()
         self._last_push = LastPush(a.obj, a.prim, predicted.copy())
+        self.chooser.plan_ahead(a, self.counts.pushes + 1)  # while the arm pushes (plan_ahead)
         return self._push(push, checked, record, predicted, a.name)
 
     def _push(self, push: PushPath, checked: bool, record: CycleRecord, predicted: np.ndarray | None,
@@ -394,9 +401,11 @@ class RearrangementCycle:
         (None: nothing, the look is taken as it is)."""
         t0 = time.perf_counter()
         result = self.mover.move(push.waypoints, checked=checked)
+        elapsed = time.perf_counter() - t0
+        self.chooser.settle()  # the planning done while it pushed: nothing else runs beside the look
         if isinstance(result, Refused):
             return Next(Phase.FAULT, result.reason, result.failure)
-        self.log.add_time("execute", time.perf_counter() - t0)
+        self.log.add_time("execute", elapsed)
         record.move, record.sim_seconds = result.outcome.value, controller_seconds(result)
         if result.trace is not None:
             self.log.motion(push.positions, result.trace)

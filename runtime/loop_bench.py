@@ -16,7 +16,9 @@ the table, whatever the cycle then said); else the cycle's own class
 gives every object's final true error (mm, deg). ``pushes_over_plan`` is the closed loop's pushes
 over the grid world's steps, over the scenes both solved; ``seconds_per_push`` the session's wall
 time over its pushes; ``planner_wait_fraction`` the share of a session's wall time spent planning
-after its first decision (the arm waits meanwhile). Failed scenes' recordings are kept
+after its first decision that the arm waited for (with ``cycle.plan_ahead``, planning done while a
+push ran is not waited for; ``plans_ahead_used_fraction``: the share of those plans the look after
+the push let the cycle use). Failed scenes' recordings are kept
 (``keep_dir``) so that a failure can be opened in rerun. Scenes that are provably infeasible (an
 object walled off from its target even alone: ``GridWorld.infeasible_objects``) are skipped and
 the next seed is drawn, so every count has ``seeds`` scenes a planner could solve; the skipped
@@ -142,6 +144,8 @@ def run_scene(objects: int, seed: int, config: RuntimeConfig, record_dir: str, k
         "grid_solved": grid_solved, "grid_steps": grid_steps, "grid_seconds": round(grid_s, 3),
         "wall_seconds": round(wall, 2), "sim_seconds": round(result.sim_seconds, 2), "record_bytes": record_bytes,
         "session_seconds": round(s.wall_seconds, 2), "planner_wait_seconds": round(wait, 3),
+        "plans_ahead": {"used": s.counts.plans_ahead_used if s.counts else 0,
+                        "discarded": s.counts.plans_ahead_discarded if s.counts else 0},
         "cycle_seconds": {k: [round(v, 4) for v in stages.get(k, [])] for k in STAGES},
     }
 
@@ -190,7 +194,7 @@ def summarise(results: list[dict], config: RuntimeConfig, wall: float, workers: 
     out: dict = {"success_rate": {}, "success_interval_95": {}, "success_rate_cell": {}, "wrong_done": {},
                  "failure_classes": {}, "success_rate_where_grid_solved": {},
                  "pushes_over_plan": {}, "grid_success_rate": {}, "mismatches_per_scene": {},
-                 "seconds_per_push": {}, "planner_wait_fraction": {},
+                 "seconds_per_push": {}, "planner_wait_fraction": {}, "plans_ahead_used_fraction": {},
                  "final_position_error_mm": {}, "final_yaw_error_deg": {}, "cycle_seconds": {}, "results": results}
     for n in sorted({r["objects"] for r in results}):
         rows = [r for r in results if r["objects"] == n]
@@ -210,6 +214,9 @@ def summarise(results: list[dict], config: RuntimeConfig, wall: float, workers: 
         session_s = sum(r.get("session_seconds", 0.0) for r in rows)
         out["planner_wait_fraction"][str(n)] = round(sum(r.get("planner_wait_seconds", 0.0) for r in rows) / session_s, 4) \
             if session_s > 0 else None
+        used = sum(r.get("plans_ahead", {}).get("used", 0) for r in rows)
+        made = used + sum(r.get("plans_ahead", {}).get("discarded", 0) for r in rows)
+        out["plans_ahead_used_fraction"][str(n)] = round(used / made, 4) if made else None
         out["success_rate_cell"][str(n)] = float(np.mean([r["success_cell"] for r in rows]))
         out["wrong_done"][str(n)] = sum(bool(r["wrong_done"]) for r in rows)
         for key, name in (("position_error_mm", "final_position_error_mm"), ("yaw_error_deg", "final_yaw_error_deg")):

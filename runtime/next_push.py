@@ -21,6 +21,7 @@ from npmo.calibration.continuous_pose import ContinuousPose
 from npmo.policies.grid_world import GridState, GridWorld, Primitive
 from npmo.policies.planners.base import Planner
 
+from .plan_ahead import AheadPlanner
 from .push_path import PushPath, candidate_paths, press_point
 from .session_log import CycleLog, Pose
 from .sweep_check import SweepChecker
@@ -83,11 +84,7 @@ class PushChooser:
         on a path whose rigid-body sweep is clear (``continuous``: the bodies' sub-cell poses, where
         perception gave them); a push no path of which sweeps clear is refused and the planner asked
         for its next-best (the refused actions masked out of its choice)."""
-        state = self.world.state_from_poses(layout)
-        state.seen |= self._seen
-        state.arrived_before[:] = self._arrived
-        state.steps = pushes
-        state.refused = state.refused | frozenset(self._failed)
+        state = self._planning_state(layout, pushes, self._arrived, frozenset(self._failed))
         self._seen.add(state.layout_key())
         names = self.world.problem.names
         refused: list[str] = []
@@ -123,6 +120,32 @@ class PushChooser:
             state.refused = state.refused | {(obj, prim)}
             if len(refused) >= MAX_REFUSED:
                 return self._all_refused(f"{len(refused)} pushes refused: {'; '.join(refused)}", out_of_reach)
+
+    def _planning_state(self, layout, pushes: int, arrived: np.ndarray, refused: frozenset) -> GridState:
+        """The state the planner is asked from: ``layout``, with the session's history."""
+        state = self.world.state_from_poses(layout)
+        state.seen |= self._seen
+        state.arrived_before[:] = arrived
+        state.steps = pushes
+        state.refused = state.refused | refused
+        return state
+
+    def plan_ahead(self, chosen: PlannedPush, pushes: int) -> None:
+        """While ``chosen`` is pushed (``pushes``: the count after it), let the planner plan from the
+        layout it is predicted to leave, as ``choose`` will ask if the push goes as predicted (the
+        planner must be an ``AheadPlanner``; else nothing happens)."""
+        if not isinstance(self.planner, AheadPlanner):
+            return
+        poses = chosen.predicted.poses
+        arrived = self._arrived | np.all(np.asarray(poses, dtype=np.int64) == self.world.targets, axis=1)
+        self.planner.plan_ahead(self._planning_state(poses, pushes, arrived, frozenset()))
+
+    def settle(self) -> None:
+        """Wait for a plan ahead to be made (the wait counted as planning: the arm waits for it)."""
+        if isinstance(self.planner, AheadPlanner):
+            t0 = time.perf_counter()
+            self.planner.settle()
+            self.log.add_time("plan", time.perf_counter() - t0)
 
     @staticmethod
     def _all_refused(reason: str, out_of_reach: bool) -> NoPush:

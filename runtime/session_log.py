@@ -11,6 +11,8 @@ where it is known.
 
 from __future__ import annotations
 
+import dataclasses
+
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -103,6 +105,8 @@ class SessionCounts:
     relooks: int = 0  # viewpoints offered after failed looks, over the session (the pattern goes on)
     nudges: int = 0  # objects seen a cell or bin beside their expected pose, kept there (observer.NUDGE_CELLS)
     close_looks: int = 0  # views from close above objects unconfirmed at their targets (observer.confirm_closer)
+    plans_ahead_used: int = 0  # decisions planned while the arm pushed, taken (plan_ahead)
+    plans_ahead_discarded: int = 0  # ... discarded: the look after the push did not match the prediction
 
 
 @dataclass
@@ -133,6 +137,7 @@ class SessionResult:
     wall_seconds: float
     final: TargetCheck | None = None  # how far each object was from its target in the last layout seen
     failure: Failure | None = None  # why it ended without DONE (None when solved)
+    counts: SessionCounts | None = None  # the session's counters (close looks, nudges, plans ahead, ...)
 
     @property
     def solved(self) -> bool:
@@ -259,13 +264,15 @@ class CycleLog:
             self.pending.timings = dict(self._timings)
             self.pending = None
         result = SessionResult(outcome, reason, counts.pushes, self.records, counts.mismatches, counts.recoveries,
-                               layout, list(machine.history), time.perf_counter() - t0, final, failure)
+                               layout, list(machine.history), time.perf_counter() - t0, final, failure,
+                               dataclasses.replace(counts))
         if self._recording:
             stages = result.stage_seconds()
             self.recorder.summary({
                 "outcome": outcome.value, "failure": failure.value if failure else None, "reason": reason,
                 "pushes": counts.pushes, "cycles": machine.cycle,
                 "mismatches": counts.mismatches, "recoveries": counts.recoveries,
+                "plans_ahead": {"used": counts.plans_ahead_used, "discarded": counts.plans_ahead_discarded},
                 "wall_seconds": round(result.wall_seconds, 3),
                 "tolerance": final.tolerance.to_json() if final else None,
                 "final_errors": final.to_json() if final else None,

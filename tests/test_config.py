@@ -531,7 +531,7 @@ def test_every_mistake_of_a_file_is_reported_at_once(tmp_path):
         f"{path}: planner.k: expected an integer >= 1, got 0",
         f"{path}: motion.slide_speed: expected a number > 0, got 'fast'",
         f"{path}: cycle.max_cycles: expected an integer >= 1, got 2.5",
-        f"{path}: cycle.maxcycles: unknown key (known: max_consecutive_mismatches, max_corrections, max_cycles, max_recoveries)",
+        f"{path}: cycle.maxcycles: unknown key (known: max_consecutive_mismatches, max_corrections, max_cycles, max_recoveries, plan_ahead)",
     ]
     assert exc.value.lines == str(exc.value).splitlines()
 

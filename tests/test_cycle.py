@@ -803,3 +803,30 @@ def test_only_objects_perception_cannot_tell_apart_take_the_planned_identities()
                         FakeEstimate("b", seen[1], interchangeable_with=("a",)), FakeEstimate("c", seen[2])))
     groups = interchangeable_groups(alike)
     assert groups == [[0, 1]] and identity_order(groups, seen, expected) == [1, 0, 2]
+
+
+def test_plans_made_while_the_arm_pushes_are_used_when_the_push_goes_as_predicted(checker):
+    """With ``cycle.plan_ahead`` every decision after the first is planned while the push before it
+    runs; pushes that go as predicted use it, and the session is the one planned without it."""
+    cycle, world, arm, _, recorder = make_cycle(checker)
+    result = cycle.run()
+    ahead = result.counts
+    assert result.outcome is Outcome.SOLVED and ahead is not None
+    # the first decision has no push before it; the last push's plan ahead, from the solved layout,
+    # is not needed (the look says DONE), nor discarded
+    assert ahead.plans_ahead_used == result.pushes - 1 and ahead.plans_ahead_discarded == 0
+    off = RuntimeConfig().replace(cycle=CycleSettings(plan_ahead=False))
+    plain, plain_world, *_ = make_cycle(checker, off)
+    unplanned = plain.run()
+    assert [(c.object, c.primitive) for c in unplanned.cycles] == [(c.object, c.primitive) for c in result.cycles]
+    assert unplanned.counts is not None and unplanned.counts.plans_ahead_used == 0
+    assert recorder.summaries[-1]["plans_ahead"] == {"used": result.pushes - 1, "discarded": 0}
+
+
+def test_a_plan_made_ahead_is_discarded_when_the_look_after_the_push_disagrees(checker):
+    cycle, world, arm, _, _ = make_cycle(checker)
+    world.disturb = {0: (2, 3, 0, 0)}  # the first push also nudges object 2 three cells: not as predicted
+    result = cycle.run()
+    assert result.outcome is Outcome.SOLVED and result.mismatches == 1 and result.counts is not None
+    assert result.counts.plans_ahead_discarded == 1  # the one made during the first push
+    assert result.counts.plans_ahead_used == result.pushes - 2
