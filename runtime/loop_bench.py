@@ -273,6 +273,10 @@ def format_loop_bench(r: dict) -> str:
     lines.append("success: [Wilson 95 % interval]; failure classes: " + "; ".join(
         f"{n} objects: " + (", ".join(f"{k} {v}" for k, v in c.items()) or "none")
         for n, c in r["failure_classes"].items()))
+    ahead = r.get("plans_ahead_used_fraction", {})
+    if any(v is not None for v in ahead.values()):
+        lines.append("plans made while pushing, used: " + "; ".join(
+            f"{n} objects {'-' if v is None else f'{v * 100:.0f} %'}" for n, v in ahead.items()))
     lines.append("per-cycle seconds   median     mean      p95")
     for stage, v in r["cycle_seconds"].items():
         if v["median"] is not None:

@@ -127,6 +127,11 @@ def test_the_summary_counts_wrong_done_and_success_on_both_criteria():
     assert "WRONG DONE [wrong_done]: 5 objects seed 2" in text and "failed [not_reached]: 5 objects seed 3" in text
     assert "5 objects: fault 1, not_reached 1, wrong_done 1" in text
     assert "within 2 mm and 3 deg" in text
+    assert out["plans_ahead_used_fraction"] == {"5": None, "10": None} and "plans made while pushing" not in text
+    rows[0]["plans_ahead"], rows[4]["plans_ahead"] = {"used": 3, "discarded": 1}, {"used": 2, "discarded": 0}
+    out = summarise(rows, RuntimeConfig(), 10.0, 1)
+    assert out["plans_ahead_used_fraction"] == {"5": 0.75, "10": 1.0}
+    assert "plans made while pushing, used: 5 objects 75 %; 10 objects 100 %" in format_loop_bench(out)
 
 
 def test_unknown_errors_are_left_out_of_the_spread():
