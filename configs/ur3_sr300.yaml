@@ -137,7 +137,8 @@ safety:                          # npmo.drivers.limits.SafetyLimits: every path 
 
 cycle:
   max_cycles: 100                # perceive-plan-execute cycles per session, >= 1
-  max_consecutive_mismatches: 5  # VERIFY mismatches in a row before FAULT, >= 1
+  max_consecutive_mismatches: 5  # pushes in a row whose own object did not end where planned, before FAULT,
+                                 # >= 1 (a push that only moved a neighbour is a mismatch, not a failed push)
   max_recoveries: 3              # RECOVER attempts per session before FAULT, >= 0
   max_corrections: 2             # corrective pushes per object (on its target cell, off it beyond the
                                  # tolerance) before the session ends not_reached, >= 0

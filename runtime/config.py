@@ -153,7 +153,8 @@ class SafetySettings(Schema):
 
 class CycleSettings(Schema):
     max_cycles: Int = Field(100, ge=1, description="perceive-plan-execute cycles per session")
-    max_consecutive_mismatches: Int = Field(5, ge=1, description="VERIFY mismatches in a row before FAULT")
+    max_consecutive_mismatches: Int = Field(5, ge=1, description="pushes in a row whose own object did not end where "
+                                            "planned before FAULT (a push that only moved a neighbour is no failed push)")
     max_recoveries: Int = Field(3, ge=0, description="RECOVER attempts in a session before FAULT")
     max_corrections: Int = Field(2, ge=0, description="corrective pushes per object (on its target cell, off it "
                                  "beyond the tolerance) before the session ends not_reached")

@@ -241,9 +241,12 @@ class RearrangementCycle:
                 self.chooser.push_failed(last.obj, last.prim)
         elif record is not None:
             self.chooser.push_as_predicted()
+        # a push whose own object went where planned, a neighbour moved (brushed by the body's turn):
+        # a mismatch to replan from, not a push that failed (in clutter most pushes brush something)
+        collateral = last is not None and tuple(int(v) for v in seen.layout[last.obj]) == last.want
         if mismatch is not None:
             self.counts.mismatches += 1
-            self.counts.consecutive_mismatches += 1
+            self.counts.consecutive_mismatches = 0 if collateral else self.counts.consecutive_mismatches + 1
             if self.counts.consecutive_mismatches >= self.config.cycle.max_consecutive_mismatches:
                 return Next(Phase.FAULT, f"{self.counts.consecutive_mismatches} pushes in a row did not do what was "
                                          f"planned (last: {mismatch})", Failure.MISMATCH_STREAK)

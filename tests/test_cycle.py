@@ -382,14 +382,48 @@ def test_a_press_that_lost_its_top_goes_home_looks_again_and_does_not_count_as_a
     assert result.recoveries == 0
 
 
+def _disturb_every_push(cycle, world, which) -> None:
+    """Each push chosen, the fake world moves object ``which(push)`` (None: none) a cell along x after it."""
+    orig = cycle.chooser.choose
+
+    def choose(*args, **kwargs):
+        chosen = orig(*args, **kwargs)
+        j = which(chosen) if hasattr(chosen, "obj") else None
+        if j is not None:
+            world.disturb[world.pushes] = (j, 1, 0, 0)
+        return chosen
+
+    cycle.chooser.choose = choose
+
+
 def test_consecutive_mismatches_stop_in_fault(checker):
+    """Pushes whose own object ends off the plan, in a row, stop the session."""
     config = RuntimeConfig().replace(cycle=CycleSettings(max_consecutive_mismatches=2))
     cycle, world, arm, _, _ = make_cycle(checker, config)
-    world.disturb = {0: (2, 1, 0, 0), 1: (2, 0, 1, 0), 2: (2, 1, 0, 0)}
+    _disturb_every_push(cycle, world, lambda push: push.obj)
     result = cycle.run()
     assert result.outcome is Outcome.FAULT and "2 pushes in a row" in result.reason
     assert result.failure is Failure.MISMATCH_STREAK
     assert arm.stops >= 1 and cycle.machine.phase is Phase.FAULT
+
+
+def test_pushes_that_only_move_a_neighbour_are_mismatches_but_no_streak(checker):
+    """A push that takes its object where planned but moves a neighbour a cell is a mismatch to plan
+    from, not a failed push: three in a row do not reach a streak limit of two."""
+    config = RuntimeConfig().replace(cycle=CycleSettings(max_consecutive_mismatches=2))
+    cycle, world, arm, _, _ = make_cycle(checker, config)
+    moved: list[int] = []
+
+    def neighbour(push) -> int | None:
+        if len(moved) == 3:
+            return None  # from then on the pushes go as planned
+        moved.append(next(i for i in range(3) if i != push.obj))
+        return moved[-1]
+
+    _disturb_every_push(cycle, world, neighbour)
+    result = cycle.run()
+    assert result.outcome is Outcome.SOLVED, result.reason
+    assert len(moved) == 3 and [c.mismatch is not None for c in result.cycles[:3]] == [True] * 3
 
 
 def test_a_rotation_that_looks_the_same_is_not_a_mismatch(checker):
