@@ -239,7 +239,9 @@ class RearrangementCycle:
         if mismatch is not None and last is not None:
             if tuple(int(v) for v in seen.layout[last.obj]) != last.want:
                 self.chooser.push_failed(last.obj, last.prim)
-        elif record is not None:
+        elif last is not None:  # a planner's push as predicted (a correction or pull-back going as
+            # planned says nothing of the push that failed before it: a bar jammed on a wall, pulled
+            # back inside, was offered the same jamming push again, and again)
             self.chooser.push_as_predicted()
         # a push whose own object went where planned, a neighbour moved (brushed by the body's turn):
         # a mismatch to replan from, not a push that failed (in clutter most pushes brush something)

@@ -382,6 +382,42 @@ def test_a_press_that_lost_its_top_goes_home_looks_again_and_does_not_count_as_a
     assert result.recoveries == 0
 
 
+def test_a_push_that_lost_its_press_stays_masked_through_a_pull_back(checker):
+    """The first push loses its press and, in doing so, bumps a neighbour partly off the grid: the
+    pull-back that follows goes as planned, but says nothing of the push that failed, which the
+    planner is not offered again from that layout."""
+    cycle, world, arm, perceiver, _ = make_cycle(checker)
+    arm.outcomes = {1: MoveOutcome.PRESS_LOST}
+    chosen = disturb_once(cycle, lambda push: False)  # records every push chosen
+    original = arm.move_path
+
+    def lose_and_bump(waypoints):
+        result = original(waypoints)
+        if result.outcome is MoveOutcome.PRESS_LOST:
+            j = next(i for i in range(3) if i != chosen[0].obj)
+            x, y, r = world.poses[j]
+            world.poses[j] = (1, y, r)  # a 3- or 4-cell body at x = 1 leaves the grid
+        return result
+
+    arm.move_path = lose_and_bump
+    unmasked_after: list[int] = []  # pushes chosen so far, each time the failed pushes were unmasked
+    unmask = cycle.chooser.push_as_predicted
+    cycle.chooser.push_as_predicted = lambda: unmasked_after.append(len(chosen)) or unmask()
+    masked_when_chosen: list[bool] = []
+    choose = cycle.chooser.choose
+
+    def choose_noting_the_mask(*args, **kwargs):
+        masked_when_chosen.append((chosen[0].obj, chosen[0].prim) in cycle.chooser._failed if chosen else False)
+        return choose(*args, **kwargs)
+
+    cycle.chooser.choose = choose_noting_the_mask
+    result = cycle.run()
+    assert result.outcome is Outcome.SOLVED, result.reason
+    assert any("partly off the grid: pushing it back" in t.reason for t in cycle.machine.history)
+    assert masked_when_chosen[1] and 1 not in unmasked_after  # still masked when the planner was asked again
+    assert (chosen[1].obj, chosen[1].prim) != (chosen[0].obj, chosen[0].prim)
+
+
 def _disturb_every_push(cycle, world, which) -> None:
     """Each push chosen, the fake world moves object ``which(push)`` (None: none) a cell along x after it."""
     orig = cycle.chooser.choose
