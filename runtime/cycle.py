@@ -105,7 +105,7 @@ class RearrangementCycle:
         self._action: PlannedPush | None = None
         self._correction: Correction | None = None  # a corrective push PLAN hands to EXECUTE
         self._last_push: LastPush | None = None  # the planner's last push, until VERIFY has judged it
-        self._pull_backs: dict[int, int] = {}  # object -> pushes back inside the grid so far
+        self._pull_backs: dict[int, int] = {}  # object -> pushes back inside the grid since a push went as planned
         self._corrections: dict[int, int] = {}  # corrective pushes so far, per object
         self._failure: Failure | None = None  # the class of the fault the session ended on
 
@@ -243,6 +243,8 @@ class RearrangementCycle:
             # planned says nothing of the push that failed before it: a bar jammed on a wall, pulled
             # back inside, was offered the same jamming push again, and again)
             self.chooser.push_as_predicted()
+            # and an object bumped off the grid again after that is a new bump, not a pull-back failing
+            self._pull_backs.clear()
         # a push whose own object went where planned, a neighbour moved (brushed by the body's turn):
         # a mismatch to replan from, not a push that failed (in clutter most pushes brush something)
         collateral = last is not None and tuple(int(v) for v in seen.layout[last.obj]) == last.want
@@ -333,7 +335,7 @@ class RearrangementCycle:
     def _pull_back(self, seen: LookFailed) -> Next | None:
         """A corrective push back inside for an object seen partly off the grid (when that is all
         that is wrong with the look), to the nearest free grid pose; at most ``cycle.max_corrections``
-        per object. None when there is none to make."""
+        per object between planner's pushes that go as predicted. None when there is none to make."""
         if self.observer.layout is None:
             return None
         for i, start in seen.off_grid_poses.items():

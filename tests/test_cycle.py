@@ -325,6 +325,38 @@ def test_an_object_bumped_partly_off_the_grid_is_pushed_back_inside_and_the_sess
     assert any(c.primitive == "correct" and c.name == name for c in result.cycles)
 
 
+def test_an_object_bumped_off_the_grid_again_after_a_push_that_went_as_planned_is_pulled_back_again(checker):
+    """The pull-back limit counts pull-backs between planner's pushes that go as predicted: a body
+    bumped off twice, with a good push between, comes back both times (limit 1)."""
+    config = RuntimeConfig().replace(cycle=CycleSettings(max_corrections=1))
+    cycle, world, arm, perceiver, _ = make_cycle(checker, config)
+    bumped: list[int] = []
+    planner_pushes = [0]
+
+    def bump(push):
+        planner_pushes[0] += 1
+        if planner_pushes[0] not in (1, 3):
+            return None  # the first and third planner pushes bump a neighbour, the second goes as planned
+        j = next(i for i in range(3) if i != push.obj and world.poses[i][0] > 5)
+        bumped.append(j)
+        return j
+
+    orig = cycle.chooser.choose
+
+    def choose(*args, **kwargs):
+        chosen = orig(*args, **kwargs)
+        j = bump(chosen) if hasattr(chosen, "obj") else None
+        if j is not None:
+            world.disturb[world.pushes] = (j, 1 - world.poses[j][0], 0, 0)
+        return chosen
+
+    cycle.chooser.choose = choose
+    result = cycle.run()
+    pulled = [t for t in cycle.machine.history if "partly off the grid: pushing it back" in t.reason]
+    assert len(bumped) == 2 and len(pulled) == 2, [t.reason for t in cycle.machine.history]
+    assert result.outcome is Outcome.SOLVED, result.reason
+
+
 def test_a_push_that_stops_short_by_less_than_a_cell_is_corrected_not_counted_as_a_mismatch(checker):
     cycle, world, arm, perceiver, _ = make_cycle(checker)
     shorted: list[int] = []

@@ -39,3 +39,14 @@ def test_no_free_pose_nearby_is_none():
     walled = Problem(shapes=[rect(1, 1)], initial=[(0, 0, 0)], target=[(0, 0, 0)], grid_size=20,
                      walls=tuple((a, b) for a in range(20) for b in range(20) if (a, b) != (0, 0)))
     assert nearest_free_pose(walled, 0, ContinuousPose(-0.02, 0.05, 0.0), {0: (0, 0, 0)}, C) is None
+
+
+def test_a_long_bar_shoved_with_its_centre_past_the_edge_comes_back_by_half_its_length():
+    """A 6 x 30 bar (27 x 135 mm) along y pushed by a neighbour until its centre lies 3 mm past the
+    grid's edge needs 15 cells and more to come back inside."""
+    big = Problem(shapes=[rect(6, 30)], initial=[(20, 20, 0)], target=[(20, 20, 0)], grid_size=64)
+    start = ContinuousPose(0.1, 64 * C + 0.003, 1.0)
+    goal = nearest_free_pose(big, 0, start, {}, C)
+    assert goal is not None
+    cells = footprint_cells(big.shapes[0], *goal)
+    assert all(0 <= a < 64 and 0 <= b < 64 for a, b in cells) and max(b for _, b in cells) == 63
