@@ -6,12 +6,17 @@ from __future__ import annotations
 
 import os
 import pty
+import signal
 import subprocess
 import sys
 import threading
 import time
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 class Operator:
@@ -25,8 +30,11 @@ class Operator:
             stdin = slave
         else:
             stdin = subprocess.PIPE
+        # Ctrl-C at its default, as in a terminal's foreground job: a test run started in the background
+        # (``pytest &``) ignores SIGINT, the child would inherit that, and Python keeps it ignored
         self.proc = subprocess.Popen([sys.executable, "-m", "npmo.runtime.cli", *args], cwd=REPO, env=env, stdin=stdin,
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
+                                     preexec_fn=_default_sigint)
         if tty:
             os.close(slave)
             threading.Thread(target=self._drain_echo, daemon=True).start()
