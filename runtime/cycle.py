@@ -44,7 +44,6 @@ from .config import ConfigError, RuntimeConfig, tolerance_problems
 from .cycle_parts import CycleParts
 from .mover import Mover, Refused, controller_seconds, judge
 from .next_push import NoPush, PlannedPush, PushChooser
-from .plan_ahead import AheadPlanner
 from .observer import BLOB_TOLERANCE_CELLS, LookFailed, Observer
 from .pull_back import nearest_free_pose
 from .push_path import PushPath
@@ -100,8 +99,8 @@ class RearrangementCycle:
         self.observer = Observer(parts, config, self.world, self.mover, self.log, self.counts)
         sweep = None if config.motion.sweep_clearance_m is None else \
             SweepChecker(parts.problem, parts.workspace.cell_size, config.motion.sweep_clearance_m)
-        planner = AheadPlanner(parts.planner) if config.cycle.plan_ahead else parts.planner
-        self.chooser = PushChooser(self.world, planner, self.log, sweep, self.mover.checked_push_path)
+        self.chooser = PushChooser(self.world, parts.planner, self.log, sweep, self.mover.checked_push_path,
+                                   plan_ahead=config.cycle.plan_ahead)
         self._action: PlannedPush | None = None
         self._correction: Correction | None = None  # a corrective push PLAN hands to EXECUTE
         self._last_push: LastPush | None = None  # the planner's last push, until VERIFY has judged it
@@ -163,10 +162,10 @@ class RearrangementCycle:
         self.machine.go(nxt.phase, nxt.reason)
 
     def _finish(self, outcome: Outcome, reason: str, t0: float) -> SessionResult:
-        self.chooser.settle()
-        if isinstance(self.chooser.planner, AheadPlanner):
-            ahead = self.chooser.planner.counts
-            self.counts.plans_ahead_used, self.counts.plans_ahead_discarded = ahead.used, ahead.discarded
+        if self.chooser.ahead is not None:  # no thread outlives the session
+            self.chooser.ahead.settle()
+            counts = self.chooser.ahead.counts
+            self.counts.plans_ahead_used, self.counts.plans_ahead_discarded = counts.used, counts.discarded
         failure = None if outcome is Outcome.SOLVED else Failure.OPERATOR if outcome is Outcome.INTERRUPTED else \
             self._failure
         return self.log.finish(outcome, reason, self.counts, self.observer.layout, self.machine, t0, self._final(),
@@ -236,18 +235,19 @@ class RearrangementCycle:
         if short is not None:
             return short
         last, self._last_push = self._last_push, None
-        if mismatch is not None and last is not None:
-            if tuple(int(v) for v in seen.layout[last.obj]) != last.want:
-                self.chooser.push_failed(last.obj, last.prim)
-        elif last is not None:  # a planner's push as predicted (a correction or pull-back going as
-            # planned says nothing of the push that failed before it: a bar jammed on a wall, pulled
-            # back inside, was offered the same jamming push again, and again)
+        # did the planner's push take its own object where planned? (None: the push was a correction)
+        own_as_planned = None if last is None else tuple(int(v) for v in seen.layout[last.obj]) == last.want
+        if mismatch is not None and last is not None and own_as_planned is False:
+            self.chooser.push_failed(last.obj, last.prim)
+        elif mismatch is None and last is not None:  # a planner's push as predicted (a correction or
+            # pull-back going as planned says nothing of the push that failed before it: a bar jammed
+            # on a wall, pulled back inside, was offered the same jamming push again, and again)
             self.chooser.push_as_predicted()
             # and an object bumped off the grid again after that is a new bump, not a pull-back failing
             self._pull_backs.clear()
         # a push whose own object went where planned, a neighbour moved (brushed by the body's turn):
         # a mismatch to replan from, not a push that failed (in clutter most pushes brush something)
-        collateral = last is not None and tuple(int(v) for v in seen.layout[last.obj]) == last.want
+        collateral = own_as_planned is True
         if mismatch is not None:
             self.counts.mismatches += 1
             self.counts.consecutive_mismatches = 0 if collateral else self.counts.consecutive_mismatches + 1

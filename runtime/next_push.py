@@ -55,8 +55,11 @@ class NoPush:
 
 class PushChooser:
     def __init__(self, world: GridWorld, planner: Planner, log: CycleLog, sweep: SweepChecker | None = None,
-                 arm_path: ArmPath | None = None):
-        self.world, self.planner, self.log, self.sweep, self.arm_path = world, planner, log, sweep, arm_path
+                 arm_path: ArmPath | None = None, plan_ahead: bool = False):
+        """``plan_ahead``: the planner also plans while a push runs (``runtime.plan_ahead``)."""
+        self.ahead = AheadPlanner(planner) if plan_ahead else None
+        self.planner: Planner = self.ahead or planner
+        self.world, self.log, self.sweep, self.arm_path = world, log, sweep, arm_path
         self.refusals: list[str] = []  # why pushes were refused for their sweep, over the session
         self._seen: set[bytes] = set()  # layouts planned from (the planner's repetition check)
         self._arrived = np.zeros(world.n, dtype=bool)  # objects that have been at their target
@@ -132,19 +135,19 @@ class PushChooser:
 
     def plan_ahead(self, chosen: PlannedPush, pushes: int) -> None:
         """While ``chosen`` is pushed (``pushes``: the count after it), let the planner plan from the
-        layout it is predicted to leave, as ``choose`` will ask if the push goes as predicted (the
-        planner must be an ``AheadPlanner``; else nothing happens)."""
-        if not isinstance(self.planner, AheadPlanner):
+        layout it is predicted to leave, as ``choose`` will ask if the push goes as predicted (without
+        ``plan_ahead``, nothing happens)."""
+        if self.ahead is None:
             return
         poses = chosen.predicted.poses
         arrived = self._arrived | np.all(np.asarray(poses, dtype=np.int64) == self.world.targets, axis=1)
-        self.planner.plan_ahead(self._planning_state(poses, pushes, arrived, frozenset()))
+        self.ahead.plan_ahead(self._planning_state(poses, pushes, arrived, frozenset()))
 
     def settle(self) -> None:
         """Wait for a plan ahead to be made (the wait counted as planning: the arm waits for it)."""
-        if isinstance(self.planner, AheadPlanner):
+        if self.ahead is not None:
             t0 = time.perf_counter()
-            self.planner.settle()
+            self.ahead.settle()
             self.log.add_time("plan", time.perf_counter() - t0)
 
     @staticmethod
