@@ -57,20 +57,21 @@ class FitContext:
     def color_allows_cells(self, i: int, labels: np.ndarray, label: int) -> bool:
         """May object i be in the region ``labels == label`` by its colour: its top cells' most common
         known class is the object's (or none is known)?"""
-        classes = self.segmentation.cell_classes
-        if classes is None:
-            return True
-        known = classes[(labels == label) & (classes >= 0)]
-        return known.size == 0 or int(np.bincount(known).argmax()) == self.scene.colors.object_class[i]
+        known = self._region_class(labels, label)
+        return known is None or known == self.scene.colors.object_class[i]
 
     def color_known_in_cells(self, i: int, labels: np.ndarray, label: int) -> bool:
         """Do the region ``labels == label``'s top cells have known colour classes, most of them object
         i's (a positive match, unlike ``color_allows_cells``, which an unknown colour passes)?"""
+        return self._region_class(labels, label) == self.scene.colors.object_class[i]
+
+    def _region_class(self, labels: np.ndarray, label: int) -> int | None:
+        """The most common known colour class of the region's top cells (None: none known, or no colour)."""
         classes = self.segmentation.cell_classes
         if classes is None:
-            return False
+            return None
         known = classes[(labels == label) & (classes >= 0)]
-        return known.size > 0 and int(np.bincount(known).argmax()) == self.scene.colors.object_class[i]
+        return int(np.bincount(known).argmax()) if known.size else None
 
     def unobserved_near(self, region: Segment) -> float:
         """Unobserved cells (walls aside) within ``UNOBSERVED_NEAR_CELLS`` of ``region``'s bounding box."""

@@ -63,24 +63,32 @@ def components(mask: np.ndarray, weights: np.ndarray, connectivity: int = 4) -> 
                                                            ltype=cv2.CV_32S)
     if n <= 1:
         return labels, []
-    flat = labels.ravel()
-    w = np.where(mask, weights, 0.0).ravel().astype(np.float64)
-    xs, ys = np.divmod(np.arange(flat.size), labels.shape[1])
-    area = np.bincount(flat, weights=w, minlength=n)
-    sx = np.bincount(flat, weights=w * (xs + 0.5), minlength=n)
-    sy = np.bincount(flat, weights=w * (ys + 0.5), minlength=n)
-    sxx = np.bincount(flat, weights=w * (xs + 0.5) ** 2, minlength=n)
-    syy = np.bincount(flat, weights=w * (ys + 0.5) ** 2, minlength=n)
-    sxy = np.bincount(flat, weights=w * (xs + 0.5) * (ys + 0.5), minlength=n)
+    area, centroids, moments = _weighted_stats(labels, np.where(mask, weights, 0.0), n)
     out = []
     for k in range(1, n):
         left, top, width, height, count = (int(v) for v in stats[k])
-        a = max(area[k], 1e-9)
-        mx, my = sx[k] / a, sy[k] / a
-        out.append(Segment(k, count, float(area[k]), (float(mx), float(my)),
-                           (top, left, top + height - 1, left + width - 1),
-                           (float(sxx[k] / a - mx * mx), float(syy[k] / a - my * my), float(sxy[k] / a - mx * my))))
+        out.append(Segment(k, count, float(area[k]), centroids[k], (top, left, top + height - 1, left + width - 1),
+                           moments[k]))
     return labels, out
+
+
+def _weighted_stats(labels: np.ndarray, weights: np.ndarray, n: int
+                    ) -> tuple[np.ndarray, list[tuple[float, float]], list[tuple[float, float, float]]]:
+    """Per label 0..n-1 of ``labels``: the sum of ``weights``, the weighted centroid and the weighted
+    second moments (xx, yy, xy) about it (cell i's centre at i + 0.5)."""
+    flat = labels.ravel()
+    w = weights.ravel().astype(np.float64)
+    xs, ys = np.divmod(np.arange(flat.size), labels.shape[1])
+    xs, ys = xs + 0.5, ys + 0.5
+    area = np.bincount(flat, weights=w, minlength=n)
+    a = np.maximum(area, 1e-9)
+    mx, my = np.bincount(flat, weights=w * xs, minlength=n) / a, np.bincount(flat, weights=w * ys, minlength=n) / a
+    mxx = np.bincount(flat, weights=w * xs * xs, minlength=n) / a - mx * mx
+    myy = np.bincount(flat, weights=w * ys * ys, minlength=n) / a - my * my
+    mxy = np.bincount(flat, weights=w * xs * ys, minlength=n) / a - mx * my
+    centroids = [(float(x), float(y)) for x, y in zip(mx, my)]
+    moments = [(float(u), float(v), float(c)) for u, v, c in zip(mxx, myy, mxy)]
+    return area, centroids, moments
 
 
 def segment(hm: HeightMap, walls: np.ndarray, top_fraction: float = 0.5, min_top_points: int = 2,
@@ -132,22 +140,15 @@ def _with_edge_cells(hm: HeightMap, walls: np.ndarray, min_top_points: int, seg:
         return seg
     labels = np.where(join, top, seg.labels).astype(np.int32)
     mask = seg.top_mask | join
-    weights = np.where(mask, hm.top_fraction, 0.0)
-    segments = tuple(_restated(sg, labels, weights) if np.any(join & (labels == sg.label)) else sg for sg in seg.segments)
-    return replace(seg, labels=labels, segments=segments, top_mask=mask)
-
-
-def _restated(sg: Segment, labels: np.ndarray, weights: np.ndarray) -> Segment:
-    """``sg``'s cell count, weighted area, centroid, moments and box over its cells in ``labels``."""
-    xs, ys = np.nonzero(labels == sg.label)
-    w = weights[xs, ys].astype(np.float64)
-    a = max(float(w.sum()), 1e-9)
-    cx, cy = xs + 0.5, ys + 0.5
-    mx, my = float((w * cx).sum() / a), float((w * cy).sum() / a)
-    moments = (float((w * cx * cx).sum() / a - mx * mx), float((w * cy * cy).sum() / a - my * my),
-               float((w * cx * cy).sum() / a - mx * my))
-    return replace(sg, cells=int(xs.size), area=float(w.sum()), centroid=(mx, my),
-                   bbox=(int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max())), moments=moments)
+    area, centroids, moments = _weighted_stats(labels, np.where(mask, hm.top_fraction, 0.0), int(labels.max()) + 1)
+    segments = []
+    for sg in seg.segments:
+        if np.any(join & (labels == sg.label)):
+            xs, ys = np.nonzero(labels == sg.label)
+            sg = replace(sg, cells=int(xs.size), area=float(area[sg.label]), centroid=centroids[sg.label],
+                         bbox=(int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max())), moments=moments[sg.label])
+        segments.append(sg)
+    return replace(seg, labels=labels, segments=tuple(segments), top_mask=mask)
 
 
 def dominant_classes(votes: np.ndarray, min_votes: int = 3, share: float = 0.6) -> np.ndarray:
