@@ -39,6 +39,8 @@ from npmo.sim_backend.sim_camera import SimDepthCamera
 from npmo.sim_backend.workcell import GroundTruth, SimWorkcell
 
 from .bench_views import BenchViews, Look, scaled_noise, take_look
+from .config import SimSettings
+from .sim_session import scene_config
 from .hard_layouts import KINDS, MAX_OBJECTS, MIN_OBJECTS, hard_layout
 
 SUITES = ("standard", "hard")
@@ -55,7 +57,7 @@ def table_scene(table: str) -> tuple[SceneConfig, PerceptionConfig]:
     objects and walls (laminate: 5 mm tiles, 3 cm walls; slick: 15 mm parts, 5 cm walls)."""
     if table not in TABLES:
         raise ValueError(f"unknown table {table!r}: expected one of {', '.join(TABLES)}")
-    scene = SceneConfig.laminate_tiles() if table == "laminate" else SceneConfig()
+    scene = scene_config(SimSettings(table=table))  # type: ignore[arg-type]  # checked above
     return scene, PerceptionConfig.for_object_height(scene.object_height, scene.wall_height)
 
 
