@@ -339,18 +339,9 @@ def test_an_object_bumped_off_the_grid_again_after_a_push_that_went_as_planned_i
             return None  # the first and third planner pushes bump a neighbour, the second goes as planned
         j = next(i for i in range(3) if i != push.obj and world.poses[i][0] > 5)
         bumped.append(j)
-        return j
+        return (j, 1 - world.poses[j][0], 0, 0)  # to x = 1: a 3- or 4-cell body then leaves the grid
 
-    orig = cycle.chooser.choose
-
-    def choose(*args, **kwargs):
-        chosen = orig(*args, **kwargs)
-        j = bump(chosen) if hasattr(chosen, "obj") else None
-        if j is not None:
-            world.disturb[world.pushes] = (j, 1 - world.poses[j][0], 0, 0)
-        return chosen
-
-    cycle.chooser.choose = choose
+    _disturb_every_push(cycle, world, bump)
     result = cycle.run()
     pulled = [t for t in cycle.machine.history if "partly off the grid: pushing it back" in t.reason]
     assert len(bumped) == 2 and len(pulled) == 2, [t.reason for t in cycle.machine.history]
@@ -450,15 +441,16 @@ def test_a_push_that_lost_its_press_stays_masked_through_a_pull_back(checker):
     assert (chosen[1].obj, chosen[1].prim) != (chosen[0].obj, chosen[0].prim)
 
 
-def _disturb_every_push(cycle, world, which) -> None:
-    """Each push chosen, the fake world moves object ``which(push)`` (None: none) a cell along x after it."""
+def _disturb_every_push(cycle, world, disturbance) -> None:
+    """Each push chosen, the fake world applies ``disturbance(push)`` after it: (object, dx, dy, dr),
+    or None for nothing."""
     orig = cycle.chooser.choose
 
     def choose(*args, **kwargs):
         chosen = orig(*args, **kwargs)
-        j = which(chosen) if hasattr(chosen, "obj") else None
-        if j is not None:
-            world.disturb[world.pushes] = (j, 1, 0, 0)
+        d = disturbance(chosen) if hasattr(chosen, "obj") else None
+        if d is not None:
+            world.disturb[world.pushes] = d
         return chosen
 
     cycle.chooser.choose = choose
@@ -468,7 +460,7 @@ def test_consecutive_mismatches_stop_in_fault(checker):
     """Pushes whose own object ends off the plan, in a row, stop the session."""
     config = RuntimeConfig().replace(cycle=CycleSettings(max_consecutive_mismatches=2))
     cycle, world, arm, _, _ = make_cycle(checker, config)
-    _disturb_every_push(cycle, world, lambda push: push.obj)
+    _disturb_every_push(cycle, world, lambda push: (push.obj, 1, 0, 0))
     result = cycle.run()
     assert result.outcome is Outcome.FAULT and "2 pushes in a row" in result.reason
     assert result.failure is Failure.MISMATCH_STREAK
@@ -482,11 +474,11 @@ def test_pushes_that_only_move_a_neighbour_are_mismatches_but_no_streak(checker)
     cycle, world, arm, _, _ = make_cycle(checker, config)
     moved: list[int] = []
 
-    def neighbour(push) -> int | None:
+    def neighbour(push):
         if len(moved) == 3:
             return None  # from then on the pushes go as planned
         moved.append(next(i for i in range(3) if i != push.obj))
-        return moved[-1]
+        return (moved[-1], 1, 0, 0)
 
     _disturb_every_push(cycle, world, neighbour)
     result = cycle.run()
