@@ -91,6 +91,15 @@ class SimArmConfig:
     # here keeps a push that went wrong far below the 60 N contact limit (the UR's TCP force
     # estimate serves the same check at the workcell).
     press_side_force_n: float = 10.0
+    # Or when the pressed part stops (jammed against a neighbour or a wall) and the pad starts to
+    # slide over its top: the sideways force reaches what the pad's friction can hold at the force
+    # it presses with (pad friction x normal force; rubber on ABS ~1.0, ``ToolSpec.pad_friction``).
+    # Sliding a pressed tile takes table friction x press force (0.3 x 3 N); a pad that kept going
+    # slid 27 mm over a 9 mm wide tile until it pressed its edge and flipped it (10 objects seed 9).
+    # Stopping at this fraction of the pad's grip, held this long, stops the push with the pad
+    # still where it pressed.
+    press_slip_fraction: float = 0.75
+    press_slip_s: float = 0.01
     # A stop (stop(), a lost press) decelerates as the workcell backend's stopL does
     # (``UrRtdeArmConfig.stop_deceleration``): the pad's speed at this many m/s^2; its turn at
     # ``stop_angular_deceleration`` rad/s^2. Holding the joints at once instead stopped a pad
@@ -298,6 +307,9 @@ class SimArm(Arm):
         n_waypoints = len(press)
         qd_ref = np.zeros(6)
         held = False  # the press has had hold of a top during this move
+        grip = self.config.press_slip_fraction * float(self.cell.tool.pad_friction[0])
+        slip_ticks_limit = max(1, int(round(self.config.press_slip_s / dt)))
+        slip_ticks = 0  # consecutive ticks the pressing pad's side force was at its grip
         while True:
             t = (tick + 1) * dt
             target, done = trajectory.sample(min(t, trajectory.duration))
@@ -330,6 +342,12 @@ class SimArm(Arm):
                         return self._stopped(MoveOutcome.PRESS_LOST, f"the pressing pad met {side:.0f} N of sideways "
                                              "resistance (a jammed part's side, or a wall): stopped", substeps, t_wall,
                                              done, errors_sq)
+                    normal = float(pad_force[2])
+                    slip_ticks = slip_ticks + 1 if held and normal > 0 and side >= grip * normal else 0
+                    if slip_ticks >= slip_ticks_limit:
+                        return self._stopped(MoveOutcome.PRESS_LOST, f"the pressed part stopped ({side:.1f} N sideways "
+                                             f"at {normal:.1f} N of press: the pad's grip; it would slide over the top): "
+                                             "stopped", substeps, t_wall, done, errors_sq)
                 trip = self._safety_trip(pad_force)
                 if trip is not None:
                     self._protective_stop = True

@@ -109,16 +109,20 @@ def test_a_push_from_a_body_off_its_cell_ends_on_the_goal(from_where_it_is):
         assert error_m > 0.0012 or yaw_deg > 3.0, (error_m, yaw_deg)
 
 
-def test_a_press_that_slides_off_a_jammed_tile_stops_as_press_lost_not_at_the_contact_limit():
-    """A tile pushed into a wall jams; the pad slides over its top and off its edge. The arm stops
-    as soon as the plunger runs back out (PRESS_LOST), before the pad, now low, rams anything."""
+@pytest.mark.parametrize("slip_check", [True, False])
+def test_a_press_on_a_jammed_tile_stops_as_press_lost_before_the_pad_slides_off_it(slip_check):
+    """A tile pushed into a wall jams. The pad's sideways force reaches its grip on the top: the arm
+    stops there (PRESS_LOST), the pad still over the tile, not at its edge where a press flips a
+    tile. Without that check (the control), the pad slides over the top and off its edge, and the
+    arm stops only once the plunger runs back out, before the pad, now low, rams anything."""
+    import dataclasses
     from npmo.calibration.robot_model import pad_target
     from npmo.calibration.workspace import object_pose_in_base
     from npmo.drivers import Waypoint
     from npmo.drivers.types import MoveOutcome
     from npmo.policies.problem import Problem
     from npmo.runtime.push_path import press_point
-    from npmo.sim_backend.sim_arm import SimArm
+    from npmo.sim_backend.sim_arm import SimArm, SimArmConfig
     from npmo.sim_backend.workcell import SimWorkcell
 
     shape = SHAPES["bar 1x2"]
@@ -135,6 +139,16 @@ def test_a_press_that_slides_off_a_jammed_tile_stops_as_press_lost_not_at_the_co
         return Waypoint(pad_target(pressed + offset, 0.0), 0.03, 0.3, press_force=PRESS_N if press else None)
 
     path = [at((0, 0, h + 0.02), False), at((0, 0, h - DEPTH_M - h + h), True), at(toward_wall + (0, 0, h - DEPTH_M - h + h), True)]
-    with SimArm(cell) as arm:
+    config = SimArmConfig() if slip_check else dataclasses.replace(SimArmConfig(), press_slip_fraction=1e9)
+    with SimArm(cell, config=config) as arm:
         result = arm.move_path(path)
     assert result.outcome is MoveOutcome.PRESS_LOST, result.reason
+    body = cell.index.object_body_ids[0]
+    pad_in_body = cell.data.xmat[body].reshape(3, 3).T @ (cell.data.site_xpos[cell.index.pad_site_id] - cell.data.xpos[body])
+    if slip_check:
+        assert "pressed part stopped" in result.reason, result.reason
+        # still on the top, further from its edges than friction x height (0.3 x 5 mm), the tile flat
+        assert np.all(np.abs(pad_in_body[:2]) < cell.workspace.cell_size / 2 - 0.0015), pad_in_body
+        assert cell.ground_truth().objects[0].tilt_rad < math.radians(3)
+    else:
+        assert "pressed part stopped" not in result.reason, result.reason
