@@ -35,19 +35,34 @@ def test_mcts_planners_play_legal_episodes_that_replay():
             assert replay_actions(problem, record.actions) == (record.solved, record.steps, record.reward, record.path_length)
 
 
-def test_mcts_replans_when_the_state_is_not_the_predicted_one():
-    problem = _swap_problem()
-    world = GridWorld(problem)
+def _first_decision_of_the_swap():
+    """(world, planner, initial state, the planner's first action) for ``_swap_problem``."""
+    world = GridWorld(_swap_problem())
     planner = make_planner("mcts-heuristic", Budget(seconds=2.0))
     planner.reset(world, seed=0)
     state = world.initial_state()
-    first = planner.act(state)
+    return world, planner, state, planner.act(state)
+
+
+def test_mcts_replans_when_the_state_is_not_the_predicted_one():
+    world, planner, state, first = _first_decision_of_the_swap()
     assert world.legal_mask(state)[first]
     # the push "slipped": a different legal move happened instead
     legal = [tuple(a) for a in np.argwhere(world.legal_mask(state)) if tuple(a) != first]
     world.step(state, *legal[0])
     action = planner.act(state)
     assert action is not None and world.legal_mask(state)[action]
+
+
+def test_mcts_drops_its_plan_when_the_runtime_refuses_its_next_step():
+    """On plan, the next step of the plan in hand is refused from the layout it reached (the push
+    failed there before): the planner does not offer it, it searches again."""
+    world, planner, state, first = _first_decision_of_the_swap()
+    world.step(state, *first)  # as predicted
+    following = planner._plan[0]
+    state.refused = frozenset({following})
+    action = planner.act(state)
+    assert action is not None and action != following and world.legal_mask(state)[action]
 
 
 def test_network_guided_mcts_is_deterministic_under_a_simulation_budget():

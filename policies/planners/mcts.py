@@ -509,11 +509,14 @@ class MCTSPlanner(SeededPlanner):
         if world is None:
             return None
         key = state.layout_key()
-        on_plan = self._expected == key and bool(self._plan)
+        # the plan in hand and the tree under it hold only while the runtime refuses nothing new from
+        # this layout (``GridState.refused``: a push that failed, a sweep that would collide)
+        on_plan = self._expected == key and bool(self._plan) and self._plan[0] not in state.refused
         if not on_plan:
             self._plan, self._plan_optimal, self._root = [], False, None
         if not (on_plan and self._plan_optimal):
-            root = self._root if (self._root is not None and self._root.state.layout_key() == key) else Node(state.copy())
+            reuse = self._root is not None and self._root.state.layout_key() == key and self._root.state.refused == state.refused
+            root = self._root if reuse and self._root is not None else Node(state.copy())
             budget = self.budget
             if on_plan:  # a solution is in hand: only look for a shorter one, briefly
                 f = self.config.followup_fraction
