@@ -66,9 +66,17 @@ class LastPush:
     predicted: np.ndarray  # (N, 3) grid poses
     corrected: bool = False
 
+    start: tuple[int, ...] = ()  # the object's grid pose the push started from
+
     @property
     def want(self) -> tuple[int, ...]:
         return tuple(int(v) for v in self.predicted[self.obj])
+
+    def planned_from(self) -> np.ndarray:
+        """The layout the push was planned from (the prediction, its object where it started)."""
+        layout = self.predicted.copy()
+        layout[self.obj] = self.start
+        return layout
 
 
 SHORT_PUSH_CELLS = 0.9  # a push whose object stops nearer its predicted pose than this (cells) gets a correction
@@ -238,7 +246,7 @@ class RearrangementCycle:
         # did the planner's push take its own object where planned? (None: the push was a correction)
         own_as_planned = None if last is None else tuple(int(v) for v in seen.layout[last.obj]) == last.want
         if mismatch is not None and last is not None and own_as_planned is False:
-            self.chooser.push_failed(last.obj, last.prim)
+            self.chooser.push_failed(last.obj, last.prim, last.planned_from())
         elif mismatch is None and last is not None:  # a planner's push as predicted (a correction or
             # pull-back going as planned says nothing of the push that failed before it: a bar jammed
             # on a wall, pulled back inside, was offered the same jamming push again, and again)
@@ -398,7 +406,7 @@ class RearrangementCycle:
         record = CycleRecord(self.machine.cycle, a.obj, a.name, a.primitive, len(a.path) - 1, "")
         self.log.action(record, np.asarray(a.path), push.pressed_track_base)
         predicted = a.predicted.poses.copy()
-        self._last_push = LastPush(a.obj, a.prim, predicted.copy())
+        self._last_push = LastPush(a.obj, a.prim, predicted.copy(), start=tuple(int(v) for v in a.path[0]))
         self.chooser.plan_ahead(a, self.counts.pushes + 1)  # while the arm pushes (plan_ahead)
         return self._push(push, checked, record, predicted, a.name)
 
@@ -423,7 +431,7 @@ class RearrangementCycle:
             self._close_cycle(record)
             self.observer.predicted = None
             if self._last_push is not None:
-                self.chooser.push_failed(self._last_push.obj, self._last_push.prim)
+                self.chooser.push_failed(self._last_push.obj, self._last_push.prim, self._last_push.planned_from())
                 self._last_push = None
             return Next(Phase.HOME, f"pushing {name}: {result.reason}; home, look again")
         if not result.reached:

@@ -27,6 +27,10 @@ from .session_log import CycleLog, Pose
 from .sweep_check import SweepChecker
 
 MAX_REFUSED = 8  # pushes refused (sweep, reach) before the planner is no longer asked again
+# A push that failed this often from the same surroundings (its object's pose and its neighbours')
+# is not offered from them again, whatever went as predicted in between: a 9 mm bar whose turn
+# scraped a wall was offered the same jamming push six times, other pushes going well in between.
+REPEATED_FAILURES = 2
 # (obj, grid path, its body's continuous pose or None) -> the arm's press-slip for it, and why the
 # path check refuses it (None: it passes)
 ArmPath = Callable[[int, np.ndarray, ContinuousPose | None], tuple[PushPath, str | None]]
@@ -67,11 +71,35 @@ class PushChooser:
         # (a body jammed on a wall corner, or caught by a neighbour): the planner, which knows only
         # the grid world, would offer the same push from the layout it left, again and again.
         self._failed: set[tuple[int, int]] = set()
+        # and how often each push failed from the surroundings it was planned in (``_surroundings``)
+        self._failures: dict[tuple[int, int, bytes], int] = {}
+        shapes = [np.asarray(s, dtype=np.int64).reshape(-1, 2) for s in world.problem.shapes]
+        self._reach = np.array([int(np.abs(s).max()) + 1 for s in shapes])  # cells from a pose to its footprint's far side
 
-    def push_failed(self, obj: int, prim: int) -> None:
+    def push_failed(self, obj: int, prim: int, planned_from: np.ndarray | None = None) -> None:
         """The push (``obj``, ``prim``) did not take its object where planned: not offered again
-        until a push goes as predicted."""
+        until a push goes as predicted, and, failed ``REPEATED_FAILURES`` times from the same
+        surroundings of ``planned_from`` (the layout it was planned from), never from them."""
         self._failed.add((obj, prim))
+        if planned_from is not None:
+            key = (obj, prim, self._surroundings(planned_from, obj))
+            self._failures[key] = self._failures.get(key, 0) + 1
+
+    def _surroundings(self, layout, obj: int) -> bytes:
+        """``obj``'s pose and those of the objects whose footprints could touch it (by their poses'
+        distance and the footprints' reach), as a key: the same key, the same push meets the same
+        neighbours and walls."""
+        poses = np.asarray(layout, dtype=np.int64)
+        near = np.max(np.abs(poses[:, :2] - poses[obj, :2]), axis=1) <= self._reach + self._reach[obj] + 1
+        return np.concatenate([np.flatnonzero(near), poses[near].ravel()]).tobytes()
+
+    def _repeated_failures(self, layout) -> frozenset[tuple[int, int]]:
+        """The pushes that failed ``REPEATED_FAILURES`` times from the surroundings ``layout`` gives them."""
+        out = set()
+        for (obj, prim, key), count in self._failures.items():
+            if count >= REPEATED_FAILURES and self._surroundings(layout, obj) == key:
+                out.add((obj, prim))
+        return frozenset(out)
 
     def push_as_predicted(self) -> None:
         self._failed.clear()
@@ -130,7 +158,7 @@ class PushChooser:
         state.seen |= self._seen
         state.arrived_before[:] = arrived
         state.steps = pushes
-        state.refused = state.refused | refused
+        state.refused = state.refused | refused | self._repeated_failures(layout)
         return state
 
     def plan_ahead(self, chosen: PlannedPush, pushes: int) -> None:

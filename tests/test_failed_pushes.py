@@ -1,0 +1,61 @@
+"""Pushes that failed: masked until a push goes as predicted, and, failed twice from the same
+surroundings (the object's pose and its neighbours'), never offered from them again."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from npmo.policies.grid_world import GridWorld, Primitive
+from npmo.policies.problem import Problem
+from npmo.runtime.next_push import REPEATED_FAILURES, PushChooser
+
+from test_sweep_check import Log, Scripted, rect  # noqa: E402
+
+ASTAR = int(Primitive.ASTAR)
+# a bar, a square touching it, and a square far away
+THREE = Problem(shapes=[rect(6, 2), rect(3, 3), rect(3, 3)], initial=[(20, 20, 0), (20, 22, 0), (50, 50, 0)],
+                target=[(30, 20, 0), (40, 40, 0), (55, 55, 0)])
+
+
+def _refused_from(chooser: PushChooser, layout) -> frozenset:
+    return chooser._planning_state(layout, 0, np.zeros(3, dtype=bool), frozenset()).refused
+
+
+def test_a_push_failed_once_is_offered_again_after_a_push_that_went_as_predicted():
+    chooser = PushChooser(GridWorld(THREE), Scripted(GridWorld(THREE), []), Log())
+    layout = np.asarray(THREE.initial)
+    chooser.push_failed(0, ASTAR, layout)
+    chooser.push_as_predicted()
+    assert (0, ASTAR) not in _refused_from(chooser, layout)
+
+
+def test_a_push_failed_twice_from_the_same_surroundings_stays_masked_there():
+    assert REPEATED_FAILURES == 2
+    world = GridWorld(THREE)
+    chooser = PushChooser(world, Scripted(world, []), Log())
+    layout = np.asarray(THREE.initial)
+    for _ in range(2):
+        chooser.push_failed(0, ASTAR, layout)
+        chooser.push_as_predicted()  # another push went well in between
+    assert (0, ASTAR) in _refused_from(chooser, layout)
+    far_moved = layout.copy()
+    far_moved[2] = (56, 50, 0)  # what happens across the grid changes nothing beside the bar
+    assert (0, ASTAR) in _refused_from(chooser, far_moved)
+    neighbour_moved = layout.copy()
+    neighbour_moved[1] = (20, 24, 0)  # the touching square moved away: worth trying again
+    assert (0, ASTAR) not in _refused_from(chooser, neighbour_moved)
+    bar_moved = layout.copy()
+    bar_moved[0] = (21, 20, 0)
+    assert (0, ASTAR) not in _refused_from(chooser, bar_moved)
+
+
+def test_the_planner_is_not_offered_a_push_that_failed_twice_from_where_it_is_asked():
+    world = GridWorld(THREE)
+    planner = Scripted(world, [(0, ASTAR), (1, ASTAR)])
+    chooser = PushChooser(world, planner, Log())
+    layout = np.asarray(THREE.initial)
+    for _ in range(2):
+        chooser.push_failed(0, ASTAR, layout)
+        chooser.push_as_predicted()
+    chosen = chooser.choose([tuple(p) for p in layout], 4)
+    assert (chosen.obj, chosen.prim) == (1, ASTAR)
