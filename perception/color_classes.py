@@ -25,6 +25,10 @@ ACCEPT_DEG = 6.0  # a pixel is of a class within this angle of its colour (and a
 DARK_LEVEL = 25  # a pixel whose brightest channel is below this has no reliable hue
 BRIGHT_LEVEL = 250  # nor one whose darkest channel is above this (saturated)
 UNKNOWN = -1
+# A pixel within this angle of grey (and not too dark or bright) has no hue: white, grey, black.
+# Every palette colour is at least 9 deg from grey (``npmo.policies.colors``); the two-colour tiles'
+# white core is under 1.
+NO_HUE_DEG = 5.0
 
 
 def _unit(rgb: np.ndarray) -> np.ndarray:
@@ -92,3 +96,18 @@ class ColorClasses:
             accepted &= best_cos > (v @ self.backgrounds.T).max(axis=1)
         out[np.flatnonzero(ok)[accepted]] = best[accepted].astype(np.int8)
         return out
+
+
+def without_hue(rgb: np.ndarray) -> np.ndarray:
+    """(N,) bool: which of (N, 3) uint8 pixels have no hue (within ``NO_HUE_DEG`` of grey), their
+    brightness reliable (``DARK_LEVEL``, ``BRIGHT_LEVEL``)."""
+    px = np.asarray(rgb).reshape(-1, 3)
+    ok = (px.max(axis=1) >= DARK_LEVEL) & (px.min(axis=1) <= BRIGHT_LEVEL)
+    v = px.astype(np.float32)
+    cos = v.sum(axis=1) / np.maximum(np.linalg.norm(v, axis=1) * np.sqrt(3.0), 1e-6)
+    return ok & (cos >= np.cos(np.radians(NO_HUE_DEG)))
+
+
+def has_hue(rgb) -> bool:
+    """Does the colour ``rgb`` (one sRGB triple) have a hue (``without_hue``'s complement)?"""
+    return not bool(without_hue(np.array([rgb], dtype=np.uint8))[0])

@@ -102,8 +102,11 @@ class Perceiver:
                                expected)
         fitted = unexplained_at_subcell_poses(fitted, self.bodies, scene, subcell, segmentation, height_map, cfg, cell_size)
         clock.lap("subcell")
+        with_color = any(v.has_color for v in views)
+        top_colour = (np.add.reduce([v.top_votes for v in views if v.has_color]),
+                      np.add.reduce([v.hueless_votes for v in views if v.has_color])) if with_color else None
         result = report(scene, evidence, segmentation, fitted, expectation, cfg, cell_size, subcell,
-                        with_color=any(v.has_color for v in views))
+                        with_color=with_color, top_colour=top_colour)
         look_at = points_to_look_at(result, scene, expectation, cell_size, cfg.low_confidence, evidence.hidden)
         clock.lap("result")
         return replace(result, timings_ms=clock.timings(), look_at=look_at, views=len(frames))

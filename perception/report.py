@@ -14,9 +14,11 @@ import numpy as np
 
 from npmo.calibration.continuous_pose import BIN_DEG, ContinuousPose, rounded
 
+from npmo.policies.colors import object_colors
 from npmo.policies.footprint import ROTATION_BINS
 from npmo.policies.problem import Pose, ProblemError
 
+from .color_classes import has_hue
 from .config import PerceptionConfig
 from .evidence import FrameEvidence
 from .fitting import FittedPoses
@@ -41,12 +43,22 @@ MERGED_CERTAINTY_SHARE = 0.5
 TRACKED_MAX_CONTRADICTED = 0.05
 TRACKED_MAX_CONTRADICTED_SEEN = 0.25
 TRACKED_CONFIDENCE = 0.6  # of that certainty, what counts for an object sharing its segment
+# An object whose top shows at least this many pixels inside it, this share of them without a hue,
+# lies turned over (``_undersides``): a flat tile's own colour leaves a few per cent (shading, the
+# pixels by its edges); its white core seen on top, nearly all, or three fifths of the side face
+# of a one-cell bar on its side (its 2 mm cap along one edge of the 5 mm face)
+UNDERSIDE_MIN_PIXELS = 20
+UNDERSIDE_SHARE = 0.4
 COVERED_CELL_MIN = 0.5  # a body's cell counts for the segment under it when covered more than this
 
 
 def report(scene: SceneModel, evidence: FrameEvidence, segmentation: Segmentation, fitted: FittedPoses,
            expectation: Expectation, config: PerceptionConfig, cell_size: float,
-           subcell: dict[int, SubcellFit] | None = None, with_color: bool = False) -> PerceptionResult:
+           subcell: dict[int, SubcellFit] | None = None, with_color: bool = False,
+           top_colour: tuple[np.ndarray, np.ndarray] | None = None) -> PerceptionResult:
+    """The result: every object's estimate and the diagnostics. ``top_colour``: per extended-grid cell,
+    the views' eroded top pixels and those of them without a hue (``view_evidence``), where the
+    frames had colour."""
     height_map = evidence.height_map
     unobserved = int(np.sum(~height_map.grid_view(height_map.observed) & ~height_map.grid_view(scene.walls)))
     objects: list[ObjectEstimate] = []
@@ -73,6 +85,8 @@ def report(scene: SceneModel, evidence: FrameEvidence, segmentation: Segmentatio
     diagnostics += _blobs(scene, evidence, segmentation, fitted, by_segment, config, cell_size)
     diagnostics += _identical_shapes(scene, twins)
     diagnostics += _table_plane(evidence, config)
+    if top_colour is not None:
+        diagnostics += _undersides(scene, poses, *top_colour)
     layout = None
     off_grid = any(d.kind is DiagnosticKind.OFF_WORKSPACE for d in diagnostics)
     placed = [q for q in poses if q is not None]
@@ -277,6 +291,29 @@ def _table_plane(evidence: FrameEvidence, config: PerceptionConfig) -> list[Diag
         return [Diagnostic(DiagnosticKind.TABLE_PLANE, f"table plane {tilt_deg:.2f} deg and {plane.height_at_origin_m * 1000:.1f} mm "
                            "off the calibrated one: check the calibration")]
     return []
+
+
+def _undersides(scene: SceneModel, poses: list[Pose | None], top: np.ndarray, hueless: np.ndarray) -> list[Diagnostic]:
+    """Objects of a colour with a hue whose top, where they were placed, is mostly without one: a
+    two-colour part (``SceneConfig.object_core_rgb``) turned over or on its side shows its white core.
+    It lies where it should, flat tops of its height, but no push can right it."""
+    out = []
+    rgb = object_colors(scene.problem.colors, scene.num_objects)
+    e = top.shape[0]
+    for i, q in enumerate(poses):
+        if q is None or not has_hue(rgb[i]):
+            continue
+        cells = scene.footprint(i, q) + scene.pad
+        cells = cells[(cells[:, 0] >= 0) & (cells[:, 0] < e) & (cells[:, 1] >= 0) & (cells[:, 1] < e)]
+        seen = int(top[cells[:, 0], cells[:, 1]].sum())
+        share = float(hueless[cells[:, 0], cells[:, 1]].sum()) / seen if seen else 0.0
+        if seen >= UNDERSIDE_MIN_PIXELS and share >= UNDERSIDE_SHARE:
+            name = scene.problem.names[i]
+            out.append(Diagnostic(DiagnosticKind.NOT_FLAT,
+                                  f"{name} shows its uncoloured underside on top ({100 * share:.0f} % of its top pixels "
+                                  "have no hue): it lies turned over or on its side, which no push can right",
+                                  (name,), tuple((int(x), int(y)) for x, y in cells - scene.pad)))
+    return out
 
 
 def _occupancy(scene: SceneModel, poses: list[Pose | None]) -> np.ndarray:

@@ -27,6 +27,7 @@ class DiagnosticKind(str, Enum):
     INVALID_LAYOUT = "invalid_layout"  # the poses overlap each other or a wall
     TABLE_PLANE = "table_plane"  # the fitted table disagrees with the calibration, or was not found
     BAD_FRAME = "bad_frame"  # the frame cannot be perceived from (frame_checks): nothing was placed
+    NOT_FLAT = "not_flat"  # an object shows its uncoloured core on top: turned over, or on its side
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ import numpy as np
 
 from npmo.drivers.types import DepthFrame
 
-from .color_classes import UNKNOWN, ColorClasses
+from .color_classes import UNKNOWN, ColorClasses, without_hue
 from .height_map import HeightMapConfig, _normalised_coords, image_window
 from .kernels import affine_image, median_step
 from .subcell_kernels import ViewStack
@@ -43,6 +43,10 @@ class ViewEvidence:
     class_votes: np.ndarray  # (E, E, C) int32: per extended-grid cell, its top pixels of each colour class
     top_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (N, 2) top pixels, grid frame (m)
     top_classes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))  # (N,) their colour classes
+    # per extended-grid cell (E, E): its eroded top pixels, and those of them without a hue (a
+    # two-colour part's core, where a part shows it on top); zero without colour
+    top_votes: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.int32))
+    hueless_votes: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.int32))
 
 
 def top_tolerance(object_height_m: float, depth_sigma_m: float) -> float:
@@ -107,15 +111,21 @@ def view_evidence(frame: DepthFrame, T_grid_cam: np.ndarray, plane: TablePlane, 
     cam = np.stack([xn[cols] * depth, yn[rows] * depth, depth], axis=1)
     points = cam @ T_grid_cam[:2, :3].T + T_grid_cam[:2, 3]
     eroded = top[rows, cols]
+    top_votes = np.zeros((e, e, 1), dtype=np.int32)
+    hueless_votes = np.zeros((e, e, 1), dtype=np.int32)
     if has_color:
         assert colors is not None and frame.color is not None
         rgb = np.asarray(frame.color)[r0:r1, c0:c1]
         found = colors.classify(rgb[rows, cols])
         classes[rows, cols] = np.where(eroded, found, UNKNOWN)
         _add_votes(votes, points, found, cell_size, pad)
+        # inside the tops only (their edges blend with the table in the colour image)
+        hueless = without_hue(rgb[rows, cols])
+        _add_votes(top_votes, points[eroded], np.zeros(int(eroded.sum()), np.int8), cell_size, pad)
+        _add_votes(hueless_votes, points[eroded & hueless], np.zeros(int((eroded & hueless).sum()), np.int8), cell_size, pad)
     return ViewEvidence(support, free, classes, (r0, c0), (intr.fx, intr.fy, intr.cx, intr.cy),
                         np.linalg.inv(T_grid_cam), plane, has_color, votes, points[eroded],
-                        classes[rows[eroded], cols[eroded]].copy())
+                        classes[rows[eroded], cols[eroded]].copy(), top_votes[:, :, 0], hueless_votes[:, :, 0])
 
 
 def _add_votes(votes: np.ndarray, points: np.ndarray, found: np.ndarray, cell_size: float, pad: int) -> None:

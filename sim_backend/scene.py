@@ -79,6 +79,13 @@ class SceneConfig:
     # palette); the table and the walls take these (npmo.policies.colors says where they come from).
     table_rgb: Rgb = TABLE_RGB
     wall_rgb: Rgb = WALL_RGB
+    # Two-colour parts: the object's colour only in a cap of this thickness on top, the rest (the
+    # core, and so the underside) in ``object_core_rgb``, as two-colour ABS sheet is made (a coloured
+    # cap layer co-extruded on a white core, the stock engraved signs are cut from). A part turned
+    # over, or lying on its side, shows its core on top, which perception reports; a one-colour part
+    # turned over looks exactly as it did. None: one colour throughout.
+    object_core_rgb: Rgb | None = None
+    object_cap_m: float = 0.0
     # Each outer face of an object sits this far inside its cells: objects on touching cells have a
     # gap of twice this, as real parts do (exactly touching boxes drag each other along).
     object_clearance_m: float = 0.0003
@@ -181,7 +188,11 @@ class SceneConfig:
                     impratio=10.0,
                     # fixtures as tall as the parts need: pressing a 5 mm top, the tool's 45 mm tip
                     # puts its 16 mm rod 47 mm up, which a 5 cm wall beside the part would stop
-                    wall_height=0.03)
+                    wall_height=0.03,
+                    # two-colour tiles: a 2 mm coloured cap on a white core (a turned-over tile shows
+                    # white). 2 mm, not the 0.1-0.3 mm of engraving stock: perception's colour votes
+                    # take the pixels within 2 mm of a top's height, the upper side faces among them
+                    object_core_rgb=(236, 236, 232), object_cap_m=0.002)
         return cls(**{**real, **changes})
 
     def rod_clearance_problem(self, tool: ToolSpec, press_depth_m: float, margin_m: float = 0.005) -> str:
@@ -205,7 +216,10 @@ class SceneConfig:
         if not (self.object_height > 0 and self.object_density > 0 and self.wall_height > 0) or \
                 (self.object_mass is not None and not self.object_mass > 0):
             raise ValueError("object height, mass or density and wall height must be positive")
-        for name in ("table_rgb", "wall_rgb"):
+        if self.object_core_rgb is not None and not 0 < self.object_cap_m < self.object_height:
+            raise ValueError(f"object_cap_m {self.object_cap_m} m: a two-colour part's cap must be thinner than "
+                             f"the part ({self.object_height} m) and more than 0")
+        for name in ("table_rgb", "wall_rgb") + (("object_core_rgb",) if self.object_core_rgb is not None else ()):
             rgb = getattr(self, name)
             if len(rgb) != 3 or not all(isinstance(v, int) and 0 <= v <= 255 for v in rgb):
                 raise ValueError(f"{name} must be three integers 0..255 (sRGB), got {rgb!r}")
@@ -555,9 +569,16 @@ def _add_object(worldbody: ET.Element, i: int, shape, pose, rgb: Rgb | None, wor
         centre = (((a0 + a1) / 2 - ca) * c, ((b0 + b1) / 2 - cb) * c, 0.0)
         half = ((a1 - a0 + 1) * c / 2, (b1 - b0 + 1) * c / 2, h / 2)
         cells = (a1 - a0 + 1) * (b1 - b0 + 1)
-        # what the camera sees: the full cells, no physics
-        _sub(body, "geom", name=f"obj_{i}_box{k}", type="box", size=half, pos=centre, contype="0",
-             conaffinity="0", mass="0", rgba=rgba, material=MATTE)
+        # what the camera sees: the full cells, no physics (a two-colour part: its cap over its core)
+        core = cfg.object_core_rgb
+        cap = cfg.object_cap_m if core is not None else h
+        _sub(body, "geom", name=f"obj_{i}_box{k}", type="box", size=(half[0], half[1], cap / 2),
+             pos=(centre[0], centre[1], h / 2 - cap / 2), contype="0", conaffinity="0", mass="0", rgba=rgba,
+             material=MATTE)
+        if core is not None:
+            _sub(body, "geom", name=f"obj_{i}_core{k}", type="box", size=(half[0], half[1], (h - cap) / 2),
+                 pos=(centre[0], centre[1], -cap / 2), contype="0", conaffinity="0", mass="0",
+                 rgba=_rgba(core), material=MATTE)
         # what collides: the same box with its outer faces pulled in by the clearance, hidden
         lo_a, hi_a, lo_b, hi_b = _outer_sides(shape, a0, b0, a1, b1, cfg.object_clearance_m)
         _sub(

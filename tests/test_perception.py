@@ -473,3 +473,50 @@ def test_a_long_bar_turned_half_a_rotation_bin_is_found_in_its_own_colour():
     result, truth = _laminate_look(shapes, [_centre_mm(shapes[0], prior[0], 0.0, 0.0, -7.0),
                                             _centre_mm(shapes[1], prior[1])], prior, expect=False)
     _assert_found_near_truth(result, truth, 0)
+
+
+def _look_at_a_rolled_bar(roll_deg: float, width: int, seed: int = 3):
+    """A ``width`` x 13 two-colour tile on the laminate table, rolled ``roll_deg`` about its long axis
+    (0: flat, 90: on its side, 180: turned over) where it was expected flat, and a 4 x 4 tile beside
+    it, perceived from home; returns the result."""
+    import mujoco
+
+    from npmo.calibration.continuous_pose import of_grid_pose
+
+    config = SceneConfig.laminate_tiles()
+    shapes, prior = [rect(width, 13), rect(4, 4)], [(30, 26, 0), (10, 40, 0)]
+    p = Problem(shapes=shapes, initial=list(prior), target=[(32, 12, 0), (32, 36, 0)])
+    cell = SimWorkcell.build(p, config=config)
+    cell.place_objects([of_grid_pose(s, q, 0.0045) for s, q in zip(shapes, prior)])
+    m, d = cell.model, cell.data
+    adr = cell.index.object_qpos_adr[0]
+    roll = np.zeros(4)
+    mujoco.mju_axisAngle2Quat(roll, np.array([0.0, 1.0, 0.0]), math.radians(roll_deg))  # the body's long axis
+    turned = np.zeros(4)
+    mujoco.mju_mulQuat(turned, d.qpos[adr + 3: adr + 7].copy(), roll)
+    d.qpos[adr + 3: adr + 7] = turned
+    if abs(roll_deg - 90) < 1:  # on its side, its centre at half its width
+        d.qpos[adr + 2] += (width * 0.0045 - config.object_height) / 2
+    mujoco.mj_forward(m, d)
+    cell.settle(0.3)
+    with SimDepthCamera(cell, noise=DepthNoise(), seed=seed, color=True) as cam:
+        frame = cam.read()
+    t_base_cam = CameraPoseFromArm(cell.config.T_tool0_camera)(cell.index.arm_q(cell.data))
+    perceiver = Perceiver(p, cell.workspace, PerceptionConfig.for_object_height(config.object_height, config.wall_height))
+    return perceiver.perceive(frame, t_base_cam, list(prior))
+
+
+@pytest.mark.parametrize("roll_deg, width", [(180, 2), (180, 1), (90, 1)])
+def test_a_two_colour_tile_turned_over_or_on_its_side_is_reported_not_flat(roll_deg, width):
+    """Turned over, a tile's top is exactly as high and as wide as before: only its white core on top
+    tells (a one-cell bar on its side, 5 mm wide and 4.5 mm high, shows its cap along one edge)."""
+    result = _look_at_a_rolled_bar(roll_deg, width)
+    not_flat = result.of_kind(DiagnosticKind.NOT_FLAT)
+    assert [d.objects for d in not_flat] == [("object 0",)] and not_flat[0].blocking, result.diagnostics
+    assert not result.ok
+
+
+@pytest.mark.parametrize("width", [1, 2])
+def test_a_flat_two_colour_tile_is_not_reported(width):
+    result = _look_at_a_rolled_bar(0.0, width)
+    assert result.ok and not result.of_kind(DiagnosticKind.NOT_FLAT), result.diagnostics

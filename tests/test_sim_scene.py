@@ -334,3 +334,22 @@ def test_sleep_option_keeps_objects_and_arm_behaving():
     for _ in range(500):
         mujoco.mj_step(model, data)
     assert np.abs(index.arm_q(data) - q).max() < 1e-3
+
+
+def test_laminate_tiles_are_two_colour_a_cap_of_their_colour_on_a_white_core():
+    """What the camera sees of a laminate tile: its colour in the top 2 mm, its core below (and on
+    its underside); physics is unchanged (the visual boxes have no mass and collide with nothing)."""
+    problem = Problem(shapes=[((0, 0), (1, 0))], initial=[(10, 10, 0)], target=[(20, 20, 0)])
+    cfg = SceneConfig.laminate_tiles()
+    model, _ = build_scene(problem, config=cfg)
+    cap = model.geom(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "obj_0_box0"))
+    core = model.geom(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "obj_0_core0"))
+    h = cfg.object_height
+    assert math.isclose(2 * cap.size[2], cfg.object_cap_m) and math.isclose(cap.pos[2] + cap.size[2], h / 2)
+    assert math.isclose(2 * core.size[2], h - cfg.object_cap_m) and math.isclose(core.pos[2] - core.size[2], -h / 2)
+    assert tuple(np.round(core.rgba[:3] * 255).astype(int)) == cfg.object_core_rgb
+    assert cap.contype == core.contype == 0 and cap.conaffinity == core.conaffinity == 0
+    one_colour, _ = build_scene(problem, config=SceneConfig())
+    assert mujoco.mj_name2id(one_colour, mujoco.mjtObj.mjOBJ_GEOM, "obj_0_core0") == -1
+    with pytest.raises(ValueError, match="cap"):
+        SceneConfig.laminate_tiles(object_cap_m=0.006)
