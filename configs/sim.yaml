@@ -6,7 +6,9 @@ backend: sim                     # sim (MuJoCo); ur3 is the real workcell (confi
 
 planner:
   name: mcts                     # a planner of npmo.policies.planners.PLANNERS (mcts, greedy, greedy-k, ...)
-  budget_seconds: 1.0            # s per decision, > 0; null: the planner's own default
+  budget_seconds: 1.0            # s per decision, > 0; null: the planner's own default (no time limit with budget_nodes)
+  budget_nodes: null             # MCTS simulations per decision, >= 1; null: the planner's own (400). With
+                                 # budget_seconds null, sessions replan the same for the same seed
   seed: 0                        # planner seed, >= 0
   k: 10                          # greedy-k only: randomized greedy runs per plan, >= 1 (DEFAULT_GREEDY_K)
 

@@ -10,6 +10,7 @@ the real-robot path goes through it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -24,7 +25,7 @@ from npmo.policies.planners import Budget, make_planner
 from npmo.policies.planners.base import Planner
 from npmo.policies.problem import Problem
 
-from .config import RuntimeConfig
+from .config import PlannerSettings, RuntimeConfig
 from .cycle import CycleParts
 from .path_check import PathChecker
 from .perception_overrides import perception_config
@@ -36,7 +37,16 @@ if TYPE_CHECKING:  # rerun is imported only where a session is recorded
 def make_config_planner(config: RuntimeConfig) -> Planner:
     """The planner the config names, with its per-decision budget (and greedy-k's k)."""
     options = {"k": config.planner.k} if config.planner.name == "greedy-k" else {}
-    return make_planner(config.planner.name, Budget(seconds=config.planner.budget_seconds), **options)
+    return make_planner(config.planner.name, planner_budget(config.planner), **options)
+
+
+def planner_budget(settings: PlannerSettings) -> Budget:
+    """The per-decision budget of ``settings``: with nodes and no seconds, no clock at all (a decision
+    then does not depend on how fast or loaded the machine is)."""
+    seconds = settings.budget_seconds
+    if seconds is None and settings.budget_nodes is not None:
+        seconds = math.inf
+    return Budget(seconds=seconds, nodes=settings.budget_nodes)
 
 
 @dataclass(frozen=True)

@@ -74,7 +74,13 @@ def _default_greedy_k() -> int:
 
 class PlannerSettings(Schema):
     name: Text = Field("mcts", description="a planner of npmo.policies.planners.PLANNERS (mcts, greedy, greedy-k, ...)")
-    budget_seconds: float | None = Field(1.0, gt=0, description="s per decision; null: the planner's own default")
+    budget_seconds: float | None = Field(1.0, gt=0, description="s per decision; null: the planner's own default, or "
+                                         "with budget_nodes no time limit at all")
+    # A time limit makes a decision depend on the machine's speed and load: the same scene and seed
+    # can plan differently run to run. Simulations alone (budget_seconds null) plan the same.
+    budget_nodes: Int | None = Field(None, ge=1, description="MCTS simulations per decision, at most; null: the "
+                                     "planner's own; with budget_seconds null, decisions are limited by "
+                                     "simulations alone and a session replans the same for the same seed")
     seed: Int = Field(0, ge=0, description="planner seed")
     k: Int = Field(default_factory=_default_greedy_k, ge=1, description="greedy-k's randomized runs per plan "
                    "(default npmo.policies.planners.DEFAULT_GREEDY_K)")

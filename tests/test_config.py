@@ -134,7 +134,7 @@ def test_the_users_file_is_never_modified(tmp_path):
 
 BAD = [
     # (file text, the dotted key the message names, a phrase of the message)
-    ("planner:\n  nam: mcts\n", "planner.nam", "unknown key (known: budget_seconds, k, name, seed)"),
+    ("planner:\n  nam: mcts\n", "planner.nam", "unknown key (known: budget_nodes, budget_seconds, k, name, seed)"),
     ("simm:\n  realtime: true\n", "simm", "unknown key (known: backend, calibration_file, camera, cycle, motion, mount, "
                                           "perception, planner, robot, safety, scene, sim, workspace)"),
     ("source: here\n", "source", "unknown key"),
@@ -688,3 +688,16 @@ def test_a_calibration_file_reports_every_mistake_and_refuses_a_duplicate_key(tm
 def test_a_duplicate_key_in_a_runtime_config_names_it_and_its_line(tmp_path):
     path = _write(tmp_path, "planner:\n  name: mcts\nmotion:\n  slide_speed: 0.05\n\n  slide_speed: 0.04\n")
     assert _error(path) == f"{path}: line 6: duplicate key 'slide_speed'"
+
+
+def test_a_node_budget_without_seconds_plans_without_a_clock():
+    """budget_nodes with budget_seconds null: decisions limited by simulations alone (the same seed
+    plans the same whatever the machine's load); either alone keeps the other the planner's own."""
+    from npmo.policies.planners import Budget
+    from npmo.runtime.assembly import planner_budget
+
+    assert planner_budget(PlannerSettings(budget_seconds=None, budget_nodes=300)) == Budget(seconds=math.inf, nodes=300)
+    assert planner_budget(PlannerSettings(budget_seconds=1.0, budget_nodes=300)) == Budget(seconds=1.0, nodes=300)
+    assert planner_budget(PlannerSettings(budget_seconds=None)) == Budget()
+    with pytest.raises(ValidationError):
+        PlannerSettings(budget_nodes=0)
