@@ -97,9 +97,11 @@ class SimArmConfig:
     # Sliding a pressed tile takes table friction x press force (0.3 x 3 N); a pad that kept going
     # slid 27 mm over a 9 mm wide tile until it pressed its edge and flipped it (10 objects seed 9).
     # Stopping at this fraction of the pad's grip, held this long, stops the push with the pad
-    # still where it pressed.
+    # still near where it pressed: at the slide speed it slides ~1.5 mm in 40 ms, friction x height
+    # (0.3 x 5 mm) short of a one-cell bar's edge from its axis. Pushes that went well met the grip
+    # for 10 ms at most; stopping at 10 ms stopped them too (10 objects seed 1: 36 pushes, not 11).
     press_slip_fraction: float = 0.75
-    press_slip_s: float = 0.01
+    press_slip_s: float = 0.04
     # A stop (stop(), a lost press) decelerates as the workcell backend's stopL does
     # (``UrRtdeArmConfig.stop_deceleration``): the pad's speed at this many m/s^2; its turn at
     # ``stop_angular_deceleration`` rad/s^2. Holding the joints at once instead stopped a pad

@@ -111,10 +111,10 @@ def test_a_push_from_a_body_off_its_cell_ends_on_the_goal(from_where_it_is):
 
 @pytest.mark.parametrize("slip_check", [True, False])
 def test_a_press_on_a_jammed_tile_stops_as_press_lost_before_the_pad_slides_off_it(slip_check):
-    """A tile pushed into a wall jams. The pad's sideways force reaches its grip on the top: the arm
-    stops there (PRESS_LOST), the pad still over the tile, not at its edge where a press flips a
-    tile. Without that check (the control), the pad slides over the top and off its edge, and the
-    arm stops only once the plunger runs back out, before the pad, now low, rams anything."""
+    """A 3 x 3 tile pushed into a wall jams. The pad's sideways force reaches its grip on the top: the
+    arm stops there (PRESS_LOST), the pad still near where it pressed (1.2 mm on), not at an edge
+    where a press flips a tile. Without that check (the control), the pad slides 5 mm over the top
+    toward its far edge, until it meets more than 10 N sideways."""
     import dataclasses
     from npmo.calibration.robot_model import pad_target
     from npmo.calibration.workspace import object_pose_in_base
@@ -125,7 +125,7 @@ def test_a_press_on_a_jammed_tile_stops_as_press_lost_before_the_pad_slides_off_
     from npmo.sim_backend.sim_arm import SimArm, SimArmConfig
     from npmo.sim_backend.workcell import SimWorkcell
 
-    shape = SHAPES["bar 1x2"]
+    shape = SHAPES["square 3x3"]
     walls = tuple((23, y) for y in range(14, 28))
     cell = SimWorkcell.build(Problem(shapes=[shape], initial=[(20, 20, 0)], target=[(20, 20, 0)], walls=walls),
                              config=SceneConfig.laminate_tiles())
@@ -148,7 +148,8 @@ def test_a_press_on_a_jammed_tile_stops_as_press_lost_before_the_pad_slides_off_
     if slip_check:
         assert "pressed part stopped" in result.reason, result.reason
         # still on the top, further from its edges than friction x height (0.3 x 5 mm), the tile flat
-        assert np.all(np.abs(pad_in_body[:2]) < cell.workspace.cell_size / 2 - 0.0015), pad_in_body
+        assert np.all(np.abs(pad_in_body[:2]) < 1.5 * cell.workspace.cell_size - 0.0015), pad_in_body
         assert cell.ground_truth().objects[0].tilt_rad < math.radians(3)
     else:
         assert "pressed part stopped" not in result.reason, result.reason
+        assert abs(pad_in_body[0]) > 0.003, pad_in_body  # it slid over the top, toward the far edge
