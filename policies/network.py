@@ -22,6 +22,7 @@ architecture's hyperparameters and a free-form ``meta`` (data, seeds, the comman
 from __future__ import annotations
 
 import os
+import pickle
 import statistics
 import time
 from dataclasses import asdict, dataclass, field
@@ -372,8 +373,16 @@ def save_checkpoint(path: str | Path, net: PolicyValueNet, meta: dict | None = N
 
 
 def load_checkpoint(path: str | Path, *, with_extra: bool = False):
-    """``(net, meta)`` from ``path`` (``(net, meta, extra)`` with ``with_extra``); net in eval mode."""
-    payload = torch.load(Path(path), map_location="cpu", weights_only=False)
+    """``(net, meta)`` from ``path`` (``(net, meta, extra)`` with ``with_extra``); net in eval mode.
+
+    Only tensors and plain data are unpickled (``weights_only``): a file that names any other
+    class or function (a crafted payload) is refused before anything in it runs."""
+    try:
+        payload = torch.load(Path(path), map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"{path}: refused: the checkpoint holds more than weights and plain data, which npmo "
+                         f"never unpickles ({first[:160]})") from None
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: not an npmo policy-value checkpoint")
     net = PolicyValueNet(NetConfig(**payload["config"]))

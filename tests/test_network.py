@@ -103,3 +103,23 @@ def test_architecture_registry():
     assert make_config("paper", hidden_dim=64).hidden_dim == 64
     with pytest.raises(ValueError):
         make_config("nope")
+
+
+class _Payload:
+    """What a crafted checkpoint carries: unpickling it would create the marker file."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def test_a_checkpoint_carrying_code_is_refused_without_running_it(tmp_path, net):
+    path, marker = tmp_path / "evil.pt", tmp_path / "ran"
+    payload = {"format": "npmo-policy-value-v1", "config": {}, "state_dict": {}, "meta": {"x": _Payload(marker)},
+               "extra": {}}
+    torch.save(payload, path)
+    with pytest.raises(ValueError, match="refused: the checkpoint holds more than weights"):
+        load_checkpoint(path)
+    assert not marker.exists()
