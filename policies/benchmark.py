@@ -58,6 +58,9 @@ def run_episode(problem: Problem, planner: Planner, seed: int, file: str = "", i
         return record
     planner.reset(world, seed=seed)
     state = world.initial_state()
+    if world.at_target(state).all():  # already solved: 0 moves, the planner is not asked
+        record.solved, record.steps = True, 0
+        return record
     while not state.done:
         t0 = time.perf_counter()
         action = planner.act(state.copy())
@@ -110,7 +113,8 @@ def summarize(records: list[EpisodeRecord]) -> dict:
             "reward": float(np.mean([r.reward for r in feasible])) if feasible else None,
             "path_length": float(np.mean([r.path_length for r in solved])) if solved else None,
             "lower_bound": float(np.mean([r.lower_bound for r in rows])) if rows else None,
-            "steps_over_lb_solved": float(np.mean([r.steps / r.lower_bound for r in solved if r.lower_bound])) if solved else None,
+            "steps_over_lb_solved": (float(np.mean([r.steps / r.lower_bound for r in solved if r.lower_bound]))
+                                     if any(r.lower_bound for r in solved) else None),
             "decision_ms_median": float(np.median(times) * 1e3) if times else None,
             "decision_ms_p95": float(np.percentile(times, 95) * 1e3) if times else None,
             "decision_ms_max": float(np.max(times) * 1e3) if times else None,

@@ -60,3 +60,37 @@ def test_bench_planner_json_replays(tmp_path, capsys):
             assert replay_actions(p, row["actions"]) == (row["solved"], row["steps"], row["reward"], row["path_length"])
     assert "5" in report["summary"] and "all" in report["summary"]
     assert "SR, not infeasible" in capsys.readouterr().out
+
+
+def _solved_instance(tmp_path):
+    path = tmp_path / "solved.yaml"
+    path.write_text("objects:\n  - name: a\n    rect: [2, 2]\n    initial: [10, 10, 0]\n    target: [10, 10, 0]\n"
+                    "  - name: b\n    rect: [3, 1]\n    initial: [30, 30, 0]\n    target: [30, 30, 0]\n")
+    return path
+
+
+def test_an_instance_already_at_its_targets_is_solved_in_no_moves(tmp_path, capsys):
+    path = _solved_instance(tmp_path)
+    assert main(["plan", "--instances", str(path), "--planner", "greedy"]) == 0
+    out = capsys.readouterr().out
+    assert "already solved" in out and "move  1" not in out
+    report_path = tmp_path / "r.json"
+    assert main(["bench", "planner", "--planner", "greedy", "--instances", str(path), "--json", str(report_path)]) == 0
+
+    def no_constants(name):
+        raise AssertionError(f"{name} in the JSON: not strict JSON")
+
+    report = json.loads(report_path.read_text(), parse_constant=no_constants)
+    row = report["instances"][0]
+    assert (row["solved"], row["steps"], row["actions"]) == (True, 0, [])
+
+
+def test_json_outputs_are_strict_and_never_replace_a_file(tmp_path):
+    from npmo.runtime.commands._common import write_json
+
+    path = tmp_path / "x.json"
+    write_json(str(path), {"rate": float("nan"), "rows": [1.0, float("inf")]})
+    assert json.loads(path.read_text()) == {"rate": None, "rows": [1.0, None]}
+    with pytest.raises(FileExistsError):
+        write_json(str(path), {"other": 1})
+    assert json.loads(path.read_text())["rate"] is None and [p.name for p in tmp_path.iterdir()] == ["x.json"]

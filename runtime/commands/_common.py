@@ -20,12 +20,34 @@ def refuse_existing(path: str | None, what: str = "output file") -> None:
         raise UsageError(f"{path} exists; choose another {what} (nothing is overwritten)")
 
 
-def write_json(path: str, data, indent: int = 1) -> None:
-    """Write ``data`` as JSON to a new file (mode "x": an existing one is never overwritten)."""
-    import json
+def strict_json(value):
+    """``value`` with every non-finite float (NaN, infinity: a rate of nothing, a mean of no samples)
+    as None, so that it is strict JSON (``json.dumps(..., allow_nan=False)`` accepts it)."""
+    import math
 
-    with open(path, "x") as f:
-        json.dump(data, f, indent=indent)
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    return value
+
+
+def write_json(path: str, data, indent: int = 1) -> None:
+    """Write ``data`` as strict JSON (``strict_json``) to a new file, never overwriting one: written
+    whole to a temporary file beside it, then linked into place (a failure leaves no half file)."""
+    import json
+    import tempfile
+
+    text = json.dumps(strict_json(data), indent=indent, allow_nan=False)
+    fd, tmp = tempfile.mkstemp(prefix=".", suffix=".json.tmp", dir=os.path.dirname(os.path.abspath(path)))
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.link(tmp, path)  # FileExistsError where the file exists: nothing is replaced
+    finally:
+        os.unlink(tmp)
 
 
 def positive_int(text: str) -> int:

@@ -47,6 +47,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"infeasible: {names} cannot reach the target even alone (walls); not pushing")
         print(before)
         return 1
+    if world.at_target(state).all():
+        print("already solved: every object is at its target; nothing to push")
+        print(before)
+        return 0
     planner = planner_factory(args)()
     planner.reset(world, seed=args.seed)
     while not state.done:
