@@ -380,9 +380,14 @@ def load_checkpoint(path: str | Path, *, with_extra: bool = False):
     try:
         payload = torch.load(Path(path), map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ValueError(f"{path}: refused: the checkpoint holds more than weights and plain data, which npmo "
-                         f"never unpickles ({first[:160]})") from None
+        # torch's message names what it refused ("Unsupported global: GLOBAL io.open ...") on one of
+        # its lines; a file that is no pickle at all reads "Unsupported operand ..." instead
+        named = next((line.strip() for line in str(exc).splitlines() if "Unsupported global" in line), None)
+        if named is None:
+            raise ValueError(f"{path}: not an npmo policy-value checkpoint (unreadable)") from None
+        what = named.split("GLOBAL", 1)[-1].split(" was ", 1)[0].strip()
+        raise ValueError(f"{path}: refused: the checkpoint names {what[:80]!r}, more than weights and plain data, "
+                         "which npmo never unpickles") from None
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: not an npmo policy-value checkpoint")
     net = PolicyValueNet(NetConfig(**payload["config"]))

@@ -9,7 +9,9 @@ project's validation errors and is printed as one line with exit code 2, never a
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
+import os
 import sys
 
 from npmo.drivers.errors import DriverError
@@ -38,8 +40,15 @@ USER_ERRORS: tuple[type[BaseException], ...] = (UsageError, ProblemError, Driver
                                                PermissionError)
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse whose usage errors are one line (what is wrong, and where the help is), exit 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="npmo",
         description="Non-prehensile multi-object rearrangement: plan, benchmark and run pushes.",
     )
@@ -65,6 +74,27 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"npmo {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader of our output went away (``npmo ... | head -1``)
+        _silence_stdout()
+        return 141  # 128 + SIGPIPE, as a shell reports a command its pipe closed
+    except OSError as exc:
+        if exc.errno not in DISK_ERRNOS:
+            raise
+        print(f"npmo {args.command}: error: {exc.strerror}" + (f": {exc.filename}" if exc.filename else ""),
+              file=sys.stderr)
+        return 2
+
+
+DISK_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EFBIG})  # a full or read-only disk: one line
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's own flush at exit does not raise again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

@@ -94,3 +94,43 @@ def test_json_outputs_are_strict_and_never_replace_a_file(tmp_path):
     with pytest.raises(FileExistsError):
         write_json(str(path), {"other": 1})
     assert json.loads(path.read_text())["rate"] is None and [p.name for p in tmp_path.iterdir()] == ["x.json"]
+
+
+def test_a_usage_error_is_one_line(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["plan", "--objects", "many"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--objects" in err[0] and "--help" in err[0], err
+
+
+def test_output_into_a_closed_pipe_ends_quietly():
+    """A command writing more than a pipe holds to a reader that went away (``| head -1``)."""
+    import subprocess
+    import sys
+
+    script = ("import sys\n"
+              "import npmo.runtime.commands.plan as plan\n"
+              "plan.run = lambda args: [print('line', k) for k in range(200000)] and 0\n"
+              "from npmo.runtime.cli import main\n"
+              "sys.exit(main(['plan']))\n")
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None
+    proc.stdout.readline()
+    proc.stdout.close()
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 141 and err == b"", err
+
+
+def test_a_full_disk_is_one_line(monkeypatch, capsys):
+    import errno
+
+    import npmo.runtime.commands.plan as plan
+
+    def full(args):
+        raise OSError(errno.ENOSPC, "No space left on device", "out.json")
+
+    monkeypatch.setattr(plan, "run", full)
+    assert main(["plan"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["npmo plan: error: No space left on device: out.json"], err

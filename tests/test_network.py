@@ -120,6 +120,10 @@ def test_a_checkpoint_carrying_code_is_refused_without_running_it(tmp_path, net)
     payload = {"format": "npmo-policy-value-v1", "config": {}, "state_dict": {}, "meta": {"x": _Payload(marker)},
                "extra": {}}
     torch.save(payload, path)
-    with pytest.raises(ValueError, match="refused: the checkpoint holds more than weights"):
+    with pytest.raises(ValueError, match="refused: the checkpoint names 'io.open'"):
         load_checkpoint(path)
     assert not marker.exists()
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_text("not a checkpoint")
+    with pytest.raises(ValueError, match="not an npmo policy-value checkpoint"):
+        load_checkpoint(garbage)
