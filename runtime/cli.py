@@ -13,6 +13,7 @@ import errno
 import importlib
 import os
 import sys
+from typing import NoReturn
 
 from npmo.drivers.errors import DriverError
 from npmo.policies.problem import ProblemError
@@ -43,7 +44,7 @@ USER_ERRORS: tuple[type[BaseException], ...] = (UsageError, ProblemError, Driver
 class OneLineParser(argparse.ArgumentParser):
     """argparse whose usage errors are one line (what is wrong, and where the help is), exit 2."""
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
