@@ -49,6 +49,8 @@ TRACKED_CONFIDENCE = 0.6  # of that certainty, what counts for an object sharing
 # of a one-cell bar on its side (its 2 mm cap along one edge of the 5 mm face)
 UNDERSIDE_MIN_PIXELS = 20
 UNDERSIDE_SHARE = 0.4
+SUBCELL_MIN_SUPPORT = 0.4
+SUBCELL_MAX_CONTRADICTED = 0.1
 COVERED_CELL_MIN = 0.5  # a body's cell counts for the segment under it when covered more than this
 
 
@@ -201,6 +203,9 @@ def _estimate(scene: SceneModel, i: int, fit: Fit, expected_rotation: int, confi
         # it counts for less
         certainty = rounding_certainty(scene, i, pose, continuous, cell_size)
         margin = max(margin, certainty if alone else MERGED_CERTAINTY_SHARE * certainty)
+        # and the cell-level quality is the grid template's: a bar turned half a bin misses it by a
+        # cell at each end (15 x 1 at 7 deg: 0.1), though its sub-cell pose explains what was seen
+        quality = max(quality, subcell_quality(sub))
     confidence = quality * margin
     estimate = ObjectEstimate(i, name, pose, confidence, math.hypot(*fit.offset) * cell_size, fit.cost * cell_size * cell_size,
                               tpl.equivalent_rotations(r), tuple(scene.problem.names[j] for j in twins), fit.region,
@@ -217,6 +222,16 @@ def _estimate(scene: SceneModel, i: int, fit: Fit, expected_rotation: int, confi
                                       f"{name} at {list(pose)}: confidence {confidence:.2f} (mismatch {fit.cost:.1f} cells, "
                                       f"next pose {fit.second - fit.cost:+.1f})", (name,), blocking=False))
     return estimate, diagnostics
+
+
+def subcell_quality(sub: SubcellFit) -> float:
+    """How well a body's sub-cell pose explains its view, 0..1: nothing where too little of it was seen
+    as its top (under ``SUBCELL_MIN_SUPPORT``: a correct fit sees 0.55-0.6, its edges eroded), else
+    falling from 1 with the share of its samples seen as something else, to 0 at
+    ``SUBCELL_MAX_CONTRADICTED``."""
+    if sub.supported_share < SUBCELL_MIN_SUPPORT:
+        return 0.0
+    return max(0.0, 1.0 - sub.contradicted_share / SUBCELL_MAX_CONTRADICTED)
 
 
 def _objects_by_segment(scene: SceneModel, fitted: FittedPoses, segmentation: Segmentation) -> dict[int, list[int]]:

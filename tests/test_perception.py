@@ -473,6 +473,11 @@ def test_a_long_bar_turned_half_a_rotation_bin_is_found_in_its_own_colour():
     result, truth = _laminate_look(shapes, [_centre_mm(shapes[0], prior[0], 0.0, 0.0, -7.0),
                                             _centre_mm(shapes[1], prior[1])], prior, expect=False)
     _assert_found_near_truth(result, truth, 0)
+    # confident as its sub-cell fit explains what was seen, not as the bin's template (0.02: the
+    # runtime took it for a failed look)
+    from npmo.runtime.config import PerceptionSettings
+
+    assert result.objects[0].confidence > 4 * PerceptionSettings().min_confidence, result.objects[0]
 
 
 def _look_at_a_rolled_bar(roll_deg: float, width: int, seed: int = 3):
