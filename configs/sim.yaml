@@ -18,6 +18,9 @@ perception:
                                  # fit of a thin bar can score 0.1-0.3: its next-best pose is close)
   target_tolerance_mm: 2.0       # mm an object's centre may lie from its target's and still be at its target, > 0, below half a cell
   target_tolerance_deg: 3.0      # degrees it may be turned from its target's yaw (modulo its symmetry), in (0, 7.5)
+  pose_sigma_floor_mm: 0.3       # the least one-sigma position uncertainty of a perceived pose when DONE is decided,
+                                 # >= 0 (its fit's sigma leaves out perception's systematic error)
+  pose_sigma_floor_deg: 0.5      # the same for its yaw, in [0, 7.5)
   pipeline:                      # overrides of perception.pipeline.PerceptionConfig; null: perception's value for
                                  # the scene's heights (PerceptionConfig.for_object_height), shown for 15 mm objects
     top_fraction: null           # perception's value: 0.5; a cell is on top of something above this share of high points, in (0, 1]

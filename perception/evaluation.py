@@ -182,6 +182,8 @@ class PerceptionScore:
     unsure_splits: int  # MERGED diagnostics left blocking
     near_boundary: int = 0  # objects whose true pose lies within the margins of a rounding boundary
     exact_clear: int = 0  # exact poses among the other objects (pose_exact where rounding is unambiguous)
+    # per error above, the estimate's own one-sigma (m, deg); None without a sub-cell pose
+    sigmas: tuple[tuple[float, float] | None, ...] = ()
 
     @property
     def recall(self) -> float:
@@ -218,8 +220,22 @@ def score_result(problem: Problem, result: PerceptionResult, truth_poses: Sequen
     unsure = sum(d.kind is DiagnosticKind.MERGED and d.blocking for d in result.diagnostics)
     near = {j for j in range(problem.num_objects) if near_rounding_boundary(problem.shapes[j], truth[j], problem.cell_size)}
     clear = sum(j not in near for j in layout.exact_truths)
+    # continuous_errors gives one error per found object, in their order
+    sigmas = tuple(None if o.continuous is None else (o.continuous.sigma_xy_m, o.continuous.sigma_yaw_deg)
+                   for o in objects if o.pose is not None)
     return PerceptionScore(layout, sum(o.pose is not None for o in objects), tuple(pos), tuple(yaw), no_continuous, unsure,
-                           len(near), clear)
+                           len(near), clear, sigmas)
+
+
+def beyond_two_sigmas(errors: Sequence[float], sigmas: Sequence[float | None], floor: float = 0.0) -> float | None:
+    """The share of ``errors`` larger than two of their estimate's sigmas (each combined in
+    quadrature with ``floor``), those without a sigma left out: near 0.05 for an honest one-axis
+    sigma, and what DONE's margin relies on (:class:`npmo.runtime.target_check.SigmaFloor`). None
+    when there is none."""
+    pairs = [(e, s) for e, s in zip(errors, sigmas) if s is not None]
+    if not pairs:
+        return None
+    return sum(e > 2.0 * math.hypot(s, floor) for e, s in pairs) / len(pairs)
 
 
 def spread(values: Sequence[float], scale: float = 1.0, digits: int = 4) -> dict[str, float | None]:

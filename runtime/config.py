@@ -98,6 +98,15 @@ class PerceptionSettings(Schema):
                                        "target's and still be at its target; below half a cell")
     target_tolerance_deg: float = Field(3.0, gt=0, lt=7.5, description="degrees an object may be turned from its "
                                         "target (modulo its symmetry) and still be at its target")
+    # A fit's sigma is its score's curvature: it leaves out perception's systematic error (pixels eroded at
+    # edges, the render's quantisation). `npmo bench perception --suite hard --layouts 50` (643 objects):
+    # 19.6 % of position errors lay beyond 2 sigma, 1.9 % with 0.3 mm; of yaw errors 15.0 %, 5.8 % with
+    # 0.5 deg (a larger yaw floor would ask corrective pushes for turns under 2 deg). DONE (the target
+    # check) takes each estimate's uncertainty as at least these; ground truth has none.
+    pose_sigma_floor_mm: float = Field(0.3, ge=0, le=5, description="mm: the least one-sigma position "
+                                       "uncertainty a perceived pose has when DONE is decided")
+    pose_sigma_floor_deg: float = Field(0.5, ge=0, lt=7.5, description="degrees: the least one-sigma yaw "
+                                        "uncertainty a perceived pose has when DONE is decided")
     pipeline: PipelineOverrides = Field(default_factory=PipelineOverrides,
                                         description="overrides of perception.pipeline.PerceptionConfig")
     matching: MatchingOverrides = Field(default_factory=MatchingOverrides,

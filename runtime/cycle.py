@@ -50,7 +50,7 @@ from .push_path import PushPath
 from .session_log import CycleLog, CycleRecord, Outcome, SessionCounts, SessionResult
 from .states import PAUSABLE, Failure, Next, Phase, StateMachine
 from .sweep_check import SweepChecker
-from .target_check import Correction, TargetCheck, TargetError, Tolerance, check_targets, nearest_turn
+from .target_check import Correction, SigmaFloor, TargetCheck, TargetError, Tolerance, check_targets, nearest_turn
 
 __all__ = ["BLOB_TOLERANCE_CELLS", "CycleParts", "CycleRecord", "Next", "Outcome", "RearrangementCycle",
            "SessionResult"]
@@ -96,6 +96,7 @@ class RearrangementCycle:
         if problems:  # the commands check the scenario's cell first: this is a caller's bug
             raise ConfigError(problems)
         self.tolerance = Tolerance.of(config.perception)
+        self.sigma_floor = SigmaFloor.of(config.perception)
         self._not_reached = False  # the session ended with every object on its cell, not all within tolerance
         self.counts = SessionCounts()
         self.log = CycleLog(parts.recorder, status)
@@ -184,7 +185,8 @@ class RearrangementCycle:
         layout, continuous = self.observer.layout, self.observer.continuous
         if layout is None or continuous is None:
             return None
-        return check_targets(self.p.problem, layout, continuous, self.p.workspace.cell_size, self.tolerance)
+        return check_targets(self.p.problem, layout, continuous, self.p.workspace.cell_size, self.tolerance,
+                             self.sigma_floor)
 
     def _step(self) -> Next:
         phase = self.machine.phase

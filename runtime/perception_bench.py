@@ -27,8 +27,8 @@ import numpy as np
 from npmo.drivers.types import DepthFrame
 from npmo.perception.camera_pose import CameraPoseFromArm
 from npmo.perception.config import PerceptionConfig
-from npmo.perception.evaluation import (BOUNDARY_MARGIN_DEG, BOUNDARY_MARGIN_M, PerceptionScore, score_layout, score_result,
-                                        spread)
+from npmo.perception.evaluation import (BOUNDARY_MARGIN_DEG, BOUNDARY_MARGIN_M, PerceptionScore, beyond_two_sigmas,
+                                        score_layout, score_result, spread)
 from npmo.perception.pipeline import Perceiver
 from npmo.perception.result import PerceptionResult
 from npmo.policies.generator import generate_problem
@@ -39,7 +39,7 @@ from npmo.sim_backend.sim_camera import SimDepthCamera
 from npmo.sim_backend.workcell import GroundTruth, SimWorkcell
 
 from .bench_views import BenchViews, Look, scaled_noise, take_look
-from .config import SimSettings
+from .config import PerceptionSettings, SimSettings
 from .sim_session import scene_config
 from .hard_layouts import KINDS, MAX_OBJECTS, MIN_OBJECTS, hard_layout
 
@@ -307,6 +307,8 @@ def run_hard_suite(layouts: int, seed: int, sweep: bool = True, progress: Progre
     latencies, frame_latencies = [], []
     errors: dict[str, tuple[list[float], list[float]]] = {kind: ([], []) for kind in KINDS}
     sweeper = _HardSweep(HARD_NOISE_SCALES if sweep else ())
+    sigmas: list[tuple[float, float] | None] = []  # per error, in KINDS order as pooled below
+    by_kind_sigmas: dict[str, list[tuple[float, float] | None]] = {kind: [] for kind in KINDS}
     cam_pose: CameraPoseFromArm | None = None
     ik: ToolDownIK | None = None
     scene_cfg, perception_cfg = table_scene(table)
@@ -332,14 +334,17 @@ def run_hard_suite(layouts: int, seed: int, sweep: bool = True, progress: Progre
         frame_latencies.append(look.frame_latency_ms)
         errors[layout.kind][0].extend(score.position_errors_m)
         errors[layout.kind][1].extend(score.yaw_errors_deg)
+        by_kind_sigmas[layout.kind].extend(score.sigmas)
         results.append(_hard_row(k, layout, look, score, truth, _settled_mm(layout, truth)))
         if progress:
             progress(results[-1])
     pos = [e for kind in KINDS for e in errors[kind][0]]
     yaw = [e for kind in KINDS for e in errors[kind][1]]
+    sigmas = [q for kind in KINDS for q in by_kind_sigmas[kind]]
     return {
         "suite": "hard", "table": table, "layouts": layouts, "color": color, **_pooled(results, latencies),
         "position_error_mm": spread(pos, 1e3), "yaw_error_deg": spread(yaw),
+        "sigma_calibration": sigma_calibration(pos, yaw, sigmas),
         "frame_latency_ms_median": float(np.median(frame_latencies)) if frame_latencies else 0.0,
         "unreachable_views": sum(r["unreachable_views"] for r in results),
         "kinds": _by_kind(results, errors), "noise_sweep": sweeper.figures(),
@@ -348,6 +353,33 @@ def run_hard_suite(layouts: int, seed: int, sweep: bool = True, progress: Progre
         "bench_time_s": {part: round(v, 1) for part, v in clock.parts.items()},
         **_environment(seed, started), "results": results,
     }
+
+
+def sigma_calibration(pos: list[float], yaw: list[float], sigmas: list[tuple[float, float] | None]) -> dict:
+    """How honest the estimates' sigmas are: the share of errors beyond two of them, as fitted and
+    with the floor DONE takes them to have at least (``perception.pose_sigma_floor_mm``, ``_deg``:
+    the defaults)."""
+    floor = PerceptionSettings()
+    xy = [None if q is None else q[0] for q in sigmas]
+    turn = [None if q is None else q[1] for q in sigmas]
+
+    def share(v: float | None) -> float | None:
+        return None if v is None else round(v, 4)
+
+    return {"floor_mm": floor.pose_sigma_floor_mm, "floor_deg": floor.pose_sigma_floor_deg,
+            "position_beyond_2_sigma": share(beyond_two_sigmas(pos, xy)),
+            "position_beyond_2_sigma_with_floor": share(beyond_two_sigmas(pos, xy, floor.pose_sigma_floor_mm * 1e-3)),
+            "yaw_beyond_2_sigma": share(beyond_two_sigmas(yaw, turn)),
+            "yaw_beyond_2_sigma_with_floor": share(beyond_two_sigmas(yaw, turn, floor.pose_sigma_floor_deg))}
+
+
+def _calibration_line(c: dict) -> str:
+    def pct(v: float | None) -> str:
+        return "-" if v is None else f"{v * 100:.1f} %"
+
+    return (f"errors beyond 2 sigma                position {pct(c['position_beyond_2_sigma'])}, yaw "
+            f"{pct(c['yaw_beyond_2_sigma'])}; with DONE's floor ({c['floor_mm']:g} mm, {c['floor_deg']:g} deg) "
+            f"{pct(c['position_beyond_2_sigma_with_floor'])}, {pct(c['yaw_beyond_2_sigma_with_floor'])}")
 
 
 # -- output ----------------------------------------------------------------------------------------------
@@ -387,6 +419,7 @@ def format_hard_suite(r: dict) -> str:
         f"{BOUNDARY_MARGIN_M * 1e3:g} mm or {BOUNDARY_MARGIN_DEG:g} deg of one)",
         _spread_line("position error", r["position_error_mm"], "mm", "median <= 0.5, p95 <= 1.5"),
         _spread_line("yaw error", r["yaw_error_deg"], "deg", "median <= 0.5, p95 <= 2"),
+        _calibration_line(r["sigma_calibration"]),
         f"objects without a sub-cell pose      {r['no_continuous']:7d}     (scored on their grid pose)",
         f"unsure splits left blocking          {r['unsure_splits']:7d}     goal 0",
         f"identity swaps                       {r['identity_swaps']:7d}     goal 0",

@@ -9,7 +9,10 @@ body, within the turn that moves none of its points more than half the position 
 is more, up to half a rotation bin where the next bin covers other cells:
 ``TargetError.yaw_tolerance``). An estimate
 without a continuous pose, or whose one-sigma uncertainty is larger than the tolerance, cannot
-confirm that: it is *not confirmed*, and DONE is never declared on it.
+confirm that: it is *not confirmed*, and DONE is never declared on it. A perceived pose's
+uncertainty is taken as at least :class:`SigmaFloor` (perception's systematic error, which its
+fit's sigma leaves out: a 10-object scene ended DONE, its worst body perceived 1.8 mm off, while
+ground truth had one beyond the tolerance).
 
 The same check serves the cycle (on perception's estimates) and the simulation's ground truth (on
 MuJoCo's poses, :mod:`npmo.runtime.sim_session`).
@@ -210,10 +213,33 @@ class TargetCheck:
         return [e.to_json(self.tolerance) for e in self.errors]
 
 
+@dataclass(frozen=True)
+class SigmaFloor:
+    """The least one-sigma uncertainty a perceived pose is taken to have: a fit's own sigma (its
+    score's curvature) leaves out perception's systematic error (``perception.pose_sigma_floor_mm``,
+    ``_deg``, measured by the hard perception bench)."""
+
+    position_m: float = 0.0
+    yaw_deg: float = 0.0
+
+    @classmethod
+    def of(cls, settings: PerceptionSettings) -> "SigmaFloor":
+        return cls(settings.pose_sigma_floor_mm * 1e-3, settings.pose_sigma_floor_deg)
+
+    def applied(self, pose: ContinuousPose | None) -> ContinuousPose | None:
+        """``pose`` with its sigmas combined with the floor (in quadrature: independent errors)."""
+        if pose is None:
+            return None
+        return replace(pose, sigma_xy_m=math.hypot(pose.sigma_xy_m, self.position_m),
+                       sigma_yaw_deg=math.hypot(pose.sigma_yaw_deg, self.yaw_deg))
+
+
 def check_targets(problem: Problem, layout: Sequence[Sequence[int]], continuous: Sequence[ContinuousPose | None],
-                  cell_size: float, tolerance: Tolerance) -> TargetCheck:
-    """Each object of ``layout`` (grid poses) with its continuous pose against its own target."""
-    errors = tuple(target_error(problem, i, layout[i], continuous[i], cell_size) for i in range(problem.num_objects))
+                  cell_size: float, tolerance: Tolerance, floor: SigmaFloor = SigmaFloor()) -> TargetCheck:
+    """Each object of ``layout`` (grid poses) with its continuous pose (perceived: its uncertainty
+    at least ``floor``) against its own target."""
+    errors = tuple(target_error(problem, i, layout[i], floor.applied(continuous[i]), cell_size)
+                   for i in range(problem.num_objects))
     return TargetCheck(errors, tolerance)
 
 

@@ -727,10 +727,11 @@ def test_objects_within_the_tolerance_are_done_and_the_reason_says_how_far_off(c
     cycle, world, _, _, _ = make_cycle(checker)
     lines: list[str] = []
     cycle.log.status = lines.append
-    world.sub_cell = {0: (0.0012, -0.0009, 2.0), 2: (0.0, 0.0015, 0.0)}  # 1.5 mm, 2 deg; 1.5 mm (sigma 0.2 mm, 0.3 deg)
+    # 1.25 mm, 1.5 deg; 1.2 mm (sigma 0.2 mm, 0.3 deg; with perception's floor 0.36 mm, 0.58 deg: within by 2 sigmas)
+    world.sub_cell = {0: (0.00075, -0.001, 1.5), 2: (0.0, 0.0012, 0.0)}
     result = cycle.run()
     assert result.outcome is Outcome.SOLVED and _phases(cycle)[-1] is Phase.DONE and result.failure is None
-    assert "within the tolerance" in result.reason and "worst 1.5 mm, 2.0 deg" in result.reason
+    assert "within the tolerance" in result.reason and "worst 1.3 mm, 1.5 deg" in result.reason
     assert not any(c.primitive == "correct" for c in result.cycles)
     assert any("home (worst" in line for line in lines), lines  # the status lines say how far off
     assert all(e["within_tolerance"] for e in result.to_json()["final_errors"])
@@ -807,7 +808,8 @@ def test_a_close_look_that_contradicts_the_layout_is_not_taken(checker):
     result = cycle.run()
     assert fused and Phase.DONE not in _phases(cycle)
     assert result.outcome is Outcome.NOT_REACHED
-    assert "object 0 is 0.0 mm and 0.0 deg off its target, uncertain by 0.2 mm and 4.0 deg" in result.reason
+    # uncertain by its fit's 0.2 mm and perception's floor of 0.3 mm together
+    assert "object 0 is 0.0 mm and 0.0 deg off its target, uncertain by 0.4 mm and 4.0 deg" in result.reason
 
 
 def test_a_close_look_less_certain_than_the_look_leaves_the_estimates_as_they_were(checker):
@@ -818,7 +820,7 @@ def test_a_close_look_less_certain_than_the_look_leaves_the_estimates_as_they_we
     fused = _sharper_when_close(world, perceiver, close_sigma=(0.0002, 30.0))
     result = cycle.run()
     assert fused and result.outcome is Outcome.NOT_REACHED
-    assert "uncertain by 0.2 mm and 4.0 deg" in result.reason and "30.0 deg" not in result.reason
+    assert "uncertain by 0.4 mm and 4.0 deg" in result.reason and "30.0 deg" not in result.reason
 
 
 def test_a_small_body_turned_past_half_a_bin_on_its_target_cell_is_corrected_not_done(checker):
@@ -847,6 +849,31 @@ def test_a_small_bodys_yaw_tolerance_stops_at_half_a_bin():
         e = target_error(tile, i, tile.target[i], ContinuousPose(0.0, 0.0, 0.0), 0.0045)
         assert body_radius_m(tile.shapes[i], 0.0045) < 0.0052
         assert e.yaw_tolerance(tol) == pytest.approx(want, abs=0.1), (i, e.yaw_tolerance(tol))
+
+
+def test_done_takes_a_perceived_pose_as_uncertain_by_at_least_perceptions_systematic_error():
+    from npmo.runtime.config import PerceptionSettings
+    from npmo.runtime.target_check import SigmaFloor, Tolerance, check_targets, target_error
+
+    tile = Problem(shapes=[tuple((a, b) for a in range(3) for b in range(3))], initial=[(10, 10, 0)],
+                   target=[(10, 10, 0)])
+    tol, cell = Tolerance(0.002, 3.0), 0.0045
+    at = of_grid_pose(tile.shapes[0], (10, 10, 0), cell)
+    seen = ContinuousPose(at.x_m + 0.0016, at.y_m, at.yaw_deg, 0.0001, 0.2)  # 1.6 mm off, its fit sure to 0.1 mm
+    assert check_targets(tile, tile.target, [seen], cell, tol).done  # the fit's sigma alone: 1.8 mm, within
+    floored = check_targets(tile, tile.target, [seen], cell, tol, SigmaFloor.of(PerceptionSettings()))
+    assert not floored.done and [e.index for e in floored.off_sub_cell()] == [0]  # 1.6 + 2 x 0.32 mm: a correction
+    # ground truth has no uncertainty and no floor: a body 1.9 mm off is within
+    truth = ContinuousPose(at.x_m + 0.0019, at.y_m, at.yaw_deg)
+    assert target_error(tile, 0, tile.target[0], truth, cell).within(tol)
+
+
+def test_a_body_perceived_within_the_tolerance_but_not_by_perceptions_error_is_corrected(checker):
+    cycle, world, _, _, _ = make_cycle(checker)
+    world.sub_cell = {1: (0.0, 0.0015, 0.0)}  # 1.5 mm beside: 1.5 + 2 x 0.2 mm was within 2 mm
+    result = cycle.run()
+    assert result.outcome is Outcome.SOLVED
+    assert [c.name for c in result.cycles if c.primitive == "correct"] == ["object 1"]
 
 
 def test_a_half_cell_error_is_corrected_with_one_short_push_then_done(checker):

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose
-from npmo.perception.evaluation import continuous_errors, near_rounding_boundary, score_result, spread, turn_between
+from npmo.perception.evaluation import (beyond_two_sigmas, continuous_errors, near_rounding_boundary, score_result, spread,
+                                        turn_between)
 from npmo.perception.result import Diagnostic, DiagnosticKind, ObjectEstimate, PerceptionResult
 from npmo.perception.table_plane import TablePlane
 from npmo.policies.problem import Problem
@@ -44,7 +45,7 @@ def test_score_result_on_a_synthetic_layout():
     truth = [ContinuousPose(g0.x_m + 3e-4, g0.y_m, 182.0), ContinuousPose(g1.x_m, g1.y_m, 14.0), g2]
     objects = [
         # a sub-cell estimate 0.1 mm off in x and 1 degree off the truth's 182 (a half turn is the same body)
-        _est(0, (5, 5, 0), ContinuousPose(g0.x_m + 4e-4, g0.y_m, 1.0)),
+        _est(0, (5, 5, 0), ContinuousPose(g0.x_m + 4e-4, g0.y_m, 1.0, 2e-5, 0.4)),
         # no sub-cell fit: scored on the grid pose's continuous pose (yaw 15) against 14 degrees
         _est(1, (20, 20, 1)),
         _est(2, None),  # missing
@@ -58,6 +59,15 @@ def test_score_result_on_a_synthetic_layout():
     assert score.position_errors_m == pytest.approx((1e-4, 0.0), abs=1e-12)
     assert score.yaw_errors_deg == pytest.approx((1.0, 1.0))
     assert score.near_boundary == 0 and score.exact_clear == 2
+    assert score.sigmas == (pytest.approx((2e-5, 0.4)), None)  # one per error; none without a sub-cell pose
+
+
+def test_beyond_two_sigmas_with_and_without_a_floor():
+    errors, sigmas = [1e-4, 5e-4, 3e-4, 9e-4], [1e-4, 1e-4, None, 4e-4]
+    assert beyond_two_sigmas(errors, sigmas) == pytest.approx(2 / 3)  # 0.5 > 0.2 and 0.9 > 0.8 mm; no sigma: left out
+    # with 0.3 mm in quadrature: 2 x 0.32 and 2 x 0.5 mm, none beyond
+    assert beyond_two_sigmas(errors, sigmas, 3e-4) == 0.0
+    assert beyond_two_sigmas([1e-3], [None]) is None
 
 
 def test_near_rounding_boundary():
