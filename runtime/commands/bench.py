@@ -15,6 +15,7 @@ BENCH_MODULES: tuple[str, ...] = (
     "bench_calibration",
     "bench_loop",
     "bench_perception",
+    "bench_soak",
 )
 
 
