@@ -104,3 +104,7 @@ sim:
   table: laminate                # laminate: 5 mm ABS tiles on a laminate worktop at friction 0.3 (a real table);
                                  # slick: 15 mm, 0.1 kg parts on friction 0.02 (ice, not a real one: the table
                                  # the loop was first built on, kept to compare)
+  faults: []                     # faults injected on purpose, e.g. [{kind: camera_drop, at: 3}, {kind: arm_fault, at: 2}]:
+                                 # camera_drop, camera_freeze, camera_nan, camera_wrong_size (at: the n-th camera read),
+                                 # arm_fault, object_slip (the n-th push), planner_raise, planner_overrun (the n-th
+                                 # decision); count: how many in a row (runtime/fault_injection.py; npmo bench faults)

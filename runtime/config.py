@@ -177,6 +177,16 @@ class CycleSettings(Schema):
                              "(used when the look after it agrees, else planned afresh)")
 
 
+class FaultSettings(Schema):
+    """A fault injected into the simulated workcell (:mod:`npmo.runtime.fault_injection`)."""
+
+    kind: Literal["camera_drop", "camera_freeze", "camera_nan", "camera_wrong_size", "arm_fault", "object_slip",
+                  "planner_raise", "planner_overrun"] = Field(description="what goes wrong")
+    at: Int = Field(1, ge=1, le=100000, description="the n-th call of its seam it strikes (camera read, push, "
+                    "planner decision), 1-based")
+    count: Int = Field(1, ge=1, le=100000, description="calls in a row it strikes")
+
+
 class SimSettings(Schema):
     realtime: bool = Field(False, description="pace the simulation to the wall clock")
     depth_noise: bool = Field(True, description="the depth camera's noise model on rendered frames")
@@ -184,6 +194,8 @@ class SimSettings(Schema):
     table: Literal["laminate", "slick"] = Field("laminate", description="laminate: a real table (5 mm ABS tiles on a "
                                                 "laminate worktop, friction 0.3); slick: 15 mm, 0.1 kg parts at "
                                                 "friction 0.02 (ice), the table the loop was built on (not a real one)")
+    faults: list[FaultSettings] = Field(default_factory=list, max_length=64, description="faults injected on purpose (camera, arm, "
+                                              "planner), for testing that each ends safely; none by default")
 
 
 def _pad_in_tool0() -> tuple[float, float, float]:

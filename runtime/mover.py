@@ -69,6 +69,7 @@ class Mover:
         self.p = parts
         self.motion = motion
         self._abort = abort
+        self.moves = 0  # moves handed to the arm this session (a frame read after one must be newer)
 
     def move(self, waypoints: list[Waypoint], checked: bool = False) -> MoveResult | Refused:
         """Through the gate (see the module), then move; ``checked``: the path was just chosen by
@@ -83,6 +84,7 @@ class Mover:
                 return Refused(f"path refused before motion: {exc}")
         if self._abort.is_set():
             return Refused("aborted by the operator: arm stopped", Failure.OPERATOR)
+        self.moves += 1
         return self.p.arm.move_path(waypoints)
 
     def stop(self) -> None:

@@ -19,6 +19,7 @@ import numpy as np
 
 from npmo.calibration.continuous_pose import ContinuousPose
 from npmo.policies.grid_world import GridState, GridWorld, Primitive
+from npmo.policies.problem import Action
 from npmo.policies.planners.base import Planner
 
 from .plan_ahead import AheadPlanner
@@ -30,6 +31,7 @@ MAX_REFUSED = 8  # pushes refused (sweep, reach) before the planner is no longer
 # A push that failed this often from the same surroundings (its object's pose and its neighbours')
 # is not offered from them again, whatever went as predicted in between: a 9 mm bar whose turn
 # scraped a wall was offered the same jamming push six times, other pushes going well in between.
+PLANNER_TRIES = 2  # a planner that raises is asked again once (a transient: a plan ahead's thread, memory)
 REPEATED_FAILURES = 2
 # (obj, grid path, its body's continuous pose or None) -> the arm's press-slip for it, and why the
 # path check refuses it (None: it passes)
@@ -122,8 +124,10 @@ class PushChooser:
         out_of_reach = False  # the arm's path check refused one of the pushes offered
         while True:
             t0 = time.perf_counter()
-            action = self.planner.act(state.copy())
+            action = self._ask(state)
             self.log.add_time("plan", time.perf_counter() - t0)
+            if isinstance(action, NoPush):
+                return action
             if action is None:
                 if refused:
                     return self._all_refused(f"every push the planner offered was refused: {'; '.join(refused)}",
@@ -151,6 +155,18 @@ class PushChooser:
             state.refused = state.refused | {(obj, prim)}
             if len(refused) >= MAX_REFUSED:
                 return self._all_refused(f"{len(refused)} pushes refused: {'; '.join(refused)}", out_of_reach)
+
+    def _ask(self, state: GridState) -> Action | None | NoPush:
+        """The planner's answer from ``state``; asked once more when it raises (the arm stands still
+        meanwhile), a NoPush when it raises again: a planner that fails is a fault, never a guess."""
+        problems: list[str] = []
+        for _ in range(PLANNER_TRIES):
+            try:
+                return self.planner.act(state.copy())
+            except Exception as exc:  # noqa: BLE001 -- any planner bug: the session ends as a planner fault
+                problems.append(f"{type(exc).__name__}: {exc}")
+                self.log.status(f"the planner raised ({problems[-1]}); asking again")
+        return NoPush(f"the planner raised {len(problems)} times: {problems[-1]}")
 
     def _planning_state(self, layout, pushes: int, arrived: np.ndarray, refused: frozenset) -> GridState:
         """The state the planner is asked from: ``layout``, with the session's history."""

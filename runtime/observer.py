@@ -26,6 +26,7 @@ import numpy as np
 
 from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose, pose_error
 from npmo.calibration.workspace import object_pose_in_base
+from npmo.drivers.errors import DriverError
 from npmo.drivers.types import DepthFrame, MoveResult
 from npmo.perception.result import DiagnosticKind, PerceptionResult
 from npmo.policies.footprint import ROTATION_BINS
@@ -139,6 +140,7 @@ class Observer:
         self._frame: tuple[DepthFrame, np.ndarray] | None = None  # the last frame read from where the arm was, and its pose
         self._target_grid = world.state_from_poses(parts.problem.target).grid.copy()
         self.pushed: int | None = None  # the object the last push moved (with ``predicted``)
+        self._last_read: tuple[float, int] | None = None  # the last frame's timestamp, and the moves made by then
 
     def reference(self) -> list[Pose] | None:
         """Where the objects should be: the plan's prediction, else the last layout seen."""
@@ -177,6 +179,8 @@ class Observer:
         taken as the layout. ``Refused``: a look from above was refused before motion."""
         reference = self.reference()
         result = self._read(reference)
+        if isinstance(result, str):  # no frame to perceive: the camera's problem
+            return self._failed_frame(result)
         if not result.ok or result.look_at:
             closer = self._look_closer(result, reference)
             if isinstance(closer, Refused):
@@ -192,11 +196,14 @@ class Observer:
             return self._accept(result)
         return self._failed(result, low)
 
-    def _read(self, reference: list[Pose] | None) -> PerceptionResult:
-        """A frame from where the arm is, perceived (timed as "perceive") and recorded."""
+    def _read(self, reference: list[Pose] | None) -> PerceptionResult | str:
+        """A frame from where the arm is, perceived (timed as "perceive") and recorded; or why the
+        camera gave none to perceive (a driver error, a frame no newer than the last)."""
         t0 = time.perf_counter()
         q = self.p.arm.state().q
-        frame = self.p.camera.read()
+        frame = self._camera_frame()
+        if isinstance(frame, str):
+            return frame
         t_base_cam = self.p.camera_pose(q)
         self._frame = (frame, t_base_cam)
         result = self.p.perceiver.perceive(frame, t_base_cam, prior=_prior(reference))
@@ -205,6 +212,31 @@ class Observer:
         predicted = self.world.state_from_poses(self.predicted).grid if self.predicted is not None else None
         self.log.layouts(self._target_grid, result.occupancy, predicted)
         return result
+
+    def _camera_frame(self) -> DepthFrame | str:
+        """The camera's next frame, or why there is none to trust: the driver failed (a dropout, a
+        timeout), or the frame is no newer than the last one read although the arm has moved since
+        (a stalled stream repeats its last frame: taken as the layout after a push, it would say
+        the push moved nothing)."""
+        try:
+            frame = self.p.camera.read()
+        except DriverError as exc:
+            return f"camera: {exc}"
+        last = self._last_read
+        self._last_read = (float(frame.timestamp), self.mover.moves)
+        if last is not None and float(frame.timestamp) <= last[0] and self.mover.moves > last[1]:
+            return (f"camera: the frame is no newer than the last (timestamp {float(frame.timestamp):.3f} s) although "
+                    "the arm has moved since: a stalled stream")
+        return frame
+
+    def _failed_frame(self, problem: str) -> LookFailed:
+        """A look without a frame to perceive: counted as a failed look (look again, then recover)."""
+        self.counts.failed_looks += 1
+        attempts = self.counts.failed_looks
+        exhausted = attempts >= self.config.perception.max_attempts
+        if exhausted:
+            self.counts.failed_looks = 0
+        return LookFailed(problem, attempts, exhausted)
 
     def _failed(self, result: PerceptionResult, low: list[str]) -> LookFailed:
         self.counts.failed_looks += 1
@@ -272,7 +304,9 @@ class Observer:
             if isinstance(moved, Refused):
                 return moved
             if moved.reached:
-                frame = self.p.camera.read()
+                frame = self._camera_frame()
+                if isinstance(frame, str):  # that view is lost; the others still count
+                    continue
                 t_base_cam = self.p.camera_pose(self.p.arm.state().q)
                 self.log.depth(frame, t_base_cam)
                 views.append((frame, t_base_cam))

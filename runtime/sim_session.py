@@ -23,7 +23,7 @@ import numpy as np
 from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose, pose_error
 from npmo.calibration.tool import ToolSpec
 
-from npmo.drivers.interfaces import DepthCamera
+from npmo.drivers.interfaces import Arm, DepthCamera
 from npmo.policies.footprint import footprint_cells
 from npmo.policies.problem import Problem
 from npmo.sim_backend.depth_noise import DepthNoise
@@ -35,6 +35,7 @@ from npmo.sim_backend.workcell import ObjectTruth, SimWorkcell
 from .assembly import Backends, assemble_cycle
 from .config import ConfigError, RuntimeConfig, SimSettings
 from .cycle import RearrangementCycle, SessionResult
+from .fault_injection import Fault, FaultyArm, FaultyCamera, FaultyPlanner
 from .path_check import PathChecker
 from .target_check import TargetCheck, Tolerance, target_error
 
@@ -49,6 +50,7 @@ class SimSessionResult:
     truth: TargetCheck | None = None  # ground truth: each object's continuous distance from its target
     off_table: list[str] = field(default_factory=list)  # ground truth: objects not upright on the table in the grid
     off_table_why: dict[str, str] = field(default_factory=dict)  # name -> tipped, outside the grid, lifted
+    faults_struck: list[str] = field(default_factory=list)  # the injected faults (sim.faults) that struck, in order
 
     @property
     def within_tolerance(self) -> bool:
@@ -176,10 +178,16 @@ def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None 
                                  {"model": "MuJoCo wrist_camera", "serial": None, "source": "sim",
                                   "depth_noise": noise.enabled, "timestamp_domain": "sim_time"})
         camera = RecordingDepthCamera(camera, writer, pose_of_tcp=lambda: arm.state().T_base_tcp)
-    backends = Backends(arm=arm, camera=camera, workspace=cell.workspace, T_tool0_camera=cell.config.T_tool0_camera,
+    faults = [Fault(f.kind, f.at, f.count) for f in sim.faults]
+    cycle_arm: Arm = arm
+    if faults:  # on purpose: the seams a real workcell fails at (npmo bench faults)
+        camera, cycle_arm = FaultyCamera(camera, faults), FaultyArm(arm, faults, cell)
+    backends = Backends(arm=cycle_arm, camera=camera, workspace=cell.workspace, T_tool0_camera=cell.config.T_tool0_camera,
                         checker=PathChecker(config.safety, cell.tool), object_height=cell.config.object_height,
                         wall_height=cell.config.wall_height)
     parts = assemble_cycle(problem, backends, config, recorder, seed=seed)
+    if faults:
+        parts.planner = FaultyPlanner(parts.planner, faults)
     build_s = time.perf_counter() - t0
     sim_t0 = cell.time
     try:
@@ -195,4 +203,6 @@ def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None 
     errors = ground_truth_errors(problem, truth, cell.workspace.cell_size, Tolerance.of(config.perception))
     off_table = [problem.names[i] for i, t in enumerate(truth) if not t.on_table]
     why = {problem.names[i]: t.why_off_table for i, t in enumerate(truth) if not t.on_table}
-    return SimSessionResult(session, ok, off, build_s, cell.time - sim_t0, errors, off_table, why)
+    struck = [k for seam in (camera, cycle_arm, parts.planner) if isinstance(seam, (FaultyCamera, FaultyArm, FaultyPlanner))
+              for k in seam.seam.struck]
+    return SimSessionResult(session, ok, off, build_s, cell.time - sim_t0, errors, off_table, why, struck)

@@ -138,7 +138,8 @@ class FakeCamera(DepthCamera):
         return self.K
 
     def read(self) -> DepthFrame:
-        return DepthFrame(np.full((6, 8), 0.4, np.float32), self.K, 0.0)
+        self.reads = getattr(self, "reads", 0) + 1  # a live camera's timestamps move on (30 fps)
+        return DepthFrame(np.full((6, 8), 0.4, np.float32), self.K, self.reads / 30.0)
 
 
 @dataclass
@@ -213,15 +214,22 @@ def checker():
 
 
 def make_cycle(checker, config: RuntimeConfig = RuntimeConfig(), problem: Problem = PROBLEM, planner: str = "greedy",
-               recording: bool = True, workspace: Workspace | None = None):
+               recording: bool = True, workspace: Workspace | None = None, faults: tuple = ()):
+    """The cycle on the fakes; ``faults``: :class:`npmo.runtime.fault_injection.Fault` s injected at
+    the camera, the arm and the planner (the returned arm is the fake under them)."""
+    from npmo.runtime.fault_injection import FaultyArm, FaultyCamera, FaultyPlanner
+
     world = FakeWorld(problem)
     arm = FakeArm(world)
     perceiver = FakePerceiver(world, problem)
     recorder = FakeRecorder() if recording else None
     plan = make_planner(planner)
     plan.reset(GridWorld(problem), seed=0)
-    parts = CycleParts(problem=problem, workspace=workspace or Workspace(), arm=arm, camera=FakeCamera(), camera_pose=lambda q: np.eye(4),
-                       perceiver=perceiver, planner=plan, object_height=0.015, checker=checker, recorder=recorder,
+    camera = FakeCamera()
+    parts = CycleParts(problem=problem, workspace=workspace or Workspace(), arm=FaultyArm(arm, faults) if faults else arm,
+                       camera=FaultyCamera(camera, faults) if faults else camera, camera_pose=lambda q: np.eye(4),
+                       perceiver=perceiver, planner=FaultyPlanner(plan, faults) if faults else plan,
+                       object_height=0.015, checker=checker, recorder=recorder,
                        camera_in_pad_xy=CAMERA_OFFSET_XYZ_M[:2])
     cycle = RearrangementCycle(parts, config)
     world.cycle = cycle

@@ -13,6 +13,7 @@ from ._common import UsageError, add_planner_options, refuse_existing, planner_f
 BENCH_MODULES: tuple[str, ...] = (
     "bench_ablation",
     "bench_calibration",
+    "bench_faults",
     "bench_loop",
     "bench_perception",
     "bench_soak",
