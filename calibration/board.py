@@ -13,6 +13,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from npmo.quoting import shown
+
 # Dictionaries a board may use (OpenCV's predefined ones, by name).
 DICTIONARIES = (
     "DICT_4X4_50", "DICT_4X4_100", "DICT_4X4_250", "DICT_5X5_50", "DICT_5X5_100", "DICT_5X5_250",
@@ -37,7 +39,7 @@ class BoardSpec:
         if not 0 < self.marker_length_m < self.square_length_m:
             raise ValueError("the markers must be smaller than the squares")
         if self.dictionary not in DICTIONARIES:
-            raise ValueError(f"unknown ArUco dictionary {self.dictionary!r}; one of {', '.join(DICTIONARIES)}")
+            raise ValueError(f"unknown ArUco dictionary {shown(self.dictionary)}; one of {', '.join(DICTIONARIES)}")
         if not 0 <= self.thickness_m < 0.05:
             raise ValueError("the board's thickness must be in [0, 0.05) m")
         size = int(self.dictionary.split("_")[2])

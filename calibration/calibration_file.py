@@ -41,7 +41,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import AfterValidator, ConfigDict, Field, field_validator, model_validator
 
-from npmo.schema import Int, Schema, SchemaError, Text, problem, read_yaml, validate, vector
+from npmo.schema import Int, Schema, SchemaError, Text, problem, read_yaml, shown, validate, vector
 
 from .detection import CameraModel
 from .errors import CalibrationError
@@ -258,7 +258,7 @@ class CalibrationFile(Schema):
         try:
             created = _dt.datetime.fromisoformat(text)
         except ValueError:
-            raise problem(f"not an ISO 8601 date: {text!r}") from None
+            raise problem(f"not an ISO 8601 date: {shown(text)}") from None
         if created.tzinfo is None:
             raise problem("needs a time zone (UTC)")
         if created > _dt.datetime.now(_dt.timezone.utc) + _dt.timedelta(days=1):

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from typing import Any
 
+from npmo.quoting import shown
+
 from .errors import ControllerTimeout, DriverError
 
 KINDS = ("receive", "control")
@@ -44,7 +46,7 @@ class ClientSpec:
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
-            raise ValueError(f"unknown ur_rtde client kind {self.kind!r} (known: {', '.join(KINDS)})")
+            raise ValueError(f"unknown ur_rtde client kind {shown(self.kind)} (known: {', '.join(KINDS)})")
 
 
 def _build(spec: ClientSpec):

@@ -56,6 +56,8 @@ from typing import Any, Callable, Iterator, Self
 
 import numpy as np
 
+from npmo.quoting import shown
+
 from .errors import DriverError, NotConnectedError
 from .interfaces import Camera, ColorCamera, DepthCamera
 from .types import CameraIntrinsics, ColorFrame, DepthFrame
@@ -245,7 +247,7 @@ class FrameFileWriter(_RecordingWriter):
                  fsync: bool = False):
         self.path = Path(path)
         if not (isinstance(depth_scale, (int, float)) and math.isfinite(depth_scale) and depth_scale > 0):
-            raise FrameFileError(f"{self.path}: depth_scale must be a positive number of metres per unit, got {depth_scale!r}")
+            raise FrameFileError(f"{self.path}: depth_scale must be a positive number of metres per unit, got {shown(depth_scale)}")
         _check_intrinsics(_intrinsics_json(intrinsics), f"{self.path}")
         self.intrinsics = intrinsics
         self.depth_scale = float(depth_scale)
@@ -307,7 +309,7 @@ class FrameFileWriter(_RecordingWriter):
 def _number(d: dict, key: str, where: str, positive: bool = False) -> float:
     v = d.get(key)
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (positive and v <= 0):
-        raise FrameFileError(f"{where}: {key} must be a {'positive ' if positive else ''}number, got {v!r}")
+        raise FrameFileError(f"{where}: {key} must be a {'positive ' if positive else ''}number, got {shown(v)}")
     return float(v)
 
 
@@ -318,7 +320,7 @@ def _check_intrinsics(d: Any, where: str) -> CameraIntrinsics:
     for key in ("width", "height"):
         v = d.get(key)
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise FrameFileError(f"{where}: {key} must be a positive integer, got {v!r}")
+            raise FrameFileError(f"{where}: {key} must be a positive integer, got {shown(v)}")
     return CameraIntrinsics(d["width"], d["height"], _number(d, "fx", where, True), _number(d, "fy", where, True),
                             _number(d, "cx", where), _number(d, "cy", where))
 
@@ -367,7 +369,7 @@ def _read_index(path: Path) -> tuple[list[_Entry], bool]:
         if not isinstance(d, dict):
             raise FrameFileError(f"{where}: expected a JSON object")
         if d.get("index") != len(entries):
-            raise FrameFileError(f"{where}: index is {d.get('index')!r}, expected {len(entries)}")
+            raise FrameFileError(f"{where}: index is {shown(d.get('index'))}, expected {len(entries)}")
         where = f"{index_path} frame {len(entries)}"
         stamp = _number(d, "timestamp", where)
         name = _png_name(d, "file", where)
@@ -394,7 +396,7 @@ def _png_name(d: dict, key: str, where: str) -> str:
     """A line's PNG file name (``key``): a plain name inside the recording's directory."""
     name = d.get(key)
     if not isinstance(name, str) or not name or "/" in name or "\\" in name or name.startswith("."):
-        raise FrameFileError(f"{where}: {key} must be a PNG name inside the recording, got {name!r}")
+        raise FrameFileError(f"{where}: {key} must be a PNG name inside the recording, got {shown(name)}")
     return name
 
 
@@ -490,14 +492,14 @@ class FrameFileReader(_RecordingReader):
         self.path = Path(path)
         meta_path, meta = _load_meta(self.path, "depth-frame recording", "depth", COLOR_FORMAT, "colour")
         if meta.get("format") != FORMAT:
-            raise FrameFileError(f"{meta_path}: format is {meta.get('format')!r}, this reader reads {FORMAT!r}")
+            raise FrameFileError(f"{meta_path}: format is {shown(meta.get('format'))}, this reader reads {FORMAT!r}")
         intrinsics = _check_intrinsics(meta.get("intrinsics"), str(meta_path))
         scale = _number(meta, "depth_scale", str(meta_path), positive=True)
         camera = _camera(meta, meta_path)
         dist = meta.get("distortion", {"model": "none", "coeffs": []})
         if (not isinstance(dist, dict) or not isinstance(dist.get("model"), str) or not isinstance(dist.get("coeffs"), list)
                 or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in dist["coeffs"])):
-            raise FrameFileError(f"{meta_path}: distortion must be {{model: name, coeffs: [numbers]}}, got {dist!r}")
+            raise FrameFileError(f"{meta_path}: distortion must be {{model: name, coeffs: [numbers]}}, got {shown(dist)}")
         self.info = FrameRecordInfo(intrinsics, scale, camera, Distortion(dist["model"], tuple(float(c) for c in dist["coeffs"])),
                                     str(meta.get("created_utc", "")))
         self._read_entries()
@@ -702,7 +704,7 @@ class ColorFrameWriter(_RecordingWriter):
                  distortion: tuple[float, ...] = (), camera_info: dict[str, Any] | None = None, fsync: bool = False):
         self.path = Path(path)
         if not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in (width, height)):
-            raise FrameFileError(f"{self.path}: width and height must be positive integers, got {width!r}, {height!r}")
+            raise FrameFileError(f"{self.path}: width and height must be positive integers, got {shown(width)}, {shown(height)}")
         if intrinsics is not None:
             _check_intrinsics(_intrinsics_json(intrinsics), f"{self.path}")
             if (intrinsics.width, intrinsics.height) != (width, height):
@@ -746,11 +748,11 @@ class ColorFrameReader(_RecordingReader):
         self.path = Path(path)
         meta_path, meta = _load_meta(self.path, "colour recording", "colour", FORMAT, "depth")
         if meta.get("format") != COLOR_FORMAT or meta.get("kind") != "color":
-            raise FrameFileError(f"{meta_path}: format is {meta.get('format')!r}, this reader reads {COLOR_FORMAT!r}")
+            raise FrameFileError(f"{meta_path}: format is {shown(meta.get('format'))}, this reader reads {COLOR_FORMAT!r}")
         size = meta.get("size")
         if (not isinstance(size, list) or len(size) != 2
                 or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size)):
-            raise FrameFileError(f"{meta_path}: size must be [width, height] in pixels, got {size!r}")
+            raise FrameFileError(f"{meta_path}: size must be [width, height] in pixels, got {shown(size)}")
         k = meta.get("intrinsics")
         intrinsics = None if k is None else _check_intrinsics(k, str(meta_path))
         if intrinsics is not None and (intrinsics.width, intrinsics.height) != tuple(size):
@@ -760,7 +762,7 @@ class ColorFrameReader(_RecordingReader):
                 or len(dist["coeffs"]) not in (0, 4, 5, 8, 12, 14)
                 or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in dist["coeffs"])):
             raise FrameFileError(f"{meta_path}: distortion must be {{model: opencv, coeffs: [0, 4, 5, 8, 12 or 14 "
-                                 f"numbers]}}, got {dist!r}")
+                                 f"numbers]}}, got {shown(dist)}")
         camera = _camera(meta, meta_path)
         self.info = ColorRecordInfo(size[0], size[1], intrinsics, tuple(float(c) for c in dist["coeffs"]), camera,
                                     str(meta.get("created_utc", "")))

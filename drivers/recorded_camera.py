@@ -11,6 +11,8 @@ from __future__ import annotations
 import os
 from typing import Any
 
+from npmo.quoting import shown
+
 from .errors import DriverError, NotConnectedError
 from .frame_file import ColorFrameReader, Distortion, FrameFileReader
 from .interfaces import ColorCamera, DepthCamera
@@ -28,7 +30,7 @@ class _RecordedCamera:
 
     def __init__(self, path: str | os.PathLike, at_end: str = "hold"):
         if at_end not in AT_END:
-            raise ValueError(f"at_end must be one of {', '.join(AT_END)}, got {at_end!r}")
+            raise ValueError(f"at_end must be one of {', '.join(AT_END)}, got {shown(at_end)}")
         self.path = str(path)
         self.at_end = at_end
         self._reader: Any = None

@@ -34,6 +34,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from npmo.quoting import shown
+
 from .controller_process import ClientSpec, ControllerProcess
 from .dashboard import DashboardConnection
 from .errors import ControllerTimeout, DriverError, NotConnectedError, PathRejected
@@ -476,7 +478,7 @@ class URArm(Arm):
         s = self.settings
         answer = self._dashboard.unlock_protective_stop()
         if "releas" not in answer.lower():
-            raise DriverError(f"{s.host}: the controller did not unlock the protective stop: {answer!r}")
+            raise DriverError(f"{s.host}: the controller did not unlock the protective stop: {shown(answer)}")
         self._dashboard.close_safety_popup()
         self._build_clients()
         deadline = time.monotonic() + s.program_start_timeout_s

@@ -10,10 +10,17 @@ and units on the fields, and reads its file through :func:`read_yaml` and :func:
 - :class:`Schema` models are strict (no ``"3"`` for 3, no ``1`` for ``true``), frozen and refuse
   unknown keys. Two conveniences the YAML needs: a list is accepted for a tuple, and an integral
   float (``3.0``) for an integer.
+- Bounds, each a one-line error: :func:`read_capped` (under :func:`read_yaml`, and the scenario
+  reader's) refuses what is not a regular file (a FIFO, ``/dev/zero``) and a file over 8 MB
+  before reading it; :func:`load_bounded` (under :func:`parse_yaml`, and the scenario reader's)
+  a document of more values than 100000 (or than its text has characters) once its aliases and
+  merge keys are expanded, or nested deeper than 64 levels: no reader, nor pydantic, nor a
+  message quoting a value walks a "billion laughs" document.
 - :func:`validate` reports every error of a file at once, one line each,
   ``FILE: dotted.key: expected a number > 0, got 'fast'``: the message says what the field takes
   (type, range, choices), read from the field itself, and the value given. A validator with its
-  own message raises :func:`problem`.
+  own message raises :func:`problem`. A value is quoted by :func:`shown` (``npmo.quoting``:
+  bounded, at most 80 characters, control characters escaped), a key by :func:`safe_name`.
 
 This module imports no npmo folder: every folder may import it.
 """
@@ -21,9 +28,12 @@ This module imports no npmo folder: every folder may import it.
 from __future__ import annotations
 
 import collections.abc
+import errno
+import itertools
 import math
 import os
 import re
+import stat
 import types
 import typing
 from dataclasses import dataclass
@@ -35,6 +45,9 @@ import yaml
 from pydantic import BaseModel, BeforeValidator, ConfigDict, GetCoreSchemaHandler, ValidationError
 from pydantic.fields import FieldInfo
 from pydantic_core import PydanticCustomError, core_schema
+
+from .quoting import cut
+from .quoting import safe_name as safe_name, shown as shown  # re-exported: the one way to quote a value
 
 # The error type of a validator's own message (see problem()).
 OWN_MESSAGE = "npmo"
@@ -56,6 +69,10 @@ def problem(message: str, key: str | None = None) -> PydanticCustomError:
 
 # -- the loader ---------------------------------------------------------------------------------
 
+MAX_YAML_BYTES = 8_000_000  # a settings file's text; a scenario file of many instances may be larger
+MAX_YAML_VALUES = 100_000  # values once aliases and merges are expanded, or the text's length if more
+MAX_YAML_DEPTH = 64  # mappings and lists nested in one another
+
 _YAML_12_EXPONENT = re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$")
 
 
@@ -72,10 +89,33 @@ class StrictLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: igno
                 if not isinstance(key, collections.abc.Hashable):
                     continue  # the base class refuses it ("found unhashable key")
                 if key in seen:
-                    raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
+                    raise yaml.constructor.ConstructorError(None, None, f"duplicate key {shown(key)}", key_node.start_mark)
                 seen.add(key)
         mapping: dict[Any, Any] = super().construct_mapping(node, deep)
         return mapping
+
+    merge_budget = MAX_YAML_VALUES  # key-value pairs merge keys may copy in one document (load_bounded sets it)
+    _merged = 0
+
+    def flatten_mapping(self, node: yaml.MappingNode) -> None:
+        """PyYAML's merge keys (``<<: *base``, ``<<: [*a, *b]``), counting the pairs they copy
+        against ``merge_budget`` before copying: merging a large mapping many times over, or
+        merges of merges, would otherwise take a time that grows with their product."""
+        for key_node, value_node in list(node.value):
+            if key_node.tag != "tag:yaml.org,2002:merge":
+                continue
+            sources = value_node.value if isinstance(value_node, yaml.SequenceNode) else [value_node]
+            for source in sources:
+                if isinstance(source, yaml.MappingNode):  # others: the base class names the error
+                    self._count_merged(len(source.value))
+                    self.flatten_mapping(source)
+                    self._count_merged(len(source.value))
+        super().flatten_mapping(node)
+
+    def _count_merged(self, pairs: int) -> None:
+        self._merged += pairs
+        if self._merged > self.merge_budget:
+            raise _too_many(self.merge_budget)
 
 
 StrictLoader.add_implicit_resolver("tag:yaml.org,2002:float", _YAML_12_EXPONENT, list("-+0123456789"))
@@ -86,33 +126,134 @@ def yaml_problem(exc: yaml.YAMLError) -> str:
     mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
     where = f"line {mark.line + 1}: " if mark is not None else ""
     what = getattr(exc, "problem", None) or getattr(exc, "context", None) or ""
+    if not what and not isinstance(exc, yaml.MarkedYAMLError):
+        what = str(exc)  # load_bounded's own: a scalar Python cannot hold
     if what.startswith("duplicate key"):
         return where + what
     return f"{where}not valid YAML" + (f" ({what})" if what else "")
 
 
-def parse_yaml(text: str | bytes, source: str) -> Any:
-    """The YAML document in ``text`` (None for an empty one); :class:`SchemaError` for bad YAML."""
+# -- bounds on what a file may ask of the reader -----------------------------------------------
+
+class InputRefused(ValueError):
+    """An input refused as a whole, the message saying why without naming it (``not a regular
+    file``, ``larger than 8 MB``): the reader prefixes its file."""
+
+
+def read_capped(path: str | os.PathLike[str], max_bytes: int | None = MAX_YAML_BYTES) -> bytes:
+    """The bytes of the regular file ``path``; :class:`InputRefused` for a FIFO or a device (opening
+    it does not wait for a FIFO's writer) and for a file over ``max_bytes`` (None: any size),
+    checked before reading; OSError for what cannot be opened (IsADirectoryError: a directory)."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
+    with open(fd, "rb", closefd=True) as fh:
+        info = os.fstat(fd)
+        if stat.S_ISDIR(info.st_mode):
+            raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(path))
+        if not stat.S_ISREG(info.st_mode):
+            raise InputRefused("not a regular file")
+        if max_bytes is None:
+            return fh.read()
+        if info.st_size > max_bytes:
+            raise InputRefused(_larger_than(max_bytes))
+        data = fh.read(max_bytes + 1)  # a file growing while it is read
+    if len(data) > max_bytes:
+        raise InputRefused(_larger_than(max_bytes))
+    return data
+
+
+def _larger_than(max_bytes: int) -> str:
+    return f"larger than {max_bytes / 1e6:g} MB"
+
+
+def load_bounded(text: str | bytes, max_bytes: int = MAX_YAML_BYTES) -> Any:
+    """The YAML document in ``text`` read by :class:`StrictLoader`, within bounds: a text over
+    ``max_bytes``, a document of more values than :data:`MAX_YAML_VALUES` (or than its text has
+    characters, if more) once its aliases and merge keys are expanded, or one nested deeper than
+    :data:`MAX_YAML_DEPTH` is :class:`InputRefused`, so that no reader (nor pydantic, nor a
+    message's quote) walks a "billion laughs" document. PyYAML's own errors pass through; a
+    scalar Python cannot hold (a 5000-digit integer, the 13th month) is a ``yaml.YAMLError``."""
+    if len(text) > max_bytes:
+        raise InputRefused(_larger_than(max_bytes))
+    budget = max(MAX_YAML_VALUES, len(text))
+    loader = StrictLoader(text)
+    loader.merge_budget = budget
     try:
-        return yaml.load(text, Loader=StrictLoader)  # noqa: S506 - a safe loader
+        document = loader.get_single_data()
+    except ValueError as exc:  # a scalar's constructor: int("1" * 5000), date(2020, 13, 1)
+        if isinstance(exc, InputRefused):
+            raise
+        raise yaml.YAMLError(f"a value it cannot read: {cut(str(exc))}") from None
+    finally:
+        loader.dispose()
+    _check_expanded(document, budget)
+    return document
+
+
+def _too_many(budget: int) -> InputRefused:
+    return InputRefused(f"too large once its aliases are expanded (over {budget} values)")
+
+
+def _check_expanded(document: Any, budget: int) -> None:
+    """:class:`InputRefused` where ``document`` has more than ``budget`` values counted as if its
+    aliases were copies, or nests deeper than :data:`MAX_YAML_DEPTH`. Iterative, and it stops at
+    the first value past either bound: it never visits more than ``budget`` values."""
+    count = 1
+    stack: list[typing.Iterator[Any]] = []
+    if _is_container(document):
+        stack.append(_children(document))
+    while stack:
+        value = next(stack[-1], _END)
+        if value is _END:
+            stack.pop()
+            continue
+        count += 1
+        if count > budget:
+            raise _too_many(budget)
+        if _is_container(value):
+            if len(stack) >= MAX_YAML_DEPTH:
+                raise InputRefused(f"nested deeper than {MAX_YAML_DEPTH} levels")
+            stack.append(_children(value))
+
+
+_END = object()
+
+
+def _is_container(value: Any) -> bool:
+    return isinstance(value, (dict, list, tuple, set, frozenset))
+
+
+def _children(value: Any) -> typing.Iterator[Any]:
+    return itertools.chain.from_iterable(value.items()) if isinstance(value, dict) else iter(value)
+
+
+def parse_yaml(text: str | bytes, source: str, max_bytes: int = MAX_YAML_BYTES) -> Any:
+    """The YAML document in ``text`` (None for an empty one); :class:`SchemaError` for bad YAML
+    and for a document beyond :func:`load_bounded`'s bounds, one line naming ``source``."""
+    try:
+        return load_bounded(text, max_bytes)
+    except InputRefused as exc:
+        raise SchemaError(f"{source}: {exc}") from None
     except yaml.YAMLError as exc:
         raise SchemaError(f"{source}: {yaml_problem(exc)}") from None
     except RecursionError:
         raise SchemaError(f"{source}: not valid YAML (nested too deeply)") from None
 
 
-def read_yaml(path: str | os.PathLike[str], source: str | None = None) -> Any:
-    """The YAML document in the file ``path``; :class:`SchemaError` naming it for what cannot be read."""
+def read_yaml(path: str | os.PathLike[str], source: str | None = None, max_bytes: int = MAX_YAML_BYTES) -> Any:
+    """The YAML document in the file ``path``; :class:`SchemaError` naming it for what cannot be
+    read: no such file, not a regular file (a FIFO, ``/dev/zero``), over ``max_bytes``, not UTF-8."""
     source = str(path) if source is None else source
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        text = read_capped(path, max_bytes).decode("utf-8")
+    except InputRefused as exc:
+        raise SchemaError(f"{source}: {exc}") from None
     except FileNotFoundError:
         raise SchemaError(f"{source}: no such file") from None
     except UnicodeDecodeError:
         raise SchemaError(f"{source}: not UTF-8 text") from None
     except OSError as exc:
         raise SchemaError(f"{source}: cannot read: {exc.strerror or exc}") from None
-    return parse_yaml(text, source)
+    return parse_yaml(text, source, max_bytes)
 
 
 S = typing.TypeVar("S", bound="Schema")
@@ -160,13 +301,15 @@ def _integral_as_int(value: Any) -> Any:
 def _not_blank(value: Any) -> Any:
     if isinstance(value, str) and not value.strip():
         raise ValueError("blank")
+    if isinstance(value, str) and not value.isprintable():
+        raise problem(f"expected one line of printable text (no control characters), got {shown(value)}")
     return value
 
 
 Int = Annotated[int, BeforeValidator(_integral_as_int)]
 """An integer; ``3.0`` is 3 (YAML writes what a person typed)."""
 Text = Annotated[str, BeforeValidator(_not_blank)]
-"""A non-empty string, not only spaces."""
+"""A non-empty string, not only spaces, of printable characters (no newline, tab or escape code)."""
 Vec3 = Annotated[tuple[float, float, float], BeforeValidator(_list_as_tuple)]
 """Three numbers (a YAML list), e.g. a position."""
 
@@ -289,7 +432,7 @@ def _item_model(field: FieldInfo) -> type[BaseModel] | None:
 
 def _dotted(parts: list[Any]) -> str:
     """``residuals.per_view[2].rms_px``"""
-    return "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in parts).lstrip(".")
+    return "".join(f"[{p}]" if isinstance(p, int) else f".{safe_name(p)}" for p in parts).lstrip(".")
 
 
 def _value_at(data: Any, loc: list[Any]) -> Any:
@@ -405,10 +548,10 @@ def parse_assignments(assignments: typing.Sequence[str], source: str) -> dict[st
         key, sep, raw = text.partition("=")
         key = key.strip()
         if not sep or not all(key.split(".")):
-            problems.append(f"{source}: {text}: expected dotted.key=value (e.g. motion.slide_speed=0.04)")
+            problems.append(f"{source}: {safe_name(text)}: expected dotted.key=value (e.g. motion.slide_speed=0.04)")
             continue
         try:
-            values[key] = parse_yaml(raw, f"{source}: {key}")
+            values[key] = parse_yaml(raw, f"{source}: {safe_name(key)}")
         except SchemaError as exc:
             problems.extend(exc.lines)
     if problems:
@@ -430,7 +573,8 @@ def set_dotted(data: dict[str, Any], values: dict[str, Any], source: str) -> dic
             if holder.get(part) is None:
                 holder[part] = {}
             if not isinstance(holder[part], dict):
-                problems.append(f"{source}: {'.'.join(parts[: depth + 1])}: not a section (set {key} as a whole)")
+                problems.append(f"{source}: {safe_name('.'.join(parts[: depth + 1]))}: not a section "
+                                f"(set {safe_name(key)} as a whole)")
                 break
             holder = holder[part]
         else:
@@ -440,24 +584,18 @@ def set_dotted(data: dict[str, Any], values: dict[str, Any], source: str) -> dic
     return out
 
 
-_LONGEST_VALUE = 80  # characters of a bad value shown in a message
-
-
-def shown(value: Any) -> str:
-    """A bad value as a message shows it: its repr, cut short past a line's worth."""
-    text = repr(value)
-    if len(text) <= _LONGEST_VALUE:
-        return text
-    return text[: _LONGEST_VALUE - 5] + (" ...]" if isinstance(value, list) else " ...")
-
-
 def is_number(value: Any) -> bool:
-    """A finite int or float, not a bool."""
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    """A finite int or float, not a bool (an integer too large for a float is not: 10**400)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 def kind(value: Any) -> str:
     """``a list``, ``a string``, or the value itself, for ``got ...``."""
     if isinstance(value, list):
         return "a list"
-    return "a string" if isinstance(value, str) else repr(value)
+    return "a string" if isinstance(value, str) else shown(value)

@@ -17,6 +17,8 @@ from __future__ import annotations
 import re
 from collections.abc import Sequence
 
+from npmo.quoting import shown
+
 Rgb = tuple[int, int, int]
 
 # (name, sRGB 0..255), in Kelly's order, less the nine colours named above
@@ -57,12 +59,12 @@ def parse_color(value: object) -> Rgb:
         if m:
             h = m.group(1)
             return (int(h[0:2], 16), int(h[2:4], 16), int(h[4:6], 16))
-        raise ValueError(f"unknown colour {value!r}: expected a palette name ({', '.join(NAMED_COLORS)}), "
+        raise ValueError(f"unknown colour {shown(value)}: expected a palette name ({', '.join(NAMED_COLORS)}), "
                          f"'#rrggbb' or [r, g, b]")
     if isinstance(value, Sequence) and len(value) == 3 and all(isinstance(v, int) and not isinstance(v, bool)
                                                                and 0 <= v <= 255 for v in value):
         return (int(value[0]), int(value[1]), int(value[2]))
-    raise ValueError(f"colour {value!r}: expected a palette name, '#rrggbb' or [r, g, b] of integers 0..255")
+    raise ValueError(f"colour {shown(value)}: expected a palette name, '#rrggbb' or [r, g, b] of integers 0..255")
 
 
 def object_colors(colors: Sequence[Rgb | None], num_objects: int) -> tuple[Rgb, ...]:

@@ -13,6 +13,8 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
+from npmo.schema import InputRefused, read_capped
+
 from .problem import Problem, ProblemError
 
 PRIMITIVE_NAMES: tuple[str, ...] = ("up", "down", "left", "right", "astar")
@@ -122,10 +124,13 @@ def write_new_file(path, data: bytes, *, overwrite: bool) -> None:
         raise InstanceFileError(path, f"cannot write: {exc.strerror or exc}") from None
 
 
-def read_bytes(path) -> bytes:
+def read_bytes(path, max_bytes: int | None = None) -> bytes:
+    """The bytes of the regular file ``path`` (at most ``max_bytes``; None: any size); a FIFO, a
+    device or a larger file is refused before reading."""
     try:
-        with open(path, "rb") as fh:
-            return fh.read()
+        return read_capped(path, max_bytes)
+    except InputRefused as exc:
+        raise InstanceFileError(path, str(exc)) from None
     except FileNotFoundError:
         raise InstanceFileError(path, "no such file") from None
     except IsADirectoryError:

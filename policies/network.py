@@ -34,6 +34,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from npmo.quoting import shown
+
 from .grid_world import NUM_PRIMITIVES, OBJECT_BASE, WALL, GridState, GridWorld, encode_action
 from .observation import MAX_OBJECTS, action_mask_flat, num_channels
 
@@ -76,7 +78,7 @@ def make_config(name: str = "paper", **overrides) -> NetConfig:
     try:
         base = ARCHITECTURES[name]
     except KeyError:
-        raise ValueError(f"unknown architecture {name!r}; choose one of {', '.join(sorted(ARCHITECTURES))}") from None
+        raise ValueError(f"unknown architecture {shown(name)}; choose one of {', '.join(sorted(ARCHITECTURES))}") from None
     return NetConfig(**{**asdict(base), **overrides})
 
 
@@ -379,6 +381,8 @@ def load_checkpoint(path: str | Path, *, with_extra: bool = False):
     class or function (a crafted payload) is refused before anything in it runs."""
     try:
         payload = torch.load(Path(path), map_location="cpu", weights_only=True)
+    except (FileNotFoundError, PermissionError, IsADirectoryError):
+        raise  # the commands say these in one line, naming the path
     except pickle.UnpicklingError as exc:
         # torch's message names what it refused ("Unsupported global: GLOBAL io.open ...") on one of
         # its lines; a file that is no pickle at all reads "Unsupported operand ..." instead
@@ -388,14 +392,25 @@ def load_checkpoint(path: str | Path, *, with_extra: bool = False):
         what = named.split("GLOBAL", 1)[-1].split(" was ", 1)[0].strip()
         raise ValueError(f"{path}: refused: the checkpoint names {what[:80]!r}, more than weights and plain data, "
                          "which npmo never unpickles") from None
+    except (EOFError, RuntimeError, ValueError, IndexError, KeyError, TypeError, OverflowError, MemoryError,
+            OSError) as exc:
+        # a truncated file (EOFError), a zip archive torch cannot read (RuntimeError), a garbled pickle
+        raise ValueError(f"{path}: not an npmo policy-value checkpoint (truncated or corrupt: "
+                         f"{type(exc).__name__})") from None
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: not an npmo policy-value checkpoint")
-    net = PolicyValueNet(NetConfig(**payload["config"]))
-    net.load_state_dict(payload["state_dict"])
+    try:
+        net = PolicyValueNet(NetConfig(**payload["config"]))
+        net.load_state_dict(payload["state_dict"])
+        meta = payload["meta"]
+        extra = payload.get("extra", {})
+    except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as exc:  # the format's name, not its parts
+        raise ValueError(f"{path}: a policy-value checkpoint whose contents do not fit its format "
+                         f"({type(exc).__name__}: {str(exc).splitlines()[0][:120] if str(exc) else ''})") from None
     net.eval()
     if with_extra:
-        return net, payload["meta"], payload.get("extra", {})
-    return net, payload["meta"]
+        return net, meta, extra
+    return net, meta
 
 
 def export_checkpoint(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> None:

@@ -13,6 +13,8 @@ from typing import cast
 
 import numpy as np
 
+from npmo.quoting import shown
+
 from .colors import Rgb, object_colors
 from .footprint import ROTATION_BINS, Cell, footprint_cells
 
@@ -32,21 +34,21 @@ Action = tuple[int, int]  # (object index, primitive code)
 
 def _as_int(value, what: str) -> int:
     if isinstance(value, (bool, np.bool_)):
-        raise ProblemError(f"{what}: expected an integer, got {value!r}")
+        raise ProblemError(f"{what}: expected an integer, got {shown(value)}")
     if isinstance(value, (int, np.integer)):
         return int(value)
     if isinstance(value, (float, np.floating)) and float(value).is_integer():
-        raise ProblemError(f"{what}: expected an integer, got the float {value!r}")
-    raise ProblemError(f"{what}: expected an integer, got {value!r}")
+        raise ProblemError(f"{what}: expected an integer, got the float {shown(value)}")
+    raise ProblemError(f"{what}: expected an integer, got {shown(value)}")
 
 
 def _pose(value, what: str) -> Pose:
     try:
         items = list(value)
     except TypeError:
-        raise ProblemError(f"{what}: expected [x, y, r], got {value!r}") from None
+        raise ProblemError(f"{what}: expected [x, y, r], got {shown(value)}") from None
     if len(items) != 3:
-        raise ProblemError(f"{what}: expected [x, y, r], got {value!r}")
+        raise ProblemError(f"{what}: expected [x, y, r], got {shown(value)}")
     x, y, r = (_as_int(v, what) for v in items)
     if not 0 <= r < ROTATION_BINS:
         raise ProblemError(f"{what}: rotation bin {r} outside 0..{ROTATION_BINS - 1}")
@@ -80,7 +82,7 @@ class Problem:
         if self.grid_size < 2:
             raise ProblemError(f"grid size {self.grid_size} is too small")
         if not (isinstance(self.cell_size, (int, float)) and self.cell_size > 0):
-            raise ProblemError(f"cell size must be a positive number of metres, got {self.cell_size!r}")
+            raise ProblemError(f"cell size must be a positive number of metres, got {shown(self.cell_size)}")
         if n == 0:
             raise ProblemError("no objects")
         if n > MAX_OBJECTS:

@@ -19,7 +19,7 @@ import json
 import typing
 from typing import Annotated, Any, ClassVar, Union
 
-from pydantic import BeforeValidator, Discriminator, Field, Tag, ValidationError, model_validator
+from pydantic import AfterValidator, BeforeValidator, Discriminator, Field, Tag, ValidationError, model_validator
 from pydantic.fields import FieldInfo
 
 from npmo.schema import OWN_MESSAGE, Schema, problem, shown
@@ -36,12 +36,31 @@ COLOR = "a palette name, '#rrggbb' or [r, g, b] of integers 0..255"
 _UNKNOWN_KEY = ("extra_forbidden", "invalid_key")  # a key not declared; one not a string
 
 
+NAME_LONGEST = 64  # characters of an object's name: the label status lines and messages print
+
+
 def _name_from_int(value: Any) -> Any:
     """A name YAML reads as an integer (``name: 7``) is the string ``"7"``."""
     return str(value) if isinstance(value, int) and not isinstance(value, bool) else value
 
 
-Name = Annotated[str, BeforeValidator(_name_from_int), Field(min_length=1)]
+def name_problem(name: str) -> str | None:
+    """What is wrong with an object's name as a label (too long, a control character), or None."""
+    if len(name) > NAME_LONGEST:
+        return f"longer than {NAME_LONGEST} characters ({len(name)})"
+    if not name.isprintable():
+        return f"{shown(name)} is not one line of printable text (a control character: newline, tab, escape code)"
+    return None
+
+
+def _checked_name(name: str) -> str:
+    reason = name_problem(name)
+    if reason:
+        raise problem(f"'name': {reason}")
+    return name
+
+
+Name = Annotated[str, BeforeValidator(_name_from_int), Field(min_length=1), AfterValidator(_checked_name)]
 Pose = Annotated[list[int], Field(min_length=3, max_length=3)]
 Cell = Annotated[list[int], Field(min_length=2, max_length=2, description=CELL)]
 LocalCell = Annotated[list[int], Field(min_length=2, max_length=2, description=LOCAL_CELL)]
@@ -145,7 +164,7 @@ def _located(path: Any, error: Any, doc: dict[str, Any], listed: bool) -> Instan
         obj, message = _in_scenario(error, loc[2:], doc["scenarios"][loc[1]])
         return InstanceFileError(path, message, instance=loc[1], obj=obj)
     if error["type"] in _UNKNOWN_KEY:
-        return InstanceFileError(path, f"unknown key {loc[0]!r} beside 'scenarios' (a file with 'scenarios' holds "
+        return InstanceFileError(path, f"unknown key {shown(loc[0])} beside 'scenarios' (a file with 'scenarios' holds "
                                        "only that key)")
     return InstanceFileError(path, _in_model(ScenarioList, error, loc, doc))
 
@@ -175,7 +194,7 @@ def _in_model(model: type[Schema], error: Any, loc: list[Any], data: Any) -> str
     fields = _by_key(model)
     what = getattr(model, "WHAT", "the file")
     if error["type"] in _UNKNOWN_KEY or key not in fields:
-        return f"unknown key {key!r} in {what} (allowed: {', '.join(fields)})"
+        return f"unknown key {shown(key)} in {what} (allowed: {', '.join(fields)})"
     if error["type"] == "missing":
         return f"missing key {key!r}{getattr(model, 'MISSING_IN', '')}"
     field, value = fields[key], data[key]
@@ -212,9 +231,9 @@ def _item(value: Any, inside: list[int]) -> Any:
 
 
 def object_label(item: Any, j: int) -> str:
-    """``object "box1"`` for an object whose name can be read, else ``objects[j]``."""
+    """``object "box1"`` for an object whose name can be read (and is a valid name), else ``objects[j]``."""
     name = _name_from_int(item.get("name")) if isinstance(item, dict) else None
-    return label(name) if isinstance(name, str) and name else f"objects[{j}]"
+    return label(name) if isinstance(name, str) and name and name_problem(name) is None else f"objects[{j}]"
 
 
 def label(name: str) -> str:
@@ -232,6 +251,6 @@ def type_name(value: Any) -> str:
     if isinstance(value, bool):
         return f"the boolean {value!r}"
     if isinstance(value, str):
-        return f"the string {value!r}"
-    return f"{type(value).__name__} {value!r}"
+        return f"the string {shown(value)}"
+    return f"{type(value).__name__} {shown(value)}"
 

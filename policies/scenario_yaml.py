@@ -33,7 +33,10 @@ Rules. An object has ``name``, exactly one of ``rect: [W, H]`` and ``cells: [[a,
 ``initial`` and ``target``; optionally ``slot`` (its slot in a SceneMover file; give it for every
 object or for none) and ``color`` (what the wrist camera sees: a name of ``colors.NAMED_COLORS``,
 ``"#rrggbb"``, quoted, as YAML reads ``#`` as a comment, or ``[r, g, b]`` of integers 0..255; an
-object without one takes the default palette's colour for its place in the list). A name YAML reads as an integer (``name: 7``) is the string ``"7"``.
+object without one takes the default palette's colour for its place in the list). A name YAML reads as an integer (``name: 7``) is the string ``"7"``;
+a name is the object's label in every message and status line: at most 64 characters of printable
+text (no newline, tab or escape code), else the file is refused. The file itself is a regular file of
+at most 64 MB whose aliases expand to at most ``npmo.schema.load_bounded``'s bound.
 The pose's cell is the middle of the shape's bounding box, floored, as in grid-world.md. Every key is checked: an unknown or repeated key is an error, never ignored, and
 so is a wrong type, a non-integer pose, a footprint outside the grid, on a wall or over another
 object (within the initial or within the target layout). Each error is one line,
@@ -57,7 +60,7 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
-from npmo.schema import StrictLoader
+from npmo.schema import InputRefused, load_bounded, shown
 
 from .colors import DEFAULT_PALETTE, NAMED_COLORS, Rgb, parse_color
 from .instance_errors import (
@@ -69,13 +72,16 @@ from .instance_errors import (
     write_new_file,
 )
 from .problem import Problem
-from .scenario_schema import ObjectEntry, Scenario, ScenarioList, WallRect, label, structure_errors
+from .scenario_schema import ObjectEntry, Scenario, ScenarioList, WallRect, label, name_problem, structure_errors
 
 __all__ = ["read_scenario", "write_scenario", "InstanceFileError"]
 
 _BaseDumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 _LINE_WIDTH = 100
 _Cell = tuple[int, int]
+# A scenario file's text: more than a settings file's (npmo.schema.MAX_YAML_BYTES), as `npmo generate
+# --count` writes files of thousands of instances (about 4 kB an instance of 25 objects).
+MAX_SCENARIO_BYTES = 64_000_000
 
 
 # -- reading -------------------------------------------------------------------------------------
@@ -83,7 +89,7 @@ _Cell = tuple[int, int]
 
 def read_scenario(path: str | Path) -> list[Problem]:
     """The scenarios of a YAML file, as :class:`Problem` values (see the module doc)."""
-    doc = _parse(path, read_bytes(path))
+    doc = _parse(path, read_bytes(path, MAX_SCENARIO_BYTES))
     scenarios, errors = _structure(path, doc)
     problems = []
     for k, scenario in scenarios:
@@ -100,7 +106,9 @@ def _parse(path: str | Path, data: bytes) -> Any:
     if not data.strip():
         raise InstanceFileError(path, "empty file (no scenario)")
     try:
-        return yaml.load(data, Loader=StrictLoader)  # noqa: S506 - a safe loader
+        return load_bounded(data, MAX_SCENARIO_BYTES)
+    except InputRefused as exc:
+        raise InstanceFileError(path, str(exc)) from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
@@ -118,7 +126,7 @@ def _structure(path: str | Path, doc: Any) -> tuple[list[tuple[int, Scenario]], 
         raise InstanceFileError(path, "empty file (no scenario)")
     if not isinstance(doc, dict):
         raise InstanceFileError(path, "expected a mapping (one scenario, or 'scenarios: [...]'), got "
-                                      f"{'a list' if isinstance(doc, list) else repr(doc)}")
+                                      f"{'a list' if isinstance(doc, list) else shown(doc)}")
     listed = "scenarios" in doc
     try:
         if listed:
@@ -207,13 +215,13 @@ def _actions(path: str | Path, k: int, items: Sequence[list[str | int]], names: 
     for j, (name, prim) in enumerate(items):
         name = str(name) if isinstance(name, int) else name
         if name not in index:
-            raise InstanceFileError(path, f"names no object: {name!r}", instance=k, obj=f"expert_actions[{j}]")
+            raise InstanceFileError(path, f"names no object: {shown(name)}", instance=k, obj=f"expert_actions[{j}]")
         if isinstance(prim, str) and prim in PRIMITIVE_NAMES:
             code = PRIMITIVE_NAMES.index(prim)
         elif isinstance(prim, int) and 0 <= prim < len(PRIMITIVE_NAMES):
             code = prim
         else:
-            raise InstanceFileError(path, f"unknown primitive {prim!r} (one of {', '.join(PRIMITIVE_NAMES)} or 0..4)",
+            raise InstanceFileError(path, f"unknown primitive {shown(prim)} (one of {', '.join(PRIMITIVE_NAMES)} or 0..4)",
                                     instance=k, obj=label(name))
         out.append((index[name], code))
     return out
@@ -306,9 +314,15 @@ def _scenario_lines(p: Problem) -> list[str]:
     return "\n".join(lines).split("\n")
 
 
-def dumps_scenarios(problems) -> str:
-    """The YAML text :func:`write_scenario` writes for ``problems`` (a list of Problem, or one)."""
-    items = as_problem_list("<text>", problems)
+def dumps_scenarios(problems, path: str | Path = "<text>") -> str:
+    """The YAML text :func:`write_scenario` writes for ``problems`` (a list of Problem, or one);
+    :class:`InstanceFileError` for a name the reader would refuse (too long, a control character)."""
+    items = as_problem_list(path, problems)
+    for k, p in enumerate(items):
+        for i, name in enumerate(p.names):
+            reason = name_problem(str(name))
+            if reason:
+                raise InstanceFileError(path, f"'name': {reason}", instance=k, obj=f"objects[{i}]")
     header = "# npmo scenario (policies/scenario_yaml.py): poses [x, y, r], x the row, y the column, r in 0..23\n"
     if len(items) == 1:
         return header + "\n".join(_scenario_lines(items[0])) + "\n"
@@ -327,4 +341,4 @@ def write_scenario(path: str | Path, problems, *, overwrite: bool = False) -> No
     is replaced only with ``overwrite=True``; otherwise :class:`InstanceFileError`.
     """
     items = as_problem_list(path, problems)
-    write_new_file(path, dumps_scenarios(items).encode("utf-8"), overwrite=overwrite)
+    write_new_file(path, dumps_scenarios(items, path).encode("utf-8"), overwrite=overwrite)

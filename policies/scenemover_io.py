@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from npmo.quoting import shown
+
 from .instance_errors import InstanceFileError, as_problem_list, problem_with_labels, read_bytes, write_new_file
 from .problem import DEFAULT_GRID_SIZE, Problem
 
@@ -112,7 +114,7 @@ def _slot_ints(path, k: int, key: str, arr: np.ndarray, s: int) -> list[int]:
     for v in values:
         if not _is_int(v):
             raise InstanceFileError(
-                path, f"{key!r}: expected integers, got {v!r} (in an array of dtype {arr.dtype})", instance=k, obj=f"slot {s}"
+                path, f"{key!r}: expected integers, got {shown(v)} (in an array of dtype {arr.dtype})", instance=k, obj=f"slot {s}"
             )
     return [int(v) for v in values]
 
@@ -126,7 +128,7 @@ def _int_pairs(path, k: int, key: str, value, obj: str | None = None) -> list[tu
         if isinstance(item, np.ndarray):
             item = item.tolist() if item.ndim == 1 else item
         if not (isinstance(item, (list, tuple)) and len(item) == 2 and _is_int(item[0]) and _is_int(item[1])):
-            raise InstanceFileError(path, f"{what}: entry {j}: expected an (int, int) pair, got {item!r}", instance=k, obj=obj)
+            raise InstanceFileError(path, f"{what}: entry {j}: expected an (int, int) pair, got {shown(item)}", instance=k, obj=obj)
         pairs.append((int(item[0]), int(item[1])))
     return pairs
 

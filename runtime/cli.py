@@ -45,7 +45,17 @@ class OneLineParser(argparse.ArgumentParser):
     """argparse whose usage errors are one line (what is wrong, and where the help is), exit 2."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        self.exit(2, f"{self.prog}: error: {usage_text(message)} (see {self.prog} --help)\n")
+
+
+LONGEST_USAGE_ERROR = 300  # characters of argparse's message (it quotes the options given, whatever their size)
+
+
+def usage_text(message: str) -> str:
+    """argparse's message as one bounded, printable line: control characters escaped (an option
+    given as an escape code must not drive the terminal), cut past ``LONGEST_USAGE_ERROR``."""
+    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in message)
+    return text if len(text) <= LONGEST_USAGE_ERROR else text[:LONGEST_USAGE_ERROR - 4] + " ..."
 
 
 def build_parser() -> argparse.ArgumentParser:

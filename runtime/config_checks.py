@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from npmo.schema import problem
+from npmo.schema import problem, shown
 
 if TYPE_CHECKING:
     from .config import RuntimeConfig
@@ -30,7 +30,7 @@ def backend_problems(data: object, source: str) -> list[str]:
         return []  # the schema names the top level
     backend = data.get("backend", "sim")
     if not isinstance(backend, str) or backend not in BACKENDS:
-        return [f"{source}: backend: unknown backend {backend!r} (known: {', '.join(BACKENDS)})"]
+        return [f"{source}: backend: unknown backend {shown(backend)} (known: {', '.join(BACKENDS)})"]
     problems = [f"{source}: {key}: only for backend {other} (this configuration's backend is {backend})"
                 for other, keys in BACKEND_KEYS.items() if other != backend for key in keys if key in data]
     for key, what in _REQUIRED.get(backend, {}).items():
@@ -64,7 +64,7 @@ def cross_check(config: RuntimeConfig, source: str) -> list[str]:
     from ..policies.planners import PLANNERS  # here, not at the top: it loads the compiled grid kernels
 
     if config.planner.name not in PLANNERS:
-        problems.append(f"planner.name: unknown planner {config.planner.name!r} (known: {', '.join(sorted(PLANNERS))})")
+        problems.append(f"planner.name: unknown planner {shown(config.planner.name)} (known: {', '.join(sorted(PLANNERS))})")
     return [f"{source}: {p}" for p in problems]
 
 
@@ -108,7 +108,7 @@ def check_host(host: str) -> str:
     """``host`` if it is an IPv4 dotted quad or a hostname (RFC 1123); the field's error otherwise."""
     reason = _host_problem(host)
     if reason:
-        raise problem(f"{reason}, got {host!r}")
+        raise problem(f"{reason}, got {shown(host)}")
     return host
 
 

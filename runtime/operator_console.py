@@ -28,6 +28,8 @@ import threading
 from collections.abc import Callable, Sequence
 from typing import TextIO
 
+from npmo.quoting import shown
+
 try:
     import termios
 except ImportError:  # not POSIX: no cbreak mode, line by line only
@@ -116,7 +118,7 @@ def confirm(prompt_lines: Sequence[str], word: str, input_stream: TextIO | None 
         _say(out, "cancelled: no answer")
         return False
     if answer.strip() != word:
-        _say(out, f"cancelled: {answer.strip()!r} is not '{word}'" if answer.strip() else "cancelled")
+        _say(out, f"cancelled: {shown(answer.strip())} is not '{word}'" if answer.strip() else "cancelled")
         return False
     return True
 
@@ -140,7 +142,7 @@ def ask(prompt: str, choices: Sequence[str], input_stream: TextIO | None = None,
             return None
         if answer.strip() in choices:
             return answer.strip()
-        _say(out, f"{answer.strip()!r}: please type one of {', '.join(choices)}")
+        _say(out, f"{shown(answer.strip())}: please type one of {', '.join(choices)}")
     _say(out, "no valid answer")
     return None
 
@@ -293,7 +295,7 @@ class KeyboardControl:
             if byte == ESC.encode() or byte[0] >= 0x80:
                 rest = self._drain(fd)
                 if rest:
-                    self._say(f"unknown key {(byte + rest).decode('utf-8', 'replace')!r}; {HELP}")
+                    self._say(f"unknown key {shown((byte + rest).decode('utf-8', 'replace'))}; {HELP}")
                     continue
             self._key(byte.decode("latin-1"))
 

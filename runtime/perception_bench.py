@@ -33,6 +33,7 @@ from npmo.perception.pipeline import Perceiver
 from npmo.perception.result import PerceptionResult
 from npmo.policies.generator import generate_problem
 from npmo.policies.problem import Problem
+from npmo.quoting import shown
 from npmo.sim_backend.depth_noise import DepthNoise
 from npmo.sim_backend.scene import SceneConfig
 from npmo.sim_backend.sim_camera import SimDepthCamera
@@ -56,7 +57,7 @@ def table_scene(table: str) -> tuple[SceneConfig, PerceptionConfig]:
     """The workcell physics of ``table`` (as ``sim.table`` names them) and perception's defaults for its
     objects and walls (laminate: 5 mm tiles, 3 cm walls; slick: 15 mm parts, 5 cm walls)."""
     if table not in TABLES:
-        raise ValueError(f"unknown table {table!r}: expected one of {', '.join(TABLES)}")
+        raise ValueError(f"unknown table {shown(table)}: expected one of {', '.join(TABLES)}")
     scene = scene_config(SimSettings(table=table))  # type: ignore[arg-type]  # checked above
     return scene, PerceptionConfig.for_object_height(scene.object_height, scene.wall_height)
 
@@ -163,7 +164,7 @@ def run_perception_bench(layouts: int, seed: int, sweep: bool = True, progress: 
     if suite == "hard":
         return run_hard_suite(layouts, seed, sweep, progress, color, table)
     if suite != "standard":
-        raise ValueError(f"unknown suite {suite!r}: expected one of {', '.join(SUITES)}")
+        raise ValueError(f"unknown suite {shown(suite)}: expected one of {', '.join(SUITES)}")
     scene_cfg, perception_cfg = table_scene(table)
     started = time.perf_counter()
     results = []

@@ -48,6 +48,7 @@ from npmo.calibration.workspace import Workspace, object_pose_in_base
 from npmo.drivers.types import CameraIntrinsics
 from npmo.policies.colors import DEFAULT_PALETTE, TABLE_RGB, WALL_RGB, Rgb
 from npmo.policies.problem import Problem
+from npmo.quoting import shown
 
 from .ur3_mjcf import UR3_ARM_BODIES, UR3_JOINTS, UR3_TORQUE_LIMITS, cache_dir, ur3_mjcf
 
@@ -222,7 +223,7 @@ class SceneConfig:
         for name in ("table_rgb", "wall_rgb") + (("object_core_rgb",) if self.object_core_rgb is not None else ()):
             rgb = getattr(self, name)
             if len(rgb) != 3 or not all(isinstance(v, int) and 0 <= v <= 255 for v in rgb):
-                raise ValueError(f"{name} must be three integers 0..255 (sRGB), got {rgb!r}")
+                raise ValueError(f"{name} must be three integers 0..255 (sRGB), got {shown(rgb)}")
         if self.camera_width < 1 or self.camera_height < 1 or not 0 < self.camera_fovy_deg < 180:
             raise ValueError("camera size must be positive and fovy within (0, 180) degrees")
         if (self.board is None) != (self.T_base_board is None):

@@ -134,3 +134,13 @@ def test_a_full_disk_is_one_line(monkeypatch, capsys):
     assert main(["plan"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["npmo plan: error: No space left on device: out.json"], err
+
+
+def test_a_usage_error_quoting_a_huge_or_escaped_option_stays_one_short_printable_line(capsys):
+    from npmo.runtime.cli import LONGEST_USAGE_ERROR, main
+
+    with pytest.raises(SystemExit) as done:
+        main(["plan", "--objects", "\x1b[2J" + "9" * 100000])
+    err = capsys.readouterr().err
+    assert done.value.code == 2 and err.count("\n") == 1 and "\x1b" not in err, err[:300]
+    assert len(err) < LONGEST_USAGE_ERROR + 60 and "\\x1b[2J" in err

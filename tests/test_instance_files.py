@@ -200,7 +200,9 @@ def problems(draw, grid=st.integers(16, 64), names=True, any_slots=True):
     # slots in increasing order: a pickle lists objects by slot, so other orders come back sorted
     slots = tuple(sorted(draw(st.permutations(range(25)))[:n])) if any_slots and draw(st.booleans()) else ()
     if names and draw(st.booleans()):
-        chosen = tuple(draw(st.lists(st.text(min_size=1, max_size=12), min_size=n, max_size=n, unique=True)))
+        # a name is one line of printable text (the reader refuses control characters in a label)
+        printable = st.characters(blacklist_categories=("Cc", "Cf", "Cs", "Co", "Cn", "Zl", "Zp", "Zs")) | st.just(" ")
+        chosen = tuple(draw(st.lists(st.text(printable, min_size=1, max_size=12), min_size=n, max_size=n, unique=True)))
     else:
         chosen = ()
     cell_size = draw(st.sampled_from([DEFAULT_CELL_SIZE_M, 0.01, 1e-5, 2.5, 1]))

@@ -127,3 +127,26 @@ def test_a_checkpoint_carrying_code_is_refused_without_running_it(tmp_path, net)
     garbage.write_text("not a checkpoint")
     with pytest.raises(ValueError, match="not an npmo policy-value checkpoint"):
         load_checkpoint(garbage)
+
+
+def test_a_truncated_or_misshapen_checkpoint_is_one_line(tmp_path, net):
+    """Found by fuzzing: a file cut short raised EOFError, a cut zip OSError (errno 22), a payload of
+    the right format name but the wrong parts KeyError; each is now the reader's ValueError."""
+    import io
+
+    buf = io.BytesIO()
+    save_checkpoint(tmp_path / "whole.pt", net)
+    raw = (tmp_path / "whole.pt").read_bytes()
+    for name, data in (("empty.pt", b""), ("cut.pt", raw[:4097]), ("half.pt", raw[: len(raw) // 2])):
+        (tmp_path / name).write_bytes(data)
+        with pytest.raises(ValueError, match="not an npmo policy-value checkpoint") as bad:
+            load_checkpoint(tmp_path / name)
+        assert "\n" not in str(bad.value) and str(tmp_path / name) in str(bad.value)
+    from npmo.policies.network import CHECKPOINT_FORMAT
+
+    torch.save({"format": CHECKPOINT_FORMAT, "config": {"nonsense": 1}}, buf)
+    (tmp_path / "parts.pt").write_bytes(buf.getvalue())
+    with pytest.raises(ValueError, match="contents do not fit its format"):
+        load_checkpoint(tmp_path / "parts.pt")
+    with pytest.raises(FileNotFoundError):  # the commands say this one themselves
+        load_checkpoint(tmp_path / "none.pt")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Callable
 
+from npmo.quoting import shown
+
 from .base import Budget, Planner, RandomPlanner
 from .greedy import DEFAULT_K as DEFAULT_GREEDY_K, GreedyKPlanner, GreedyPlanner
 from .mcts import DEFAULT_DECISION_SECONDS, UNSOLVED_EXTENSION, MCTSConfig, MCTSPlanner, network_mcts
@@ -52,7 +54,7 @@ def make_planner(name: str, budget: Budget = Budget(), **options) -> Planner:
     try:
         factory = PLANNERS[name]
     except KeyError:
-        raise UnknownPlannerError(f"unknown planner {name!r}; choose one of {', '.join(sorted(PLANNERS))}") from None
+        raise UnknownPlannerError(f"unknown planner {shown(name)}; choose one of {', '.join(sorted(PLANNERS))}") from None
     return factory(budget=budget, **options)
 
 

@@ -8,6 +8,7 @@ import sys
 from collections.abc import Sequence
 
 from npmo.policies.planners import DEFAULT_BUDGET_NOTE, DEFAULT_GREEDY_K, PLANNERS, Budget, UnknownPlannerError, make_planner
+from npmo.quoting import shown
 
 
 class UsageError(Exception):
@@ -54,7 +55,7 @@ def positive_int(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {shown(text)}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
     return value

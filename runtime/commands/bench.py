@@ -14,6 +14,7 @@ BENCH_MODULES: tuple[str, ...] = (
     "bench_ablation",
     "bench_calibration",
     "bench_faults",
+    "bench_fuzz",
     "bench_loop",
     "bench_perception",
     "bench_soak",

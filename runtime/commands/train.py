@@ -7,6 +7,8 @@ import os
 import shlex
 import sys
 
+from npmo.quoting import shown
+
 from ._common import UsageError, refuse_existing, positive_int, progress_bar
 
 
@@ -148,7 +150,7 @@ def run_il(args: argparse.Namespace) -> int:
     for f in args.data:
         _need_file(f, "data file")
     if args.arch not in ARCHITECTURES:
-        raise UsageError(f"unknown architecture {args.arch!r}; choose one of {', '.join(sorted(ARCHITECTURES))}")
+        raise UsageError(f"unknown architecture {shown(args.arch)}; choose one of {', '.join(sorted(ARCHITECTURES))}")
     if not 0 < args.val_fraction < 1:
         raise UsageError(f"--val-fraction must be between 0 and 1, got {args.val_fraction}")
     _check_resume(args, "imitation", "epoch")
@@ -178,7 +180,7 @@ def run_ppo(args: argparse.Namespace) -> int:
     if args.init is not None and args.init != SCRATCH:
         _load_checked(args.init)
     if args.arch not in ARCHITECTURES:
-        raise UsageError(f"unknown architecture {args.arch!r}; choose one of {', '.join(sorted(ARCHITECTURES))}")
+        raise UsageError(f"unknown architecture {shown(args.arch)}; choose one of {', '.join(sorted(ARCHITECTURES))}")
     _check_resume(args, "ppo", "iteration")
     cfg = PPOConfig(iterations=args.iterations, episodes=args.episodes, workers=args.workers, objects=tuple(args.objects),
                     seed=args.seed, lr=args.lr, update_epochs=args.update_epochs, minibatch_frames=args.minibatch_frames,
