@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .footprint import Cell, footprint_offsets_reference
-from .problem import DEFAULT_CELL_SIZE_M, DEFAULT_GRID_SIZE, Pose, Problem
+from .problem import DEFAULT_CELL_SIZE_M, DEFAULT_GRID_SIZE, Pose, Problem, ProblemError
 
 # Mean of the exponential side-length law per object count, fitted (on generated data) so mean
 # areas come out near the published 50 (5 objects) ... 26 (20 objects) cells.
@@ -115,16 +115,24 @@ def _place(rng, offsets, blocked: np.ndarray, m: int):
     return None
 
 
+MAX_DRAWS = 100  # instances drawn for one feasible one before giving up (a crowded grid has none)
+
+
 def generate_problem(num_objects: int, rng: np.random.Generator, cfg: GeneratorConfig = GeneratorConfig()) -> Problem:
     """One instance with ``num_objects`` objects (see the module's note on infeasible ones)."""
     from .grid_world import GridWorld  # the feasibility check; a late import keeps this module light
 
-    while True:
+    if num_objects > cfg.grid_size ** 2:  # every object needs a cell of its own
+        raise ProblemError(f"{num_objects} objects cannot be placed on the {cfg.grid_size} x {cfg.grid_size} grid: "
+                           "too crowded")
+    for _draw in range(MAX_DRAWS):
         problem = _draw_problem(num_objects, rng, cfg)
         if cfg.infeasible_keep_p >= 1.0 or not GridWorld(problem).infeasible_objects():
             return problem
         if rng.random() < cfg.infeasible_keep_p:
             return problem
+    raise ProblemError(f"no feasible instance of {num_objects} objects on the {cfg.grid_size} x {cfg.grid_size} grid "
+                       f"in {MAX_DRAWS} draws: too crowded (dense scenes are all infeasible)")
 
 
 def _draw_problem(num_objects: int, rng: np.random.Generator, cfg: GeneratorConfig) -> Problem:
@@ -170,7 +178,7 @@ def _draw_problem(num_objects: int, rng: np.random.Generator, cfg: GeneratorConf
                 shapes=tuple(shapes), initial=tuple(initial), target=tuple(target),
                 walls=tuple(sorted(walls)), grid_size=m, cell_size=cfg.cell_size,
             )
-    raise RuntimeError(f"could not place {num_objects} objects on a {m} x {m} grid")
+    raise ProblemError(f"could not place {num_objects} objects on the {m} x {m} grid: too crowded")
 
 
 def generate_problems(num_objects: int, count: int, seed: int, cfg: GeneratorConfig = GeneratorConfig()) -> list[Problem]:

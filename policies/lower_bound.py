@@ -5,6 +5,9 @@ footprint (j cannot go home before i moves). An object moved once goes straight 
 cycle some object must move twice; hence LB = objects off target + min feedback vertex set.
 The FVS is exact: reductions (sources, sinks, self-loops), strongly connected components, and
 branching on a vertex (delete it, or bypass it), memoised. Small graphs (N <= 25) solve instantly.
+Past ``EXACT_BRANCHES`` branchings (dense scenes of far more objects: 125 took hours) the FVS term is
+a packing of vertex-disjoint cycles instead: every such cycle needs a vertex of its own in any FVS,
+so the sum stays a true lower bound, only a weaker one.
 """
 
 from __future__ import annotations
@@ -76,6 +79,16 @@ def _sccs(nodes: set[int], edges: Graph) -> list[set[int]]:
     return out
 
 
+EXACT_BRANCHES = 2_000  # branchings of one exact search; generated scenes of 20-25 objects need at most 3
+
+
+class _OverBudget(Exception):
+    pass
+
+
+_branches = [0]  # branchings of the search in progress (lru_cache keeps only finished results)
+
+
 @lru_cache(maxsize=4096)
 def _min_fvs(graph: Graph) -> int:
     edges: set[tuple[int, int]] = set(graph)
@@ -99,6 +112,9 @@ def _min_fvs(graph: Graph) -> int:
             _min_fvs(frozenset((a, b) for a, b in edges if a in c and b in c)) for c in comps
         )
     # One strongly connected component: branch on the vertex of largest degree.
+    _branches[0] += 1
+    if _branches[0] > EXACT_BRANCHES:
+        raise _OverBudget
     degree: dict[int, int] = {}
     for a, b in edges:
         degree[a] = degree.get(a, 0) + 1
@@ -111,9 +127,54 @@ def _min_fvs(graph: Graph) -> int:
     return forced + min(1 + _min_fvs(without_v), _min_fvs(bypass))
 
 
+def _shortest_cycle(succ: dict[int, set[int]]) -> list[int] | None:
+    """The vertices of a shortest directed cycle (breadth first from every vertex), None if acyclic."""
+    best: list[int] | None = None
+    for start in sorted(succ):
+        parent = {start: start}
+        frontier, depth = [start], 1
+        while frontier and (best is None or depth < len(best)):
+            nxt: list[int] = []
+            for v in frontier:
+                if start in succ[v]:  # the cycle start -> ... -> v -> start, of length ``depth``
+                    best = [v]
+                    while best[-1] != start:
+                        best.append(parent[best[-1]])
+                    break
+                for w in sorted(succ[v]):
+                    if w not in parent:
+                        parent[w] = v
+                        nxt.append(w)
+            else:
+                frontier, depth = nxt, depth + 1
+                continue
+            break
+    return best
+
+
+def disjoint_cycles(edges) -> int:
+    """How many vertex-disjoint cycles a greedy packing (shortest cycle first) finds: a lower bound
+    on the minimum feedback vertex set."""
+    succ: dict[int, set[int]] = {}
+    for a, b in edges:
+        succ.setdefault(a, set()).add(b)
+        succ.setdefault(b, set())
+    count = 0
+    while (cycle := _shortest_cycle(succ)) is not None:
+        count += 1
+        gone = set(cycle)
+        succ = {v: {w for w in ws if w not in gone} for v, ws in succ.items() if v not in gone}
+    return count
+
+
 def min_feedback_vertex_set_size(edges) -> int:
-    """Size of a minimum set of vertices whose removal leaves the directed graph acyclic."""
-    return _min_fvs(frozenset(edges))
+    """Size of a minimum set of vertices whose removal leaves the directed graph acyclic; past the
+    exact search's budget, a disjoint-cycle packing's size (still at most the minimum)."""
+    _branches[0] = 0
+    try:
+        return _min_fvs(frozenset(edges))
+    except _OverBudget:
+        return disjoint_cycles(edges)
 
 
 def lower_bound(shapes, poses, targets) -> int:

@@ -29,12 +29,14 @@ import numpy as np
 from numba import njit
 
 from .grid_world import NUM_PRIMITIVES, OBJECT_BASE, WALL, GridState, GridWorld
+from .problem import ProblemError
 
 MAX_OBJECTS = 25  # the paper's N: object slots of the network input and of the action space
 
 
-class TooManyObjectsError(ValueError):
-    """A problem has more objects than the observation / action layout has slots."""
+class TooManyObjectsError(ProblemError):
+    """A problem has more objects than the observation / action layout (a network's input) has slots:
+    a mistake in what the user asked for, so a one-line error like every other problem error."""
 
 
 def num_channels(slots: int = MAX_OBJECTS) -> int:

@@ -8,6 +8,7 @@ with a message naming the object and what is wrong; readers prefix the file and 
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass
 from typing import cast
 
@@ -22,6 +23,25 @@ DEFAULT_GRID_SIZE = 64
 DEFAULT_CELL_SIZE_M = 0.0045  # a 64-cell grid of 4.5 mm cells fits the UR3's vertical-tool reach
 T_MAX = 50  # legal moves per episode (the paper's cap)
 MAX_OBJECTS = 125  # the occupancy grid is int8 and stores object i as i + 2
+MAX_GRID_SIZE = 1024  # cells per side: the runtime config's cap too (workspace.grid_size); a million cells
+# A cell of a grid a UR3 pushes on: the arm reaches about 0.5 m, a pad presses cells of a few mm.
+# Below 1 mm no camera resolves a cell; above 0.2 m a 2 x 2 grid no longer fits the reach.
+MIN_CELL_SIZE_M = 0.001
+MAX_CELL_SIZE_M = 0.2
+
+
+def cell_size_problem(cell_size) -> str | None:
+    """Why ``cell_size`` (metres) is not a cell a UR3 workcell has, with a hint where it looks like
+    millimetres (4.5 for 0.0045); None when it is one."""
+    if isinstance(cell_size, bool) or not isinstance(cell_size, (int, float)) or not math.isfinite(cell_size) \
+            or cell_size <= 0:
+        return f"cell size must be a positive number of metres, got {shown(cell_size)}"
+    if cell_size < MIN_CELL_SIZE_M or cell_size > MAX_CELL_SIZE_M:
+        hint = (f" (it looks like millimetres: {cell_size:g} mm is {cell_size / 1000:g} m)"
+                if 1 <= cell_size <= 1000 * MAX_CELL_SIZE_M else "")
+        return (f"cell size {shown(cell_size)} m is outside {MIN_CELL_SIZE_M:g}..{MAX_CELL_SIZE_M:g} m, the cells a "
+                f"UR3 pushes on{hint}")
+    return None
 
 
 class ProblemError(ValueError):
@@ -81,8 +101,11 @@ class Problem:
         object.__setattr__(self, "grid_size", _as_int(self.grid_size, "grid size"))
         if self.grid_size < 2:
             raise ProblemError(f"grid size {self.grid_size} is too small")
-        if not (isinstance(self.cell_size, (int, float)) and self.cell_size > 0):
-            raise ProblemError(f"cell size must be a positive number of metres, got {shown(self.cell_size)}")
+        if self.grid_size > MAX_GRID_SIZE:
+            raise ProblemError(f"grid size {shown(self.grid_size)} is larger than {MAX_GRID_SIZE} cells per side")
+        why = cell_size_problem(self.cell_size)
+        if why:
+            raise ProblemError(why)
         if n == 0:
             raise ProblemError("no objects")
         if n > MAX_OBJECTS:

@@ -26,7 +26,7 @@ from npmo.schema import OWN_MESSAGE, Schema, problem, shown
 
 from .colors import parse_color
 from .instance_errors import InstanceFileError
-from .problem import DEFAULT_CELL_SIZE_M, DEFAULT_GRID_SIZE
+from .problem import DEFAULT_CELL_SIZE_M, DEFAULT_GRID_SIZE, MAX_GRID_SIZE
 
 CELL = "a pair of integers [x, y]"
 LOCAL_CELL = "a pair of integers [a, b]"
@@ -128,7 +128,8 @@ class Scenario(Schema):
 
     WHAT: ClassVar[str] = "a scenario"
     AS_MAPPING: ClassVar[str] = "a scenario mapping"
-    grid_size: int = Field(DEFAULT_GRID_SIZE, ge=2, description="an integer number of cells per side, at least 2")
+    grid_size: int = Field(DEFAULT_GRID_SIZE, ge=2, le=MAX_GRID_SIZE,
+                           description=f"an integer number of cells per side, 2..{MAX_GRID_SIZE}")
     cell_size: int | float = Field(DEFAULT_CELL_SIZE_M, gt=0, description="a positive number of metres")
     walls: list[Wall] | None = Field(
         None, description="a list of cells [x, y] and rectangles {from: [x0, y0], to: [x1, y1]}")

@@ -142,7 +142,13 @@ def _structure(path: str | Path, doc: Any) -> tuple[list[tuple[int, Scenario]], 
 def _problem(path: str | Path, k: int, sc: Scenario) -> Problem:
     """The checks that need the grid, then the :class:`Problem` (whose own checks name the object)."""
     m = sc.grid_size
-    walls = [cell for j, item in enumerate(sc.walls or ()) for cell in _wall_cells(path, k, f"walls[{j}]", item, m)]
+    walls: list[_Cell] = []
+    for j, item in enumerate(sc.walls or ()):
+        walls += _wall_cells(path, k, f"walls[{j}]", item, m)
+        if len(walls) > WALL_CELLS_PER_GRID_CELL * m * m:  # overlapping rectangles, listed over and over
+            raise InstanceFileError(path, f"the walls list more than {WALL_CELLS_PER_GRID_CELL * m * m} cells, "
+                                          f"{WALL_CELLS_PER_GRID_CELL} for each cell of the {m} x {m} grid "
+                                          "(rectangles overlapping over and over)", instance=k, obj=f"walls[{j}]")
     names: list[str] = []
     for j, ob in enumerate(sc.objects):
         if ob.rect is not None and not all(1 <= side <= 2 * m for side in ob.rect):
@@ -169,6 +175,9 @@ def _problem(path: str | Path, k: int, sc: Scenario) -> Problem:
         expert_actions=tuple(_actions(path, k, sc.expert_actions or (), names)),
         colors=tuple(None if ob.color is None else parse_color(ob.color) for ob in sc.objects),
     )
+
+
+WALL_CELLS_PER_GRID_CELL = 4  # wall entries may overlap, but not cover the grid more than this many times
 
 
 def _wall_cells(path: str | Path, k: int, where: str, item: list[int] | WallRect, m: int) -> list[_Cell]:

@@ -14,6 +14,7 @@ from typing import Protocol
 import numpy as np
 
 from ..grid_world import GridState, GridWorld
+from ..observation import TooManyObjectsError
 from ..problem import Action
 
 
@@ -53,7 +54,16 @@ class SeededPlanner:
         self.world: GridWorld | None = None
         self.rng = np.random.default_rng()
 
+    def max_objects(self) -> int | None:
+        """The most objects this planner takes (a network's object slots), None for any number."""
+        return None
+
     def reset(self, world: GridWorld, seed: int | None = None) -> None:
+        limit = self.max_objects()
+        if limit is not None and world.n > limit:  # refused here, before a session moves, not mid-search
+            raise TooManyObjectsError(f"planner {self.name} takes at most {limit} objects (its network's object "
+                                      f"slots), the problem has {world.n}; choose mcts-heuristic or greedy-k, "
+                                      "which take any number")
         self.world = world
         self.rng = np.random.default_rng(seed)
 

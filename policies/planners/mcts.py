@@ -56,6 +56,8 @@ GREEDY_ROLLOUTS = ("plain", "unstick", "defer")
 class PolicyEvaluator(Protocol):
     """A policy-value network as search uses it (``network.NetworkEvaluator``)."""
 
+    slots: int  # the most objects its input and action layout hold
+
     def evaluate(self, world: GridWorld, state: GridState, hidden=None,
                  prev_action: Action | None = None) -> tuple[np.ndarray, float, object]: ...
 
@@ -491,6 +493,10 @@ class MCTSPlanner(SeededPlanner):
         self._rollout_choice = self._new_rollout_choice()
         self._extended = 0
         self.last_result: SearchResult | None = None
+
+    def max_objects(self) -> int | None:
+        evaluator = getattr(self.prior_fn, "evaluator", None)
+        return evaluator.slots if evaluator is not None else None
 
     def reset(self, world: GridWorld, seed: int | None = None) -> None:
         super().reset(world, seed)

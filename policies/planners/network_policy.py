@@ -49,6 +49,9 @@ class NetworkPolicyPlanner(SeededPlanner):
         self._hidden = None
         self._prev: Action | None = None
 
+    def max_objects(self) -> int | None:
+        return self.evaluator.slots
+
     def reset(self, world: GridWorld, seed: int | None = None) -> None:
         super().reset(world, seed)
         self._hidden, self._prev = None, None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from collections.abc import Sequence
@@ -15,10 +16,24 @@ class UsageError(Exception):
     """A mistake in what the user asked for; printed as one line, exit code 2."""
 
 
-def refuse_existing(path: str | None, what: str = "output file") -> None:
-    """Outputs are never overwritten: stop before any work if one exists."""
-    if path and os.path.exists(path):
-        raise UsageError(f"{path} exists; choose another {what} (nothing is overwritten)")
+def refuse_existing(path: str | None, what: str = "output file", make_folders: bool = False) -> None:
+    """Stop before any work where an output could not be written at the end: it exists (outputs are
+    never overwritten, a dangling link included), or its folder is missing, not a folder or not
+    writable. ``make_folders``: the command creates missing folders, so the nearest existing one
+    must be writable."""
+    if not path:
+        return
+    if os.path.lexists(path):
+        raise UsageError(f"{shown(path)} exists; choose another {what} (nothing is overwritten)")
+    folder = os.path.dirname(os.path.abspath(path))
+    while make_folders and not os.path.lexists(folder) and folder != os.path.dirname(folder):
+        folder = os.path.dirname(folder)
+    if not os.path.lexists(folder):
+        raise UsageError(f"{shown(path)}: the folder {shown(folder)} does not exist; create it or choose another {what}")
+    if not os.path.isdir(folder):
+        raise UsageError(f"{shown(path)}: {shown(folder)} is not a folder; choose another {what}")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UsageError(f"{shown(path)}: the folder {shown(folder)} is not writable; choose another {what}")
 
 
 def strict_json(value):
@@ -59,6 +74,39 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
     return value
+
+
+MAX_SEED = 2**63 - 1  # torch, numpy and numba all take a seed this large
+MAX_BUDGET_SECONDS = 3600.0  # an hour per decision: past it a session of 50 pushes would take two days
+
+
+def seed(text: str) -> int:
+    """A ``--seed``: an integer 0..2**63 - 1 (numpy refuses negative seeds, torch larger ones)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a seed, an integer 0..{MAX_SEED}, got {shown(text)}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"expected a seed, an integer 0..{MAX_SEED}, got {shown(value)}")
+    return value
+
+
+def positive_float(text: str, upper: float = math.inf) -> float:
+    """A positive finite number (``nan``, ``inf``, 0 and negatives refused), at most ``upper``."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {shown(text)}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {shown(text)}")
+    if value > upper:
+        raise argparse.ArgumentTypeError(f"expected at most {upper:g}, got {shown(text)}")
+    return value
+
+
+def budget_seconds(text: str) -> float:
+    """A ``--budget-seconds``: positive, finite, at most an hour per decision."""
+    return positive_float(text, MAX_BUDGET_SECONDS)
 
 
 def add_set_option(parser: argparse.ArgumentParser) -> None:
@@ -104,7 +152,7 @@ def add_planner_options(parser: argparse.ArgumentParser, default: str = "mcts") 
     parser.add_argument("--planner", default=default, choices=sorted(PLANNERS), help=f"planner to use (default {default})")
     parser.add_argument("--k", type=positive_int, default=DEFAULT_GREEDY_K,
                         help=f"greedy-k: randomized greedy runs per plan (default {DEFAULT_GREEDY_K})")
-    parser.add_argument("--budget-seconds", type=float, default=None, help=f"look-ahead time limit per decision (default: the planner's own; {DEFAULT_BUDGET_NOTE})")
+    parser.add_argument("--budget-seconds", type=budget_seconds, default=None, help=f"look-ahead time limit per decision (default: the planner's own; {DEFAULT_BUDGET_NOTE})")
 
 
 def planner_factory(args: argparse.Namespace):

@@ -6,7 +6,7 @@ import argparse
 import importlib
 import os
 
-from ._common import UsageError, add_planner_options, refuse_existing, planner_factory, positive_int, progress_bar, write_json
+from ._common import UsageError, add_planner_options, planner_factory, positive_int, progress_bar, refuse_existing, seed, write_json
 
 # Further benchmarks, one module each under runtime/commands/, each exposing ``register(what)``
 # which adds its parser to the ``bench`` subparsers.
@@ -32,14 +32,14 @@ def register(sub) -> None:
     g.add_argument("--objects", type=positive_int, default=20, help="objects per instance (default 20)")
     g.add_argument("--instances", type=positive_int, default=20, help="generated instances (default 20)")
     g.add_argument("--states", type=positive_int, default=5, help="states per instance along a random rollout (default 5)")
-    g.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    g.add_argument("--seed", type=seed, default=0, help="seed (default 0)")
     g.add_argument("--json", metavar="OUT", help="write the figures as JSON")
     g.set_defaults(func=run_grid)
 
     sm = what.add_parser("sim", help="the MuJoCo workcell: physics rate, depth fps, build time, tracking",
                          description="Physics real-time factor, depth render rate, scene build time and path tracking.")
     sm.add_argument("--objects", type=positive_int, default=20, help="objects in the scene (default 20)")
-    sm.add_argument("--seed", type=int, default=0, help="seed of the generated layout (default 0)")
+    sm.add_argument("--seed", type=seed, default=0, help="seed of the generated layout (default 0)")
     sm.add_argument("--json", metavar="OUT", help="write the figures as JSON (never overwritten)")
     sm.set_defaults(func=run_sim)
 
@@ -47,7 +47,7 @@ def register(sub) -> None:
                          description="Run a planner on every instance; print Table II figures, LB gap and decision times.")
     add_planner_options(pl)
     pl.add_argument("--instances", nargs="+", required=True, metavar="FILE", help="instance files (.pkl or .yaml)")
-    pl.add_argument("--seed", type=int, default=0, help="planner seed (default 0)")
+    pl.add_argument("--seed", type=seed, default=0, help="planner seed (default 0)")
     pl.add_argument("--json", metavar="OUT", required=True, help="per-instance results and summary as JSON (never overwritten)")
     pl.add_argument("--plot", metavar="OUT.png", help="plot SR and steps per object count beside the paper")
     pl.set_defaults(func=run_planner)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from ._common import UsageError, positive_int, progress_bar, refuse_existing, write_json
+from ._common import UsageError, budget_seconds, positive_int, progress_bar, refuse_existing, seed, write_json
 
 
 def register(what) -> None:
@@ -18,8 +18,8 @@ def register(what) -> None:
                    help=f"rows to run (default all: {', '.join(ROWS)})")
     p.add_argument("--objects", nargs="+", type=positive_int, default=[5, 10, 15, 20], help="object counts (default 5 10 15 20)")
     p.add_argument("--instances", type=positive_int, default=20, help="instances per object count (default 20)")
-    p.add_argument("--seed", type=int, default=2026, help="test-set seed (default 2026, reserved for evaluation)")
-    p.add_argument("--budget-seconds", type=float, default=1.0,
+    p.add_argument("--seed", type=seed, default=2026, help="test-set seed (default 2026, reserved for evaluation)")
+    p.add_argument("--budget-seconds", type=budget_seconds, default=1.0,
                    help="look-ahead limit per decision of the search rows (default 1.0)")
     p.add_argument("--workers", type=positive_int, default=1,
                    help="processes running episodes side by side (default 1; decision times are per process)")
@@ -34,8 +34,6 @@ def run(args: argparse.Namespace) -> int:
 
     refuse_existing(args.json)
     refuse_existing(args.plot, "plot file")
-    if args.budget_seconds is not None and args.budget_seconds <= 0:
-        raise UsageError(f"--budget-seconds must be positive, got {args.budget_seconds}")
     total = len(args.rows) * len(args.objects) * args.instances
     with progress_bar(total, "ablation") as bar:
         def progress(label, record) -> None:

@@ -7,7 +7,7 @@ import os
 import sys
 from pathlib import Path
 
-from ._common import UsageError, add_set_option, load_handeye_config, progress_bar, refuse_existing, write_json
+from ._common import UsageError, add_set_option, load_handeye_config, progress_bar, refuse_existing, seed, write_json
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "calibration-sim.yaml"
 GOALS = {"translation_error_mm": 1.0, "rotation_error_deg": 0.2, "views": 15, "seconds": 120.0}
@@ -20,7 +20,7 @@ def register(what) -> None:
     c.add_argument("--config", default=str(DEFAULT_CONFIG), metavar="FILE",
                    help=f"calibration configuration with a simulation section (default {DEFAULT_CONFIG.name})")
     add_set_option(c)
-    c.add_argument("--seed", type=int, default=None, help="override the simulation's and the view plan's seed")
+    c.add_argument("--seed", type=seed, default=None, help="override the simulation's and the view plan's seed")
     c.add_argument("--json", metavar="OUT", help="write the figures as JSON (never overwritten)")
     c.set_defaults(func=run_calibration_bench)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import UsageError, add_set_option, positive_int, progress_bar, refuse_existing, write_json
+from ._common import UsageError, add_set_option, positive_int, progress_bar, refuse_existing, seed, write_json
 
 
 def register(what) -> None:
@@ -18,7 +18,7 @@ def register(what) -> None:
                                     "results (DONE that MuJoCo's ground truth contradicts) must be 0.")
     p.add_argument("--scenes", type=positive_int, default=3, help="scenes per fault case (default 3)")
     p.add_argument("--objects", type=positive_int, default=5, help="objects per scene (default 5)")
-    p.add_argument("--first-seed", type=int, default=1, help="first scene seed (default 1)")
+    p.add_argument("--first-seed", type=seed, default=1, help="first scene seed (default 1)")
     p.add_argument("--kinds", nargs="+", choices=FAULT_KINDS, default=list(FAULT_KINDS), help="fault kinds (default all)")
     p.add_argument("--config", metavar="FILE", help="runtime config (default: the repository's configs/sim.yaml)")
     add_set_option(p)
@@ -32,8 +32,6 @@ def run(args: argparse.Namespace) -> int:
     from .sim import load_runtime_config
 
     refuse_existing(args.json)
-    if args.first_seed < 0:
-        raise UsageError(f"--first-seed {args.first_seed}: expected a seed >= 0")
     config = load_runtime_config(args)
     cases = sum(kind in args.kinds for kind, _, _ in CASES)
     with progress_bar(cases * args.scenes, "bench faults") as bar:

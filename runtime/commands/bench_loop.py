@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from ._common import UsageError, add_set_option, positive_int, progress_bar, refuse_existing, write_json
+from ._common import UsageError, add_set_option, budget_seconds, positive_int, progress_bar, refuse_existing, seed, write_json
 
 
 def register(what) -> None:
@@ -18,11 +18,11 @@ def register(what) -> None:
                                     "counts scenes declared solved that the ground truth contradicts.")
     p.add_argument("--objects", type=positive_int, nargs="+", default=[5, 10], help="object counts (default 5 10)")
     p.add_argument("--seeds", type=positive_int, default=20, help="scenes per object count (default 20)")
-    p.add_argument("--first-seed", type=int, default=1, help="first scene seed (default 1)")
+    p.add_argument("--first-seed", type=seed, default=1, help="first scene seed (default 1)")
     p.add_argument("--config", metavar="FILE", help="runtime config (default: the repository's configs/sim.yaml)")
     add_set_option(p)
     p.add_argument("--planner", choices=sorted(PLANNERS), help="planner (default: the config's)")
-    p.add_argument("--budget-seconds", type=float, help="planner time per decision (default: the config's)")
+    p.add_argument("--budget-seconds", type=budget_seconds, help="planner time per decision (default: the config's)")
     p.add_argument("--workers", type=positive_int, default=1, help="scenes run in parallel processes (default 1)")
     p.add_argument("--json", metavar="OUT", required=True, help="figures and per-scene results as JSON (never overwritten)")
     p.add_argument("--keep-recordings", metavar="DIR",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import UsageError, positive_int, progress_bar, refuse_existing, write_json
+from ._common import UsageError, positive_int, progress_bar, refuse_existing, seed, write_json
 
 
 def register(what) -> None:
@@ -17,7 +17,7 @@ def register(what) -> None:
                                     "above perception asks for.")
     p.add_argument("--suite", choices=("standard", "hard"), default="standard", help="which layouts (default standard)")
     p.add_argument("--layouts", type=positive_int, default=50, help="layouts (default 50)")
-    p.add_argument("--seed", type=int, default=0, help="seed of layouts and noise (default 0)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of layouts and noise (default 0)")
     p.add_argument("--json", metavar="OUT", required=True, help="figures and per-layout results as JSON (never overwritten)")
     p.add_argument("--plot", metavar="OUT.png", help="plot of accuracy against noise (never overwritten)")
     p.add_argument("--no-sweep", action="store_true", help="skip the noise sweep")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import UsageError, add_set_option, positive_int, progress_bar, refuse_existing, write_json
+from ._common import UsageError, add_set_option, budget_seconds, positive_int, progress_bar, refuse_existing, seed, write_json
 
 
 def register(what) -> None:
@@ -17,11 +17,11 @@ def register(what) -> None:
                                     "memory growth from session 10 to the last, no descriptor or thread left behind.")
     p.add_argument("--sessions", type=positive_int, default=100, help="sessions (default 100)")
     p.add_argument("--objects", type=positive_int, default=3, help="objects per scene (default 3)")
-    p.add_argument("--first-seed", type=int, default=1, help="first scene seed (default 1)")
+    p.add_argument("--first-seed", type=seed, default=1, help="first scene seed (default 1)")
     p.add_argument("--config", metavar="FILE", help="runtime config (default: the repository's configs/sim.yaml)")
     add_set_option(p)
     p.add_argument("--planner", choices=sorted(PLANNERS), help="planner (default: the config's)")
-    p.add_argument("--budget-seconds", type=float, help="planner time per decision (default: the config's)")
+    p.add_argument("--budget-seconds", type=budget_seconds, help="planner time per decision (default: the config's)")
     p.add_argument("--json", metavar="OUT", help="figures and per-session rows as JSON (never overwritten)")
     p.add_argument("--plot", metavar="OUT.png", help="memory, descriptors and threads per session")
     p.add_argument("--keep-failed-recordings", metavar="DIR", help="keep recordings that fail verification here")
@@ -36,8 +36,6 @@ def run(args: argparse.Namespace) -> int:
 
     refuse_existing(args.json)
     refuse_existing(args.plot)
-    if args.first_seed < 0:
-        raise UsageError(f"--first-seed {args.first_seed}: expected a seed >= 0")
     if args.plot and not args.plot.lower().endswith(".png"):
         raise UsageError(f"--plot {args.plot}: expected a .png file")
     config = load_runtime_config(args)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
-from ._common import UsageError, add_set_option, refuse_existing, write_json
+from ._common import UsageError, add_set_option, refuse_existing, seed, write_json
 
 
 def register(sub) -> None:
@@ -31,7 +31,7 @@ def register(sub) -> None:
     add_set_option(p)
     p.add_argument("--layout", choices=("initial", "target"), default="initial",
                    help="sim: which of the scenario's layouts stands on the simulated table (default initial)")
-    p.add_argument("--seed", type=int, default=0, help="sim: depth noise seed (default 0)")
+    p.add_argument("--seed", type=seed, default=0, help="sim: depth noise seed (default 0)")
     p.add_argument("--no-noise", action="store_true", help="sim: perfect depth")
     p.add_argument("--json", metavar="OUT", help="also write the perception result (poses, confidences, diagnostics) as JSON")
     p.set_defaults(func=run)

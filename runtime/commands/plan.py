@@ -10,7 +10,7 @@ from npmo.policies.instance_files import read_instances
 from npmo.policies.lower_bound import lower_bound
 from npmo.policies.text_view import OBJECT_SYMBOLS, grid_text, side_by_side
 
-from ._common import UsageError, add_planner_options, planner_factory, positive_int
+from ._common import UsageError, add_planner_options, planner_factory, positive_int, seed
 
 
 def register(sub) -> None:
@@ -20,7 +20,7 @@ def register(sub) -> None:
     src.add_argument("--instances", metavar="FILE", help="instance file (.pkl SceneMover or .yaml scenario)")
     src.add_argument("--objects", type=positive_int, default=10, help="generate an instance with this many objects (default 10)")
     p.add_argument("--index", type=int, default=0, help="instance index within --instances (default 0)")
-    p.add_argument("--seed", type=int, default=1, help="seed for the generator and the planner (default 1)")
+    p.add_argument("--seed", type=seed, default=1, help="seed for the generator and the planner (default 1)")
     add_planner_options(p)
     p.set_defaults(func=run)
 

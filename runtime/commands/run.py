@@ -140,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
     config = load_workcell_config(args.config, args.set)
     problem, target_path = _load_target(args, config)
     record = _record_path(args, config)
-    refuse_existing(record, "recording")
+    refuse_existing(record, "recording", make_folders=True)
     refuse_existing(args.json)
     if record is not None:
         os.makedirs(os.path.dirname(os.path.abspath(record)), exist_ok=True)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ._common import UsageError, add_set_option, positive_int, refuse_existing, with_flags, write_json
+from ._common import UsageError, add_set_option, budget_seconds, positive_int, refuse_existing, seed, with_flags, write_json
 from ._common import load_runtime_config as load_config_file
 
 
@@ -27,11 +27,11 @@ def register(sub) -> None:
     src.add_argument("--scenario", metavar="FILE", help="scenario or instance file (.yaml or .pkl)")
     src.add_argument("--objects", type=positive_int, default=10, help="generate a scene with this many objects (default 10)")
     p.add_argument("--index", type=int, default=0, help="instance within --scenario (default 0)")
-    p.add_argument("--seed", type=int, default=1, help="generator seed with --objects (default 1)")
+    p.add_argument("--seed", type=seed, default=1, help="generator seed with --objects (default 1)")
     p.add_argument("--config", metavar="FILE", help="runtime config (default: the repository's configs/sim.yaml)")
     add_set_option(p)
     p.add_argument("--planner", choices=sorted(PLANNERS), help="planner (default: the config's)")
-    p.add_argument("--budget-seconds", type=float, help="planner time per decision (default: the config's)")
+    p.add_argument("--budget-seconds", type=budget_seconds, help="planner time per decision (default: the config's)")
     p.add_argument("--record", metavar="FILE.rrd", help="record the session to this rerun file (never overwritten)")
     p.add_argument("--record-frames", metavar="DIR.frames",
                    help="record every depth frame the cycle reads to this new frame recording (16-bit PNGs + JSON; "

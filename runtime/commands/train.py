@@ -9,7 +9,7 @@ import sys
 
 from npmo.quoting import shown
 
-from ._common import UsageError, refuse_existing, positive_int, progress_bar
+from ._common import UsageError, positive_int, progress_bar, refuse_existing, seed
 
 
 def _command_line() -> str:
@@ -39,7 +39,7 @@ def _register_dataset(what) -> None:
     d.add_argument("--episodes", type=positive_int, default=300, help="solved episodes to collect (default 300)")
     d.add_argument("--objects", type=positive_int, nargs="+", default=[5, 10, 15, 20],
                    help="object counts, taken round-robin (default 5 10 15 20)")
-    d.add_argument("--seed", type=int, default=TRAINING_SEED_BASE,
+    d.add_argument("--seed", type=seed, default=TRAINING_SEED_BASE,
                    help=f"instance seed; 2026 and 1000-1999 are reserved for evaluation (default {TRAINING_SEED_BASE})")
     d.add_argument("--workers", type=positive_int, default=2, help="processes (default 2)")
     d.add_argument("--max-attempts", type=positive_int, default=None, help="instances to try at most (default 4 x episodes)")
@@ -56,7 +56,7 @@ def _register_il(what) -> None:
     il.add_argument("--batch-frames", type=positive_int, default=64, help="decisions per batch, whole episodes (default 64)")
     il.add_argument("--value-coef", type=float, default=0.1, help="value-loss coefficient (default 0.1)")
     il.add_argument("--val-fraction", type=float, default=0.1, help="episodes held out for validation (default 0.1)")
-    il.add_argument("--seed", type=int, default=0, help="split, shuffling and initial weights (default 0)")
+    il.add_argument("--seed", type=seed, default=0, help="split, shuffling and initial weights (default 0)")
     il.add_argument("--arch", default="paper", help="network architecture (default paper)")
     il.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
     il.add_argument("--workers", type=positive_int, default=2, help="processes replaying the episodes (default 2)")
@@ -78,7 +78,7 @@ def _register_ppo(what) -> None:
     pp.add_argument("--episodes", type=positive_int, default=8, help="episodes per iteration over all workers (default 8)")
     pp.add_argument("--workers", type=positive_int, default=2, help="rollout processes (default 2)")
     pp.add_argument("--objects", type=positive_int, nargs="+", default=[5, 10, 15, 20], help="object counts, round-robin (default 5 10 15 20)")
-    pp.add_argument("--seed", type=int, default=PPO_SEED_BASE, help=f"rollout instance and sampling seed (default {PPO_SEED_BASE})")
+    pp.add_argument("--seed", type=seed, default=PPO_SEED_BASE, help=f"rollout instance and sampling seed (default {PPO_SEED_BASE})")
     pp.add_argument("--lr", type=float, default=2e-4, help="Adam learning rate (default 2e-4, the paper's)")
     pp.add_argument("--update-epochs", type=positive_int, default=4, help="passes over each iteration's batch (default 4)")
     pp.add_argument("--minibatch-frames", type=positive_int, default=128, help="decisions per minibatch, whole episodes (default 128)")
