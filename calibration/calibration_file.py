@@ -41,6 +41,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import AfterValidator, ConfigDict, Field, field_validator, model_validator
 
+from npmo.atomic import write_new_text
 from npmo.schema import Int, Schema, SchemaError, Text, problem, read_yaml, shown, validate, vector
 
 from .detection import CameraModel
@@ -110,10 +111,10 @@ def write_calibration(path: str, cal: Calibration) -> str:
     data = calibration_to_dict(cal)
     parent = os.path.dirname(os.path.abspath(path))
     os.makedirs(parent, exist_ok=True)
+    text = ("# npmo hand-eye calibration: the camera on the flange and the grid on the table.\n"
+            + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=120))
     try:
-        with open(path, "x") as f:
-            f.write("# npmo hand-eye calibration: the camera on the flange and the grid on the table.\n")
-            yaml.safe_dump(data, f, sort_keys=False, default_flow_style=None, width=120)
+        write_new_text(path, text)
     except FileExistsError:
         raise CalibrationError(f"{path} exists; a calibration file is never overwritten") from None
     return path

@@ -15,6 +15,8 @@ from typing import Callable
 
 import numpy as np
 
+from npmo.atomic import save_new_figure
+
 from . import benchmark
 from .generator import generate_problems
 from .planners import Budget, make_planner
@@ -164,5 +166,4 @@ def plot_ablation(result: dict, path: str) -> None:
     axes[0].legend(fontsize=8)
     fig.suptitle("npmo bench ablation: the paper's Table II rows")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_new_figure(fig, path, dpi=110)

@@ -15,6 +15,8 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from npmo.atomic import save_new_figure
+
 from .grid_world import GridWorld
 from .lower_bound import lower_bound
 from .planners import Planner
@@ -221,5 +223,4 @@ def plot(summary: dict, planner_name: str, path: str) -> None:
         ax.legend(fontsize=8)
     fig.suptitle(f"npmo bench planner: {planner_name}")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_new_figure(fig, path, dpi=120)

@@ -13,6 +13,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
+from npmo.atomic import write_new_bytes
 from npmo.schema import InputRefused, read_capped
 
 from .problem import Problem, ProblemError
@@ -98,15 +99,14 @@ def as_problem_list(path, problems) -> list[Problem]:
 def write_new_file(path, data: bytes, *, overwrite: bool) -> None:
     """Write ``data`` to ``path``; without ``overwrite`` an existing file is never touched.
 
-    The file is opened with exclusive creation (``"xb"``), so even a file that appears between a
-    check and the write is not clobbered. With ``overwrite`` the bytes go to a temporary file next
+    The bytes go to a temporary file linked into place (:func:`npmo.atomic.write_new`), so even a
+    file that appears between a check and the write is not clobbered, and a failed write leaves none. With ``overwrite`` the bytes go to a temporary file next
     to the target that then replaces it, so a failed write leaves the old file intact.
     """
     target = Path(path)
     try:
         if not overwrite:
-            with open(target, "xb") as fh:
-                fh.write(data)
+            write_new_bytes(target, data)  # whole or not at all, never over a file that appeared meanwhile
             return
         tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
         try:

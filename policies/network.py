@@ -34,6 +34,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from npmo.atomic import write_new
 from npmo.quoting import shown
 
 from .grid_world import NUM_PRIMITIVES, OBJECT_BASE, WALL, GridState, GridWorld, encode_action
@@ -369,6 +370,9 @@ def save_checkpoint(path: str | Path, net: PolicyValueNet, meta: dict | None = N
         "extra": extra or {},
     }
     path.parent.mkdir(parents=True, exist_ok=True)
+    if not overwrite:
+        write_new(path, lambda tmp: torch.save(payload, tmp))
+        return
     tmp = path.with_name(path.name + ".tmp")
     torch.save(payload, tmp)
     os.replace(tmp, path)

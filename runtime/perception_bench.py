@@ -24,6 +24,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from npmo.atomic import save_new_figure
 from npmo.drivers.types import DepthFrame
 from npmo.perception.camera_pose import CameraPoseFromArm
 from npmo.perception.config import PerceptionConfig
@@ -459,6 +460,5 @@ def plot_noise_sweep(r: dict, path: str) -> None:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_new_figure(fig, path, dpi=120)
 

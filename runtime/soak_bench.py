@@ -24,6 +24,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from npmo.atomic import save_new_figure
 from .config import RuntimeConfig
 
 WARM_SESSIONS = 10  # growth is measured from this session on (1-based)
@@ -184,5 +185,4 @@ def plot_soak(r: dict, path: str) -> None:
     b.set_xlabel("session")
     b.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_new_figure(fig, path, dpi=120)

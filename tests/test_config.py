@@ -589,12 +589,12 @@ def test_a_bad_set_is_one_line_and_exit_2(capsys, setting, phrase):
     assert len(err.splitlines()) == 1 and phrase in err and "Traceback" not in err, err
 
 
-def test_a_bad_budget_flag_names_the_file_and_the_key(capsys):
+def test_a_bad_budget_setting_names_the_key(capsys):
     from npmo.runtime.cli import main
 
-    assert main(["sim", "--objects", "3", "--budget-seconds", "-1"]) == 2
+    assert main(["sim", "--objects", "3", "--set", "planner.budget_seconds=-1"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err == f"npmo sim: error: {DEFAULT_CONFIG_PATH}: planner.budget_seconds: expected a number > 0 or null, got -1.0"
+    assert err == "npmo sim: error: --set: planner.budget_seconds: expected a number > 0 or null, got -1"
 
 
 def test_config_schema_command_writes_a_json_schema_the_shipped_files_satisfy(tmp_path, capsys):

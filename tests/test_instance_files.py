@@ -205,7 +205,7 @@ def problems(draw, grid=st.integers(16, 64), names=True, any_slots=True):
         chosen = tuple(draw(st.lists(st.text(printable, min_size=1, max_size=12), min_size=n, max_size=n, unique=True)))
     else:
         chosen = ()
-    cell_size = draw(st.sampled_from([DEFAULT_CELL_SIZE_M, 0.01, 1e-5, 2.5, 1]))
+    cell_size = draw(st.sampled_from([DEFAULT_CELL_SIZE_M, 0.01, 0.001, 0.2, 0.05]))  # MIN_CELL_SIZE_M..MAX_CELL_SIZE_M
     return Problem(shapes=tuple(shapes), initial=initial, target=target, walls=walls, grid_size=m,
                    cell_size=cell_size, names=chosen, slots=slots, expert_actions=actions)
 
@@ -452,7 +452,7 @@ def test_every_mistake_of_a_file_at_once(tmp_path):
         f"{path}: instance 0: object \"box1\": 'initial': expected a pose [x, y, r] of integers, got float 10.5 in [10, 10.5, 0]",
         f"{path}: instance 0: object \"box3\": 'target': expected a pose [x, y, r] of integers, got a list [50, 50]",
         f"{path}: instance 1: object \"box1\": target footprint at [5, 70, 0] covers cell (4, 69) outside the 64 x 64 grid",
-        f"{path}: instance 3: 'grid_size': expected an integer number of cells per side, at least 2, got int 1",
+        f"{path}: instance 3: 'grid_size': expected an integer number of cells per side, 2..1024, got int 1",
         f"{path}: instance 3: unknown key 'colour' in a scenario (allowed: grid_size, cell_size, walls, objects, expert_actions)",
     ]
 

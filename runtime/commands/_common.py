@@ -9,7 +9,10 @@ import sys
 from collections.abc import Sequence
 
 from npmo.policies.planners import DEFAULT_BUDGET_NOTE, DEFAULT_GREEDY_K, PLANNERS, Budget, UnknownPlannerError, make_planner
-from npmo.quoting import shown
+from npmo.quoting import safe_name, shown
+
+
+LONGEST_PATH = 240  # characters of a path printed as it stands (longer or unprintable ones quoted short)
 
 
 class UsageError(Exception):
@@ -23,17 +26,22 @@ def refuse_existing(path: str | None, what: str = "output file", make_folders: b
     must be writable."""
     if not path:
         return
+    shown_path = safe_name(path, LONGEST_PATH)
     if os.path.lexists(path):
-        raise UsageError(f"{shown(path)} exists; choose another {what} (nothing is overwritten)")
-    folder = os.path.dirname(os.path.abspath(path))
+        raise UsageError(f"{shown_path} exists; choose another {what} (nothing is overwritten)")
+    folder: str = os.path.dirname(os.path.abspath(path))
+
+    def shown_folder() -> str:
+        return safe_name(folder, LONGEST_PATH)
+
     while make_folders and not os.path.lexists(folder) and folder != os.path.dirname(folder):
         folder = os.path.dirname(folder)
     if not os.path.lexists(folder):
-        raise UsageError(f"{shown(path)}: the folder {shown(folder)} does not exist; create it or choose another {what}")
+        raise UsageError(f"{shown_path}: the folder {shown_folder()} does not exist; create it or choose another {what}")
     if not os.path.isdir(folder):
-        raise UsageError(f"{shown(path)}: {shown(folder)} is not a folder; choose another {what}")
+        raise UsageError(f"{shown_path}: {shown_folder()} is not a folder; choose another {what}")
     if not os.access(folder, os.W_OK | os.X_OK):
-        raise UsageError(f"{shown(path)}: the folder {shown(folder)} is not writable; choose another {what}")
+        raise UsageError(f"{shown_path}: the folder {shown_folder()} is not writable; choose another {what}")
 
 
 def strict_json(value):
@@ -51,19 +59,13 @@ def strict_json(value):
 
 
 def write_json(path: str, data, indent: int = 1) -> None:
-    """Write ``data`` as strict JSON (``strict_json``) to a new file, never overwriting one: written
-    whole to a temporary file beside it, then linked into place (a failure leaves no half file)."""
+    """Write ``data`` as strict JSON (``strict_json``) to a new file, never overwriting one, whole
+    or not at all (:func:`npmo.atomic.write_new`)."""
     import json
-    import tempfile
 
-    text = json.dumps(strict_json(data), indent=indent, allow_nan=False)
-    fd, tmp = tempfile.mkstemp(prefix=".", suffix=".json.tmp", dir=os.path.dirname(os.path.abspath(path)))
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.link(tmp, path)  # FileExistsError where the file exists: nothing is replaced
-    finally:
-        os.unlink(tmp)
+    from npmo.atomic import write_new_text
+
+    write_new_text(path, json.dumps(strict_json(data), indent=indent, allow_nan=False))
 
 
 def positive_int(text: str) -> int:

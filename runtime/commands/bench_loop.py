@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import os
 
+from npmo.atomic import save_new_figure
+
 from ._common import UsageError, add_set_option, budget_seconds, positive_int, progress_bar, refuse_existing, seed, write_json
 
 
@@ -99,5 +101,4 @@ def plot_loop_bench(r: dict, path: str) -> None:
     b.bar(stages, [r["cycle_seconds"][s]["median"] for s in stages])
     b.set(ylabel="median seconds per cycle", title="per-cycle time")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_new_figure(fig, path, dpi=120)

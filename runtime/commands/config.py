@@ -7,6 +7,8 @@ import argparse
 import json
 import sys
 
+from npmo.atomic import write_new_text
+
 from ._common import refuse_existing
 
 
@@ -28,8 +30,7 @@ def run_schema(args: argparse.Namespace) -> int:
     refuse_existing(args.output)
     text = json.dumps(json_schema(), indent=2) + "\n"
     if args.output:
-        with open(args.output, "x") as f:
-            f.write(text)
+        write_new_text(args.output, text)
         print(f"schema: {args.output}")
     else:
         sys.stdout.write(text)
