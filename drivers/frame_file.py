@@ -366,6 +366,8 @@ def _read_index(path: Path) -> tuple[list[_Entry], bool]:
             d = json.loads(raw)
         except json.JSONDecodeError as exc:
             raise FrameFileError(f"{where}: not JSON ({exc.msg})") from None
+        except RecursionError:  # an index line is one flat object; ``[[[[...`` is no index
+            raise FrameFileError(f"{where}: nested too deeply to be an index line") from None
         if not isinstance(d, dict):
             raise FrameFileError(f"{where}: expected a JSON object")
         if d.get("index") != len(entries):
@@ -412,6 +414,8 @@ def _load_meta(path: Path, name: str, kind: str, other_format: str, other_kind: 
         raise FrameFileError(f"{meta_path}: missing (not a {name})") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise FrameFileError(f"{meta_path}: not readable JSON: {exc}") from None
+    except RecursionError:
+        raise FrameFileError(f"{meta_path}: nested too deeply to be a {META}") from None
     if not isinstance(meta, dict):
         raise FrameFileError(f"{meta_path}: expected a JSON object")
     if meta.get("format") == other_format:

@@ -20,6 +20,8 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from npmo.quoting import cut as cut_text
+
 _CONTENTS = ["/session/**", "/cycle/**", "/action", "/timings/**"]
 _TRANSITION = re.compile(r"^(\S+) -> (\S+): (.*)$", re.S)
 _NOTABLE = ("RECOVER", "FAULT", "PAUSED")  # targets whose reason goes into the per-cycle line
@@ -77,7 +79,9 @@ def read_session(path: str | os.PathLike) -> SessionLog:
     try:
         log = _session_log(str(p), batches)
     except (ValueError, KeyError, TypeError) as exc:  # a rerun file with other contents at npmo's paths
-        raise RecordingError(f"{p}: not an npmo session recording ({type(exc).__name__}: {exc})") from None
+        raise RecordingError(f"{p}: not an npmo session recording ({type(exc).__name__}: {cut_text(str(exc))})") from None
+    except RecursionError:  # JSON at session/info nested past Python's stack: no session npmo wrote
+        raise RecordingError(f"{p}: not an npmo session recording (its session JSON is nested too deeply)") from None
     if log.session_info is None:
         raise RecordingError(f"{p}: a rerun recording but not an npmo session (no session/info)")
     log.truncated = truncated

@@ -128,6 +128,8 @@ def test_a_killed_writer_leaves_every_complete_frame_readable(tmp_path):
     (lambda p: _edit_line(p, 2, file="../meta.json"), "frame 2: file"),
     (lambda p: _edit_line(p, 0, T_base_tcp=[[1, 2]]), "frame 0: T_base_tcp must be a 4 x 4"),
     (lambda p: (p / "frames.jsonl").write_text("not json\n"), "line 1: not JSON"),
+    (lambda p: (p / "frames.jsonl").write_text("[" * 100_000 + "]" * 100_000 + "\n"), "line 1: nested too deeply"),
+    (lambda p: (p / "meta.json").write_text("[" * 100_000 + "]" * 100_000), "meta.json: nested too deeply"),
 ])
 def test_a_bad_recording_is_one_line_naming_the_file_and_key(tmp_path, damage, message):
     path = tmp_path / "bad.frames"
