@@ -16,6 +16,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from npmo.atomic import save_new_figure
+from npmo.results import wilson_interval
 
 from .grid_world import GridWorld
 from .lower_bound import lower_bound
@@ -110,6 +111,9 @@ def summarize(records: list[EpisodeRecord]) -> dict:
             "infeasible": len(rows) - len(feasible),
             "sr_all": len(solved) / len(rows) if rows else 0.0,
             "sr_feasible": (sum(r.solved for r in feasible) / len(feasible)) if feasible else None,
+            "sr_all_interval_95": list(wilson_interval(len(solved), len(rows))),
+            "sr_feasible_interval_95": list(wilson_interval(sum(r.solved for r in feasible), len(feasible)))
+            if feasible else None,
             "steps": float(np.mean([r.steps for r in rows])) if rows else None,
             "steps_feasible": float(np.mean([r.steps for r in feasible])) if feasible else None,
             "reward": float(np.mean([r.reward for r in feasible])) if feasible else None,
@@ -149,6 +153,10 @@ def _fmt(v, spec: str, scale: float = 1.0) -> str:
     return format(v, spec) if spec.endswith("d") else format(v * scale, spec)
 
 
+def _interval(bounds) -> str:
+    return "-" if bounds is None else f"{bounds[0] * 100:.0f}-{bounds[1] * 100:.0f}%"
+
+
 def format_table(summary: dict, planner_name: str) -> str:
     """Table II layout: one column per object count and the average, plus the paper's row."""
     cols = [k for k in summary if k != "all"]
@@ -166,6 +174,8 @@ def format_table(summary: dict, planner_name: str) -> str:
     line("steps, feasible only", "steps_feasible", ".1f")
     line("SR, all", "sr_all", ".0f", 100, "%")
     line("SR, not infeasible", "sr_feasible", ".0f", 100, "%")
+    rows.append(f"{'SR 95 % (Wilson), all':24s}" + "".join(
+        f"{_interval(summary[c]['sr_all_interval_95']):>11s}" for c in cols + ["all"]))
     line("lower bound", "lower_bound", ".1f")
     line("steps / LB (solved)", "steps_over_lb_solved", ".3f")
     line("path length (solved)", "path_length", ".0f")

@@ -27,7 +27,6 @@ seeds are listed.
 
 from __future__ import annotations
 
-import math
 import os
 import shutil
 import tempfile
@@ -38,6 +37,7 @@ import numpy as np
 
 from npmo.policies.generator import generate_problems
 from npmo.policies.grid_world import GridWorld
+from npmo.results import wilson_interval
 
 from .config import RuntimeConfig
 from .assembly import make_config_planner
@@ -90,16 +90,6 @@ def failure_class(outcome: str, within_tolerance: bool, off_table: bool, failure
     if off_table:
         return "off_table"
     return failure or outcome
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """The Wilson score interval (95 % by default) of a success rate: honest at 0 and n of n."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 def planner_wait_seconds(plan_seconds: list[float]) -> float:

@@ -90,10 +90,31 @@ def test_json_outputs_are_strict_and_never_replace_a_file(tmp_path):
 
     path = tmp_path / "x.json"
     write_json(str(path), {"rate": float("nan"), "rows": [1.0, float("inf")]})
-    assert json.loads(path.read_text()) == {"rate": None, "rows": [1.0, None]}
+    written = json.loads(path.read_text())
+    assert {k: v for k, v in written.items() if k != "provenance"} == {"rate": None, "rows": [1.0, None]}
     with pytest.raises(FileExistsError):
         write_json(str(path), {"other": 1})
     assert json.loads(path.read_text())["rate"] is None and [p.name for p in tmp_path.iterdir()] == ["x.json"]
+
+
+def test_a_benchmark_json_says_where_and_with_what_it_was_measured(tmp_path, capsys):
+    out = tmp_path / "grid.json"
+    assert main(["bench", "grid", "--objects", "3", "--instances", "1", "--states", "1", "--json", str(out)]) == 0
+    prov = json.loads(out.read_text())["provenance"]
+    assert prov["cores"] >= 1 and len(prov["load_average"]) == 3 and prov["host"]
+    assert prov["packages"]["numpy"] and prov["packages"]["mujoco"] and prov["python"].startswith("3.")
+    assert prov["commit"] is None or len(prov["commit"]) == 40
+
+
+def test_planner_success_rates_come_with_wilson_intervals():
+    from npmo.policies.benchmark import EpisodeRecord, format_table, summarize
+
+    records = [EpisodeRecord(file="f", index=k, objects=5, solved=k < 14, steps=6 if k < 14 else 50, reward=0,
+                             path_length=10, lower_bound=5, feasible=True, infeasible_objects=[]) for k in range(20)]
+    summary = summarize(records)
+    lo, hi = summary["5"]["sr_all_interval_95"]
+    assert lo < 0.7 < hi and abs(lo - 0.481) < 0.01 and abs(hi - 0.855) < 0.01
+    assert "48-85%" in format_table(summary, "x")
 
 
 def test_a_usage_error_is_one_line(capsys):

@@ -60,11 +60,15 @@ def strict_json(value):
 
 def write_json(path: str, data, indent: int = 1) -> None:
     """Write ``data`` as strict JSON (``strict_json``) to a new file, never overwriting one, whole
-    or not at all (:func:`npmo.atomic.write_new`)."""
+    or not at all (:func:`npmo.atomic.write_new`). A mapping gets its ``provenance`` (commit,
+    package versions, host, cores, load: :func:`npmo.results.provenance`) unless it has one."""
     import json
 
     from npmo.atomic import write_new_text
+    from npmo.results import provenance
 
+    if isinstance(data, dict) and "provenance" not in data:
+        data = {**data, "provenance": provenance()}
     write_new_text(path, json.dumps(strict_json(data), indent=indent, allow_nan=False))
 
 
