@@ -22,7 +22,7 @@ from collections.abc import Callable
 
 from .config import RuntimeConfig, apply_overrides
 from .fault_injection import FAULT_KINDS
-from .soak_bench import recording_verified
+from .rerun_cli import verify_recording
 
 PERSISTENT = 100000  # calls in a row: a fault that does not go away
 # (kind, the call it strikes at, how many in a row): once each, at a call the sessions reach, and
@@ -60,7 +60,7 @@ def run_case(kind: str, at: int, count: int, objects: int, seed: int, config: Ru
     t0 = time.perf_counter()
     result = run_sim_session(scene(objects, seed), faulty, record=record, seed=seed, session_info={"bench": "faults"})
     wall = time.perf_counter() - t0
-    intact, complaint = recording_verified(record)
+    intact, complaint = verify_recording(record)
     if os.path.exists(record):
         os.remove(record)
     s = result.session

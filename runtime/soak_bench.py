@@ -16,16 +16,15 @@ from __future__ import annotations
 import gc
 import os
 import shutil
-import subprocess
-import sys
 import tempfile
 import threading
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 from npmo.atomic import save_new_figure
+
 from .config import RuntimeConfig
+from .rerun_cli import verify_recording
 
 WARM_SESSIONS = 10  # growth is measured from this session on (1-based)
 RSS_GROWTH_GOAL = 0.05  # issue 17: RSS growth under 5 % from session 10 to the last
@@ -42,22 +41,6 @@ def resident_mb() -> float:
 def open_descriptors() -> int:
     """This process's open file descriptors (``/proc/self/fd``, less the one listing it)."""
     return len(os.listdir("/proc/self/fd")) - 1
-
-
-def rerun_cli() -> str:
-    """The ``rerun`` command of this environment (beside the interpreter), else the one on PATH."""
-    beside = Path(sys.executable).with_name("rerun")
-    return str(beside) if beside.exists() else shutil.which("rerun") or "rerun"
-
-
-def recording_verified(path: str) -> tuple[bool, str]:
-    """``rerun rrd verify`` on ``path``: (readable, its last line of complaint when not)."""
-    try:
-        done = subprocess.run([rerun_cli(), "rrd", "verify", path], capture_output=True, text=True, timeout=120)
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        return False, str(exc)
-    lines = (done.stderr or done.stdout).strip().splitlines()
-    return done.returncode == 0, (lines[-1] if lines and done.returncode else "")
 
 
 def growth(values: list[float], warm: int = WARM_SESSIONS) -> float | None:
@@ -86,7 +69,7 @@ def run_soak(sessions: int, objects: int, config: RuntimeConfig, first_seed: int
             result = run_sim_session(scene(objects, seed), config, record=record, seed=seed,
                                      session_info={"bench": "soak"})
             wall = time.perf_counter() - t0
-            verified, complaint = recording_verified(record)
+            verified, complaint = verify_recording(record)
             size = os.path.getsize(record) if os.path.exists(record) else 0
             if not verified and keep_dir is not None:
                 os.makedirs(keep_dir, exist_ok=True)

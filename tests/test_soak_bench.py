@@ -9,7 +9,8 @@ import os
 import pytest
 
 from npmo.runtime import soak_bench
-from npmo.runtime.soak_bench import (WARM_SESSIONS, format_soak, growth, open_descriptors, recording_verified,
+from npmo.runtime.rerun_cli import verify_recording
+from npmo.runtime.soak_bench import (WARM_SESSIONS, format_soak, growth, open_descriptors,
                                      resident_mb, soak_verdict, summarise)
 
 
@@ -49,7 +50,7 @@ def test_growing_memory_leaked_descriptors_threads_and_bad_recordings_are_each_n
 
 
 def test_a_missing_recording_is_not_verified(tmp_path):
-    ok, complaint = recording_verified(str(tmp_path / "none.rrd"))
+    ok, complaint = verify_recording(str(tmp_path / "none.rrd"))
     assert not ok and complaint
 
 
