@@ -15,6 +15,7 @@ import numpy as np
 
 from ..grid_world import GridState, GridWorld
 from ..observation import TooManyObjectsError
+from ..warm_up import compile_kernels
 from ..problem import Action
 
 
@@ -64,6 +65,7 @@ class SeededPlanner:
             raise TooManyObjectsError(f"planner {self.name} takes at most {limit} objects (its network's object "
                                       f"slots), the problem has {world.n}; choose mcts-heuristic or greedy-k, "
                                       "which take any number")
+        compile_kernels()  # before the first decision, so that no budget pays for numba's compilation
         self.world = world
         self.rng = np.random.default_rng(seed)
 

@@ -9,6 +9,7 @@ from npmo.policies.grid_world import GridWorld, Primitive
 from npmo.policies.instance_files import read_instances
 from npmo.policies.lower_bound import lower_bound
 from npmo.policies.text_view import OBJECT_SYMBOLS, grid_text, side_by_side
+from npmo.policies.warm_up import compile_kernels, notify_stderr
 
 from ._common import UsageError, add_planner_options, planner_factory, positive_int, seed
 
@@ -52,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
         print(before)
         return 0
     planner = planner_factory(args)()
+    compile_kernels(notify_stderr)  # said when slow (a first run); then no decision pays for it
     planner.reset(world, seed=args.seed)
     while not state.done:
         action = planner.act(state.copy())

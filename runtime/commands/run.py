@@ -23,6 +23,8 @@ import os
 import sys
 from collections.abc import Sequence
 
+from npmo.policies.warm_up import compile_kernels, notify_stderr
+
 from ._common import UsageError, add_set_option, load_runtime_config, refuse_existing, write_json
 
 CONFIRM_WORD = "move"
@@ -144,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
     refuse_existing(args.json)
     if record is not None:
         os.makedirs(os.path.dirname(os.path.abspath(record)), exist_ok=True)
+    compile_kernels(notify_stderr)  # before the hardware is opened: said when slow (a first run)
     cell = open_checked_workcell(config, default_client_log() if record is None else record + ".ur_rtde.log")
     print(f"npmo run: config {config.source}; connecting to {config.robot.host} and the {config.camera.driver} camera",
           flush=True)

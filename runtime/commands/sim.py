@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from npmo.policies.warm_up import compile_kernels, notify_stderr
+
 from ._common import UsageError, add_set_option, budget_seconds, positive_int, refuse_existing, seed, with_flags, write_json
 from ._common import load_runtime_config as load_config_file
 
@@ -86,6 +88,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"npmo sim: {origin}; {problem.num_objects} objects, {len(problem.walls)} wall cells; planner {config.planner.name} "
           f"({config.planner.budget_seconds or 'default'} s per decision); config {config.source}", flush=True)
     status = None if args.quiet else (lambda line: print(line, flush=True))
+    compile_kernels(notify_stderr)  # said when slow (a first run); then no decision pays for it
     try:
         result = run_sim_session(problem, config, record=args.record, status=status, seed=args.seed,
                                  session_info={"scenario": origin}, record_frames=args.record_frames)
