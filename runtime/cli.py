@@ -15,6 +15,7 @@ import os
 import sys
 from typing import NoReturn
 
+import npmo
 from npmo.drivers.errors import DriverError
 from npmo.policies.problem import ProblemError
 from npmo.runtime.commands._common import UsageError
@@ -63,6 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="npmo",
         description="Non-prehensile multi-object rearrangement: plan, benchmark and run pushes.",
     )
+    parser.add_argument("--version", action="version", version=f"npmo {npmo.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMAND_MODULES:

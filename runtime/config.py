@@ -37,12 +37,12 @@ from npmo.schema import (Int, Schema, SchemaError, Text, Vec3, Via, file_schema,
 
 from ..calibration.tool import CAMERA_OFFSET_XYZ_M, ToolSpec
 from ..calibration.workspace import DEFAULT_CELL_SIZE_M, DEFAULT_CENTRE_X_M, DEFAULT_GRID_SIZE
+from ..configs import config_path
 from ..drivers.limits import SafetyLimits
 from .perception_overrides import MatchingOverrides, PipelineOverrides, perception_config  # noqa: F401 (re-exported)
 
-# The repository's configs/sim.yaml. Resolved from this file, so it holds for the editable
-# install pyproject.toml makes (``pip install -e .``); a non-editable install does not ship configs/.
-DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[1] / "configs" / "sim.yaml"
+# The shipped configs/sim.yaml (package data of npmo.configs: a checkout's file, or an installed wheel's).
+DEFAULT_CONFIG_PATH = config_path("sim.yaml")
 
 BACKENDS = ("sim", "ur3")
 # The top-level keys only one backend takes; the other keys are shared.

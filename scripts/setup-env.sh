@@ -28,14 +28,15 @@ if [ -n "$missing" ]; then
   apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing >/dev/null
 fi
 STAMP="$VENV/.npmo-installed"
-WANT="$(cat "$NPMO_ROOT/pyproject.toml" | sha256sum | cut -d' ' -f1)"
+WANT="$(cat "$NPMO_ROOT/pyproject.toml" "$NPMO_ROOT/constraints.txt" | sha256sum | cut -d' ' -f1)"
 if [ ! -x "$VENV/bin/python" ]; then
   "$PY" -m venv "$VENV"
 fi
 if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$WANT" ]; then
   echo "npmo: installing Python dependencies into .venv (first run takes a minute)" >&2
   "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
-  "$VENV/bin/python" -m pip install -q -e "$NPMO_ROOT[test]" 2>&1 | grep -v "^WARNING: Location" >&2 || true
+  # pyproject.toml's ranges, at the exact versions measured here (constraints.txt)
+  "$VENV/bin/python" -m pip install -q -e "$NPMO_ROOT[test]" -c "$NPMO_ROOT/constraints.txt" 2>&1 | grep -v "^WARNING: Location" >&2 || true
   "$VENV/bin/python" -c 'import npmo.policies, numba, yaml, gymnasium, mujoco, placo, pinocchio, open3d, cv2, scipy, rerun, rtde_control, rtde_receive' || { echo "npmo: dependency install failed" >&2; exit 1; }
   echo "$WANT" > "$STAMP"
 fi

@@ -5,11 +5,12 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from pathlib import Path
+
+from npmo.configs import config_path
 
 from ._common import UsageError, add_set_option, load_handeye_config, progress_bar, refuse_existing, seed, write_json
 
-DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "calibration-sim.yaml"
+DEFAULT_CONFIG = config_path("calibration-sim.yaml")
 GOALS = {"translation_error_mm": 1.0, "rotation_error_deg": 0.2, "views": 15, "seconds": 120.0}
 
 
