@@ -10,7 +10,8 @@ the writer) leaves no half-written file behind, only the error.
 from __future__ import annotations
 
 import os
-import tempfile
+import secrets
+import stat
 from collections.abc import Callable
 from pathlib import Path
 
@@ -21,11 +22,12 @@ def write_new(path: str | os.PathLike, write: Callable[[str], object]) -> None:
     (nothing is left at ``path`` then). The temporary file keeps ``path``'s suffix, so writers that
     pick a format by extension (matplotlib) write the right one."""
     target = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".tmp{target.suffix}",
-                               dir=os.path.dirname(os.path.abspath(target)))
-    os.close(fd)
+    tmp = os.path.join(os.path.dirname(os.path.abspath(target)), f".{target.name}.{secrets.token_hex(6)}.tmp{target.suffix}")
+    os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))  # the umask's permissions, as open() gives
+    mode = stat.S_IMODE(os.stat(tmp).st_mode)
     try:
         write(tmp)
+        os.chmod(tmp, mode)  # a writer that replaced the file (safetensors does) may have made it private
         os.link(tmp, target)
     finally:
         os.unlink(tmp)

@@ -21,6 +21,7 @@ architecture's hyperparameters and a free-form ``meta`` (data, seeds, the comman
 
 from __future__ import annotations
 
+import json
 import os
 import pickle
 import statistics
@@ -351,70 +352,157 @@ class NetworkEvaluator:
 
 
 # -- checkpoints -------------------------------------------------------------------------------
+# A checkpoint is a safetensors file: the tensors (the network's ``net/...``, the training state's
+# ``extra/...``) and a JSON header (format, architecture, meta, the training state's structure).
+# Reading one parses JSON and copies tensors; nothing in it can run code. Checkpoints of npmo 0.1
+# were pickles (torch.save); they are refused with the command that converts them once
+# (``npmo train convert``, which reads them weights-only).
+CHECKPOINT_SUFFIX = ".safetensors"
+_TENSOR, _MAPPING = "__tensor__", "__mapping__"  # the header's markers for a tensor and a mapping's pairs
+
+
+def _split(value: Any, prefix: str, tensors: dict[str, torch.Tensor]) -> Any:
+    """``value`` as JSON with each tensor replaced by ``{"__tensor__": key}`` (the tensor put in
+    ``tensors``) and each mapping by its pairs (optimizer states key by integers)."""
+    if isinstance(value, torch.Tensor):
+        tensors[prefix] = value.detach().cpu().contiguous()
+        return {_TENSOR: prefix}
+    if isinstance(value, dict):
+        return {_MAPPING: [[k, _split(v, f"{prefix}/{i}", tensors)] for i, (k, v) in enumerate(value.items())]}
+    if isinstance(value, (list, tuple)):
+        return [_split(v, f"{prefix}/{i}", tensors) for i, v in enumerate(value)]
+    if isinstance(value, (np.integer, np.floating, np.bool_)):
+        return value.item()
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    raise TypeError(f"a checkpoint holds tensors and plain data, not {type(value).__name__} (at {prefix})")
+
+
+def _join(value: Any, tensors: dict[str, torch.Tensor]) -> Any:
+    """The inverse of :func:`_split`."""
+    if isinstance(value, dict):
+        if set(value) == {_TENSOR}:
+            return tensors[value[_TENSOR]]
+        if set(value) == {_MAPPING}:
+            return {k: _join(v, tensors) for k, v in value[_MAPPING]}
+        raise ValueError(f"unknown entry with keys {sorted(value)[:4]}")
+    if isinstance(value, list):
+        return [_join(v, tensors) for v in value]
+    return value
+
+
 def save_checkpoint(path: str | Path, net: PolicyValueNet, meta: dict | None = None, *, overwrite: bool = False,
                     extra: dict | None = None) -> None:
-    """Write weights, the architecture and ``meta`` (data, seeds, command, ...) to ``path``.
+    """Write weights, the architecture and ``meta`` (data, seeds, command, ...) to ``path``, a
+    ``.safetensors`` file.
 
     Refuses (FileExistsError) to replace an existing file unless ``overwrite``. ``extra`` holds
     training state (optimizer, step counters) for resuming; it is not needed for inference.
     The file is written to a temporary name first and moved into place.
     """
+    from safetensors.torch import save_file
+
     path = Path(path)
+    if path.suffix != CHECKPOINT_SUFFIX:
+        raise ValueError(f"{path}: a checkpoint is a {CHECKPOINT_SUFFIX} file")
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} exists; refusing to overwrite it")
-    payload = {
+    tensors = {f"net/{k}": v.detach().cpu().contiguous() for k, v in net.state_dict().items()}
+    header = {
         "format": CHECKPOINT_FORMAT,
-        "config": asdict(net.config),
-        "state_dict": {k: v.detach().cpu() for k, v in net.state_dict().items()},
-        "meta": dict(meta or {}),
-        "extra": extra or {},
+        "config": json.dumps(asdict(net.config)),
+        "meta": json.dumps(_split(dict(meta or {}), "meta", tensors)),
+        "extra": json.dumps(_split(extra or {}, "extra", tensors)),
     }
     path.parent.mkdir(parents=True, exist_ok=True)
     if not overwrite:
-        write_new(path, lambda tmp: torch.save(payload, tmp))
+        write_new(path, lambda tmp: save_file(tensors, tmp, metadata=header))
         return
     tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
+    save_file(tensors, str(tmp), metadata=header)
     os.replace(tmp, path)
+
+
+def _looks_pickled(path: Path) -> bool:
+    """A torch.save file: a zip archive or a bare pickle (protocol 2-5), not a safetensors file
+    (an 8-byte header length, then its JSON header's ``{``)."""
+    with open(path, "rb") as f:
+        head = f.read(9)
+    if len(head) == 9 and head[8:9] == b"{":
+        return False
+    return head[:4] == b"PK\x03\x04" or (head[:1] == b"\x80" and head[1:2] in (b"\x02", b"\x03", b"\x04", b"\x05"))
 
 
 def load_checkpoint(path: str | Path, *, with_extra: bool = False):
     """``(net, meta)`` from ``path`` (``(net, meta, extra)`` with ``with_extra``); net in eval mode.
 
-    Only tensors and plain data are unpickled (``weights_only``): a file that names any other
-    class or function (a crafted payload) is refused before anything in it runs."""
+    A safetensors file: JSON and tensors, nothing unpickled. A pickle checkpoint of npmo 0.1 is
+    refused with the command that converts it; anything else is a one-line ValueError."""
+    from safetensors import SafetensorError, safe_open
+
+    path = Path(path)
+    if path.is_file() and _looks_pickled(path):  # FileNotFoundError and the like: the commands say those
+        raise ValueError(f"{path}: a pickle checkpoint of npmo 0.1, which npmo no longer reads; convert it once with "
+                         f"'npmo train convert {path} -o {path.with_suffix(CHECKPOINT_SUFFIX)}'")
     try:
-        payload = torch.load(Path(path), map_location="cpu", weights_only=True)
+        with safe_open(str(path), framework="pt", device="cpu") as f:
+            header = f.metadata() or {}
+            tensors = {k: f.get_tensor(k) for k in f.keys()}
     except (FileNotFoundError, PermissionError, IsADirectoryError):
-        raise  # the commands say these in one line, naming the path
-    except pickle.UnpicklingError as exc:
-        # torch's message names what it refused ("Unsupported global: GLOBAL io.open ...") on one of
-        # its lines; a file that is no pickle at all reads "Unsupported operand ..." instead
-        named = next((line.strip() for line in str(exc).splitlines() if "Unsupported global" in line), None)
-        if named is None:
-            raise ValueError(f"{path}: not an npmo policy-value checkpoint (unreadable)") from None
-        what = named.split("GLOBAL", 1)[-1].split(" was ", 1)[0].strip()
-        raise ValueError(f"{path}: refused: the checkpoint names {what[:80]!r}, more than weights and plain data, "
-                         "which npmo never unpickles") from None
-    except (EOFError, RuntimeError, ValueError, IndexError, KeyError, TypeError, OverflowError, MemoryError,
-            OSError) as exc:
-        # a truncated file (EOFError), a zip archive torch cannot read (RuntimeError), a garbled pickle
+        raise
+    except (SafetensorError, OSError, ValueError, RuntimeError, MemoryError, OverflowError) as exc:
         raise ValueError(f"{path}: not an npmo policy-value checkpoint (truncated or corrupt: "
                          f"{type(exc).__name__})") from None
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+    if header.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: not an npmo policy-value checkpoint")
     try:
-        net = PolicyValueNet(NetConfig(**payload["config"]))
-        net.load_state_dict(payload["state_dict"])
-        meta = payload["meta"]
-        extra = payload.get("extra", {})
-    except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as exc:  # the format's name, not its parts
+        net = PolicyValueNet(NetConfig(**json.loads(header["config"])))
+        net.load_state_dict({k[len("net/"):]: v for k, v in tensors.items() if k.startswith("net/")})
+        meta = _join(json.loads(header["meta"]), tensors)
+        extra = _join(json.loads(header.get("extra", "{}")), tensors)
+    except (KeyError, TypeError, ValueError, RuntimeError, AttributeError, RecursionError) as exc:
         raise ValueError(f"{path}: a policy-value checkpoint whose contents do not fit its format "
                          f"({type(exc).__name__}: {str(exc).splitlines()[0][:120] if str(exc) else ''})") from None
     net.eval()
     if with_extra:
         return net, meta, extra
     return net, meta
+
+
+def _load_pickled(path: str | Path) -> dict:
+    """A pickle checkpoint of npmo 0.1, read weights-only (tensors and plain data; a file naming
+    any other class or function is refused before anything in it runs): for the conversion only."""
+    try:
+        payload = torch.load(Path(path), map_location="cpu", weights_only=True)
+    except (FileNotFoundError, PermissionError, IsADirectoryError):
+        raise
+    except pickle.UnpicklingError as exc:
+        # torch's message names what it refused ("Unsupported global: GLOBAL io.open ...") on one of
+        # its lines; a file that is no pickle at all reads "Unsupported operand ..." instead
+        named = next((line.strip() for line in str(exc).splitlines() if "Unsupported global" in line), None)
+        if named is None:
+            raise ValueError(f"{path}: not an npmo 0.1 checkpoint (unreadable)") from None
+        what = named.split("GLOBAL", 1)[-1].split(" was ", 1)[0].strip()
+        raise ValueError(f"{path}: refused: the checkpoint names {what[:80]!r}, more than weights and plain data, "
+                         "which npmo never unpickles") from None
+    except (EOFError, RuntimeError, ValueError, IndexError, KeyError, TypeError, OverflowError, MemoryError,
+            OSError) as exc:
+        raise ValueError(f"{path}: not an npmo 0.1 checkpoint (truncated or corrupt: {type(exc).__name__})") from None
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: not an npmo 0.1 policy-value checkpoint")
+    return payload
+
+
+def convert_checkpoint(src: str | Path, dst: str | Path) -> None:
+    """A pickle checkpoint of npmo 0.1 (``src``, read weights-only) as a safetensors one (``dst``,
+    never overwritten), training state included."""
+    payload = _load_pickled(src)
+    try:
+        net = PolicyValueNet(NetConfig(**payload["config"]))
+        net.load_state_dict(payload["state_dict"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise ValueError(f"{src}: a checkpoint whose contents do not fit its format ({type(exc).__name__})") from None
+    save_checkpoint(dst, net, payload.get("meta", {}), extra=payload.get("extra", {}))
 
 
 def export_checkpoint(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> None:

@@ -245,23 +245,37 @@ def test_frame_recording(tmp_path, frame_recording, data):
 @FUZZ
 @given(data=st.data())
 def test_checkpoint(tmp_path, data):
+    """A safetensors file with a fuzzed header (format, config, meta, extra as any JSON or none),
+    fuzzed tensors, optionally cut short; and a pickle of fuzzed contents (npmo 0.1's format)."""
+    import json
+
     import torch
+    from safetensors.torch import save_file
 
-    from npmo.policies.network import load_checkpoint
+    from npmo.policies.network import CHECKPOINT_FORMAT, load_checkpoint
 
-    path = tmp_path / "fuzz.pt"
-    value = data.draw(st.recursive(WEIRD, lambda inner: st.one_of(
-        st.lists(inner, max_size=3), st.dictionaries(st.sampled_from(["format", "config", "state_dict", "meta", "x"]),
-                                                     inner, max_size=4)), max_leaves=12))
-    buf = io.BytesIO()
-    try:
-        torch.save(value, buf)
-    except (OverflowError, RecursionError, RuntimeError):
-        return
-    raw = buf.getvalue()
+    path = tmp_path / "fuzz.safetensors"
+    json_values = st.recursive(st.one_of(st.none(), st.booleans(), st.integers(-2**70, 2**70), st.floats(),
+                                         st.text(max_size=8)),
+                               lambda inner: st.one_of(st.lists(inner, max_size=3),
+                                                       st.dictionaries(st.text(max_size=6), inner, max_size=3)),
+                               max_leaves=10)
+    header = {key: json.dumps(data.draw(json_values)) for key in ("config", "meta", "extra") if data.draw(st.booleans())}
+    header["format"] = data.draw(st.sampled_from([CHECKPOINT_FORMAT, "other", ""]))
+    names = data.draw(st.lists(st.sampled_from(["net/head.weight", "extra/0", "x", "meta/a"]), max_size=3, unique=True))
+    tensors = {name: torch.zeros(data.draw(st.integers(0, 4))) for name in names}
+    save_file(tensors, str(path), metadata=header)
     if data.draw(st.booleans()):
-        raw = raw[:data.draw(st.integers(0, len(raw)))]
-    path.write_bytes(raw)
+        raw = path.read_bytes()
+        path.write_bytes(raw[:data.draw(st.integers(0, len(raw)))])
+    if data.draw(st.booleans()):  # npmo 0.1's pickle format instead: refused by name, never unpickled
+        value = data.draw(st.recursive(WEIRD, lambda inner: st.lists(inner, max_size=3), max_leaves=6))
+        buf = io.BytesIO()
+        try:
+            torch.save(value, buf)
+        except (OverflowError, RecursionError, RuntimeError):
+            return
+        path.write_bytes(buf.getvalue())
     _read_or_refused(load_checkpoint, path, ValueError)
 
 

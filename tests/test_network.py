@@ -85,8 +85,8 @@ def test_evaluator_priors_cover_legal_actions_only(world, net):
 
 
 def test_checkpoint_round_trip_and_refusal(tmp_path, net):
-    path = tmp_path / "net.pt"
-    meta = {"data": "test", "seeds": [1, 2], "command": "pytest"}
+    path = tmp_path / "net.safetensors"
+    meta = {"data": "test", "seeds": [1, 2], "command": "pytest", "by_size": {5: 0.5, 10: 0.25}}
     save_checkpoint(path, net, meta)
     net2, meta2 = load_checkpoint(path)
     assert meta2 == meta and net2.config == net.config
@@ -96,6 +96,26 @@ def test_checkpoint_round_trip_and_refusal(tmp_path, net):
         save_checkpoint(path, net, meta)
     save_checkpoint(path, net, {"again": True}, overwrite=True)
     assert load_checkpoint(path)[1] == {"again": True}
+    with pytest.raises(ValueError, match="safetensors"):
+        save_checkpoint(tmp_path / "net.pt", net)
+
+
+def test_the_training_state_round_trips_with_its_tensors_and_integer_keys(tmp_path, net):
+    import copy
+
+    net = copy.deepcopy(net)  # the fixture's network is shared: step a copy
+    optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)
+    for p in net.parameters():
+        p.grad = torch.ones_like(p)
+    optimizer.step()
+    extra = {"optimizer": optimizer.state_dict(), "epoch": 3}
+    save_checkpoint(tmp_path / "t.safetensors", net, {"stage": "il"}, extra=extra)
+    _, _, back = load_checkpoint(tmp_path / "t.safetensors", with_extra=True)
+    assert back["epoch"] == 3 and set(back["optimizer"]["state"]) == set(extra["optimizer"]["state"])
+    again = torch.optim.Adam(net.parameters(), lr=1e-3)
+    again.load_state_dict(back["optimizer"])
+    first = next(iter(extra["optimizer"]["state"]))
+    assert torch.equal(again.state_dict()["state"][first]["exp_avg"], extra["optimizer"]["state"][first]["exp_avg"])
 
 
 def test_architecture_registry():
@@ -115,38 +135,56 @@ class _Payload:
         return (open, (self.marker, "w"))
 
 
-def test_a_checkpoint_carrying_code_is_refused_without_running_it(tmp_path, net):
+def test_a_pickle_checkpoint_is_never_unpickled_and_its_conversion_runs_no_code(tmp_path, net):
+    from npmo.policies.network import convert_checkpoint
+
     path, marker = tmp_path / "evil.pt", tmp_path / "ran"
-    payload = {"format": "npmo-policy-value-v1", "config": {}, "state_dict": {}, "meta": {"x": _Payload(marker)},
+    payload = {"format": "npmo-policy-value-net/1", "config": {}, "state_dict": {}, "meta": {"x": _Payload(marker)},
                "extra": {}}
     torch.save(payload, path)
-    with pytest.raises(ValueError, match="refused: the checkpoint names 'io.open'"):
+    with pytest.raises(ValueError, match="a pickle checkpoint of npmo 0.1.*npmo train convert"):
         load_checkpoint(path)
-    assert not marker.exists()
-    garbage = tmp_path / "garbage.pt"
+    with pytest.raises(ValueError, match="refused: the checkpoint names 'io.open'"):
+        convert_checkpoint(path, tmp_path / "evil.safetensors")
+    assert not marker.exists() and not (tmp_path / "evil.safetensors").exists()
+    garbage = tmp_path / "garbage.safetensors"
     garbage.write_text("not a checkpoint")
     with pytest.raises(ValueError, match="not an npmo policy-value checkpoint"):
         load_checkpoint(garbage)
 
 
-def test_a_truncated_or_misshapen_checkpoint_is_one_line(tmp_path, net):
-    """Found by fuzzing: a file cut short raised EOFError, a cut zip OSError (errno 22), a payload of
-    the right format name but the wrong parts KeyError; each is now the reader's ValueError."""
-    import io
+def test_an_old_checkpoint_converts_to_the_same_weights(tmp_path, net):
+    from dataclasses import asdict
 
-    buf = io.BytesIO()
-    save_checkpoint(tmp_path / "whole.pt", net)
-    raw = (tmp_path / "whole.pt").read_bytes()
-    for name, data in (("empty.pt", b""), ("cut.pt", raw[:4097]), ("half.pt", raw[: len(raw) // 2])):
+    from npmo.policies.network import CHECKPOINT_FORMAT, convert_checkpoint
+
+    old = tmp_path / "old.pt"
+    torch.save({"format": CHECKPOINT_FORMAT, "config": asdict(net.config), "state_dict": net.state_dict(),
+                "meta": {"stage": "il"}, "extra": {}}, old)
+    convert_checkpoint(old, tmp_path / "new.safetensors")
+    net2, meta = load_checkpoint(tmp_path / "new.safetensors")
+    assert meta == {"stage": "il"} and all(torch.equal(a, b) for a, b in zip(net.state_dict().values(),
+                                                                            net2.state_dict().values()))
+
+
+def test_a_truncated_or_misshapen_checkpoint_is_one_line(tmp_path, net):
+    """Found by fuzzing (then of the pickle format): a file cut short, a garbled one, one of the right
+    format name but the wrong parts; each is the reader's one-line ValueError."""
+    from safetensors.torch import save_file
+
+    from npmo.policies.network import CHECKPOINT_FORMAT
+
+    save_checkpoint(tmp_path / "whole.safetensors", net)
+    raw = (tmp_path / "whole.safetensors").read_bytes()
+    for name, data in (("empty.safetensors", b""), ("cut.safetensors", raw[:4097]),
+                       ("half.safetensors", raw[: len(raw) // 2])):
         (tmp_path / name).write_bytes(data)
         with pytest.raises(ValueError, match="not an npmo policy-value checkpoint") as bad:
             load_checkpoint(tmp_path / name)
         assert "\n" not in str(bad.value) and str(tmp_path / name) in str(bad.value)
-    from npmo.policies.network import CHECKPOINT_FORMAT
-
-    torch.save({"format": CHECKPOINT_FORMAT, "config": {"nonsense": 1}}, buf)
-    (tmp_path / "parts.pt").write_bytes(buf.getvalue())
+    save_file({"x": torch.zeros(1)}, str(tmp_path / "parts.safetensors"),
+              metadata={"format": CHECKPOINT_FORMAT, "config": '{"nonsense": 1}', "meta": "{}"})
     with pytest.raises(ValueError, match="contents do not fit its format"):
-        load_checkpoint(tmp_path / "parts.pt")
+        load_checkpoint(tmp_path / "parts.safetensors")
     with pytest.raises(FileNotFoundError):  # the commands say this one themselves
-        load_checkpoint(tmp_path / "none.pt")
+        load_checkpoint(tmp_path / "none.safetensors")

@@ -27,7 +27,7 @@ def tiny_data(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def il_checkpoint(tiny_data, tmp_path_factory):
-    out = tmp_path_factory.mktemp("il") / "il.pt"
+    out = tmp_path_factory.mktemp("il") / "il.safetensors"
     cfg = ILConfig(data=[str(tiny_data)], epochs=12, lr=1e-3, val_fraction=0.34, workers=1, threads=1)
     train_imitation(cfg, out, progress=False, log=lambda *a: None)
     return out, cfg
@@ -86,7 +86,7 @@ def test_imitation_overfits_a_tiny_set_and_resumes(il_checkpoint):
 
 def test_ppo_one_tiny_iteration_and_resume(il_checkpoint, tmp_path):
     init, _ = il_checkpoint
-    out, plot = tmp_path / "ppo.pt", tmp_path / "ppo.png"
+    out, plot = tmp_path / "ppo.safetensors", tmp_path / "ppo.png"
     cfg = PPOConfig(iterations=1, episodes=2, workers=1, objects=(5,), threads=1, update_epochs=1)
     r = train_ppo(cfg, out, init=init, plot=plot, progress=False)
     assert r["iteration"] == 1 and r["episodes"] == 2 and np.isfinite(r["policy_loss"]) and plot.exists()
@@ -99,9 +99,9 @@ def test_ppo_one_tiny_iteration_and_resume(il_checkpoint, tmp_path):
 
 def test_ppo_from_scratch_starts_from_seeded_fresh_weights(tmp_path):
     cfg = PPOConfig(iterations=1, episodes=1, workers=1, objects=(5,), threads=1, update_epochs=1)
-    r = train_ppo(cfg, tmp_path / "a.pt", init=SCRATCH, progress=False, log=lambda *a: None)
+    r = train_ppo(cfg, tmp_path / "a.safetensors", init=SCRATCH, progress=False, log=lambda *a: None)
     assert r["iteration"] == 1
-    _, meta = load_checkpoint(tmp_path / "a.pt")
+    _, meta = load_checkpoint(tmp_path / "a.safetensors")
     assert meta["init"]["stage"] == "scratch" and meta["init"]["seeds"] == {"weights": cfg.seed}
 
 
@@ -117,7 +117,7 @@ def test_cli_usage_errors(tmp_path, tiny_data, il_checkpoint):
         args = _parse(["train", "dataset", "--seed", "2026", "-o", str(tmp_path / "x.pkl")])
         args.func(args)
     with pytest.raises(UsageError):
-        args = _parse(["train", "il", "--data", str(tmp_path / "missing.pkl"), "-o", str(tmp_path / "a.pt")])
+        args = _parse(["train", "il", "--data", str(tmp_path / "missing.pkl"), "-o", str(tmp_path / "a.safetensors")])
         args.func(args)
     with pytest.raises(UsageError):  # output exists and is not being resumed
         args = _parse(["train", "il", "--data", str(tiny_data), "-o", str(il_checkpoint[0])])
@@ -125,7 +125,7 @@ def test_cli_usage_errors(tmp_path, tiny_data, il_checkpoint):
     bad = tmp_path / "bad.pt"
     bad.write_text("not a checkpoint")
     with pytest.raises(UsageError):
-        args = _parse(["train", "ppo", "--init", str(bad), "-o", str(tmp_path / "p.pt")])
+        args = _parse(["train", "ppo", "--init", str(bad), "-o", str(tmp_path / "p.safetensors")])
         args.func(args)
 
 
@@ -136,7 +136,7 @@ def test_cli_main_exit_code_and_export(tmp_path, il_checkpoint, monkeypatch, cap
         monkeypatch.setattr(cli, "COMMAND_MODULES", tuple(cli.COMMAND_MODULES) + ("train",))
     assert cli.main(["train", "dataset", "--seed", "1234", "-o", str(tmp_path / "x.pkl")]) == 2
     assert "reserved" in capsys.readouterr().err
-    out = tmp_path / "w.pt"
+    out = tmp_path / "w.safetensors"
     assert cli.main(["train", "export", str(il_checkpoint[0]), "-o", str(out)]) == 0
     net, meta, extra = load_checkpoint(out, with_extra=True)
     assert extra == {} and meta["stage"] == "imitation"

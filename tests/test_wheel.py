@@ -48,7 +48,7 @@ def test_the_wheel_installs_into_a_new_environment_and_runs_a_dry_run_outside_th
                   "print(npmo.__file__); print(npmo.configs.config_path('sim.yaml')); print(n.WEIGHTS_DIR)"],
                  cwd=tmp_path, env=env).stdout.split()
     assert all(Path(p).is_relative_to(venv) for p in where), where
-    assert Path(where[1]).is_file() and (Path(where[2]) / "ppo_il.pt").is_file()
+    assert Path(where[1]).is_file() and (Path(where[2]) / "ppo_il.safetensors").is_file()
 
     npmo = str(venv / "bin" / "npmo")
     assert _run([npmo, "--version"], cwd=tmp_path, env=env).stdout.startswith("npmo ")

@@ -18,7 +18,7 @@ from .base import Budget, SeededPlanner
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 # Shipped checkpoints by training stage (policies/weights/MODEL_CARD.md).
-SHIPPED_WEIGHTS = {"il": "il.pt", "ppo": "ppo.pt", "ppo-il": "ppo_il.pt"}
+SHIPPED_WEIGHTS = {"il": "il.safetensors", "ppo": "ppo.safetensors", "ppo-il": "ppo_il.safetensors"}
 
 
 def shipped_weights(stage: str) -> Path:

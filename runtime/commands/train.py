@@ -1,4 +1,5 @@
-"""``npmo train {dataset,il,ppo,export}``: expert data, imitation, PPO, and a weights-only copy."""
+"""``npmo train {dataset,il,ppo,export,convert}``: expert data, imitation, PPO, a weights-only copy, and
+the conversion of npmo 0.1's pickle checkpoints to safetensors."""
 
 from __future__ import annotations
 
@@ -95,6 +96,13 @@ def _register_export(what) -> None:
     ex.add_argument("checkpoint", metavar="CKPT", help="checkpoint to read")
     ex.add_argument("-o", "--output", required=True, metavar="OUT", help="output file (never overwritten)")
     ex.set_defaults(func=run_export)
+    cv = what.add_parser("convert", help="convert a pickle checkpoint of npmo 0.1 (.pt) to safetensors",
+                         description="Read an npmo 0.1 checkpoint weights-only (tensors and plain data: a file naming "
+                                     "any class or function is refused before anything in it runs) and write it as "
+                                     "safetensors, training state included. npmo reads no other format.")
+    cv.add_argument("checkpoint", metavar="OLD.pt", help="the pickle checkpoint")
+    cv.add_argument("-o", "--output", required=True, metavar="NEW.safetensors", help="output file (never overwritten)")
+    cv.set_defaults(func=run_convert)
 
 
 def _need_file(path: str | None, what: str) -> None:
@@ -108,11 +116,22 @@ def _load_checked(path: str):
     _need_file(path, "checkpoint")
     try:
         return load_checkpoint(path, with_extra=True)
+    except ValueError as exc:  # the reader's own one line, naming the file (and how to convert an old one)
+        raise UsageError(str(exc)) from None
     except Exception as exc:  # a user's file: one line, exit 2
         raise UsageError(f"{path}: not a readable npmo checkpoint ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
 
 
+def _checkpoint_output(path: str) -> None:
+    """Refuse, before any work, an output checkpoint that is no new ``.safetensors`` file."""
+    from npmo.policies.network import CHECKPOINT_SUFFIX
+
+    if not path.endswith(CHECKPOINT_SUFFIX):
+        raise UsageError(f"{path}: a checkpoint is written as a {CHECKPOINT_SUFFIX} file")
+
+
 def _check_resume(args, stage: str, counter: str) -> None:
+    _checkpoint_output(args.output)
     if args.resume is None:
         refuse_existing(args.output)
         if args.plot:
@@ -194,8 +213,24 @@ def run_ppo(args: argparse.Namespace) -> int:
 def run_export(args: argparse.Namespace) -> int:
     from npmo.policies.network import export_checkpoint
 
+    _checkpoint_output(args.output)
     _load_checked(args.checkpoint)
     refuse_existing(args.output)
     export_checkpoint(args.checkpoint, args.output)
     print(f"{args.checkpoint} -> {args.output} ({os.path.getsize(args.output) / 1e6:.1f} MB, weights only)")
+    return 0
+
+
+def run_convert(args: argparse.Namespace) -> int:
+    from npmo.policies.network import convert_checkpoint, load_checkpoint
+
+    _checkpoint_output(args.output)
+    _need_file(args.checkpoint, "checkpoint")
+    refuse_existing(args.output)
+    try:
+        convert_checkpoint(args.checkpoint, args.output)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    load_checkpoint(args.output)  # what was written reads back
+    print(f"{args.checkpoint} -> {args.output} ({os.path.getsize(args.output) / 1e6:.1f} MB, safetensors)")
     return 0
