@@ -25,8 +25,13 @@ end, empty when illegal), ``reward_total``, ``path_length`` (cells travelled in 
 ``stuck``, ``object``, ``primitive``, ``problem_index`` (index in the list, or -1 for generated or
 given problems).
 
-Nothing is registered with gymnasium at import; build environments with :class:`RearrangementEnv`
-or :func:`make_env`.
+Registered with gymnasium as ``npmo/Rearrangement-v0`` when npmo is imported (:data:`ENV_ID`,
+:func:`make_registered`): ``gymnasium.make("npmo/Rearrangement-v0", objects=10)`` gives an env
+over freshly generated instances of that many objects with the compact uint8 observation (205 KB
+a step at 25 slots, a quarter of float32's), ``max_episode_steps`` of :data:`MAX_EPISODE_STEPS`
+calls (illegal tries included). Render modes: ``ansi`` (the text grid) and ``rgb_array`` (the
+layout image of :mod:`npmo.policies.layout_image`). Or build one directly with
+:class:`RearrangementEnv` or :func:`make_env`.
 """
 
 from __future__ import annotations
@@ -37,6 +42,8 @@ from typing import Any, SupportsInt
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+
+from npmo import GYM_ENV_ID, GYM_MAX_EPISODE_STEPS
 
 from .grid_world import NUM_PRIMITIVES, EpisodeOver, GridState, GridWorld, decode_action
 from .observation import MAX_OBJECTS, MaskEncoder, TooManyObjectsError, action_mask_flat, num_channels
@@ -60,7 +67,7 @@ class RearrangementEnv(gym.Env):
     cycle, so a seeded reset is reproducible.
     """
 
-    metadata = {"render_modes": ["ansi"], "render_fps": 4}
+    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
     action_space: spaces.Discrete  # Discrete(5 * slots), set in __init__
 
     def __init__(
@@ -214,11 +221,22 @@ class RearrangementEnv(gym.Env):
         """Legal actions now, bool ``(5 * slots,)``, object-major (all False once the episode ended)."""
         return self._mask.copy()
 
-    def render(self) -> str | None:
+    def render(self) -> str | np.ndarray | None:
         if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; construct the env with render_mode='ansi'")
+            gym.logger.warn("render() called without a render_mode; construct the env with render_mode='ansi' "
+                            "or 'rgb_array'")
             return None
+        if self.render_mode == "rgb_array":
+            return self.render_image()
         return self.render_text()
+
+    def render_image(self, scale: int = 8) -> np.ndarray:
+        """The layout as an RGB image (see :func:`npmo.policies.layout_image.layout_image`)."""
+        from .layout_image import layout_image
+
+        if self.state is None or self.world is None:
+            raise RuntimeError("call reset() before render()")
+        return layout_image(self.world, self.state, scale=scale, show_targets=self.render_targets)
 
     def render_text(self) -> str:
         """The grid as text (see :func:`npmo.policies.text_view.grid_text`)."""
@@ -250,7 +268,22 @@ def make_env(problems: ProblemSource, **kwargs) -> RearrangementEnv:
     """A :class:`RearrangementEnv` over ``problems`` (list, single problem or ``rng -> Problem``).
 
     Keyword arguments are those of :class:`RearrangementEnv` (``slots``, ``sample``, ``grid_size``,
-    ``t_max``, ``obs_dtype``, ``channels_last``, ``render_mode``, ``render_targets``). Registers
-    nothing with gymnasium; to use ``gymnasium.make``, register ``RearrangementEnv`` yourself.
+    ``t_max``, ``obs_dtype``, ``channels_last``, ``render_mode``, ``render_targets``). For
+    ``gymnasium.make`` see :func:`make_registered`.
     """
     return RearrangementEnv(problems, **kwargs)
+
+
+ENV_ID = GYM_ENV_ID  # registered when npmo is imported (npmo/__init__.py)
+MAX_EPISODE_STEPS = GYM_MAX_EPISODE_STEPS  # step() calls, illegal tries (which change nothing) included
+
+
+def make_registered(objects: int = 10, obs_dtype=np.uint8, **kwargs) -> RearrangementEnv:
+    """The env behind ``gymnasium.make(ENV_ID)``: generated instances of ``objects`` objects, one
+    new instance per reset (seeded by ``reset(seed=...)``), the compact uint8 observation."""
+    from .generator import generate_problem
+
+    if not isinstance(objects, int) or isinstance(objects, bool) or not 1 <= objects <= MAX_OBJECTS:
+        raise ValueError(f"objects must be an integer 1..{MAX_OBJECTS}, got {objects!r}")
+    return RearrangementEnv(lambda rng: generate_problem(objects, rng), obs_dtype=obs_dtype, **kwargs)
+

@@ -138,11 +138,14 @@ def test_check_env_passes(problems):
         assert not relevant, [str(w.message) for w in relevant]
 
 
-def test_spaces_and_no_registration(problems):
+def test_spaces_and_one_registration(problems):
+    import npmo  # noqa: F401 (registers the env)
+
     env = make_env(problems, slots=10)
     assert env.observation_space.shape == (21, 64, 64)
     assert env.action_space.n == 50
-    assert not any("npmo" in k.lower() or "rearrangement" in k.lower() for k in gymnasium.registry)
+    assert [k for k in gymnasium.registry if "npmo" in k.lower() or "rearrangement" in k.lower()] == [
+        "npmo/Rearrangement-v0"]
 
 
 def test_masks_follow_legal_mask(problems):
@@ -256,3 +259,22 @@ def test_render_ansi():
     plain = RearrangementEnv(small_problem(), slots=2, render_mode="ansi", render_targets=False)
     plain.reset()
     assert set(plain.render()) == set("#.AB\n")
+
+
+def test_gymnasium_make_gives_the_registered_env_with_the_compact_observation():
+    import npmo  # noqa: F401 (registers the env)
+
+    env = gymnasium.make("npmo/Rearrangement-v0", objects=5, render_mode="rgb_array")
+    assert env.spec is not None and env.spec.max_episode_steps == 200
+    obs, info = env.reset(seed=3)
+    assert obs.dtype == np.uint8 and obs.shape == (51, 64, 64) and obs.nbytes == 51 * 64 * 64
+    image = env.render()
+    assert image.shape == (512, 512, 3) and image.dtype == np.uint8 and len(np.unique(image.reshape(-1, 3), axis=0)) > 5
+    again, _ = env.reset(seed=3)
+    assert np.array_equal(obs, again)  # a seeded reset draws the same instance
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no warning either
+        check_env(env.unwrapped, skip_render_check=False)
+    env.close()
+    with pytest.raises(ValueError, match="objects must be"):
+        gymnasium.make("npmo/Rearrangement-v0", objects=40)

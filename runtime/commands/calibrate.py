@@ -142,7 +142,7 @@ def run_handeye_command(args: argparse.Namespace) -> int:
         raise UsageError(f"{config.path}: backend: mujoco calibrates in simulation; --workcell and --color-recording "
                          "are for backend: workcell")
     output = args.output or default_output_path(config.output_dir)
-    refuse_existing(output, "calibration file")
+    refuse_existing(output, "calibration file", make_folders=True)  # write_calibration makes the folder
     refuse_existing(args.images, "image folder")
     try:
         if config.backend == "mujoco":
