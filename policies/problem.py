@@ -170,6 +170,10 @@ class Problem:
                 raise ProblemError(f"expert action {k}: ({o}, {p}) names no object or primitive")
 
     # -- convenience ------------------------------------------------------------------------
+    def named_colors(self) -> tuple[tuple[str, Rgb], ...]:
+        """Each object's name and colour (sRGB), as recordings and views label it."""
+        return tuple((name, color) for name, color in zip(self.names, object_colors(self.colors, self.num_objects)))
+
     @property
     def num_objects(self) -> int:
         return len(self.shapes)

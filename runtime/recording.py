@@ -39,6 +39,7 @@ import os
 import re
 import time
 import uuid
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -50,6 +51,8 @@ N_JOINTS = 6
 FAULT_STATE = "FAULT"
 _STAGE_NAME = re.compile(r"^[A-Za-z0-9_\-]+$")
 _LAYOUTS = ("target", "perceived", "predicted")
+MAX_LAYOUT_OBJECTS = 25  # classes named without a scene's names (a recorder given none): the paper's N
+Rgb = tuple[int, int, int]
 
 # Layout colours: free white, walls grey, object k a stable colour of its own.
 FREE_RGB = (255, 255, 255)
@@ -73,13 +76,30 @@ def object_colour(k: int) -> tuple[int, int, int]:
     return int(r * 255), int(g * 255), int(b * 255)
 
 
-def layout_rgb(layout: np.ndarray) -> np.ndarray:
-    """(M, M) layout codes (0 free, 1 wall, k + 2 object k) to an (M, M, 3) uint8 image."""
+def layout_codes(layout: np.ndarray) -> np.ndarray:
+    """(M, M) layout codes (0 free, 1 wall, k + 2 object k), checked, as uint16 class ids."""
     grid = np.asarray(layout)
     if grid.ndim != 2 or grid.shape[0] != grid.shape[1] or not np.issubdtype(grid.dtype, np.integer):
         raise ValueError(f"a layout must be an (M, M) integer grid, got {grid.dtype} {grid.shape}")
-    if grid.size and grid.min() < 0:
-        raise ValueError("layout codes must be >= 0 (0 free, 1 wall, k + 2 object k)")
+    if grid.size and (grid.min() < 0 or grid.max() > 0xFFFF):
+        raise ValueError("layout codes must be 0..65535 (0 free, 1 wall, k + 2 object k)")
+    return grid.astype(np.uint16)
+
+
+def layout_annotations(objects: Sequence[tuple[str, Rgb]]) -> rr.AnnotationContext:
+    """The layouts' classes: free, wall, and each object by its name and colour (the scene's own
+    where given, else :func:`object_colour`; objects past ``objects`` as "object k")."""
+    classes = [rr.AnnotationInfo(id=0, label="free", color=FREE_RGB), rr.AnnotationInfo(id=1, label="wall", color=WALL_RGB)]
+    named = list(objects)
+    for k in range(max(len(named), MAX_LAYOUT_OBJECTS)):
+        name, colour = named[k] if k < len(named) else (f"object {k}", object_colour(k))
+        classes.append(rr.AnnotationInfo(id=k + 2, label=str(name), color=tuple(int(c) for c in colour)))
+    return rr.AnnotationContext(classes)
+
+
+def layout_rgb(layout: np.ndarray) -> np.ndarray:
+    """(M, M) layout codes (0 free, 1 wall, k + 2 object k) to an (M, M, 3) uint8 image."""
+    grid = layout_codes(layout)
     top = int(grid.max()) if grid.size else 1
     lut = np.array([FREE_RGB, WALL_RGB] + [object_colour(k) for k in range(max(top - 1, 0))], dtype=np.uint8)
     return lut[grid]
@@ -143,7 +163,7 @@ class SessionRecorder:
     """
 
     def __init__(self, path: str | os.PathLike, *, session_info: dict, T_base_grid: np.ndarray, cell_size: float,
-                 grid_size: int, application_id: str = "npmo"):
+                 grid_size: int, application_id: str = "npmo", objects: Sequence[tuple[str, Rgb]] = ()):
         t0 = time.perf_counter()
         self.seconds_spent = 0.0
         self.path = Path(path)
@@ -177,6 +197,7 @@ class SessionRecorder:
         info.setdefault("grid_size", int(grid_size))
         rec.log("session/info", rr.TextDocument(_markdown("Session", info), media_type=rr.MediaType.MARKDOWN),
                 _values(info), static=True)
+        rec.log("layout", layout_annotations(objects), static=True)  # the layouts' class ids: names and colours
         self._rec.flush()
         self.seconds_spent += time.perf_counter() - t0
 
@@ -240,12 +261,15 @@ class SessionRecorder:
     @_timed
     def layouts(self, *, target: np.ndarray, perceived: np.ndarray | None = None,
                 predicted: np.ndarray | None = None) -> None:
-        """The layouts as RGB images at ``layout/<name>`` (row index = grid x, column = grid y)."""
+        """The layouts as segmentation images at ``layout/<name>`` (row index = grid x, column =
+        grid y; class 0 free, 1 wall, k + 2 object k, named and coloured by the session's
+        annotation context, so the viewer names the object under the cursor)."""
         self._check_open()
-        images = {name: layout_rgb(grid) for name, grid in zip(_LAYOUTS, (target, perceived, predicted)) if grid is not None}
+        images = {name: layout_codes(grid) for name, grid in zip(_LAYOUTS, (target, perceived, predicted))
+                  if grid is not None}
         self._stamp()
-        for name, image in images.items():
-            self._rec.log(f"layout/{name}", rr.Image(image))
+        for name, codes in images.items():
+            self._rec.log(f"layout/{name}", rr.SegmentationImage(codes))
 
     @_timed
     def action(self, *, obj: int, name: str, primitive: str, grid_path: np.ndarray, path_base: np.ndarray) -> None:

@@ -269,3 +269,19 @@ def test_the_session_recorder_and_the_null_recorder_have_the_cycles_recorder_met
         for name in methods:
             assert inspect.signature(getattr(cls, name)) == inspect.signature(getattr(Recorder, name)), (cls, name)
     assert isinstance(NullRecorder(), Recorder)
+
+
+def test_layouts_are_segmentation_images_whose_classes_name_each_object(tmp_path):
+    path = tmp_path / "seg.rrd"
+    objects = [("red box", (200, 30, 30)), ("bar", (30, 30, 200))]
+    with SessionRecorder(path, session_info=INFO, T_base_grid=T_BASE_GRID, cell_size=CELL, grid_size=M,
+                         objects=objects) as rec:
+        rec.start_cycle(1)
+        rec.layouts(target=_layout((4, 4), (6, 2)))
+    from rerun.chunk import RrdReader
+
+    chunks = [c for c in RrdReader(str(path)).stream().filter(content=["/layout/**", "/layout"])]
+    kinds = " ".join(str(c.to_record_batch().schema) for c in chunks)
+    assert "SegmentationImage" in kinds and "AnnotationContext" in kinds, kinds
+    context = " ".join(str(c.to_record_batch().to_pydict()) for c in chunks if c.entity_path == "/layout")
+    assert "red box" in context and "bar" in context and "wall" in context, context[:500]

@@ -188,7 +188,7 @@ def _run_confirmed(args, config, cell, problem, target_path, record) -> int:
                 "calibration": cell.calibration.path, "settings": config.to_dict()}
         ws = cell.workspace
         recorder = SessionRecorder(record, session_info=info, T_base_grid=ws.T_base_grid, cell_size=ws.cell_size,
-                                   grid_size=ws.grid_size)
+                                   grid_size=ws.grid_size, objects=problem.named_colors())
     sessions = []
     try:
         for attempt in range(MAX_RESUMES + 1):
