@@ -51,6 +51,10 @@ N_JOINTS = 6
 FAULT_STATE = "FAULT"
 _STAGE_NAME = re.compile(r"^[A-Za-z0-9_\-]+$")
 _LAYOUTS = ("target", "perceived", "predicted")
+DEFAULT_BOX_HEIGHT_M = 0.01  # the layouts' boxes in the 3-D view where the session does not say its parts' height
+# perceived: what the camera saw, solid; target and predicted: outlines around it
+_BOX_FILL = {"perceived": rr.components.FillMode.Solid, "target": rr.components.FillMode.MajorWireframe,
+             "predicted": rr.components.FillMode.DenseWireframe}
 MAX_LAYOUT_OBJECTS = 25  # classes named without a scene's names (a recorder given none): the paper's N
 Rgb = tuple[int, int, int]
 
@@ -163,7 +167,8 @@ class SessionRecorder:
     """
 
     def __init__(self, path: str | os.PathLike, *, session_info: dict, T_base_grid: np.ndarray, cell_size: float,
-                 grid_size: int, application_id: str = "npmo", objects: Sequence[tuple[str, Rgb]] = ()):
+                 grid_size: int, application_id: str = "npmo", objects: Sequence[tuple[str, Rgb]] = (),
+                 object_height_m: float = DEFAULT_BOX_HEIGHT_M):
         t0 = time.perf_counter()
         self.seconds_spent = 0.0
         self.path = Path(path)
@@ -197,7 +202,11 @@ class SessionRecorder:
         info.setdefault("grid_size", int(grid_size))
         rec.log("session/info", rr.TextDocument(_markdown("Session", info), media_type=rr.MediaType.MARKDOWN),
                 _values(info), static=True)
-        rec.log("layout", layout_annotations(objects), static=True)  # the layouts' class ids: names and colours
+        annotations = layout_annotations(objects)  # the layouts' class ids: names and colours
+        rec.log("layout", annotations, static=True)
+        # the same layouts as boxes on the table: a frame whose axes are the grid's, in metres
+        rec.log("world/grid_frame", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]), annotations, static=True)
+        self._cell_size, self._box_height = float(cell_size), float(object_height_m)
         self._rec.flush()
         self.seconds_spent += time.perf_counter() - t0
 
@@ -270,6 +279,15 @@ class SessionRecorder:
         self._stamp()
         for name, codes in images.items():
             self._rec.log(f"layout/{name}", rr.SegmentationImage(codes))
+            self._rec.log(f"world/grid_frame/{name}", self._layout_boxes(codes, _BOX_FILL[name]))
+
+    def _layout_boxes(self, codes: np.ndarray, fill: rr.components.FillMode) -> rr.Boxes3D:
+        """A layout's object cells as boxes of the object's height, classed (named, coloured) by object."""
+        xs, ys = np.nonzero(codes >= 2)
+        c, h = self._cell_size, self._box_height
+        centres = np.column_stack([(xs + 0.5) * c, (ys + 0.5) * c, np.full(len(xs), h / 2)])
+        return rr.Boxes3D(centers=centres, half_sizes=np.tile([c / 2, c / 2, h / 2], (len(xs), 1)),
+                          class_ids=codes[xs, ys], fill_mode=fill)
 
     @_timed
     def action(self, *, obj: int, name: str, primitive: str, grid_path: np.ndarray, path_base: np.ndarray) -> None:

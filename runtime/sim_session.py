@@ -169,7 +169,7 @@ def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None 
                 "config": config.source, **(session_info or {}), "settings": config.to_dict()}
         recorder = SessionRecorder(record, session_info=info, T_base_grid=cell.workspace.T_base_grid,
                                    cell_size=cell.workspace.cell_size, grid_size=cell.workspace.grid_size,
-                                   objects=problem.named_colors())
+                                   objects=problem.named_colors(), object_height_m=cell.config.object_height)
     sim = config.sim_section()
     arm = SimArm(cell, limits=config.safety, config=SimArmConfig(realtime=sim.realtime))
     noise = DepthNoise(enabled=sim.depth_noise)

@@ -283,5 +283,7 @@ def test_layouts_are_segmentation_images_whose_classes_name_each_object(tmp_path
     chunks = [c for c in RrdReader(str(path)).stream().filter(content=["/layout/**", "/layout"])]
     kinds = " ".join(str(c.to_record_batch().schema) for c in chunks)
     assert "SegmentationImage" in kinds and "AnnotationContext" in kinds, kinds
+    boxes = [c for c in RrdReader(str(path)).stream().filter(content=["/world/grid_frame/**"])]
+    assert any("Boxes3D" in str(c.to_record_batch().schema) for c in boxes)
     context = " ".join(str(c.to_record_batch().to_pydict()) for c in chunks if c.entity_path == "/layout")
     assert "red box" in context and "bar" in context and "wall" in context, context[:500]

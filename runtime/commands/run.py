@@ -188,7 +188,8 @@ def _run_confirmed(args, config, cell, problem, target_path, record) -> int:
                 "calibration": cell.calibration.path, "settings": config.to_dict()}
         ws = cell.workspace
         recorder = SessionRecorder(record, session_info=info, T_base_grid=ws.T_base_grid, cell_size=ws.cell_size,
-                                   grid_size=ws.grid_size, objects=problem.named_colors())
+                                   grid_size=ws.grid_size, objects=problem.named_colors(),
+                                   object_height_m=config.scene.object_height_m)
     sessions = []
     try:
         for attempt in range(MAX_RESUMES + 1):
