@@ -51,6 +51,7 @@ N_JOINTS = 6
 FAULT_STATE = "FAULT"
 _STAGE_NAME = re.compile(r"^[A-Za-z0-9_\-]+$")
 _LAYOUTS = ("target", "perceived", "predicted")
+TABLE_POINT_RGB = (120, 120, 120)
 DEFAULT_BOX_HEIGHT_M = 0.01  # the layouts' boxes in the 3-D view where the session does not say its parts' height
 # perceived: what the camera saw, solid; target and predicted: outlines around it
 _BOX_FILL = {"perceived": rr.components.FillMode.Solid, "target": rr.components.FillMode.MajorWireframe,
@@ -115,7 +116,10 @@ def blueprint() -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial3DView(origin="world", name="workcell (base frame)"),
+                # the depth image has its own view: in 3-D its false-colour cloud would hide the objects,
+                # which the height-coloured points and the layouts' boxes show
+                rrb.Spatial3DView(origin="world", contents=["+ $origin/**", "- $origin/camera/depth"],
+                                  name="workcell (base frame)"),
                 rrb.Horizontal(
                     rrb.TimeSeriesView(origin="timings", name="stage times (s)"),
                     rrb.TimeSeriesView(origin="joints", name="joints (rad, arm_time)"),
@@ -128,7 +132,8 @@ def blueprint() -> rrb.Blueprint:
                     rrb.Spatial2DView(origin="world/camera/depth", contents=["$origin"], name="depth"),
                     rrb.Spatial2DView(origin="world/camera/depth", contents=["$origin/color"], name="colour"),
                 ),
-                rrb.TextLogView(origin="/", contents=["cycle/transitions", "action"], name="transitions and actions"),
+                rrb.TextLogView(origin="/", contents=["cycle/transitions", "action", "session/error"],
+                                name="transitions, actions, errors"),
                 rrb.Tabs(
                     rrb.TextDocumentView(origin="session/info", name="session"),
                     rrb.TextDocumentView(origin="session/summary", name="summary"),
@@ -206,7 +211,7 @@ class SessionRecorder:
         rec.log("layout", annotations, static=True)
         # the same layouts as boxes on the table: a frame whose axes are the grid's, in metres
         rec.log("world/grid_frame", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]), annotations, static=True)
-        self._cell_size, self._box_height = float(cell_size), float(object_height_m)
+        self._cell_size, self._box_height, self._T_base_grid = float(cell_size), float(object_height_m), T
         self._rec.flush()
         self.seconds_spent += time.perf_counter() - t0
 
@@ -265,7 +270,8 @@ class SessionRecorder:
         if image is not None:  # in the depth's image plane (the same pinhole: colour aligned to depth)
             rec.log("world/camera/depth/color", rr.Image(image, color_model="RGB"))
         points = depth_points(depth, fx, fy, cx, cy, T)
-        rec.log("world/points", rr.Points3D(points, colors=_height_colours(points[:, 2]), radii=0.0015))
+        above_table = (points - self._T_base_grid[:3, 3]) @ self._T_base_grid[:3, 2]
+        rec.log("world/points", rr.Points3D(points, colors=_height_colours(above_table), radii=0.0015))
 
     @_timed
     def layouts(self, *, target: np.ndarray, perceived: np.ndarray | None = None,
@@ -402,14 +408,19 @@ def depth_points(depth_m: np.ndarray, fx: float, fy: float, cx: float, cy: float
     return (np.column_stack([x, y, z]) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
 
 
-def _height_colours(z: np.ndarray) -> np.ndarray:
-    """Blue (low) to yellow (high) over the frame's own height range."""
-    if len(z) == 0:
-        return np.zeros((0, 3), dtype=np.uint8)
-    lo, hi = float(z.min()), float(z.max())
-    s = (z - lo) / (hi - lo) if hi > lo else np.zeros_like(z)
-    low, high = np.array([40, 60, 200], dtype=np.float32), np.array([250, 220, 40], dtype=np.float32)
-    return (low + s[:, None] * (high - low)).astype(np.uint8)
+TABLE_BAND_M = 0.003  # points this close to the table plane are the table (the depth noise is about 1 mm)
+TALLEST_M = 0.06  # the top of the height ramp: above the walls (5 cm) of the workcell
+
+
+def _height_colours(height: np.ndarray) -> np.ndarray:
+    """Points by height above the table: the table grey, everything on it from teal (low) to yellow
+    (``TALLEST_M`` and up), so that objects stand out of the table rather than in its noise."""
+    h = np.asarray(height, dtype=np.float32)
+    s = np.clip((h - TABLE_BAND_M) / (TALLEST_M - TABLE_BAND_M), 0.0, 1.0)[:, None]
+    low, high = np.array([20, 170, 170], dtype=np.float32), np.array([250, 220, 40], dtype=np.float32)
+    out = (low + s * (high - low)).astype(np.uint8)
+    out[np.abs(h) < TABLE_BAND_M] = TABLE_POINT_RGB
+    return out
 
 
 def _pose(T: np.ndarray, name: str) -> np.ndarray:
