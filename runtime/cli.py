@@ -16,6 +16,7 @@ import sys
 from typing import NoReturn
 
 import npmo
+from npmo import logs
 from npmo.drivers.errors import DriverError
 from npmo.policies.problem import ProblemError
 from npmo.runtime.commands._common import UsageError
@@ -65,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Non-prehensile multi-object rearrangement: plan, benchmark and run pushes.",
     )
     parser.add_argument("--version", action="version", version=f"npmo {npmo.__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="npmo's log on stderr: -v info (cycle transitions, sessions), -vv debug")
+    parser.add_argument("--log-level", choices=logs.LEVELS, help="npmo's log level on stderr (default warning)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMAND_MODULES:
@@ -75,6 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    logs.configure(logs.level_of(args.verbose, args.log_level))
     try:
         return int(args.func(args) or 0)
     except USER_ERRORS as exc:

@@ -52,6 +52,8 @@ FAULT_STATE = "FAULT"
 _STAGE_NAME = re.compile(r"^[A-Za-z0-9_\-]+$")
 _LAYOUTS = ("target", "perceived", "predicted")
 TABLE_POINT_RGB = (120, 120, 120)
+_TEXT_LOG_LEVEL = {"DEBUG": rr.TextLogLevel.DEBUG, "INFO": rr.TextLogLevel.INFO, "WARNING": rr.TextLogLevel.WARN,
+                   "ERROR": rr.TextLogLevel.ERROR, "CRITICAL": rr.TextLogLevel.CRITICAL}
 DEFAULT_BOX_HEIGHT_M = 0.01  # the layouts' boxes in the 3-D view where the session does not say its parts' height
 # perceived: what the camera saw, solid; target and predicted: outlines around it
 _BOX_FILL = {"perceived": rr.components.FillMode.Solid, "target": rr.components.FillMode.MajorWireframe,
@@ -383,6 +385,13 @@ class SessionRecorder:
         if self._cycle is not None:
             self._rec.set_time("cycle", sequence=self._cycle)
         self._rec.set_time("wall_time", timestamp=self._wall)
+
+    def log_text(self, level: str, logger: str, text: str) -> None:
+        """A record of npmo's log (``npmo.logs``) at ``log`` (no-op once closed)."""
+        if self._closed:
+            return
+        self._stamp()
+        self._rec.log("log", rr.TextLog(f"{logger}: {text}", level=_TEXT_LOG_LEVEL.get(level, rr.TextLogLevel.INFO)))
 
     def _log_error(self, text: str) -> None:
         self._stamp()

@@ -13,6 +13,7 @@ shapes may trade places, since nobody can tell them apart.
 
 from __future__ import annotations
 
+import logging
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -24,6 +25,7 @@ from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose, pose_
 from npmo.calibration.tool import ToolSpec
 
 from npmo.drivers.interfaces import Arm, DepthCamera
+from npmo.logs import session_logging
 from npmo.policies.footprint import footprint_cells
 from npmo.policies.problem import Problem
 from npmo.sim_backend.depth_noise import DepthNoise
@@ -38,6 +40,8 @@ from .cycle import RearrangementCycle, SessionResult
 from .fault_injection import Fault, FaultyArm, FaultyCamera, FaultyPlanner
 from .path_check import PathChecker
 from .target_check import TargetCheck, Tolerance, target_error
+
+log = logging.getLogger("npmo.sim_session")
 
 
 @dataclass
@@ -192,7 +196,11 @@ def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None 
     build_s = time.perf_counter() - t0
     sim_t0 = cell.time
     try:
-        session = RearrangementCycle(parts, config, status=status).run()
+        with session_logging(record, recorder):
+            log.info("sim session: %d objects, planner %s, config %s, recording %s", problem.num_objects,
+                     config.planner.name, config.source, record)
+            session = RearrangementCycle(parts, config, status=status).run()
+            log.info("sim session ended %s after %d pushes: %s", session.outcome.value, session.pushes, session.reason)
     finally:
         arm.close()
         camera.close()

@@ -23,6 +23,7 @@ import os
 import sys
 from collections.abc import Sequence
 
+from npmo.logs import session_logging
 from npmo.policies.warm_up import compile_kernels, notify_stderr
 
 from ._common import UsageError, add_set_option, load_runtime_config, refuse_existing, write_json
@@ -192,16 +193,18 @@ def _run_confirmed(args, config, cell, problem, target_path, record) -> int:
                                    object_height_m=config.scene.object_height_m)
     sessions = []
     try:
-        for attempt in range(MAX_RESUMES + 1):
-            cycle = RearrangementCycle(cycle_parts(problem, cell, recorder, seed=attempt), config,
-                                       status=lambda line: print(line, flush=True), recover_arm_faults=False)
-            with KeyboardControl(on_pause=cycle.request_pause, on_resume=cycle.resume, on_abort=cycle.request_abort,
-                                 input_stream=sys.stdin, output_stream=sys.stdout):
-                result = cycle.run()
-            sessions.append(result)
-            print(f"npmo run: {result.outcome.value}: {result.reason}", flush=True)
-            if result.outcome is not Outcome.FAULT or attempt == MAX_RESUMES or not _resume_after_fault(cell, result.reason):
-                break
+        with session_logging(record, recorder):  # FILE.rrd.log beside the recording, and the records in it
+            for attempt in range(MAX_RESUMES + 1):
+                cycle = RearrangementCycle(cycle_parts(problem, cell, recorder, seed=attempt), config,
+                                           status=lambda line: print(line, flush=True), recover_arm_faults=False)
+                with KeyboardControl(on_pause=cycle.request_pause, on_resume=cycle.resume,
+                                     on_abort=cycle.request_abort, input_stream=sys.stdin, output_stream=sys.stdout):
+                    result = cycle.run()
+                sessions.append(result)
+                print(f"npmo run: {result.outcome.value}: {result.reason}", flush=True)
+                if result.outcome is not Outcome.FAULT or attempt == MAX_RESUMES \
+                        or not _resume_after_fault(cell, result.reason):
+                    break
     finally:
         if recorder is not None:
             recorder.close()
