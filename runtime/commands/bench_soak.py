@@ -13,7 +13,7 @@ def register(what) -> None:
     p = what.add_parser("soak", help="many dry runs in one process: resident memory, file descriptors, threads, recordings",
                         description="Runs simulated sessions of small generated scenes one after another in this "
                                     "process, each recorded and checked with rerun rrd verify, and reads the process's "
-                                    "resident memory, open file descriptors and threads after each. Goal: under 5 %% "
+                                    "resident memory, open file descriptors and threads after each. Goal: under 5 % "
                                     "memory growth from session 10 to the last, no descriptor or thread left behind.")
     p.add_argument("--sessions", type=positive_int, default=100, help="sessions (default 100)")
     p.add_argument("--objects", type=positive_int, default=3, help="objects per scene (default 3)")
