@@ -107,7 +107,7 @@ def _register_export(what) -> None:
 
 def _need_file(path: str | None, what: str) -> None:
     if path and not os.path.isfile(path):
-        raise UsageError(f"{what} {path} does not exist")
+        raise UsageError(f"{what} {path} " + ("is not a regular file" if os.path.exists(path) else "does not exist"))
 
 
 def _load_checked(path: str):
