@@ -33,6 +33,10 @@ MAX_REFUSED = 8  # pushes refused (sweep, reach) before the planner is no longer
 # scraped a wall was offered the same jamming push six times, other pushes going well in between.
 PLANNER_TRIES = 2  # a planner that raises is asked again once (a transient: a plan ahead's thread, memory)
 REPEATED_FAILURES = 2
+# A layout planned from this many times is not pushed into again: the grid world only charges a
+# repeat (REWARD_REPEAT), and the planner, asked afresh each cycle, pushed one object back and forth
+# (down 4 cells, back home by A*) 24 times until the 50-push limit (10 objects, seed 19).
+MAX_LAYOUT_VISITS = 2
 # (obj, grid path, its body's continuous pose or None) -> the arm's press-slip for it, and why the
 # path check refuses it (None: it passes)
 ArmPath = Callable[[int, np.ndarray, ContinuousPose | None], tuple[PushPath, str | None]]
@@ -68,6 +72,7 @@ class PushChooser:
         self.world, self.log, self.sweep, self.arm_path = world, log, sweep, arm_path
         self.refusals: list[str] = []  # why pushes were refused for their sweep, over the session
         self._seen: set[bytes] = set()  # layouts planned from (the planner's repetition check)
+        self._visits: dict[bytes, int] = {}  # how often each layout was planned from (MAX_LAYOUT_VISITS)
         self._arrived = np.zeros(world.n, dtype=bool)  # objects that have been at their target
         # Pushes that did not take their object where planned, in the present streak of mismatches
         # (a body jammed on a wall corner, or caught by a neighbour): the planner, which knows only
@@ -118,7 +123,9 @@ class PushChooser:
         perception gave them); a push no path of which sweeps clear is refused and the planner asked
         for its next-best (the refused actions masked out of its choice)."""
         state = self._planning_state(layout, pushes, self._arrived, frozenset(self._failed))
-        self._seen.add(state.layout_key())
+        key = state.layout_key()
+        self._seen.add(key)
+        self._visits[key] = self._visits.get(key, 0) + 1
         names = self.world.problem.names
         refused: list[str] = []
         out_of_reach = False  # the arm's path check refused one of the pushes offered
@@ -168,6 +175,20 @@ class PushChooser:
                 self.log.status(f"the planner raised ({problems[-1]}); asking again")
         return NoPush(f"the planner raised {len(problems)} times: {problems[-1]}")
 
+    def _returns(self, state: GridState) -> frozenset[tuple[int, int]]:
+        """The legal pushes from ``state`` into a layout already planned from ``MAX_LAYOUT_VISITS``
+        times (a livelock), unless that is every legal push (then the planner may still choose)."""
+        if not self._visits or max(self._visits.values()) < MAX_LAYOUT_VISITS:
+            return frozenset()  # nothing visited that often: the check costs nothing
+        legal = np.argwhere(self.world.legal_mask(state))
+        back = set()
+        for obj, prim in legal:
+            after = state.copy()
+            if self.world.step(after, int(obj), int(prim)).legal \
+                    and self._visits.get(after.layout_key(), 0) >= MAX_LAYOUT_VISITS:
+                back.add((int(obj), int(prim)))
+        return frozenset(back) if len(back) < len(legal) else frozenset()
+
     def _planning_state(self, layout, pushes: int, arrived: np.ndarray, refused: frozenset) -> GridState:
         """The state the planner is asked from: ``layout``, with the session's history."""
         state = self.world.state_from_poses(layout)
@@ -175,6 +196,7 @@ class PushChooser:
         state.arrived_before[:] = arrived
         state.steps = pushes
         state.refused = state.refused | refused | self._repeated_failures(layout)
+        state.refused = state.refused | self._returns(state)  # after the others: it keeps one legal push
         return state
 
     def plan_ahead(self, chosen: PlannedPush, pushes: int) -> None:

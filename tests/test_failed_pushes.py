@@ -59,3 +59,29 @@ def test_the_planner_is_not_offered_a_push_that_failed_twice_from_where_it_is_as
         chooser.push_as_predicted()
     chosen = chooser.choose([tuple(p) for p in layout], 4)
     assert (chosen.obj, chosen.prim) == (1, ASTAR)
+
+
+def _moved(layout, obj: int, prim: int, world: GridWorld):
+    state = world.state_from_poses([tuple(p) for p in layout])
+    assert world.step(state, obj, prim).legal
+    return [tuple(int(v) for v in p) for p in state.poses]
+
+
+def test_a_layout_planned_from_twice_is_not_pushed_into_again():
+    """The livelock seen in the loop (10 objects, seed 19): one object pushed off its place and
+    back, 24 times; from the second visit on, the push back into that layout is refused."""
+    from npmo.runtime.next_push import MAX_LAYOUT_VISITS
+
+    assert MAX_LAYOUT_VISITS == 2
+    world = GridWorld(THREE)
+    down, up = int(Primitive.DOWN), int(Primitive.UP)
+    b = _moved([tuple(p) for p in THREE.initial], 2, down, world)  # the far square slid to the bottom wall
+    c = _moved(b, 2, up, world)  # ... to the top wall
+    assert _moved(c, 2, down, world) == b  # ... and down again: a 2-cycle b, c, b, c
+    chooser = PushChooser(world, Scripted(world, [(2, up), (2, down)]), Log())
+    chooser.choose(b, 0)
+    chooser.choose(c, 1)
+    assert (2, down) not in _refused_from(chooser, c)  # b was planned from once: going back is allowed
+    chooser.choose(b, 2)
+    assert (2, down) in _refused_from(chooser, c)  # b twice: not again
+    assert (2, up) not in _refused_from(chooser, b)  # c once so far
