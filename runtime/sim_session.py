@@ -44,6 +44,23 @@ from .target_check import TargetCheck, Tolerance, target_error
 log = logging.getLogger("npmo.sim_session")
 
 
+def release_freed_memory() -> None:
+    """Hand the heap a session freed back to the system (glibc's ``malloc_trim``; elsewhere nothing).
+    A recorded session frees most of what rerun's native threads allocated, but into glibc's
+    per-thread arenas, which keep it: a process running session after session (bench soak, a
+    workcell service) grew by its fragments without this."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name) if name else None
+        if libc is not None and hasattr(libc, "malloc_trim"):
+            libc.malloc_trim(0)
+    except OSError:
+        pass
+
+
 @dataclass
 class SimSessionResult:
     session: SessionResult
@@ -206,6 +223,7 @@ def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None 
         camera.close()
         if recorder is not None:
             recorder.close()
+        release_freed_memory()
     cell.settle(0.2)
     ok, off = ground_truth_at_target(cell, problem)
     truth = cell.ground_truth().objects
