@@ -37,9 +37,28 @@ def _git(*args: str) -> str | None:
     return done.stdout.strip() if done.returncode == 0 else None
 
 
+_AT_START: dict | None = None  # the checkout when the command began (``capture_start``)
+
+
+def _checkout() -> dict:
+    commit = _git("rev-parse", "HEAD")
+    status = _git("status", "--porcelain", "--untracked-files=no") if commit else None
+    return {"commit": commit, "dirty": bool(status) if status is not None else None,
+            "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
+def capture_start() -> None:
+    """Note the checkout now, when a command begins: a long benchmark's result belongs to the code
+    it started with, not to what the checkout holds when it ends (the command line calls this)."""
+    global _AT_START
+    _AT_START = _checkout()
+
+
 def provenance() -> dict:
     """Where and with what a result was measured. ``commit`` is None outside a git checkout (an
-    installed wheel); ``dirty`` says whether the checkout had changes the commit does not hold."""
+    installed wheel); ``dirty`` says whether the checkout had changes the commit does not hold;
+    both as the command began where it noted that (``capture_start``), with the checkout at the
+    time of writing beside them when it changed meanwhile."""
     import npmo
 
     versions: dict[str, str | None] = {}
@@ -48,12 +67,15 @@ def provenance() -> dict:
             versions[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             versions[name] = None
-    commit = _git("rev-parse", "HEAD")
-    status = _git("status", "--porcelain", "--untracked-files=no") if commit else None
+    now = _checkout()
+    start = _AT_START or now
+    changed = {"checkout_at_write": now} if (now["commit"], now["dirty"]) != (start["commit"], start["dirty"]) else {}
     return {
         "npmo": npmo.__version__,
-        "commit": commit,
-        "dirty": bool(status) if status is not None else None,
+        "commit": start["commit"],
+        "dirty": start["dirty"],
+        "started_utc": start["utc"],
+        **changed,
         "python": platform.python_version(),
         "packages": versions,
         "host": platform.node(),

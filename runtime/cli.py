@@ -16,7 +16,7 @@ import sys
 from typing import NoReturn
 
 import npmo
-from npmo import logs
+from npmo import logs, results
 from npmo.drivers.errors import DriverError
 from npmo.policies.problem import ProblemError
 from npmo.runtime.commands._common import UsageError
@@ -80,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     logs.configure(logs.level_of(args.verbose, args.log_level))
+    if args.command == "bench":  # its results name the code they were measured with
+        results.capture_start()
     try:
         return int(args.func(args) or 0)
     except USER_ERRORS as exc:

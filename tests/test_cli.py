@@ -104,6 +104,20 @@ def test_a_benchmark_json_says_where_and_with_what_it_was_measured(tmp_path, cap
     assert prov["cores"] >= 1 and len(prov["load_average"]) == 3 and prov["host"]
     assert prov["packages"]["numpy"] and prov["packages"]["mujoco"] and prov["python"].startswith("3.")
     assert prov["commit"] is None or len(prov["commit"]) == 40
+    assert prov["started_utc"] <= prov["utc"]
+
+
+def test_provenance_names_the_code_a_run_started_with(monkeypatch):
+    from npmo import results
+
+    checkouts = iter([{"commit": "a" * 40, "dirty": False, "utc": "2026-01-01T00:00:00Z"},
+                      {"commit": "b" * 40, "dirty": True, "utc": "2026-01-01T01:00:00Z"}])
+    monkeypatch.setattr(results, "_checkout", lambda: next(checkouts))
+    monkeypatch.setattr(results, "_AT_START", None)
+    results.capture_start()
+    prov = results.provenance()
+    assert prov["commit"] == "a" * 40 and prov["dirty"] is False
+    assert prov["checkout_at_write"]["commit"] == "b" * 40
 
 
 def test_planner_success_rates_come_with_wilson_intervals():
