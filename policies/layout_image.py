@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from .grid_world import OBJECT_BASE, WALL, GridState, GridWorld
+from .text_view import free_target_cells
 
 FREE_RGB = (232, 232, 228)  # the table
 WALL_RGB = (60, 60, 66)
@@ -22,15 +23,8 @@ def layout_image(world: GridWorld, state: GridState, scale: int = 8, show_target
     cells[...] = FREE_RGB
     cells[grid == WALL] = WALL_RGB
     if show_targets:
-        home = world.at_target(state)
-        for i in range(world.n):
-            if home[i]:
-                continue
-            x, y, r = (int(v) for v in world.targets[i])
-            offs = world.offsets[i, r, : world.counts[i, r]]
-            xs, ys = x + offs[:, 0], y + offs[:, 1]
-            free = grid[xs, ys] == 0
-            cells[xs[free], ys[free]] = (1 - TARGET_MIX) * np.array(FREE_RGB) + TARGET_MIX * colours[i]
+        for i, xs, ys in free_target_cells(world, state):
+            cells[xs, ys] = (1 - TARGET_MIX) * np.array(FREE_RGB) + TARGET_MIX * colours[i]
     objects = grid >= OBJECT_BASE
     cells[objects] = colours[grid[objects] - OBJECT_BASE]
     image = np.repeat(np.repeat(cells.round().astype(np.uint8), scale, axis=0), scale, axis=1)

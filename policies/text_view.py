@@ -10,21 +10,29 @@ OBJECT_SYMBOLS = "ABCDEFGHIJKLMNOPQRSTUVWXY"
 TARGET_SYMBOLS = OBJECT_SYMBOLS.lower()
 
 
+def free_target_cells(world: GridWorld, state: GridState):
+    """Per object not at its target: (object, xs, ys) of its target's cells that are free now (what
+    a view draws as the target; the text grid's lower-case letters, the image's pale cells)."""
+    grid = state.grid
+    home = world.at_target(state)
+    for i in range(world.n):
+        if home[i]:
+            continue
+        x, y, r = (int(v) for v in world.targets[i])
+        offs = world.offsets[i, r, : world.counts[i, r]]
+        xs, ys = x + offs[:, 0], y + offs[:, 1]
+        free = grid[xs, ys] == 0
+        yield i, xs[free], ys[free]
+
+
 def grid_text(world: GridWorld, state: GridState, show_targets: bool = True) -> str:
     """The grid, one text line per row x; object i is the i-th letter (``*`` past 25)."""
     grid = state.grid
     chars = np.full(grid.shape, ".", dtype="<U1")
     chars[grid == WALL] = "#"
     if show_targets:
-        home = world.at_target(state)
-        for i in range(world.n):
-            if home[i]:
-                continue
-            x, y, r = (int(v) for v in world.targets[i])
-            offs = world.offsets[i, r, : world.counts[i, r]]
-            xs, ys = x + offs[:, 0], y + offs[:, 1]
-            free = grid[xs, ys] == 0
-            chars[xs[free], ys[free]] = TARGET_SYMBOLS[i] if i < len(TARGET_SYMBOLS) else "+"
+        for i, xs, ys in free_target_cells(world, state):
+            chars[xs, ys] = TARGET_SYMBOLS[i] if i < len(TARGET_SYMBOLS) else "+"
     for i in range(world.n):
         chars[grid == i + OBJECT_BASE] = OBJECT_SYMBOLS[i] if i < len(OBJECT_SYMBOLS) else "*"
     return "\n".join("".join(row) for row in chars) + "\n"
