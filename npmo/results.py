@@ -54,6 +54,11 @@ def capture_start() -> None:
     _AT_START = _checkout()
 
 
+def start_commit() -> str | None:
+    """The commit the command began with (None outside a git checkout)."""
+    return (_AT_START or _checkout())["commit"]
+
+
 def provenance() -> dict:
     """Where and with what a result was measured. ``commit`` is None outside a git checkout (an
     installed wheel); ``dirty`` says whether the checkout had changes the commit does not hold;

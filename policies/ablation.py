@@ -16,6 +16,9 @@ from typing import Callable
 import numpy as np
 
 from npmo.atomic import save_new_figure
+from npmo.journal import Journal, JournalError, Shard, missing, run_with_journal
+from npmo.parallel import Engine
+from npmo.results import start_commit
 
 from . import benchmark
 from .generator import generate_problems
@@ -54,52 +57,64 @@ def test_sets(sizes: tuple[int, ...], instances: int, seed: int) -> list[tuple[s
     return out
 
 
-def _episode_job(job: tuple) -> tuple[str, int, benchmark.EpisodeRecord]:
-    """One (row, instance) episode; module level so worker processes can run it."""
-    label, k, file, index, problem, budget, episode_seed = job
+def _episode_job(job: tuple) -> benchmark.EpisodeRecord:
+    """One (row, instance) episode; module level so that workers can run it."""
+    label, file, index, problem, budget, episode_seed = job
     name = ROWS[label]
     planner = make_planner(name, budget if name in SEARCH_PLANNERS else Budget())
-    return label, k, benchmark.run_episode(problem, planner, episode_seed, file=file, index=index)
+    return benchmark.run_episode(problem, planner, episode_seed, file=file, index=index)
 
 
-def _init_worker() -> None:
-    import torch
+def identity(rows: list[str], sizes: tuple[int, ...], instances: int, seed: int, budget: Budget, planner_seed: int = 0) -> dict:
+    """Everything that decides the ablation's results (a journal resumes or merges only the same run)."""
+    return {"benchmark": "ablation", "rows": list(rows), "sizes": list(sizes), "instances_per_size": instances,
+            "test_seed": seed, "budget_seconds": budget.seconds, "budget_nodes": budget.nodes,
+            "planner_seed": planner_seed, "commit": start_commit()}
 
-    torch.set_num_threads(1)
+
+def episode_seeds(count: int, planner_seed: int) -> list[int]:
+    """The seed of episode k, the same for every row (those of ``benchmark.run_benchmark``)."""
+    return [benchmark.episode_seed(planner_seed, k) for k in range(count)]
+
+
+def jobs(run: dict) -> list[tuple[str, tuple]]:
+    """(key, job) of every episode of the run ``identity`` describes: key ``row/k``."""
+    budget = Budget(seconds=run["budget_seconds"], nodes=run["budget_nodes"])
+    sets = test_sets(tuple(run["sizes"]), run["instances_per_size"], run["test_seed"])
+    seeds = episode_seeds(len(sets), run["planner_seed"])
+    return [(f"{label}/{k}", (label, f, i, p, budget, seeds[k])) for label in run["rows"] for k, (f, i, p) in enumerate(sets)]
 
 
 def run_ablation(rows: list[str], sizes: tuple[int, ...], instances: int, seed: int, budget: Budget, planner_seed: int = 0,
-                 workers: int = 1, progress: Callable[[str, benchmark.EpisodeRecord], None] | None = None) -> dict:
-    """Every row on the same test sets with the same episode seeds (those of ``run_benchmark``);
-    returns {"rows": {label: {"planner", "summary"}}, "records": {label: [...]}, ...}.
-    ``workers`` > 1 runs episodes in that many processes (each planner on one thread)."""
-    sets = test_sets(sizes, instances, seed)
+                 engine: Engine = Engine(workers=1), journal: Journal | None = None, shard: Shard = Shard(),
+                 progress: Callable[[str, benchmark.EpisodeRecord], None] | None = None) -> dict:
+    """Every row on the same test sets with the same episode seeds, run on ``engine`` (each planner
+    on one thread); finished episodes go to ``journal`` as they arrive (a resumed journal's are not
+    run again). Returns the encoded episodes by key (``assemble`` builds the result from them)."""
+    run = identity(rows, sizes, instances, seed, budget, planner_seed)
     for label in rows:  # fail before any episode if a row's weights are missing
         make_planner(ROWS[label], budget)
-    seeds = [int(np.random.SeedSequence([planner_seed, k]).generate_state(1)[0]) for k in range(len(sets))]
-    jobs = [(label, k, f, i, p, budget, seeds[k]) for label in rows for k, (f, i, p) in enumerate(sets)]
-    done: dict[str, dict[int, benchmark.EpisodeRecord]] = {label: {} for label in rows}
+    return run_with_journal(_episode_job, jobs(run), engine, journal, shard, encode=asdict,
+                            progress=lambda key, record: progress(key.split("/")[0], record) if progress else None)
 
-    def collect(results) -> None:
-        for label, k, record in results:
-            done[label][k] = record
-            if progress is not None:
-                progress(label, record)
 
-    if workers <= 1:
-        collect(map(_episode_job, jobs))
-    else:
-        import multiprocessing as mp
-
-        with mp.get_context("spawn").Pool(workers, initializer=_init_worker) as pool:
-            collect(pool.imap_unordered(_episode_job, jobs, chunksize=1))
-    out: dict = {"sizes": list(sizes), "instances_per_size": instances, "test_seed": seed,
-                 "budget_seconds": budget.seconds, "budget_nodes": budget.nodes, "workers": workers,
-                 "rows": {}, "records": {}}
-    for label in rows:
-        records = [done[label][k] for k in range(len(sets))]
+def assemble(run: dict, done: dict[str, dict]) -> dict:
+    """The ablation's result from every episode of ``run`` (``done``: encoded records by key):
+    {"rows": {label: {"planner", "summary"}}, "records": {label: [...]}, ...}."""
+    keys = [key for key, _ in jobs(run)]
+    absent = missing(keys, done)
+    if absent:
+        raise JournalError(f"{len(absent)} of {len(keys)} episodes have no result (the first: {absent[0]}); "
+                           "run the missing shards or resume them")
+    count = len(keys) // max(1, len(run["rows"]))
+    out: dict = {key: run[key] for key in ("sizes", "instances_per_size", "test_seed", "budget_seconds", "budget_nodes",
+                                           "planner_seed")}
+    out.update({"rows": {}, "records": {}})
+    for label in run["rows"]:
+        encoded = [done[f"{label}/{k}"] for k in range(count)]
+        records = [benchmark.EpisodeRecord(**r) for r in encoded]
         out["rows"][label] = {"planner": ROWS[label], "summary": benchmark.summarize(records)}
-        out["records"][label] = [asdict(r) for r in records]
+        out["records"][label] = encoded
     return out
 
 

@@ -9,6 +9,7 @@ replaying them in the grid world reproduces the episode (``replay_actions``).
 
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Callable, Iterable
@@ -16,11 +17,13 @@ from typing import Callable, Iterable
 import numpy as np
 
 from npmo.atomic import save_new_figure
-from npmo.results import wilson_interval
+from npmo.journal import Journal, JournalError, Shard, missing, run_with_journal
+from npmo.parallel import Engine
+from npmo.results import start_commit, wilson_interval
 
 from .grid_world import GridWorld
 from .lower_bound import lower_bound
-from .planners import Planner
+from .planners import Budget, Planner, make_planner
 from .problem import T_MAX, Problem
 
 # The paper's MCTS+PPO+IL row of Table II (10 random instances per size, 50-step cap).
@@ -129,22 +132,50 @@ def summarize(records: list[EpisodeRecord]) -> dict:
     return out
 
 
-def run_benchmark(
-    instances: list[tuple[str, int, Problem]],
-    make: Callable[[], Planner],
-    seed: int = 0,
-    progress: Callable[[EpisodeRecord], None] | None = None,
-) -> list[EpisodeRecord]:
-    """One episode per (file, index, problem), each with a planner from ``make`` seeded by (seed, k)."""
-    records = []
-    for k, (file, index, problem) in enumerate(instances):
-        planner = make()
-        episode_seed = int(np.random.SeedSequence([seed, k]).generate_state(1)[0])
-        record = run_episode(problem, planner, episode_seed, file=file, index=index)
-        records.append(record)
-        if progress is not None:
-            progress(record)
-    return records
+def episode_seed(seed: int, k: int) -> int:
+    """The planner seed of episode k of a benchmark seeded ``seed`` (every row of the ablation shares it)."""
+    return int(np.random.SeedSequence([seed, k]).generate_state(1)[0])
+
+
+def planner_job(job: tuple) -> EpisodeRecord:
+    """One episode of ``npmo bench planner``; module level so that workers can run it."""
+    name, budget, options, file, index, problem, seed = job
+    return run_episode(problem, make_planner(name, budget, **options), seed, file=file, index=index)
+
+
+def file_digest(path: str) -> str:
+    with open(path, "rb") as handle:
+        return hashlib.sha256(handle.read()).hexdigest()
+
+
+def identity(planner: str, options: dict, budget: Budget, files: list[str], episodes: int, seed: int) -> dict:
+    """Everything that decides a planner benchmark's results, the instance files' contents included."""
+    return {"benchmark": "planner", "planner": planner, "options": options, "budget_seconds": budget.seconds,
+            "budget_nodes": budget.nodes, "files": [{"path": f, "sha256": file_digest(f)} for f in files],
+            "episodes": episodes, "seed": seed, "commit": start_commit()}
+
+
+def run_benchmark(run: dict, instances: list[tuple[str, int, Problem]], engine: Engine = Engine(workers=1),
+                  journal: Journal | None = None, shard: Shard = Shard(),
+                  progress: Callable[[EpisodeRecord], None] | None = None) -> dict[str, dict]:
+    """One episode per (file, index, problem) of ``run`` (``identity``), each seeded by (seed, k),
+    on ``engine``; returns the encoded records by key (``assemble`` builds the result)."""
+    budget = Budget(seconds=run["budget_seconds"], nodes=run["budget_nodes"])
+    jobs = [(str(k), (run["planner"], budget, run["options"], f, i, p, episode_seed(run["seed"], k)))
+            for k, (f, i, p) in enumerate(instances)]
+    return run_with_journal(planner_job, jobs, engine, journal, shard, encode=asdict,
+                            progress=lambda key, record: progress(record) if progress else None)
+
+
+def assemble(run: dict, done: dict[str, dict], meta: dict) -> dict:
+    """``npmo bench planner``'s JSON from every episode of ``run``."""
+    keys = [str(k) for k in range(run["episodes"])]
+    absent = missing(keys, done)
+    if absent:
+        raise JournalError(f"{len(absent)} of {len(keys)} episodes have no result (the first: {absent[0]}); "
+                           "run the missing shards or resume them")
+    records = [EpisodeRecord(**done[key]) for key in keys]
+    return to_json(records, summarize(records), run["planner"], run["seed"], meta)
 
 
 def _fmt(v, spec: str, scale: float = 1.0) -> str:

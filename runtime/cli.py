@@ -18,6 +18,8 @@ from typing import NoReturn
 import npmo
 from npmo import logs, results
 from npmo.drivers.errors import DriverError
+from npmo.journal import JournalError
+from npmo.parallel import EngineError
 from npmo.policies.problem import ProblemError
 from npmo.runtime.commands._common import UsageError
 
@@ -39,8 +41,9 @@ COMMAND_MODULES = (
 
 # Errors whose message is meant for the user as it stands.
 # DriverError: a hardware fault the command did not handle itself (one line naming the device), never a traceback.
-USER_ERRORS: tuple[type[BaseException], ...] = (UsageError, ProblemError, DriverError, FileNotFoundError, IsADirectoryError,
-                                               PermissionError)
+# EngineError: a Ray cluster that does not answer, Ray missing; JournalError: a journal of another run.
+USER_ERRORS: tuple[type[BaseException], ...] = (UsageError, ProblemError, DriverError, EngineError, JournalError,
+                                               FileNotFoundError, IsADirectoryError, PermissionError)
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -37,7 +37,9 @@ import numpy as np
 
 from npmo.policies.generator import generate_problems
 from npmo.policies.grid_world import GridWorld
-from npmo.results import wilson_interval
+from npmo.journal import Journal, run_with_journal
+from npmo.parallel import Engine
+from npmo.results import start_commit, wilson_interval
 
 from .config import RuntimeConfig
 from .assembly import make_config_planner
@@ -141,40 +143,36 @@ def run_scene(objects: int, seed: int, config: RuntimeConfig, record_dir: str, k
 
 
 def _scene_worker(job) -> dict:
-    objects, seed, config, record_dir, keep_dir = job
-    return run_scene(objects, seed, config, record_dir, keep_dir)
+    objects, seed, config, keep_dir = job
+    with tempfile.TemporaryDirectory(prefix="npmo-loop-") as record_dir:  # the worker's own disk
+        return run_scene(objects, seed, config, record_dir, keep_dir)
 
 
-def run_loop_bench(objects: list[int], seeds: int, config: RuntimeConfig, first_seed: int = 1, workers: int = 1,
-                   progress: Callable[[dict], None] | None = None, keep_dir: str | None = None) -> dict:
-    """Every count's scenes; ``keep_dir``: where failed scenes' recordings are kept (None: dropped)."""
+def identity(objects: list[int], seeds: int, config: RuntimeConfig, first_seed: int = 1) -> dict:
+    """Everything that decides the loop benchmark's results (a journal resumes only the same run)."""
+    return {"benchmark": "loop", "objects": list(objects), "seeds": seeds, "first_seed": first_seed,
+            "settings": config.to_dict(), "commit": start_commit()}
+
+
+def run_loop_bench(objects: list[int], seeds: int, config: RuntimeConfig, first_seed: int = 1,
+                   engine: Engine = Engine(workers=1), progress: Callable[[dict], None] | None = None,
+                   keep_dir: str | None = None, journal: Journal | None = None) -> dict:
+    """Every count's scenes on ``engine``, each scene's row streamed to ``journal`` as it finishes
+    (a resumed journal's scenes are not run again); ``keep_dir``: where failed scenes' recordings
+    are kept (None: dropped)."""
     jobs, skipped = [], {}
     for n in objects:
         chosen, skipped[str(n)] = feasible_seeds(n, seeds, first_seed)
-        jobs += [(n, s) for s in chosen]
-    with tempfile.TemporaryDirectory(prefix="npmo-loop-") as record_dir:
-        work = [(n, s, config, record_dir, keep_dir) for n, s in jobs]
-        results: list[dict] = []
-        t0 = time.perf_counter()
-        if workers <= 1:
-            for job in work:
-                results.append(_scene_worker(job))
-                if progress:
-                    progress(results[-1])
-        else:
-            import multiprocessing as mp
-
-            from .worker_exit import exit_with_parent
-
-            # spawn: EGL and numba do not survive a fork; the workers end with this process, however it ends
-            with mp.get_context("spawn").Pool(workers, initializer=exit_with_parent) as pool:
-                for r in pool.imap_unordered(_scene_worker, work):
-                    results.append(r)
-                    if progress:
-                        progress(r)
-        wall = time.perf_counter() - t0
-    results.sort(key=lambda r: (r["objects"], r["seed"]))
-    out = summarise(results, config, wall, workers)
+        jobs += [(f"{n}/{s}", (n, s, config, keep_dir)) for s in chosen]
+    earlier = len(journal.done) if journal is not None else 0
+    t0 = time.perf_counter()
+    done = run_with_journal(_scene_worker, jobs, engine, journal,
+                            progress=lambda key, row: progress(row) if progress else None)
+    wall = time.perf_counter() - t0
+    results = sorted(done.values(), key=lambda r: (r["objects"], r["seed"]))
+    out = summarise(results, config, wall, engine.workers)
+    out["engine"] = engine.describe()
+    out["scenes_from_journal"] = earlier  # a resumed run: scenes an earlier invocation ran (wall_seconds is this one's)
     out["skipped_infeasible_seeds"] = skipped
     out["kept_recordings"] = keep_dir
     return out

@@ -37,7 +37,7 @@ if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$WANT" ]; then
   "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
   # pyproject.toml's ranges, at the exact versions measured here (constraints.txt)
   "$VENV/bin/python" -m pip install -q -e "$NPMO_ROOT[test]" -c "$NPMO_ROOT/constraints.txt" 2>&1 | grep -v "^WARNING: Location" >&2 || true
-  "$VENV/bin/python" -c 'import npmo.policies, numba, yaml, gymnasium, mujoco, placo, pinocchio, open3d, cv2, scipy, rerun, rtde_control, rtde_receive' || { echo "npmo: dependency install failed" >&2; exit 1; }
+  "$VENV/bin/python" -c 'import npmo.policies, numba, yaml, gymnasium, mujoco, placo, pinocchio, open3d, cv2, scipy, rerun, rtde_control, rtde_receive, ray' || { echo "npmo: dependency install failed" >&2; exit 1; }
   echo "$WANT" > "$STAMP"
 fi
 )

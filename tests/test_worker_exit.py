@@ -1,4 +1,4 @@
-"""A benchmark worker ends when its parent is killed (runtime.worker_exit)."""
+"""A benchmark worker ends when its parent is killed (npmo.worker_exit)."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ PARENT = textwrap.dedent("""
     print(child.pid, flush=True)
     time.sleep(60)
 """)
-CHILD = "from npmo.runtime.worker_exit import exit_with_parent; import time; exit_with_parent(); time.sleep({0})"
+CHILD = "from npmo.worker_exit import exit_with_parent; import time; exit_with_parent(); time.sleep({0})"
 
 
 def _alive(pid: int) -> bool:

@@ -171,6 +171,64 @@ def planner_factory(args: argparse.Namespace):
     return lambda: make_planner(args.planner, budget, **options)
 
 
+def add_engine_options(parser: argparse.ArgumentParser, shardable: bool = True) -> None:
+    """Where the episodes run (``npmo.parallel``), the journal's ``--resume`` and, for benchmarks
+    whose shards ``npmo bench merge`` merges, ``--shard``."""
+    from npmo.parallel import ENGINES, default_workers
+
+    parser.add_argument("--engine", choices=ENGINES, default="ray",
+                        help="ray (default: a local Ray instance, or the cluster at --ray-address) or processes (a "
+                             "process pool on this host, without Ray)")
+    parser.add_argument("--workers", type=positive_int, default=default_workers(),
+                        help=f"episodes side by side (default: this host's cores, {default_workers()}; 1 with no "
+                             "--ray-address runs in this process; decision times are per worker)")
+    parser.add_argument("--ray-address", metavar="HOST:PORT",
+                        help="a running Ray cluster's head (its GCS port, 6379 by default) instead of a local instance")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run whose journal (OUT.episodes.jsonl beside --json) an interruption left: "
+                             "only the episodes it lacks run")
+    if shardable:
+        parser.add_argument("--shard", metavar="I/N", default="1/1",
+                            help="run only part I of N (every N-th episode); merge the shards' journals with npmo bench merge")
+
+
+def engine_from(args: argparse.Namespace):
+    """The :class:`npmo.parallel.Engine` the options name (a cluster address is checked to answer)."""
+    from npmo.parallel import Engine, EngineError, check_address
+
+    try:
+        engine = Engine(args.engine, args.workers, args.ray_address)
+        if engine.address is not None:
+            check_address(engine.address)
+    except EngineError as exc:
+        raise UsageError(str(exc)) from None
+    return engine
+
+
+def journal_path(json_path: str) -> str:
+    """The journal beside a benchmark's ``--json OUT``: ``OUT`` without its suffix, ``.episodes.jsonl``."""
+    return os.path.splitext(json_path)[0] + ".episodes.jsonl"
+
+
+def open_journal(args: argparse.Namespace, identity: dict):
+    """(journal, shard) for a resumable benchmark: a new journal beside ``--json`` (refused where
+    one exists: it may be an interrupted run's), or with ``--resume`` the interrupted one."""
+    from npmo.journal import Journal, Shard
+
+    try:
+        shard = Shard.parse(getattr(args, "shard", "1/1"))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    path = journal_path(args.json)
+    if args.resume:
+        return Journal.resume(path, identity, shard), shard
+    if os.path.lexists(path):
+        raise UsageError(f"{safe_name(path, LONGEST_PATH)} exists (an interrupted run's journal?); continue it with --resume, "
+                         "or choose another --json")
+    refuse_existing(path, "journal")
+    return Journal.create(path, identity, shard), shard
+
+
 def progress_bar(total: int, desc: str):
     from tqdm import tqdm
 

@@ -6,7 +6,8 @@ import argparse
 import importlib
 import os
 
-from ._common import UsageError, add_planner_options, planner_factory, positive_int, progress_bar, refuse_existing, seed, write_json
+from ._common import (UsageError, add_engine_options, add_planner_options, engine_from, open_journal, planner_factory, positive_int,
+                      progress_bar, refuse_existing, seed, write_json)
 
 # Further benchmarks, one module each under runtime/commands/, each exposing ``register(what)``
 # which adds its parser to the ``bench`` subparsers.
@@ -48,9 +49,22 @@ def register(sub) -> None:
     add_planner_options(pl)
     pl.add_argument("--instances", nargs="+", required=True, metavar="FILE", help="instance files (.pkl or .yaml)")
     pl.add_argument("--seed", type=seed, default=0, help="planner seed (default 0)")
-    pl.add_argument("--json", metavar="OUT", required=True, help="per-instance results and summary as JSON (never overwritten)")
+    add_engine_options(pl)
+    pl.add_argument("--json", metavar="OUT", required=True,
+                    help="per-instance results and summary as JSON (never overwritten); episodes stream to "
+                         "OUT.episodes.jsonl as they finish (with --shard only that journal is written)")
     pl.add_argument("--plot", metavar="OUT.png", help="plot SR and steps per object count beside the paper")
     pl.set_defaults(func=run_planner)
+
+    mg = what.add_parser("merge", help="the result of a sharded benchmark, from its shards' journals",
+                         description="Merge the journals (OUT.episodes.jsonl) that the shards of one `npmo bench planner` "
+                                     "or `npmo bench ablation` run wrote (--shard I/N) into the JSON, table and plot an "
+                                     "unsharded run gives. Refused unless every journal belongs to the same run and "
+                                     "together they hold every episode.")
+    mg.add_argument("journals", nargs="+", metavar="JOURNAL", help="the shards' .episodes.jsonl files")
+    mg.add_argument("--json", metavar="OUT", required=True, help="the merged result (never overwritten)")
+    mg.add_argument("--plot", metavar="OUT.png", help="its plot")
+    mg.set_defaults(func=run_merge)
 
     for name in BENCH_MODULES:
         importlib.import_module(f"npmo.runtime.commands.{name}").register(what)
@@ -83,27 +97,67 @@ def run_sim(args: argparse.Namespace) -> int:
 def run_planner(args: argparse.Namespace) -> int:
     from npmo.policies import benchmark
     from npmo.policies.instance_files import read_instances
+    from npmo.policies.planners import Budget
 
     refuse_existing(args.json)
     refuse_existing(args.plot)
-    make = planner_factory(args)
+    planner_factory(args)  # an unknown planner or missing weights: refused before any work
+    engine = engine_from(args)
     instances = [(f, i, p) for f in args.instances for i, p in enumerate(read_instances(f))]
-    with progress_bar(len(instances), f"bench {args.planner}") as bar:
-        def progress(record) -> None:
-            bar.set_postfix_str(f"{record.objects} obj {'solved' if record.solved else ('infeasible' if not record.feasible else 'failed')}")
-            bar.update(1)
+    options = {"k": args.k} if args.planner == "greedy-k" else {}
+    run = benchmark.identity(args.planner, options, Budget(seconds=args.budget_seconds), args.instances, len(instances), args.seed)
+    journal, shard = open_journal(args, run)
+    with journal:
+        with progress_bar(-(-len(instances) // shard.count), f"bench {args.planner}") as bar:
+            bar.update(len(journal.done))
 
-        records = benchmark.run_benchmark(instances, make, seed=args.seed, progress=progress)
-    summary = benchmark.summarize(records)
-    print(benchmark.format_table(summary, args.planner))
-    infeasible = [r for r in records if not r.feasible]
+            def progress(record) -> None:
+                bar.set_postfix_str(f"{record.objects} obj {'solved' if record.solved else ('infeasible' if not record.feasible else 'failed')}")
+                bar.update(1)
+
+            done = benchmark.run_benchmark(run, instances, engine, journal, shard, progress=progress)
+    if shard.count > 1:
+        print(f"shard {shard}: {len(done)} episodes in {journal.path}; when every shard is done: "
+              f"npmo bench merge --json OUT JOURNAL...")
+        return 0
+    meta = {"files": args.instances, "k": args.k, "budget_seconds": args.budget_seconds, "engine": engine.describe(),
+            "resumed": args.resume, "journal": journal.path, "load_average": list(os.getloadavg())}
+    _report_planner(benchmark.assemble(run, done, meta), args.json, args.plot)
+    return 0
+
+
+def _report_planner(result: dict, json_path: str, plot: str | None) -> None:
+    from npmo.policies import benchmark
+
+    print(benchmark.format_table(result["summary"], result["planner"]))
+    infeasible = [r for r in result["instances"] if not r["feasible"]]
     if infeasible:
         print("proven infeasible (not pushed on): " + "; ".join(
-            f"{os.path.basename(r.file)}#{r.index} objects {r.infeasible_objects}" for r in infeasible))
-    meta = {"files": args.instances, "k": args.k, "budget_seconds": args.budget_seconds, "load_average": list(os.getloadavg())}
-    write_json(args.json, benchmark.to_json(records, summary, args.planner, args.seed, meta), indent=1)
-    if args.plot:
-        benchmark.plot(summary, args.planner, args.plot)
-        print(f"plot: {args.plot}")
-    print(f"json: {args.json}")
+            f"{os.path.basename(r['file'])}#{r['index']} objects {r['infeasible_objects']}" for r in infeasible))
+    write_json(json_path, result, indent=1)
+    if plot:
+        benchmark.plot(result["summary"], result["planner"], plot)
+        print(f"plot: {plot}")
+    print(f"json: {json_path}")
+
+
+def run_merge(args: argparse.Namespace) -> int:
+    from npmo import journal
+
+    refuse_existing(args.json)
+    refuse_existing(args.plot, "plot file")
+    run, done = journal.merge(args.journals)
+    meta = {"merged_from": args.journals, "load_average": list(os.getloadavg())}
+    if run.get("benchmark") == "planner":
+        from npmo.policies import benchmark
+
+        _report_planner(benchmark.assemble(run, done, meta), args.json, args.plot)
+    elif run.get("benchmark") == "ablation":
+        from npmo.policies.ablation import assemble
+
+        from .bench_ablation import report
+
+        report({**assemble(run, done), **meta}, args.json, args.plot)
+    else:
+        raise UsageError(f"{args.journals[0]}: a journal of {str(run.get('benchmark'))[:40]!r}, which npmo bench merge does not know")
     return 0

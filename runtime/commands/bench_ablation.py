@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import os
 
-from ._common import UsageError, budget_seconds, positive_int, progress_bar, refuse_existing, seed, write_json
+from ._common import (MAX_BUDGET_SECONDS, add_engine_options, budget_seconds, engine_from, open_journal, positive_int, progress_bar, refuse_existing,
+                      seed, write_json)
 
 
 def register(what) -> None:
@@ -19,34 +20,63 @@ def register(what) -> None:
     p.add_argument("--objects", nargs="+", type=positive_int, default=[5, 10, 15, 20], help="object counts (default 5 10 15 20)")
     p.add_argument("--instances", type=positive_int, default=20, help="instances per object count (default 20)")
     p.add_argument("--seed", type=seed, default=2026, help="test-set seed (default 2026, reserved for evaluation)")
-    p.add_argument("--budget-seconds", type=budget_seconds, default=1.0,
-                   help="look-ahead limit per decision of the search rows (default 1.0)")
-    p.add_argument("--workers", type=positive_int, default=1,
-                   help="processes running episodes side by side (default 1; decision times are per process)")
-    p.add_argument("--json", metavar="OUT", required=True, help="tables and per-episode records (never overwritten)")
+    p.add_argument("--budget-seconds", type=budget_seconds, default=None,
+                   help="look-ahead limit per decision of the search rows (default 1.0, or none where --budget-nodes "
+                        "is given)")
+    p.add_argument("--budget-nodes", type=positive_int, default=None,
+                   help="stop each decision of the search rows after this many simulations: alone, a budget that "
+                        "gives the same results on any machine, whatever its speed or load")
+    add_engine_options(p)
+    p.add_argument("--json", metavar="OUT", required=True,
+                   help="tables and per-episode records (never overwritten); episodes stream to OUT.episodes.jsonl "
+                        "as they finish (with --shard only that journal is written)")
     p.add_argument("--plot", metavar="OUT.png", help="plot of SR per size and row beside the paper")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from npmo.policies.ablation import format_ablation, plot_ablation, run_ablation
+    from npmo.policies.ablation import assemble, identity, run_ablation
     from npmo.policies.planners import Budget
 
     refuse_existing(args.json)
     refuse_existing(args.plot, "plot file")
-    total = len(args.rows) * len(args.objects) * args.instances
-    with progress_bar(total, "ablation") as bar:
-        def progress(label, record) -> None:
-            bar.set_postfix_str(f"{label} {record.objects} obj {'solved' if record.solved else 'failed'}")
-            bar.update(1)
+    engine = engine_from(args)
+    # --budget-nodes alone: the clock's limit is the longest budget a decision may have, so that simulations decide
+    seconds = args.budget_seconds if args.budget_seconds is not None else (MAX_BUDGET_SECONDS if args.budget_nodes else 1.0)
+    budget = Budget(seconds=seconds, nodes=args.budget_nodes)
+    run_id = identity(args.rows, tuple(args.objects), args.instances, args.seed, budget)
+    journal, shard = open_journal(args, run_id)
+    with journal:
+        total = -(-len(args.rows) * len(args.objects) * args.instances // shard.count)
+        with progress_bar(total, "ablation" if shard.count == 1 else f"ablation shard {shard}") as bar:
+            bar.update(len(journal.done))
 
-        result = run_ablation(args.rows, tuple(args.objects), args.instances, args.seed, Budget(seconds=args.budget_seconds),
-                              workers=args.workers, progress=progress)
+            def progress(label, record) -> None:
+                bar.set_postfix_str(f"{label} {record.objects} obj {'solved' if record.solved else 'failed'}")
+                bar.update(1)
+
+            done = run_ablation(args.rows, tuple(args.objects), args.instances, args.seed, budget, engine=engine,
+                                journal=journal, shard=shard, progress=progress)
+    if shard.count > 1:
+        print(f"shard {shard}: {len(done)} episodes in {journal.path}; when every shard is done: "
+              f"npmo bench merge --json OUT JOURNAL...")
+        return 0
+    result = assemble(run_id, done)
+    result["engine"] = engine.describe()
+    result["resumed"] = args.resume
+    result["journal"] = journal.path
     result["load_average"] = list(os.getloadavg())
-    print(format_ablation(result))
-    write_json(args.json, result, indent=1)
-    if args.plot:
-        plot_ablation(result, args.plot)
-        print(f"plot: {args.plot}")
-    print(f"json: {args.json}")
+    report(result, args.json, args.plot)
     return 0
+
+
+def report(result: dict, json_path: str, plot: str | None) -> None:
+    """The table printed, the JSON and the plot written (also for ``npmo bench merge``)."""
+    from npmo.policies.ablation import format_ablation, plot_ablation
+
+    print(format_ablation(result))
+    write_json(json_path, result, indent=1)
+    if plot:
+        plot_ablation(result, plot)
+        print(f"plot: {plot}")
+    print(f"json: {json_path}")

@@ -7,7 +7,8 @@ import os
 
 from npmo.atomic import save_new_figure
 
-from ._common import UsageError, add_set_option, budget_seconds, positive_int, progress_bar, refuse_existing, seed, write_json
+from ._common import (UsageError, add_engine_options, add_set_option, budget_seconds, engine_from, open_journal,
+                      positive_int, progress_bar, refuse_existing, seed, write_json)
 
 
 def register(what) -> None:
@@ -25,8 +26,10 @@ def register(what) -> None:
     add_set_option(p)
     p.add_argument("--planner", choices=sorted(PLANNERS), help="planner (default: the config's)")
     p.add_argument("--budget-seconds", type=budget_seconds, help="planner time per decision (default: the config's)")
-    p.add_argument("--workers", type=positive_int, default=1, help="scenes run in parallel processes (default 1)")
-    p.add_argument("--json", metavar="OUT", required=True, help="figures and per-scene results as JSON (never overwritten)")
+    add_engine_options(p, shardable=False)  # whole: its failed scenes' recordings stay on one host
+    p.add_argument("--json", metavar="OUT", required=True,
+                   help="figures and per-scene results as JSON (never overwritten); each scene's row streams to "
+                        "OUT.episodes.jsonl as it finishes (--resume continues an interrupted run from it)")
     p.add_argument("--keep-recordings", metavar="DIR",
                    help="where the failed scenes' rerun recordings are kept, to open in rerun (default: beside the "
                         "JSON, OUT minus .json plus -failed; a new or empty folder)")
@@ -36,26 +39,31 @@ def register(what) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from npmo.runtime.loop_bench import format_loop_bench, run_loop_bench
+    from npmo.runtime.loop_bench import format_loop_bench, identity, run_loop_bench
 
     from .sim import load_runtime_config
 
     refuse_existing(args.json)
     refuse_existing(args.plot)
     keep_dir = None if args.drop_recordings else args.keep_recordings or failed_recordings_dir(args.json)
-    if keep_dir is not None and os.path.exists(keep_dir) and (not os.path.isdir(keep_dir) or os.listdir(keep_dir)):
+    if (keep_dir is not None and os.path.exists(keep_dir) and (not os.path.isdir(keep_dir) or os.listdir(keep_dir))
+            and not args.resume):  # a resumed run adds its failed scenes' recordings to the folder it began
         raise UsageError(f"--keep-recordings {keep_dir}: exists and is not an empty folder (nothing is overwritten)")
     if args.plot and not args.plot.lower().endswith(".png"):
         raise UsageError(f"--plot {args.plot}: expected a .png file")
+    engine = engine_from(args)
     config = load_runtime_config(args)
-    with progress_bar(len(args.objects) * args.seeds, "bench loop") as bar:
+    journal, _ = open_journal(args, identity(args.objects, args.seeds, config, args.first_seed))
+    with journal, progress_bar(len(args.objects) * args.seeds, "bench loop") as bar:
+        bar.update(len(journal.done))
+
         def progress(row) -> None:
             verdict = "ok" if row["success"] else "WRONG DONE" if row["wrong_done"] else row["failure_class"]
             bar.set_postfix_str(f"{row['objects']} obj seed {row['seed']}: {verdict} "
                                 f"{row['pushes']} pushes (grid {row['grid_steps']})")
             bar.update(1)
 
-        result = run_loop_bench(args.objects, args.seeds, config, args.first_seed, args.workers, progress, keep_dir)
+        result = run_loop_bench(args.objects, args.seeds, config, args.first_seed, engine, progress, keep_dir, journal)
     print(format_loop_bench(result))
     write_json(args.json, result, indent=1)
     if args.plot:
