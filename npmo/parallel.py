@@ -12,7 +12,7 @@ each finishes, in whatever order they finish. The engine is data (:class:`Engine
 - one worker and no address: in this process, no pool at all.
 
 Results never depend on the engine: every job carries its own seeds, and ``fn`` is the same
-module-level function whichever engine runs it. At most ``workers`` jobs are in flight at once, so
+module-level function whichever engine runs it. At most ``IN_FLIGHT_PER_WORKER`` jobs per worker are in flight at once, so
 a journal written as results arrive (:mod:`npmo.journal`) is never far behind the work.
 """
 
@@ -32,6 +32,9 @@ from npmo.worker_exit import exit_with_parent
 ENGINES = ("ray", "processes")
 TASK_RETRIES = 3  # reruns of a task whose worker died (Ray's system failures; an exception is not retried)
 CONNECT_TIMEOUT_S = 3.0  # a cluster address that does not accept a connection within this is refused
+# Jobs handed out per worker at a time: one running and one waiting, so that a worker never idles
+# while its last result travels back; a journal is at most this many jobs per worker behind.
+IN_FLIGHT_PER_WORKER = 2
 PROBE_TIMEOUT_S = 10.0  # ... and one that accepts but lets no Ray driver join within this
 _initialised_here = False  # whether this process has run its worker set-up (``_setup_worker``)
 
@@ -48,6 +51,7 @@ class Engine:
     kind: str = "ray"
     workers: int = 1
     address: str | None = None
+    pool: bool = False  # one worker still in a worker process (a measurement of the engine itself)
 
     def __post_init__(self) -> None:
         if self.kind not in ENGINES:
@@ -59,10 +63,13 @@ class Engine:
 
     @property
     def in_process(self) -> bool:
-        return self.workers == 1 and self.address is None
+        return self.workers == 1 and self.address is None and not self.pool
 
     def describe(self) -> dict:
         return {"engine": "in-process" if self.in_process else self.kind, "workers": self.workers, "address": self.address}
+
+    def label(self) -> str:
+        return "in process" if self.in_process else f"{self.kind}, {self.workers} worker{'s' if self.workers > 1 else ''}"
 
 
 def default_workers() -> int:
@@ -207,38 +214,75 @@ def _unwrap(exc: BaseException) -> BaseException:
     return cause if isinstance(cause, BaseException) else exc
 
 
-def run_jobs(fn: Callable[[Any], Any], jobs: Sequence[Any], engine: Engine) -> Iterator[tuple[int, Any]]:
-    """``(index, fn(jobs[index]))`` for every job, as each finishes. ``fn`` must be a module-level
-    function (workers import it by name)."""
-    if not jobs:
-        return
-    if engine.in_process:
+@dataclass(frozen=True)
+class Shared:
+    """A value many jobs of a batch read (a network's weights): on Ray put into the object store once
+    and fetched by each worker that runs such a job, elsewhere the value itself. ``get`` in the job."""
+
+    value: Any = None
+    ref: Any = None
+
+    def get(self) -> Any:
+        if self.ref is None:
+            return self.value
+        import ray
+
+        return ray.get(self.ref)
+
+
+class Session:
+    """An engine started once for any number of batches of jobs (training hands out a batch of
+    rollouts per iteration to the same workers, which keep what they loaded). Use
+    :func:`open_session`; ``run`` yields ``(index, fn(jobs[index]))`` as each job finishes."""
+
+    def run(self, fn: Callable[[Any], Any], jobs: Sequence[Any],
+            started: Callable[[], object] | None = None) -> Iterator[tuple[int, Any]]:
+        raise NotImplementedError
+
+    def share(self, value: Any) -> Shared:
+        """``value`` for every job of the next batches to read (``Shared.get``), sent once."""
+        return Shared(value=value)
+
+    def close(self) -> None:
+        pass
+
+
+class _InProcess(Session):
+    def run(self, fn: Callable[[Any], Any], jobs: Sequence[Any],
+            started: Callable[[], object] | None = None) -> Iterator[tuple[int, Any]]:
+        if started is not None:
+            started()
         for index, job in enumerate(jobs):
             yield index, fn(job)
-        return
-    if engine.kind == "processes":
-        yield from _run_processes(fn, jobs, engine.workers)
-    else:
-        yield from _run_ray(fn, jobs, engine)
 
 
-def _run_processes(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int) -> Iterator[tuple[int, Any]]:
+class _ProcessPool(Session):
     """A spawn pool (EGL and numba do not survive a fork). A worker that dies breaks the pool: that
     is an EngineError here (the ray engine reruns its job elsewhere instead)."""
-    import multiprocessing as mp
-    from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-    from concurrent.futures.process import BrokenProcessPool
 
-    queue = iter(enumerate(jobs))
-    with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=mp.get_context("spawn")) as pool:
+    def __init__(self, workers: int):
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.workers = workers
+        self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
+
+    def run(self, fn: Callable[[Any], Any], jobs: Sequence[Any],
+            started: Callable[[], object] | None = None) -> Iterator[tuple[int, Any]]:
+        from concurrent.futures import FIRST_COMPLETED, Future, wait
+        from concurrent.futures.process import BrokenProcessPool
+
+        queue = iter(enumerate(jobs))
         pending: set[Future] = set()
 
         def submit() -> None:
             item = next(queue, None)
             if item is not None:
-                pending.add(pool.submit(_call, fn, item[0], item[1]))
+                pending.add(self.pool.submit(_call, fn, item[0], item[1]))
 
-        for _ in range(workers):
+        if started is not None:
+            started()
+        for _ in range(IN_FLIGHT_PER_WORKER * self.workers):
             submit()
         while pending:
             finished, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -251,35 +295,91 @@ def _run_processes(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int) 
                 submit()
                 yield index, result
 
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
 
-def _run_ray(fn: Callable[[Any], Any], jobs: Sequence[Any], engine: Engine) -> Iterator[tuple[int, Any]]:
-    run = _RayRun(engine)
-    ray = run.ray
-    try:
-        remote = ray.remote(num_cpus=1, max_retries=TASK_RETRIES)(_call)
+
+class _RaySession(Session):
+    def __init__(self, engine: Engine):
+        self.connection = _RayRun(engine)
+        self.workers = engine.workers
+        ray = self.connection.ray
+        self.remote = ray.remote(num_cpus=1, max_retries=TASK_RETRIES)(_call)
+
+    def run(self, fn: Callable[[Any], Any], jobs: Sequence[Any],
+            started: Callable[[], object] | None = None) -> Iterator[tuple[int, Any]]:
+        ray = self.connection.ray
         fn_ref = ray.put(fn)
         pending: list = []
-        queue: Iterable[tuple[int, Any]] = iter(enumerate(jobs))
+        queue = iter(enumerate(jobs))
 
-        def submit() -> bool:
-            item = next(queue, None)  # type: ignore[call-overload]
-            if item is None:
-                return False
-            pending.append(remote.remote(fn_ref, item[0], item[1]))
-            return True
+        def submit() -> None:
+            item = next(queue, None)
+            if item is not None:
+                pending.append(self.remote.remote(fn_ref, item[0], item[1]))
 
-        for _ in range(engine.workers):
-            if not submit():
-                break
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            try:
-                index, result = ray.get(ready[0])
-            except ray.exceptions.RayTaskError as exc:
-                raise _unwrap(exc) from None
-            except ray.exceptions.WorkerCrashedError as exc:
-                raise EngineError(f"a worker died {TASK_RETRIES + 1} times on one job; giving up ({str(exc).splitlines()[0]})") from None
+        if started is not None:
+            started()
+        for _ in range(IN_FLIGHT_PER_WORKER * self.workers):
             submit()
-            yield index, result
+        try:
+            while pending:
+                finished, pending = ray.wait(pending, num_returns=1)
+                try:
+                    index, result = ray.get(finished[0])
+                except ray.exceptions.RayTaskError as exc:
+                    raise _unwrap(exc) from None
+                except ray.exceptions.WorkerCrashedError as exc:
+                    raise EngineError(f"a worker died {TASK_RETRIES + 1} times on one job; giving up "
+                                      f"({str(exc).splitlines()[0]})") from None
+                submit()
+                yield index, result
+        finally:
+            for ref in pending:  # a batch left early (an error, enough results): its jobs are not run on
+                ray.cancel(ref, force=False)
+
+    def share(self, value: Any) -> Shared:
+        return Shared(ref=self.connection.ray.put(value))
+
+    def close(self) -> None:
+        self.connection.close()
+
+
+@contextlib.contextmanager
+def open_session(engine: Engine) -> Iterator[Session]:
+    """The engine, started (a Ray instance, joined cluster or pool), for as many ``run`` as needed."""
+    session: Session
+    if engine.in_process:
+        session = _InProcess()
+    elif engine.kind == "processes":
+        session = _ProcessPool(engine.workers)
+    else:
+        session = _RaySession(engine)
+    try:
+        yield session
     finally:
-        run.close()
+        session.close()
+
+
+def run_jobs(fn: Callable[[Any], Any], jobs: Sequence[Any], engine: Engine,
+             started: Callable[[], object] | None = None) -> Iterator[tuple[int, Any]]:
+    """``(index, fn(jobs[index]))`` for every job, as each finishes. ``fn`` must be a module-level
+    function (workers import it by name). ``started`` is called once the engine is up, just before
+    the first job is handed out (a throughput measurement starts its clock there)."""
+    if not jobs:
+        return
+    with open_session(engine) as session:
+        yield from session.run(fn, jobs, started)
+
+
+def in_order(results: Iterable[tuple[int, Any]]) -> Iterator[Any]:
+    """The results of ``run`` or ``run_jobs`` in job order (those finished early wait here): for
+    callers whose output must not depend on which worker was faster (expert data stops at the
+    first N solved instances)."""
+    waiting: dict[int, Any] = {}
+    next_index = 0
+    for index, result in results:
+        waiting[index] = result
+        while next_index in waiting:
+            yield waiting.pop(next_index)
+            next_index += 1

@@ -111,3 +111,14 @@ def test_engine_options_are_checked():
     with pytest.raises(EngineError):
         Engine("ray", 0)
     assert json.dumps(Engine("ray", 1).describe()) == '{"engine": "in-process", "workers": 1, "address": null}'
+
+
+def test_the_engine_benchmark_checks_every_configuration_gives_the_same_records():
+    from npmo.policies.engine_bench import format_engine_bench, run_engine_bench
+
+    engines = [Engine("ray", 1), Engine("processes", 1, pool=True), Engine("processes", 2, pool=True)]
+    result = run_engine_bench(engines, objects=5, episodes=6, nodes=20, planner_row="greedy-k", warm_up_seconds=1.0)
+    assert [r["same_results"] for r in result["rows"]] == [True, True, True]
+    assert result["speedup_baseline"] == "processes, 1 worker"
+    assert all(r["episodes"] == 6 and r["episodes_per_second"] > 0 for r in result["rows"])
+    assert "same results" in format_engine_bench(result)

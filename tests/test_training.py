@@ -141,3 +141,21 @@ def test_cli_main_exit_code_and_export(tmp_path, il_checkpoint, monkeypatch, cap
     net, meta, extra = load_checkpoint(out, with_extra=True)
     assert extra == {} and meta["stage"] == "imitation"
     assert cli.main(["train", "export", str(il_checkpoint[0]), "-o", str(out)]) == 2
+
+
+def test_expert_data_is_the_same_on_ray_as_in_process(tiny_data, tmp_path):
+    path = tmp_path / "ray.pkl"
+    summary = generate_dataset(DatasetConfig(episodes=3, objects=(5,), workers=2, engine="ray", seed=10_000), str(path))
+    assert summary.solved == 3
+    assert path.read_bytes() == tiny_data.read_bytes()  # the first 3 solved, whichever worker was faster
+
+
+def test_ppo_rollouts_on_ray_and_in_a_pool_train_the_same_weights(il_checkpoint, tmp_path):
+    init, _ = il_checkpoint
+    weights = []
+    for engine in ("ray", "processes"):
+        cfg = PPOConfig(iterations=2, episodes=4, workers=2, engine=engine, objects=(5,), threads=1, update_epochs=1)
+        train_ppo(cfg, tmp_path / f"{engine}.safetensors", init=init, progress=False, log=lambda *a: None)
+        weights.append(load_checkpoint(tmp_path / f"{engine}.safetensors")[0].state_dict())
+    assert weights[0].keys() == weights[1].keys()
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])

@@ -17,13 +17,14 @@ reproducible from (planner, seed, objects, episodes).
 from __future__ import annotations
 
 import dataclasses
-import multiprocessing as mp
 import os
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from npmo.parallel import Engine, in_order, run_jobs
 
 from ..generator import generate_problem
 from ..grid_world import NUM_PRIMITIVES, GridWorld, encode_action
@@ -51,6 +52,8 @@ class DatasetConfig:
     seed: int = TRAINING_SEED_BASE
     workers: int = 2
     max_attempts: int | None = None  # default 4 x episodes
+    engine: str = "ray"  # where the expert episodes run (npmo.parallel): ray or processes; one worker: in process
+    ray_address: str | None = None  # a Ray cluster's head, else a local Ray instance
 
 
 @dataclass
@@ -116,19 +119,10 @@ def run_expert_episode(task: tuple[int, int, int, str, int]) -> EpisodeOutcome:
     return EpisodeOutcome(n, k, "solved", solved, state.steps, state.total_reward, time.perf_counter() - t0)
 
 
-def _init_worker() -> None:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-
-
-def iter_outcomes(tasks: Iterator, workers: int) -> Iterator[EpisodeOutcome]:
-    if workers <= 1:
-        for t in tasks:
-            yield run_expert_episode(t)
-        return
-    ctx = mp.get_context("spawn")
-    with ctx.Pool(workers, initializer=_init_worker) as pool:
-        yield from pool.imap(run_expert_episode, tasks, chunksize=1)
-        pool.terminate()
+def iter_outcomes(tasks: Sequence[tuple], engine: Engine) -> Iterator[EpisodeOutcome]:
+    """The expert's outcome of every task, in task order (the dataset is the first N solved, the
+    same whichever worker was faster); stopping early cancels the tasks not started."""
+    yield from in_order(run_jobs(run_expert_episode, tasks, engine))
 
 
 def generate_dataset(cfg: DatasetConfig, path: str, progress: Callable[[EpisodeOutcome], None] | None = None) -> DatasetSummary:
@@ -142,13 +136,13 @@ def generate_dataset(cfg: DatasetConfig, path: str, progress: Callable[[EpisodeO
     if os.path.exists(path):
         raise InstanceFileError(path, "exists; choose another output file (nothing is overwritten)")
     max_attempts = cfg.max_attempts or 4 * cfg.episodes
-    tasks = (attempt_task(a, cfg.objects) + (cfg.seed, cfg.planner, cfg.k) for a in range(max_attempts))
+    tasks = [attempt_task(a, cfg.objects) + (cfg.seed, cfg.planner, cfg.k) for a in range(max_attempts)]
     summary = DatasetSummary(path=str(path))
     problems: list[Problem] = []
     steps = []
     t0 = time.perf_counter()
     try:
-        for outcome in iter_outcomes(tasks, cfg.workers):
+        for outcome in iter_outcomes(tasks, Engine(cfg.engine, cfg.workers, cfg.ray_address)):
             summary.attempts += 1
             if outcome.status == "solved":
                 assert outcome.problem is not None, "a solved outcome carries its problem"
@@ -256,11 +250,19 @@ def replay_expert(problem: Problem, slots: int = 25) -> Episode | None:
     return rec.episode(state.success) if len(rec.actions) else None
 
 
-def replay_all(problems: Sequence[Problem], workers: int = 2) -> list[Episode | None]:
-    if workers <= 1 or len(problems) < 8:
-        return [replay_expert(p) for p in problems]
-    with mp.get_context("spawn").Pool(workers, initializer=_init_worker) as pool:
-        return pool.map(replay_expert, problems, chunksize=8)
+REPLAY_CHUNK = 8  # episodes per job: one replay takes milliseconds, a job's hand-over about ten
+
+
+def _replay_chunk(problems: Sequence[Problem]) -> list[Episode | None]:
+    return [replay_expert(p) for p in problems]
+
+
+def replay_all(problems: Sequence[Problem], engine: Engine = Engine("ray", 2)) -> list[Episode | None]:
+    """Every expert episode replayed into frames, in order; a handful is replayed in this process."""
+    if len(problems) < REPLAY_CHUNK:
+        engine = Engine(workers=1)
+    chunks = [problems[i:i + REPLAY_CHUNK] for i in range(0, len(problems), REPLAY_CHUNK)]
+    return [episode for chunk in in_order(run_jobs(_replay_chunk, chunks, engine)) for episode in chunk]
 
 
 def collate(episodes: Sequence[Episode]):

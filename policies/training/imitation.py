@@ -22,6 +22,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from npmo.parallel import Engine
+
 from ..instance_files import read_instances
 from ..network import PolicyValueNet, load_checkpoint, make_config, masked_log_softmax, save_checkpoint
 from ..problem import Problem
@@ -41,7 +43,9 @@ class ILConfig:
     seed: int = 0  # split, shuffling and initial weights
     arch: str = "paper"
     threads: int = 1  # torch threads of the training loop (1: a shared 2-core machine stalls on 2)
-    workers: int = 2  # processes replaying the episodes
+    workers: int = 2  # workers replaying the episodes
+    engine: str = "ray"  # where (npmo.parallel): ray or processes; one worker: in process
+    ray_address: str | None = None
     max_grad_norm: float = 1.0
 
 
@@ -54,12 +58,12 @@ def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
     return out
 
 
-def load_episodes(paths, workers: int = 2) -> tuple[list[Episode], dict]:
+def load_episodes(paths, engine: Engine = Engine("ray", 2)) -> tuple[list[Episode], dict]:
     """Read the expert files and replay every episode; returns the episodes and a description."""
     problems: list[Problem] = []
     for p in paths:
         problems.extend(q for q in read_instances(p) if q.expert_actions)
-    replayed = replay_all(problems, workers)
+    replayed = replay_all(problems, engine)
     episodes = [e for e in replayed if e is not None]
     desc = {
         "files": [str(p) for p in paths],
@@ -146,7 +150,7 @@ def train_imitation(cfg: ILConfig, out: str | Path, *, resume: str | Path | None
 
 def _split_data(cfg: ILConfig) -> tuple[list[Episode], list[Episode], dict]:
     """The replayed expert episodes, split into training and validation (seeded), and their description."""
-    episodes, data_desc = load_episodes(cfg.data, cfg.workers)
+    episodes, data_desc = load_episodes(cfg.data, Engine(cfg.engine, cfg.workers, cfg.ray_address))
     if len(episodes) < 2:
         raise ValueError(f"need at least 2 replayable expert episodes in {cfg.data}, found {len(episodes)}")
     split_rng = np.random.default_rng([cfg.seed, SPLIT_SEED_TAG])

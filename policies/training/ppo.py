@@ -1,7 +1,8 @@
 """PPO from the imitation weights (the paper's second stage), CleanRL style: one file, top to bottom.
 
 Per iteration:
-1. the workers (processes, default 2) get the current weights and each plays its share of
+1. the workers (Ray tasks by default, ``npmo.parallel``; 2 of them) get the current weights (put once
+   into Ray's object store) and each plays its share of
    episodes on generated instances (training seeds, never the evaluation ones) with the network's
    masked policy (illegal actions at -inf, so never sampled), on the grid world's rewards;
    an episode ends on success, at T_max = 50 moves, or when nothing is legal (terminal: value 0);
@@ -23,8 +24,6 @@ counter and the curves.
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import os
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -32,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
+from npmo.parallel import Engine, Session, in_order, open_session
 
 from ..generator import generate_problem
 from ..grid_world import GridWorld, decode_action
@@ -51,7 +52,9 @@ RETRY_ID_STRIDE = 1_000_003  # a retry's instance id offset (a prime, far beyond
 class PPOConfig:
     iterations: int = 100
     episodes: int = 8  # episodes per iteration, over all workers
-    workers: int = 2  # rollout processes (1: in this process)
+    workers: int = 2  # rollout workers (1: in this process)
+    engine: str = "ray"  # where the rollouts run (npmo.parallel): ray or processes
+    ray_address: str | None = None  # a Ray cluster's head, else a local Ray instance
     objects: tuple[int, ...] = (5, 10, 15, 20)
     seed: int = PPO_SEED_BASE
     lr: float = 2e-4  # paper
@@ -72,11 +75,13 @@ class PPOConfig:
 _NET: PolicyValueNet | None = None
 
 
-def _worker_init(config: dict) -> None:
+def _worker_net(config: dict) -> PolicyValueNet:
+    """This worker's network of ``config``'s shape, built once and kept across iterations (each
+    iteration only loads new weights into it)."""
     global _NET
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    torch.set_num_threads(1)
-    _NET = PolicyValueNet(NetConfig(**config)).eval()
+    if _NET is None or asdict(_NET.config) != config:
+        _NET = PolicyValueNet(NetConfig(**config)).eval()
+    return _NET
 
 
 def play_episode(net: PolicyValueNet, world: GridWorld, gen: torch.Generator) -> tuple[Episode, np.ndarray, np.ndarray]:
@@ -108,11 +113,11 @@ def play_episode(net: PolicyValueNet, world: GridWorld, gen: torch.Generator) ->
 
 
 def collect(job: tuple) -> list[dict]:
-    """Worker job ``(state_dict, instance ids, objects, seed, iteration, worker)`` -> episode records."""
-    state_dict, ids, objects, seed, iteration, worker = job
-    net = _NET
-    assert net is not None, "collect runs where _worker_init set the network up"
-    net.load_state_dict(state_dict)
+    """Worker job ``(shared weights, network config, instance ids, objects, seed, iteration, worker)``
+    -> episode records."""
+    weights, config, ids, objects, seed, iteration, worker = job
+    net = _worker_net(config)
+    net.load_state_dict(weights.get())
     gen = torch.Generator().manual_seed(int(np.random.default_rng([seed, iteration, worker]).integers(2**62)))
     out = []
     for j, k in ids:
@@ -174,7 +179,6 @@ def train_ppo(cfg: PPOConfig, out: str | Path, *, init: str | Path | None = None
     run = _start_run(cfg, init, resume, command, log)
     torch.manual_seed(cfg.seed)
     objects = tuple(int(n) for n in cfg.objects)
-    pool = _start_workers(cfg, run.net)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -182,16 +186,15 @@ def train_ppo(cfg: PPOConfig, out: str | Path, *, init: str | Path | None = None
         bar = tqdm(total=cfg.iterations, initial=run.start, desc="ppo", unit="it", file=sys.stderr, dynamic_ncols=True)
     last: dict = {}
     try:
-        for it in range(run.start, cfg.iterations):
-            last = _iteration(cfg, run, pool, it, objects)
-            _save(cfg, run, out, plot, command, objects, last)
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(ret=f"{last['mean_return']:.1f}", sr=f"{last['success_rate']:.2f}")
+        with open_session(_engine(cfg)) as workers:
+            torch.set_num_threads(cfg.threads)  # the update's threads (a rollout in this process uses them too)
+            for it in range(run.start, cfg.iterations):
+                last = _iteration(cfg, run, workers, it, objects)
+                _save(cfg, run, out, plot, command, objects, last)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(ret=f"{last['mean_return']:.1f}", sr=f"{last['success_rate']:.2f}")
     finally:
-        if pool is not None:
-            pool.terminate()
-            pool.join()
         if bar is not None:
             bar.close()
     last["wall_seconds"] = time.perf_counter() - t_start
@@ -220,23 +223,21 @@ def _start_run(cfg: PPOConfig, init, resume, command: str, log) -> _Run:
     return _Run(net, optimizer, 0, history, init_desc, [command])
 
 
-def _start_workers(cfg: PPOConfig, net: PolicyValueNet):
-    """The rollout pool (None with one worker: rollouts then run in this process)."""
-    if cfg.workers > 1:
-        return mp.get_context("spawn").Pool(cfg.workers, initializer=_worker_init, initargs=(asdict(net.config),))
-    _worker_init(asdict(net.config))
-    torch.set_num_threads(cfg.threads)
-    return None
+def _engine(cfg: PPOConfig) -> Engine:
+    """The rollout workers: the same workers every iteration (they keep their network and compiled
+    grid world), one in this process."""
+    return Engine(cfg.engine, cfg.workers, cfg.ray_address)
 
 
-def _iteration(cfg: PPOConfig, run: _Run, pool, it: int, objects: tuple[int, ...]) -> dict:
+def _iteration(cfg: PPOConfig, run: _Run, workers: Session, it: int, objects: tuple[int, ...]) -> dict:
     """One iteration (rollouts, GAE, the clipped update); returns its figures."""
     t0 = time.perf_counter()
     # -- 1. rollouts with the current weights -------------------------------------------------
-    weights = {k: v.detach().clone() for k, v in run.net.state_dict().items()}
+    weights = workers.share({k: v.detach().clone() for k, v in run.net.state_dict().items()})  # sent once
     ids = [(j, it * cfg.episodes + j) for j in range(cfg.episodes)]
-    jobs = [(weights, ids[w::cfg.workers], objects, cfg.seed, it, w) for w in range(cfg.workers)]
-    results = pool.map(collect, jobs) if pool is not None else [collect(j) for j in jobs]
+    config = asdict(run.net.config)
+    jobs = [(weights, config, ids[w::cfg.workers], objects, cfg.seed, it, w) for w in range(cfg.workers)]
+    results = list(in_order(workers.run(collect, jobs)))
     records = [r for rs in results for r in rs]
     if not records:
         raise RuntimeError("no episode was played this iteration")

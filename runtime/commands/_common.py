@@ -171,9 +171,8 @@ def planner_factory(args: argparse.Namespace):
     return lambda: make_planner(args.planner, budget, **options)
 
 
-def add_engine_options(parser: argparse.ArgumentParser, shardable: bool = True) -> None:
-    """Where the episodes run (``npmo.parallel``), the journal's ``--resume`` and, for benchmarks
-    whose shards ``npmo bench merge`` merges, ``--shard``."""
+def add_worker_options(parser: argparse.ArgumentParser) -> None:
+    """``--engine``, ``--workers``, ``--ray-address``: where the episodes run (``npmo.parallel``)."""
     from npmo.parallel import ENGINES, default_workers
 
     parser.add_argument("--engine", choices=ENGINES, default="ray",
@@ -184,6 +183,12 @@ def add_engine_options(parser: argparse.ArgumentParser, shardable: bool = True) 
                              "--ray-address runs in this process; decision times are per worker)")
     parser.add_argument("--ray-address", metavar="HOST:PORT",
                         help="a running Ray cluster's head (its GCS port, 6379 by default) instead of a local instance")
+
+
+def add_engine_options(parser: argparse.ArgumentParser, shardable: bool = True) -> None:
+    """A benchmark's :func:`add_worker_options`, the journal's ``--resume`` and, for benchmarks
+    whose shards ``npmo bench merge`` merges, ``--shard``."""
+    add_worker_options(parser)
     parser.add_argument("--resume", action="store_true",
                         help="continue the run whose journal (OUT.episodes.jsonl beside --json) an interruption left: "
                              "only the episodes it lacks run")

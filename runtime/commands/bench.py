@@ -14,6 +14,7 @@ from ._common import (UsageError, add_engine_options, add_planner_options, engin
 BENCH_MODULES: tuple[str, ...] = (
     "bench_ablation",
     "bench_calibration",
+    "bench_engine",
     "bench_faults",
     "bench_fuzz",
     "bench_loop",

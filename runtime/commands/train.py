@@ -10,7 +10,7 @@ import sys
 
 from npmo.quoting import shown
 
-from ._common import UsageError, positive_int, progress_bar, refuse_existing, seed
+from ._common import UsageError, add_worker_options, engine_from, positive_int, progress_bar, refuse_existing, seed
 
 
 def _command_line() -> str:
@@ -42,7 +42,7 @@ def _register_dataset(what) -> None:
                    help="object counts, taken round-robin (default 5 10 15 20)")
     d.add_argument("--seed", type=seed, default=TRAINING_SEED_BASE,
                    help=f"instance seed; 2026 and 1000-1999 are reserved for evaluation (default {TRAINING_SEED_BASE})")
-    d.add_argument("--workers", type=positive_int, default=2, help="processes (default 2)")
+    add_worker_options(d)
     d.add_argument("--max-attempts", type=positive_int, default=None, help="instances to try at most (default 4 x episodes)")
     d.add_argument("-o", "--output", required=True, metavar="FILE.pkl", help="output SceneMover pickle (never overwritten)")
     d.set_defaults(func=run_dataset)
@@ -60,7 +60,7 @@ def _register_il(what) -> None:
     il.add_argument("--seed", type=seed, default=0, help="split, shuffling and initial weights (default 0)")
     il.add_argument("--arch", default="paper", help="network architecture (default paper)")
     il.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
-    il.add_argument("--workers", type=positive_int, default=2, help="processes replaying the episodes (default 2)")
+    add_worker_options(il)
     il.add_argument("-o", "--output", required=True, metavar="CKPT", help="checkpoint, written every epoch (an existing one is refused unless resumed)")
     il.add_argument("--resume", metavar="CKPT", help="continue from this imitation checkpoint (default: start afresh)")
     il.add_argument("--plot", metavar="PNG", help="training-curve plot, redrawn every epoch (default none)")
@@ -77,7 +77,7 @@ def _register_ppo(what) -> None:
     pp.add_argument("--arch", default="paper", help="architecture of fresh weights with --init scratch (default paper)")
     pp.add_argument("--iterations", type=positive_int, default=100, help="iterations in total, counting resumed ones (default 100)")
     pp.add_argument("--episodes", type=positive_int, default=8, help="episodes per iteration over all workers (default 8)")
-    pp.add_argument("--workers", type=positive_int, default=2, help="rollout processes (default 2)")
+    add_worker_options(pp)
     pp.add_argument("--objects", type=positive_int, nargs="+", default=[5, 10, 15, 20], help="object counts, round-robin (default 5 10 15 20)")
     pp.add_argument("--seed", type=seed, default=PPO_SEED_BASE, help=f"rollout instance and sampling seed (default {PPO_SEED_BASE})")
     pp.add_argument("--lr", type=float, default=2e-4, help="Adam learning rate (default 2e-4, the paper's)")
@@ -152,7 +152,7 @@ def run_dataset(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     cfg = DatasetConfig(planner=args.planner, k=args.k, episodes=args.episodes, objects=tuple(args.objects),
-                        seed=args.seed, workers=args.workers, max_attempts=args.max_attempts)
+                        seed=args.seed, **_engine_fields(args), max_attempts=args.max_attempts)
     with progress_bar(cfg.episodes, "expert episodes") as bar:
         def tick(outcome):
             if outcome.status == "solved":
@@ -175,7 +175,7 @@ def run_il(args: argparse.Namespace) -> int:
     _check_resume(args, "imitation", "epoch")
     cfg = ILConfig(data=list(args.data), epochs=args.epochs, lr=args.lr, batch_frames=args.batch_frames,
                    value_coef=args.value_coef, val_fraction=args.val_fraction, seed=args.seed, arch=args.arch,
-                   threads=args.threads, workers=args.workers)
+                   threads=args.threads, **_engine_fields(args))
     try:
         r = train_imitation(cfg, args.output, resume=args.resume, plot=args.plot, command=_command_line())
     except ValueError as exc:
@@ -201,7 +201,7 @@ def run_ppo(args: argparse.Namespace) -> int:
     if args.arch not in ARCHITECTURES:
         raise UsageError(f"unknown architecture {shown(args.arch)}; choose one of {', '.join(sorted(ARCHITECTURES))}")
     _check_resume(args, "ppo", "iteration")
-    cfg = PPOConfig(iterations=args.iterations, episodes=args.episodes, workers=args.workers, objects=tuple(args.objects),
+    cfg = PPOConfig(iterations=args.iterations, episodes=args.episodes, **_engine_fields(args), objects=tuple(args.objects),
                     seed=args.seed, lr=args.lr, update_epochs=args.update_epochs, minibatch_frames=args.minibatch_frames,
                     threads=args.threads, arch=args.arch)
     r = train_ppo(cfg, args.output, init=args.init, resume=args.resume, plot=args.plot, command=_command_line())
@@ -234,3 +234,10 @@ def run_convert(args: argparse.Namespace) -> int:
     load_checkpoint(args.output)  # what was written reads back
     print(f"{args.checkpoint} -> {args.output} ({os.path.getsize(args.output) / 1e6:.1f} MB, safetensors)")
     return 0
+
+
+def _engine_fields(args: argparse.Namespace) -> dict:
+    """A training config's engine fields from ``--engine``, ``--workers`` and ``--ray-address`` (an
+    address is checked to answer before any work)."""
+    engine = engine_from(args)
+    return {"engine": engine.kind, "workers": engine.workers, "ray_address": engine.address}
