@@ -33,6 +33,7 @@ from ..problem import Problem
 
 TRAINING_SEED_BASE = 10_000
 PPO_SEED_BASE = 20_000
+DISTILL_SEED_BASE = 30_000  # search distillation's self-play instances (training/distill.py)
 RESERVED_SEEDS = frozenset({2026, *range(1000, 2000)})
 
 
@@ -187,6 +188,7 @@ class Episode:
     rewards: np.ndarray  # (T,) float32
     success: bool = False
     num_objects: int = 0
+    policy_targets: np.ndarray | None = None  # (T, 5N) float32: a search's distribution per frame (distillation)
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -290,8 +292,14 @@ def collate(episodes: Sequence[Episode]):
         actions[:n, j] = e.actions
         valid[:n, j] = True
     as_t = torch.from_numpy
-    return {"grids": as_t(grids), "targets": as_t(targets), "finished": as_t(finished), "prev": as_t(prev),
-            "legal": as_t(legal), "actions": as_t(actions), "valid": as_t(valid)}
+    out = {"grids": as_t(grids), "targets": as_t(targets), "finished": as_t(finished), "prev": as_t(prev),
+           "legal": as_t(legal), "actions": as_t(actions), "valid": as_t(valid)}
+    if all(e.policy_targets is not None for e in episodes):  # soft targets (a search's), else the actions alone
+        soft = np.zeros((t, b, NUM_PRIMITIVES * slots), dtype=np.float32)
+        for j, e in enumerate(episodes):
+            soft[: len(e), j] = e.policy_targets
+        out["policy_targets"] = as_t(soft)
+    return out
 
 
 def pad_time(values: Sequence[np.ndarray], t: int | None = None):
@@ -317,3 +325,19 @@ def pack_batches(lengths: Sequence[int], order: Iterable[int], frames: int) -> l
     if cur:
         batches.append(cur)
     return batches
+
+
+_WORKER_NET = None  # this worker process's network (rollouts, self-play), kept across iterations
+
+
+def worker_network(config: dict):
+    """This worker's network of ``config``'s shape, built once and kept across iterations (each
+    iteration only loads new weights into it)."""
+    from dataclasses import asdict
+
+    from ..network import NetConfig, PolicyValueNet
+
+    global _WORKER_NET
+    if _WORKER_NET is None or asdict(_WORKER_NET.config) != config:
+        _WORKER_NET = PolicyValueNet(NetConfig(**config)).eval()
+    return _WORKER_NET

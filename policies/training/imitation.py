@@ -83,7 +83,11 @@ def batch_loss(net: PolicyValueNet, episodes: list[Episode], cfg: ILConfig):
     valid = b["valid"].float()
     frames = valid.sum()
     logp = masked_log_softmax(logits)
-    nll = -logp.gather(-1, b["actions"].unsqueeze(-1)).squeeze(-1)
+    if "policy_targets" in b:  # a search's distribution (distillation): cross-entropy, illegal actions carry 0
+        soft = b["policy_targets"]
+        nll = -torch.where(soft > 0, soft * logp, torch.zeros_like(logp)).sum(-1)
+    else:
+        nll = -logp.gather(-1, b["actions"].unsqueeze(-1)).squeeze(-1)
     policy_loss = (nll * valid).sum() / frames
     scale = net.config.value_scale
     value_loss = (((values - returns) / scale) ** 2 * valid).sum() / frames

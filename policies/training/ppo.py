@@ -36,11 +36,11 @@ from npmo.parallel import Engine, Session, in_order, open_session
 
 from ..generator import generate_problem
 from ..grid_world import GridWorld, decode_action
-from ..network import NetConfig, PolicyValueNet, load_checkpoint, make_config, masked_log_softmax, save_checkpoint
+from ..network import PolicyValueNet, load_checkpoint, make_config, masked_log_softmax, save_checkpoint
 from ..observation import action_mask_flat
 from ..problem import T_MAX
 from .curves import plot_curves
-from .dataset import PPO_SEED_BASE, Episode, EpisodeRecorder, check_training_seed, collate, pack_batches, pad_time
+from .dataset import PPO_SEED_BASE, Episode, EpisodeRecorder, check_training_seed, collate, pack_batches, pad_time, worker_network
 
 
 SCRATCH = "scratch"  # init value: start from fresh weights instead of an imitation checkpoint
@@ -72,18 +72,6 @@ class PPOConfig:
 
 
 # -- rollouts (run in the workers) -------------------------------------------------------------
-_NET: PolicyValueNet | None = None
-
-
-def _worker_net(config: dict) -> PolicyValueNet:
-    """This worker's network of ``config``'s shape, built once and kept across iterations (each
-    iteration only loads new weights into it)."""
-    global _NET
-    if _NET is None or asdict(_NET.config) != config:
-        _NET = PolicyValueNet(NetConfig(**config)).eval()
-    return _NET
-
-
 def play_episode(net: PolicyValueNet, world: GridWorld, gen: torch.Generator) -> tuple[Episode, np.ndarray, np.ndarray]:
     """One episode with the sampled masked policy: the episode, the log-probabilities and the values."""
     slots = net.config.slots
@@ -116,7 +104,7 @@ def collect(job: tuple) -> list[dict]:
     """Worker job ``(shared weights, network config, instance ids, objects, seed, iteration, worker)``
     -> episode records."""
     weights, config, ids, objects, seed, iteration, worker = job
-    net = _worker_net(config)
+    net = worker_network(config)
     net.load_state_dict(weights.get())
     gen = torch.Generator().manual_seed(int(np.random.default_rng([seed, iteration, worker]).integers(2**62)))
     out = []
@@ -211,16 +199,20 @@ def _start_run(cfg: PPOConfig, init, resume, command: str, log) -> _Run:
         return _Run(net, optimizer, int(extra["iteration"]), extra["history"], meta.get("init"),
                     list(meta.get("commands", [])) + [command])
     history: dict[str, list[float]] = {k: [] for k in HISTORY_KEYS}
-    if str(init) == SCRATCH:  # the paper's PPO-only rows: fresh weights from the seed
-        torch.manual_seed(cfg.seed)
-        net = PolicyValueNet(make_config(cfg.arch))
-        init_desc = {"path": None, "stage": "scratch", "arch": cfg.arch, "seeds": {"weights": cfg.seed}}
-    else:
-        net, init_meta = load_checkpoint(init)
-        init_desc = {"path": str(init), "stage": init_meta.get("stage"), "data": init_meta.get("data"),
-                     "seeds": init_meta.get("seeds"), "command": init_meta.get("command")}
+    net, init_desc = initial_network(init, cfg.arch, cfg.seed)
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=ADAM_EPS)
     return _Run(net, optimizer, 0, history, init_desc, [command])
+
+
+def initial_network(init: str | Path, arch: str, seed: int) -> tuple[PolicyValueNet, dict]:
+    """(network, what it started from) for a run from ``init``: a checkpoint's weights, or fresh
+    weights of ``arch`` from ``seed`` (SCRATCH: the paper's PPO-only rows)."""
+    if str(init) == SCRATCH:
+        torch.manual_seed(seed)
+        return PolicyValueNet(make_config(arch)), {"path": None, "stage": "scratch", "arch": arch, "seeds": {"weights": seed}}
+    net, meta = load_checkpoint(init)
+    return net, {"path": str(init), "stage": meta.get("stage"), "data": meta.get("data"), "seeds": meta.get("seeds"),
+                 "command": meta.get("command")}
 
 
 def _engine(cfg: PPOConfig) -> Engine:

@@ -25,6 +25,7 @@ def register(sub) -> None:
     _register_dataset(what)
     _register_il(what)
     _register_ppo(what)
+    _register_distill(what)
     _register_export(what)
 
 
@@ -58,7 +59,7 @@ def _register_il(what) -> None:
     il.add_argument("--value-coef", type=float, default=0.1, help="value-loss coefficient (default 0.1)")
     il.add_argument("--val-fraction", type=float, default=0.1, help="episodes held out for validation (default 0.1)")
     il.add_argument("--seed", type=seed, default=0, help="split, shuffling and initial weights (default 0)")
-    il.add_argument("--arch", default="paper", help="network architecture (default paper)")
+    il.add_argument("--arch", help="network architecture (default paper; a resumed run keeps its checkpoint's)")
     il.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
     add_worker_options(il)
     il.add_argument("-o", "--output", required=True, metavar="CKPT", help="checkpoint, written every epoch (an existing one is refused unless resumed)")
@@ -74,7 +75,8 @@ def _register_ppo(what) -> None:
                          description="PPO (clip 0.2, value 0.5, entropy 0.001, lr 2e-4, GAE 0.99/0.95) with parallel rollout workers.")
     pp.add_argument("--init", metavar="CKPT", help="imitation checkpoint to start from, or 'scratch' for fresh weights "
                                                    "(the paper's PPO-only rows); required unless --resume")
-    pp.add_argument("--arch", default="paper", help="architecture of fresh weights with --init scratch (default paper)")
+    pp.add_argument("--arch", help="architecture of fresh weights with --init scratch (default paper; a resumed run "
+                                   "keeps its checkpoint's)")
     pp.add_argument("--iterations", type=positive_int, default=100, help="iterations in total, counting resumed ones (default 100)")
     pp.add_argument("--episodes", type=positive_int, default=8, help="episodes per iteration over all workers (default 8)")
     add_worker_options(pp)
@@ -88,6 +90,46 @@ def _register_ppo(what) -> None:
     pp.add_argument("--resume", metavar="CKPT", help="continue from this PPO checkpoint (default: start from --init)")
     pp.add_argument("--plot", metavar="PNG", help="training-curve plot, redrawn every iteration (default none)")
     pp.set_defaults(func=run_ppo)
+
+
+def _register_distill(what) -> None:
+    from npmo.policies.training.dataset import DISTILL_SEED_BASE
+
+    ds = what.add_parser("distill", help="search distillation: the network trained on the targets of the search it guides",
+                         description="Rounds of self-play with network-guided MCTS on generated instances (a simulation "
+                                     "budget, no clock), each decision's target the played move mixed with the root's "
+                                     "visit distribution, then cross-entropy and value training on the last rounds' "
+                                     "episodes (policies/training/distill.py).")
+    ds.add_argument("--init", metavar="CKPT", help="checkpoint to start from (imitation, PPO or distillation), or 'scratch'; "
+                                                   "required unless --resume")
+    ds.add_argument("--arch", help="architecture of fresh weights with --init scratch (default paper)")
+    ds.add_argument("--rounds", type=positive_int, default=10, help="rounds in total, counting resumed ones (default 10)")
+    ds.add_argument("--episodes", type=positive_int, default=16, help="self-play episodes per round (default 16)")
+    ds.add_argument("--budget-nodes", type=positive_int, default=50, help="simulations per self-play decision (default 50)")
+    ds.add_argument("--epochs", type=positive_int, default=2, help="passes over the buffer per round (default 2)")
+    ds.add_argument("--buffer-rounds", type=positive_int, default=4, help="rounds of episodes trained on (default 4)")
+    ds.add_argument("--objects", type=positive_int, nargs="+", default=[10, 15, 20], help="object counts, round-robin (default 10 15 20)")
+    ds.add_argument("--seed", type=seed, default=DISTILL_SEED_BASE, help=f"self-play instance seed (default {DISTILL_SEED_BASE})")
+    ds.add_argument("--lr", type=float, default=2e-4, help="Adam learning rate (default 2e-4)")
+    ds.add_argument("--threads", type=positive_int, default=1, help="torch threads of the update (default 1)")
+    add_worker_options(ds)
+    ds.add_argument("-o", "--output", required=True, metavar="CKPT", help="checkpoint, written every round (an existing one is refused unless resumed)")
+    ds.add_argument("--resume", metavar="CKPT", help="continue from this distillation checkpoint")
+    ds.add_argument("--plot", metavar="PNG", help="curves, redrawn every round")
+    ds.set_defaults(func=run_distill)
+
+
+def run_distill(args: argparse.Namespace) -> int:
+    from npmo.policies.training.distill import DistillConfig, train_distill
+
+    _check_start(args, "distill", "round", "a checkpoint, or scratch", "a distillation checkpoint")
+    cfg = DistillConfig(rounds=args.rounds, episodes=args.episodes, objects=tuple(args.objects), budget_nodes=args.budget_nodes,
+                        epochs=args.epochs, buffer_rounds=args.buffer_rounds, lr=args.lr, seed=args.seed,
+                        arch=args.arch or DEFAULT_ARCH, threads=args.threads, **_engine_fields(args))
+    r = train_distill(cfg, args.output, init=args.init, resume=args.resume, plot=args.plot, command=_command_line())
+    print(f"round {r['round']}: self-play success {r['self_play_success']:.2f}, policy loss {r['policy_loss']:.3f}, "
+          f"agreement {r['agreement']:.2f}; {r['wall_seconds']:.0f} s -> {args.output}")
+    return 0
 
 
 def _register_export(what) -> None:
@@ -130,6 +172,34 @@ def _checkpoint_output(path: str) -> None:
         raise UsageError(f"{path}: a checkpoint is written as a {CHECKPOINT_SUFFIX} file")
 
 
+DEFAULT_ARCH = "paper"
+
+
+def _check_arch(args) -> None:
+    from npmo.policies.network import ARCHITECTURES
+
+    if args.arch is not None and args.arch not in ARCHITECTURES:
+        raise UsageError(f"unknown architecture {shown(args.arch)}; choose one of {', '.join(sorted(ARCHITECTURES))}")
+
+
+def _check_start(args, stage: str, counter: str, init_what: str, resume_what: str) -> None:
+    """A training run that starts from ``--init`` (a checkpoint or scratch) or continues ``--resume``:
+    exactly one, a training seed, readable checkpoints, a known architecture, a resumable one."""
+    from npmo.policies.training.dataset import check_training_seed
+    from npmo.policies.training.ppo import SCRATCH
+
+    if (args.init is None) == (args.resume is None):
+        raise UsageError(f"give --init CKPT ({init_what}) or --resume CKPT ({resume_what})")
+    try:
+        check_training_seed(args.seed)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if args.init is not None and args.init != SCRATCH:
+        _load_checked(args.init)
+    _check_arch(args)
+    _check_resume(args, stage, counter)
+
+
 def _check_resume(args, stage: str, counter: str) -> None:
     _checkpoint_output(args.output)
     if args.resume is None:
@@ -137,9 +207,15 @@ def _check_resume(args, stage: str, counter: str) -> None:
         if args.plot:
             refuse_existing(args.plot, "plot file")
         return
-    _, meta, extra = _load_checked(args.resume)
+    net, meta, extra = _load_checked(args.resume)
     if meta.get("stage") != stage or counter not in extra:
         raise UsageError(f"{args.resume} is not a resumable {stage} checkpoint")
+    if getattr(args, "arch", None) is not None:  # a network's shape is its checkpoint's: never silently another
+        from npmo.policies.network import make_config
+
+        if make_config(args.arch) != net.config:
+            raise UsageError(f"{args.resume} holds a network of another shape than --arch {args.arch} "
+                             f"({meta.get('config', {}).get('arch', 'its own')}); resume without --arch, or start a new run")
     if os.path.abspath(args.resume) != os.path.abspath(args.output):
         refuse_existing(args.output)
 
@@ -163,18 +239,16 @@ def run_dataset(args: argparse.Namespace) -> int:
 
 
 def run_il(args: argparse.Namespace) -> int:
-    from npmo.policies.network import ARCHITECTURES
     from npmo.policies.training.imitation import ILConfig, train_imitation
 
     for f in args.data:
         _need_file(f, "data file")
-    if args.arch not in ARCHITECTURES:
-        raise UsageError(f"unknown architecture {shown(args.arch)}; choose one of {', '.join(sorted(ARCHITECTURES))}")
+    _check_arch(args)
     if not 0 < args.val_fraction < 1:
         raise UsageError(f"--val-fraction must be between 0 and 1, got {args.val_fraction}")
     _check_resume(args, "imitation", "epoch")
     cfg = ILConfig(data=list(args.data), epochs=args.epochs, lr=args.lr, batch_frames=args.batch_frames,
-                   value_coef=args.value_coef, val_fraction=args.val_fraction, seed=args.seed, arch=args.arch,
+                   value_coef=args.value_coef, val_fraction=args.val_fraction, seed=args.seed, arch=args.arch or DEFAULT_ARCH,
                    threads=args.threads, **_engine_fields(args))
     try:
         r = train_imitation(cfg, args.output, resume=args.resume, plot=args.plot, command=_command_line())
@@ -186,24 +260,12 @@ def run_il(args: argparse.Namespace) -> int:
 
 
 def run_ppo(args: argparse.Namespace) -> int:
-    from npmo.policies.training.dataset import check_training_seed
-    from npmo.policies.network import ARCHITECTURES
-    from npmo.policies.training.ppo import SCRATCH, PPOConfig, train_ppo
+    from npmo.policies.training.ppo import PPOConfig, train_ppo
 
-    if (args.init is None) == (args.resume is None):
-        raise UsageError("give --init CKPT (an imitation checkpoint) or --resume CKPT (a PPO checkpoint)")
-    try:
-        check_training_seed(args.seed)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
-    if args.init is not None and args.init != SCRATCH:
-        _load_checked(args.init)
-    if args.arch not in ARCHITECTURES:
-        raise UsageError(f"unknown architecture {shown(args.arch)}; choose one of {', '.join(sorted(ARCHITECTURES))}")
-    _check_resume(args, "ppo", "iteration")
+    _check_start(args, "ppo", "iteration", "an imitation checkpoint", "a PPO checkpoint")
     cfg = PPOConfig(iterations=args.iterations, episodes=args.episodes, **_engine_fields(args), objects=tuple(args.objects),
                     seed=args.seed, lr=args.lr, update_epochs=args.update_epochs, minibatch_frames=args.minibatch_frames,
-                    threads=args.threads, arch=args.arch)
+                    threads=args.threads, arch=args.arch or DEFAULT_ARCH)
     r = train_ppo(cfg, args.output, init=args.init, resume=args.resume, plot=args.plot, command=_command_line())
     print(f"iteration {r['iteration']}: mean return {r['mean_return']:.1f}, success rate {r['success_rate']:.2f}; "
           f"{r['wall_seconds']:.0f} s -> {args.output}")
