@@ -46,6 +46,7 @@ ROWS = {  # row label -> planner name
     "mcts-heuristic": "mcts-heuristic",
 }
 SEARCH_PLANNERS = {"mcts", "mcts-ppo", "mcts-random", "mcts-heuristic", "greedy-k"}
+NETWORK_PLANNERS = {"net-ppo", "net-il", "net-ppo-il", "mcts", "mcts-ppo"}  # rows whose network ``weights`` replaces
 
 
 def test_sets(sizes: tuple[int, ...], instances: int, seed: int) -> list[tuple[str, int, Problem]]:
@@ -59,17 +60,21 @@ def test_sets(sizes: tuple[int, ...], instances: int, seed: int) -> list[tuple[s
 
 def _episode_job(job: tuple) -> benchmark.EpisodeRecord:
     """One (row, instance) episode; module level so that workers can run it."""
-    label, file, index, problem, budget, episode_seed = job
+    label, file, index, problem, budget, episode_seed, weights = job
     name = ROWS[label]
-    planner = make_planner(name, budget if name in SEARCH_PLANNERS else Budget())
+    options = {"weights": weights} if weights and name in NETWORK_PLANNERS else {}
+    planner = make_planner(name, budget if name in SEARCH_PLANNERS else Budget(), **options)
     return benchmark.run_episode(problem, planner, episode_seed, file=file, index=index)
 
 
-def identity(rows: list[str], sizes: tuple[int, ...], instances: int, seed: int, budget: Budget, planner_seed: int = 0) -> dict:
-    """Everything that decides the ablation's results (a journal resumes or merges only the same run)."""
+def identity(rows: list[str], sizes: tuple[int, ...], instances: int, seed: int, budget: Budget, planner_seed: int = 0,
+             weights: str | None = None) -> dict:
+    """Everything that decides the ablation's results (a journal resumes or merges only the same run).
+    ``weights``: a checkpoint that replaces the shipped network of every network row."""
     return {"benchmark": "ablation", "rows": list(rows), "sizes": list(sizes), "instances_per_size": instances,
             "test_seed": seed, "budget_seconds": budget.seconds, "budget_nodes": budget.nodes,
-            "planner_seed": planner_seed, "commit": start_commit()}
+            "planner_seed": planner_seed, "commit": start_commit(),
+            "weights": None if weights is None else {"path": weights, "sha256": benchmark.file_digest(weights)}}
 
 
 def episode_seeds(count: int, planner_seed: int) -> list[int]:
@@ -82,18 +87,20 @@ def jobs(run: dict) -> list[tuple[str, tuple]]:
     budget = Budget(seconds=run["budget_seconds"], nodes=run["budget_nodes"])
     sets = test_sets(tuple(run["sizes"]), run["instances_per_size"], run["test_seed"])
     seeds = episode_seeds(len(sets), run["planner_seed"])
-    return [(f"{label}/{k}", (label, f, i, p, budget, seeds[k])) for label in run["rows"] for k, (f, i, p) in enumerate(sets)]
+    weights = run["weights"]["path"] if run.get("weights") else None
+    return [(f"{label}/{k}", (label, f, i, p, budget, seeds[k], weights))
+            for label in run["rows"] for k, (f, i, p) in enumerate(sets)]
 
 
 def run_ablation(rows: list[str], sizes: tuple[int, ...], instances: int, seed: int, budget: Budget, planner_seed: int = 0,
                  engine: Engine = Engine(workers=1), journal: Journal | None = None, shard: Shard = Shard(),
-                 progress: Callable[[str, benchmark.EpisodeRecord], None] | None = None) -> dict:
+                 progress: Callable[[str, benchmark.EpisodeRecord], None] | None = None, weights: str | None = None) -> dict:
     """Every row on the same test sets with the same episode seeds, run on ``engine`` (each planner
     on one thread); finished episodes go to ``journal`` as they arrive (a resumed journal's are not
     run again). Returns the encoded episodes by key (``assemble`` builds the result from them)."""
-    run = identity(rows, sizes, instances, seed, budget, planner_seed)
+    run = identity(rows, sizes, instances, seed, budget, planner_seed, weights)
     for label in rows:  # fail before any episode if a row's weights are missing
-        make_planner(ROWS[label], budget)
+        make_planner(ROWS[label], budget, **({"weights": weights} if weights and ROWS[label] in NETWORK_PLANNERS else {}))
     return run_with_journal(_episode_job, jobs(run), engine, journal, shard, encode=asdict,
                             progress=lambda key, record: progress(key.split("/")[0], record) if progress else None)
 
@@ -107,8 +114,8 @@ def assemble(run: dict, done: dict[str, dict]) -> dict:
         raise JournalError(f"{len(absent)} of {len(keys)} episodes have no result (the first: {absent[0]}); "
                            "run the missing shards or resume them")
     count = len(keys) // max(1, len(run["rows"]))
-    out: dict = {key: run[key] for key in ("sizes", "instances_per_size", "test_seed", "budget_seconds", "budget_nodes",
-                                           "planner_seed")}
+    out: dict = {key: run.get(key) for key in ("sizes", "instances_per_size", "test_seed", "budget_seconds", "budget_nodes",
+                                               "planner_seed", "weights")}
     out.update({"rows": {}, "records": {}})
     for label in run["rows"]:
         encoded = [done[f"{label}/{k}"] for k in range(count)]

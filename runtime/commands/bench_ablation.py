@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import os
 
-from ._common import (MAX_BUDGET_SECONDS, add_engine_options, budget_seconds, engine_from, open_journal, positive_int, progress_bar, refuse_existing,
-                      seed, write_json)
+from ._common import (MAX_BUDGET_SECONDS, UsageError, add_engine_options, budget_seconds, engine_from, open_journal,
+                      positive_int, progress_bar, refuse_existing, seed, write_json)
 
 
 def register(what) -> None:
@@ -26,6 +26,9 @@ def register(what) -> None:
     p.add_argument("--budget-nodes", type=positive_int, default=None,
                    help="stop each decision of the search rows after this many simulations: alone, a budget that "
                         "gives the same results on any machine, whatever its speed or load")
+    p.add_argument("--weights", metavar="CKPT",
+                   help="a checkpoint that replaces the shipped network of every network row (PPO, IL, PPO+IL, MCTS+PPO, "
+                        "MCTS+PPO+IL): trained weights against the same test sets")
     add_engine_options(p)
     p.add_argument("--json", metavar="OUT", required=True,
                    help="tables and per-episode records (never overwritten); episodes stream to OUT.episodes.jsonl "
@@ -44,7 +47,9 @@ def run(args: argparse.Namespace) -> int:
     # --budget-nodes alone: the clock's limit is the longest budget a decision may have, so that simulations decide
     seconds = args.budget_seconds if args.budget_seconds is not None else (MAX_BUDGET_SECONDS if args.budget_nodes else 1.0)
     budget = Budget(seconds=seconds, nodes=args.budget_nodes)
-    run_id = identity(args.rows, tuple(args.objects), args.instances, args.seed, budget)
+    if args.weights is not None and not os.path.isfile(args.weights):
+        raise UsageError(f"--weights {args.weights}: no such file")
+    run_id = identity(args.rows, tuple(args.objects), args.instances, args.seed, budget, weights=args.weights)
     journal, shard = open_journal(args, run_id)
     with journal:
         total = -(-len(args.rows) * len(args.objects) * args.instances // shard.count)
@@ -56,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
                 bar.update(1)
 
             done = run_ablation(args.rows, tuple(args.objects), args.instances, args.seed, budget, engine=engine,
-                                journal=journal, shard=shard, progress=progress)
+                                journal=journal, shard=shard, progress=progress, weights=args.weights)
     if shard.count > 1:
         print(f"shard {shard}: {len(done)} episodes in {journal.path}; when every shard is done: "
               f"npmo bench merge --json OUT JOURNAL...")
