@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from typing import IO, TYPE_CHECKING, Any
 
 from npmo.quoting import safe_name
+from npmo.results import strict_json
 
 if TYPE_CHECKING:
     from npmo.parallel import Engine
@@ -32,8 +33,10 @@ class JournalError(Exception):
 
 
 def _normal(value: Any) -> Any:
-    """``value`` as it reads back from JSON (tuples as lists), so identities compare as written."""
-    return json.loads(json.dumps(value, allow_nan=False))
+    """``value`` as it reads back from strict JSON (tuples as lists, NaN and infinities as None, as
+    every benchmark JSON writes them), so identities compare as written and a result is stored as
+    its final JSON will hold it."""
+    return json.loads(json.dumps(strict_json(value), allow_nan=False))
 
 
 @dataclass(frozen=True)

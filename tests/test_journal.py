@@ -129,3 +129,14 @@ def test_merging_journals_of_two_runs_is_refused(tmp_path):
     Journal.create(str(b), {"benchmark": "x", "seed": 2}).close()
     with pytest.raises(JournalError, match="seed was 2, now 1; merge only the shards of one run"):
         merge([str(a), str(b)])
+
+
+def test_a_non_finite_figure_is_stored_as_the_final_json_holds_it(tmp_path):
+    from npmo.journal import run_with_journal
+    from npmo.parallel import Engine
+
+    path = tmp_path / "j.episodes.jsonl"
+    with Journal.create(str(path), {"benchmark": "x"}) as journal:
+        done = run_with_journal(float, [("a", "nan"), ("b", "2.5")], Engine(workers=1), journal)
+    assert done == {"a": None, "b": 2.5}
+    assert read(str(path))[1] == {"a": None, "b": 2.5}

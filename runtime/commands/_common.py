@@ -44,20 +44,6 @@ def refuse_existing(path: str | None, what: str = "output file", make_folders: b
         raise UsageError(f"{shown_path}: the folder {shown_folder()} is not writable; choose another {what}")
 
 
-def strict_json(value):
-    """``value`` with every non-finite float (NaN, infinity: a rate of nothing, a mean of no samples)
-    as None, so that it is strict JSON (``json.dumps(..., allow_nan=False)`` accepts it)."""
-    import math
-
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: strict_json(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [strict_json(v) for v in value]
-    return value
-
-
 def write_json(path: str, data, indent: int = 1) -> None:
     """Write ``data`` as strict JSON (``strict_json``) to a new file, never overwriting one, whole
     or not at all (:func:`npmo.atomic.write_new`). A mapping gets its ``provenance`` (commit,
@@ -65,7 +51,7 @@ def write_json(path: str, data, indent: int = 1) -> None:
     import json
 
     from npmo.atomic import write_new_text
-    from npmo.results import provenance
+    from npmo.results import provenance, strict_json
 
     if isinstance(data, dict) and "provenance" not in data:
         data = {**data, "provenance": provenance()}
