@@ -16,6 +16,7 @@ What lies where in the file (entity paths; "static" is shown on every timeline):
 | ``world/points`` | the depth frame's points in the base frame (subsampled, <= ~20k) | cycle, wall_time |
 | ``world/action/path`` | the push path in the base frame | cycle, wall_time |
 | ``world/tcp/commanded``, ``world/tcp/measured`` | TCP paths | cycle, wall_time |
+| ``world/robot`` | the UR3 from its URDF (links static; ``world/robot/joints/*`` pose it) | static, arm_time |
 | ``layout/{target,perceived,predicted}`` | layouts as RGB images (row = grid x), ``.../path`` the push | cycle, wall_time |
 | ``cycle/transitions`` | text log ``SOURCE -> TARGET: reason`` | cycle (once started), wall_time |
 | ``action`` | text log ``push NAME (object k) PRIMITIVE, n cells`` + its values | cycle, wall_time |
@@ -45,6 +46,8 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+
+from .robot_view import log_joint_angles, log_pose, log_robot_model
 
 MAX_POINTS = 20_000  # points logged per depth frame (a regular pixel stride keeps it under this)
 N_JOINTS = 6
@@ -175,7 +178,7 @@ class SessionRecorder:
 
     def __init__(self, path: str | os.PathLike, *, session_info: dict, T_base_grid: np.ndarray, cell_size: float,
                  grid_size: int, application_id: str = "npmo", objects: Sequence[tuple[str, Rgb]] = (),
-                 object_height_m: float = DEFAULT_BOX_HEIGHT_M):
+                 object_height_m: float = DEFAULT_BOX_HEIGHT_M, robot_model: bool = True):
         t0 = time.perf_counter()
         self.seconds_spent = 0.0
         self.path = Path(path)
@@ -214,6 +217,9 @@ class SessionRecorder:
         # the same layouts as boxes on the table: a frame whose axes are the grid's, in metres
         rec.log("world/grid_frame", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]), annotations, static=True)
         self._cell_size, self._box_height, self._T_base_grid = float(cell_size), float(object_height_m), T
+        self._robot_model = robot_model
+        if robot_model:  # the UR3 from its URDF (about 2 MB of meshes, once), posed by ``motion``
+            log_robot_model(rec)
         self._rec.flush()
         self.seconds_spent += time.perf_counter() - t0
 
@@ -341,6 +347,9 @@ class SessionRecorder:
             arm_time = rr.TimeColumn("arm_time", duration=t)
             for j in range(N_JOINTS):
                 rec.send_columns(f"joints/q{j}", indexes=[arm_time], columns=rr.Scalars.columns(scalars=joints[:, j]))
+            if self._robot_model:
+                log_joint_angles(rec, arm_time, joints)
+                log_pose(rec, joints[-1])
 
     @_timed
     def timings(self, seconds: dict[str, float]) -> None:

@@ -287,3 +287,28 @@ def test_layouts_are_segmentation_images_whose_classes_name_each_object(tmp_path
     assert any("Boxes3D" in str(c.to_record_batch().schema) for c in boxes)
     context = " ".join(str(c.to_record_batch().to_pydict()) for c in chunks if c.entity_path == "/layout")
     assert "red box" in context and "bar" in context and "wall" in context, context[:500]
+
+
+def test_the_ur3_is_in_the_recording_and_posed_by_the_joint_angles(tmp_path):
+    from rerun.chunk import RrdReader
+
+    from npmo.runtime.robot_view import ARM_JOINTS, URDF_ROOT
+
+    path = tmp_path / "robot.rrd"
+    with SessionRecorder(path, session_info=INFO, T_base_grid=T_BASE_GRID, cell_size=CELL, grid_size=M) as rec:
+        rec.start_cycle(1)
+        q = np.array([[0.0, -1.57, 0.0, -1.57, 0.0, 0.0], [0.1, -1.5, 0.2, -1.5, 0.1, 0.3]])
+        tcp = np.array([[0.3, 0.0, 0.1], [0.31, 0.0, 0.1]])
+        rec.motion(commanded=tcp, measured_t=np.array([0.0, 0.1]), measured=tcp, q=q)
+    chunks = list(RrdReader(str(path)).stream().filter(content=["/world/robot/**", "/world/robot"]))
+    entities = {c.entity_path for c in chunks}
+    assert any("Mesh3D" in str(c.to_record_batch().schema) or "Asset3D" in str(c.to_record_batch().schema)
+               for c in chunks), "no link geometry"
+    for name in ARM_JOINTS:  # every joint animated on arm_time, and posed on the cycle timeline
+        assert f"/world/robot/joints/{name}" in entities and f"/world/robot/pose/{name}" in entities
+    mount = " ".join(str(c.to_record_batch().to_pydict()) for c in chunks if c.entity_path == "/world/robot/mount")
+    assert URDF_ROOT in mount and "tf#/world" in mount
+    plain = tmp_path / "plain.rrd"
+    with SessionRecorder(plain, session_info=INFO, T_base_grid=T_BASE_GRID, cell_size=CELL, grid_size=M, robot_model=False):
+        pass
+    assert not list(RrdReader(str(plain)).stream().filter(content=["/world/robot/**"]))
