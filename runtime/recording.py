@@ -35,6 +35,7 @@ from __future__ import annotations
 import colorsys
 import functools
 import json
+import logging
 import math
 import os
 import re
@@ -49,6 +50,9 @@ import rerun.blueprint as rrb
 
 from .robot_view import log_joint_angles, log_pose, log_robot_model
 
+logger = logging.getLogger(__name__)
+LIVE_PORT = 9876  # rerun's default: the port the spawned viewer listens on
+LIVE_START_S = 30.0  # a viewer not listening by then (software rendering starts slowly) is not waited for
 MAX_POINTS = 20_000  # points logged per depth frame (a regular pixel stride keeps it under this)
 N_JOINTS = 6
 FAULT_STATE = "FAULT"
@@ -178,11 +182,12 @@ class SessionRecorder:
 
     def __init__(self, path: str | os.PathLike, *, session_info: dict, T_base_grid: np.ndarray, cell_size: float,
                  grid_size: int, application_id: str = "npmo", objects: Sequence[tuple[str, Rgb]] = (),
-                 object_height_m: float = DEFAULT_BOX_HEIGHT_M, robot_model: bool = True):
+                 object_height_m: float = DEFAULT_BOX_HEIGHT_M, robot_model: bool = True, live_viewer: bool = False):
         t0 = time.perf_counter()
         self.seconds_spent = 0.0
         self.path = Path(path)
         self._closed = True
+        self._live = False
         T = _pose(T_base_grid, "T_base_grid")
         if not cell_size > 0 or int(grid_size) < 1:
             raise ValueError(f"cell size ({cell_size}) and grid size ({grid_size}) must be positive")
@@ -194,7 +199,21 @@ class SessionRecorder:
             self._rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
             if not rr.is_enabled(self._rec):  # what self._rec.is_enabled() calls; rerun's types reject that form
                 raise RuntimeError("rerun logging is disabled (the RERUN environment variable); no session is recorded")
-            self._rec.save(self.path, default_blueprint=blueprint())
+            if live_viewer:  # the file, and a native viewer spawned beside it that shows the session as it runs
+                from .rerun_cli import rerun_executable
+
+                viewer = rerun_executable()
+                if viewer is None:
+                    raise RuntimeError("no rerun viewer executable (rerun-sdk's `rerun`) to show the session live")
+                rr.spawn(port=LIVE_PORT, connect=False, executable_path=viewer, hide_welcome_screen=True)
+                self._live = _port_open(LIVE_PORT, LIVE_START_S)
+            if self._live:
+                self._rec.set_sinks(rr.FileSink(str(self.path)), rr.GrpcSink(f"rerun+http://127.0.0.1:{LIVE_PORT}/proxy"),
+                                    default_blueprint=blueprint())
+            else:
+                if live_viewer:
+                    logger.warning("the rerun viewer did not start within %.0f s; recording to the file only", LIVE_START_S)
+                self._rec.save(self.path, default_blueprint=blueprint())
         except BaseException:
             self.path.unlink(missing_ok=True)  # the name claimed above, still empty
             raise
@@ -220,7 +239,7 @@ class SessionRecorder:
         self._robot_model = robot_model
         if robot_model:  # the UR3 from its URDF (about 2 MB of meshes, once), posed by ``motion``
             log_robot_model(rec)
-        self._rec.flush()
+        self._flush()
         self.seconds_spent += time.perf_counter() - t0
 
     # -- context manager -------------------------------------------------------------------------
@@ -237,7 +256,7 @@ class SessionRecorder:
     def start_cycle(self, cycle: int) -> None:
         """Flush what the last cycle logged, then stamp what follows with ``cycle`` and now."""
         self._check_open()
-        self._rec.flush()
+        self._flush()
         self._cycle = int(cycle)
         self._wall = time.time()
         self._stamp()
@@ -252,7 +271,7 @@ class SessionRecorder:
             rr.TextLogLevel.WARN if target in ("RECOVER", "PAUSED") else rr.TextLogLevel.INFO)
         self._rec.log("cycle/transitions", rr.TextLog(f"{source} -> {target}: {reason}", level=level))
         if target == FAULT_STATE:
-            self._rec.flush()
+            self._flush()
 
     @_timed
     def depth(self, depth_m: np.ndarray, fx: float, fy: float, cx: float, cy: float, T_base_cam: np.ndarray,
@@ -369,7 +388,7 @@ class SessionRecorder:
         self._stamp()
         self._rec.log("session/summary", rr.TextDocument(_markdown("Summary", summary), media_type=rr.MediaType.MARKDOWN),
                       _values(summary), static=True)
-        self._rec.flush()
+        self._flush()
 
     @_timed
     def close(self) -> None:
@@ -377,7 +396,7 @@ class SessionRecorder:
         if self._closed:
             return
         self._closed = True
-        self._rec.flush()
+        self._flush()
         self._rec.disconnect()  # finalizes the file sink: the footer is written here
 
     @property
@@ -385,6 +404,17 @@ class SessionRecorder:
         return self._closed
 
     # -- helpers -----------------------------------------------------------------------------------
+    def _flush(self) -> None:
+        """Flush every sink. A live viewer that went away (closed, too slow to take the data) only
+        ends the live view: the file sink has been written all the same."""
+        try:
+            self._rec.flush()
+        except RuntimeError as exc:
+            if not self._live:
+                raise
+            self._live = False
+            logger.warning("the live rerun viewer stopped taking data (%s); the file is still written", str(exc)[:120])
+
     def _check_open(self) -> None:
         if self._closed:
             raise ValueError(f"the recording {self.path} is closed")
@@ -405,6 +435,20 @@ class SessionRecorder:
     def _log_error(self, text: str) -> None:
         self._stamp()
         self._rec.log("session/error", rr.TextLog(text, level=rr.TextLogLevel.ERROR))
+
+
+def _port_open(port: int, within_s: float) -> bool:
+    """Whether something listens on 127.0.0.1:``port`` within ``within_s`` seconds."""
+    import socket
+
+    deadline = time.monotonic() + within_s
+    while time.monotonic() < deadline:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+                return True
+        except OSError:
+            time.sleep(0.25)
+    return False
 
 
 def depth_points(depth_m: np.ndarray, fx: float, fy: float, cx: float, cy: float, T_base_cam: np.ndarray,

@@ -164,11 +164,12 @@ def scene_config(sim: SimSettings) -> SceneConfig:
 
 def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None = None,
                     status: Callable[[str], None] | None = None, seed: int = 0,
-                    session_info: dict | None = None, record_frames: str | None = None) -> SimSessionResult:
+                    session_info: dict | None = None, record_frames: str | None = None,
+                    live_viewer: bool = False) -> SimSessionResult:
     """One dry run from ``problem``'s initial layout to its target (or a fault), recorded to the
     rerun file ``record`` when given, and every depth frame the cycle reads to the frame recording
     ``record_frames`` (a new ``NAME.frames`` directory) when given; an existing path is refused
-    before any work."""
+    before any work. ``live_viewer``: a native rerun viewer shows the recording as it is written."""
     import time
 
     from npmo.drivers.frame_file import FrameFileWriter, RecordingDepthCamera, check_new_recording
@@ -190,7 +191,8 @@ def run_sim_session(problem: Problem, config: RuntimeConfig, record: str | None 
                 "config": config.source, **(session_info or {}), "settings": config.to_dict()}
         recorder = SessionRecorder(record, session_info=info, T_base_grid=cell.workspace.T_base_grid,
                                    cell_size=cell.workspace.cell_size, grid_size=cell.workspace.grid_size,
-                                   objects=problem.named_colors(), object_height_m=cell.config.object_height)
+                                   objects=problem.named_colors(), object_height_m=cell.config.object_height,
+                                   live_viewer=live_viewer)
     sim = config.sim_section()
     arm = SimArm(cell, limits=config.safety, config=SimArmConfig(realtime=sim.realtime))
     noise = DepthNoise(enabled=sim.depth_noise)

@@ -312,3 +312,37 @@ def test_the_ur3_is_in_the_recording_and_posed_by_the_joint_angles(tmp_path):
     with SessionRecorder(plain, session_info=INFO, T_base_grid=T_BASE_GRID, cell_size=CELL, grid_size=M, robot_model=False):
         pass
     assert not list(RrdReader(str(plain)).stream().filter(content=["/world/robot/**"]))
+
+
+def test_sim_viewer_needs_a_recording_and_a_display_and_says_so_in_one_line(tmp_path, monkeypatch, capsys):
+    assert main(["sim", "--objects", "3", "--seed", "1", "--viewer"]) == 2
+    assert "--record" in capsys.readouterr().err
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    out = tmp_path / "live.rrd"
+    assert main(["sim", "--objects", "3", "--seed", "1", "--viewer", "--record", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no display" in err[0] and not out.exists()
+
+
+def test_a_live_viewer_that_never_starts_leaves_the_file_recording(tmp_path, monkeypatch, caplog):
+    import npmo.runtime.recording as recording
+
+    monkeypatch.setattr(recording.rr, "spawn", lambda **kwargs: None)  # a viewer that never listens
+    monkeypatch.setattr(recording, "LIVE_START_S", 0.5)
+    monkeypatch.setattr(recording, "LIVE_PORT", _free_port())
+    path = tmp_path / "live.rrd"
+    with caplog.at_level("WARNING"):
+        write_session(path, recorder=SessionRecorder(path, session_info=INFO, T_base_grid=T_BASE_GRID, cell_size=CELL,
+                                                     grid_size=M, live_viewer=True))
+    assert "did not start" in caplog.text
+    assert subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True).returncode == 0
+    assert read_session(path).summary is not None
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]

@@ -220,6 +220,19 @@ def open_journal(args: argparse.Namespace, identity: dict):
     return Journal.create(path, identity, shard), shard
 
 
+def check_live_viewer(record: str | None) -> None:
+    """``--viewer``: a recording to show, a display to show it on, and the viewer installed."""
+    from npmo.runtime.rerun_cli import rerun_executable
+
+    if not record:
+        raise UsageError("--viewer shows the session's recording as it is written: give --record FILE.rrd too")
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise UsageError(f"--viewer: no display (DISPLAY and WAYLAND_DISPLAY are unset); run without it and open the "
+                         f"file afterwards with npmo replay {safe_name(record, LONGEST_PATH)}")
+    if rerun_executable() is None:
+        raise UsageError("--viewer: no rerun viewer executable found (rerun-sdk's `rerun`)")
+
+
 def progress_bar(total: int, desc: str):
     from tqdm import tqdm
 

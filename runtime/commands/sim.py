@@ -15,7 +15,7 @@ import sys
 
 from npmo.policies.warm_up import compile_kernels, notify_stderr
 
-from ._common import UsageError, add_set_option, budget_seconds, positive_int, refuse_existing, seed, with_flags, write_json
+from ._common import UsageError, add_set_option, budget_seconds, check_live_viewer, positive_int, refuse_existing, seed, with_flags, write_json
 from ._common import load_runtime_config as load_config_file
 
 
@@ -39,6 +39,8 @@ def register(sub) -> None:
                    help="record every depth frame the cycle reads to this new frame recording (16-bit PNGs + JSON; "
                         "never overwritten; play back with RecordedDepthCamera)")
     p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
+    p.add_argument("--viewer", action="store_true",
+                   help="watch the session live in rerun's native viewer while --record's file is written (needs a display)")
     p.add_argument("--json", metavar="OUT", help="write the session (cycles, transitions, outcome, timings) as JSON")
     p.add_argument("--quiet", action="store_true", help="no status line per cycle")
     p.set_defaults(func=run)
@@ -78,6 +80,8 @@ def run(args: argparse.Namespace) -> int:
     if args.record and not args.record.endswith(".rrd"):
         raise UsageError(f"{args.record}: a recording must be a .rrd file")
     refuse_existing(args.record, "recording")
+    if args.viewer:
+        check_live_viewer(args.record)
     if args.record_frames and not args.record_frames.rstrip("/").endswith(".frames"):
         raise UsageError(f"{args.record_frames}: a frame recording must be a NAME.frames directory")
     refuse_existing(args.record_frames, "frame recording")
@@ -91,7 +95,8 @@ def run(args: argparse.Namespace) -> int:
     compile_kernels(notify_stderr)  # said when slow (a first run); then no decision pays for it
     try:
         result = run_sim_session(problem, config, record=args.record, status=status, seed=args.seed,
-                                 session_info={"scenario": origin}, record_frames=args.record_frames)
+                                 session_info={"scenario": origin}, record_frames=args.record_frames,
+                                 live_viewer=args.viewer)
     except KeyboardInterrupt:
         print("npmo sim: interrupted: the arm was stopped" + (f"; recording closed: {args.record}" if args.record else "")
               + (f"; depth frames kept: {args.record_frames}" if args.record_frames else ""), file=sys.stderr)
