@@ -225,7 +225,8 @@ def check_live_viewer(record: str | None) -> None:
     from npmo.runtime.rerun_cli import rerun_executable
 
     if not record:
-        raise UsageError("--viewer shows the session's recording as it is written: give --record FILE.rrd too")
+        raise UsageError("--viewer shows the session's recording as it is written: give --record FILE.rrd too "
+                         "(or drop --no-record)")
     if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         raise UsageError(f"--viewer: no display (DISPLAY and WAYLAND_DISPLAY are unset); run without it and open the "
                          f"file afterwards with npmo replay {safe_name(record, LONGEST_PATH)}")

@@ -26,7 +26,7 @@ from collections.abc import Sequence
 from npmo.logs import session_logging
 from npmo.policies.warm_up import compile_kernels, notify_stderr
 
-from ._common import UsageError, add_set_option, load_runtime_config, refuse_existing, write_json
+from ._common import UsageError, add_set_option, check_live_viewer, load_runtime_config, refuse_existing, write_json
 
 CONFIRM_WORD = "move"
 MAX_RESUMES = 5  # unlocks and retries per session
@@ -44,6 +44,8 @@ def register(sub) -> None:
     p.add_argument("--record", metavar="FILE.rrd", help="record the session here (default: "
                                                       "recordings/run-<UTC time>.rrd beside the config; never overwritten)")
     p.add_argument("--no-record", action="store_true", help="do not record the session")
+    p.add_argument("--viewer", action="store_true",
+                   help="watch the session live in rerun's native viewer while its recording is written (needs a display)")
     p.add_argument("--json", metavar="OUT", help="also write the session summary as JSON")
     p.set_defaults(func=run)
 
@@ -145,6 +147,8 @@ def run(args: argparse.Namespace) -> int:
     record = _record_path(args, config)
     refuse_existing(record, "recording", make_folders=True)
     refuse_existing(args.json)
+    if args.viewer:
+        check_live_viewer(record)
     if record is not None:
         os.makedirs(os.path.dirname(os.path.abspath(record)), exist_ok=True)
     compile_kernels(notify_stderr)  # before the hardware is opened: said when slow (a first run)
@@ -190,7 +194,7 @@ def _run_confirmed(args, config, cell, problem, target_path, record) -> int:
         ws = cell.workspace
         recorder = SessionRecorder(record, session_info=info, T_base_grid=ws.T_base_grid, cell_size=ws.cell_size,
                                    grid_size=ws.grid_size, objects=problem.named_colors(),
-                                   object_height_m=config.scene.object_height_m)
+                                   object_height_m=config.scene.object_height_m, live_viewer=args.viewer)
     sessions = []
     try:
         with session_logging(record, recorder):  # FILE.rrd.log beside the recording, and the records in it
