@@ -265,3 +265,19 @@ def test_the_workcell_commands_run_without_the_simulator(dry_run, tmp_path):
                         "--record", str(tmp_path / "nosim.rrd"), input="move\n", timeout_s=180)
         assert done.returncode == 0 and "solved" in done.stdout, done.stdout + done.stderr
         assert simulator_imports(done.stderr) == [], done.stderr
+
+
+def test_run_viewer_without_a_recording_or_a_display_is_refused_before_connecting(dry_run, tmp_path, monkeypatch, capsys):
+    from npmo.runtime.cli import main
+
+    config = write_config(dry_run, "127.0.0.1", "viewer.yaml")  # nothing listens there: refused before connecting
+    target = str(dry_run["root"] / "target.yaml")
+    assert main(["run", "--config", config, "--target", target, "--no-record", "--viewer"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--record" in err[0]
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    record = tmp_path / "live.rrd"
+    assert main(["run", "--config", config, "--target", target, "--record", str(record), "--viewer"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no display" in err[0] and not record.exists()
