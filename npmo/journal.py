@@ -222,6 +222,9 @@ def run_with_journal(fn: Callable[[Any], Any], jobs: Sequence[tuple[str, Any]], 
     return done
 
 
-def missing(keys: Iterable[str], done: dict[str, Any]) -> list[str]:
-    """The keys of ``keys`` with no result in ``done``."""
-    return [key for key in keys if key not in done]
+def require_all(keys: Sequence[str], done: dict[str, Any]) -> None:
+    """JournalError unless every key has a result in ``done`` (a merge of too few shards, a run cut short)."""
+    absent = [key for key in keys if key not in done]
+    if absent:
+        raise JournalError(f"{len(absent)} of {len(keys)} episodes have no result (the first: {absent[0]}); "
+                           "run the missing shards or resume them")

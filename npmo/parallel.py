@@ -18,7 +18,9 @@ a journal written as results arrive (:mod:`npmo.journal`) is never far behind th
 
 from __future__ import annotations
 
+import abc
 import contextlib
+import functools
 import logging
 import os
 import socket
@@ -101,6 +103,7 @@ HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0
 HTTP2_SETTINGS = 4  # frame type a server's connection preface starts with
 
 
+@functools.lru_cache(maxsize=8)  # an address that answered is not probed again (the CLI checks before any work)
 def check_address(address: str) -> tuple[str, int]:
     """``host:port`` of a Ray cluster head that answers, or EngineError within a few seconds
     (``ray.init`` alone waits minutes on an address that never answers, or answers but is no Ray
@@ -230,14 +233,15 @@ class Shared:
         return ray.get(self.ref)
 
 
-class Session:
+class Session(abc.ABC):
     """An engine started once for any number of batches of jobs (training hands out a batch of
     rollouts per iteration to the same workers, which keep what they loaded). Use
     :func:`open_session`; ``run`` yields ``(index, fn(jobs[index]))`` as each job finishes."""
 
+    @abc.abstractmethod
     def run(self, fn: Callable[[Any], Any], jobs: Sequence[Any],
             started: Callable[[], object] | None = None) -> Iterator[tuple[int, Any]]:
-        raise NotImplementedError
+        """``(index, fn(jobs[index]))`` for every job, as each finishes."""
 
     def share(self, value: Any) -> Shared:
         """``value`` for every job of the next batches to read (``Shared.get``), sent once."""

@@ -16,7 +16,7 @@ from typing import Callable
 import numpy as np
 
 from npmo.atomic import save_new_figure
-from npmo.journal import Journal, JournalError, Shard, missing, run_with_journal
+from npmo.journal import Journal, Shard, require_all, run_with_journal
 from npmo.parallel import Engine
 from npmo.results import start_commit
 
@@ -61,10 +61,15 @@ def test_sets(sizes: tuple[int, ...], instances: int, seed: int) -> list[tuple[s
 def _episode_job(job: tuple) -> benchmark.EpisodeRecord:
     """One (row, instance) episode; module level so that workers can run it."""
     label, file, index, problem, budget, episode_seed, weights = job
+    planner = _row_planner(label, budget, weights)
+    return benchmark.run_episode(problem, planner, episode_seed, file=file, index=index)
+
+
+def _row_planner(label: str, budget: Budget, weights: str | None):
+    """The planner of an ablation row: the search budget where it searches, ``weights`` where it has a network."""
     name = ROWS[label]
     options = {"weights": weights} if weights and name in NETWORK_PLANNERS else {}
-    planner = make_planner(name, budget if name in SEARCH_PLANNERS else Budget(), **options)
-    return benchmark.run_episode(problem, planner, episode_seed, file=file, index=index)
+    return make_planner(name, budget if name in SEARCH_PLANNERS else Budget(), **options)
 
 
 def identity(rows: list[str], sizes: tuple[int, ...], instances: int, seed: int, budget: Budget, planner_seed: int = 0,
@@ -100,7 +105,7 @@ def run_ablation(rows: list[str], sizes: tuple[int, ...], instances: int, seed: 
     run again). Returns the encoded episodes by key (``assemble`` builds the result from them)."""
     run = identity(rows, sizes, instances, seed, budget, planner_seed, weights)
     for label in rows:  # fail before any episode if a row's weights are missing
-        make_planner(ROWS[label], budget, **({"weights": weights} if weights and ROWS[label] in NETWORK_PLANNERS else {}))
+        _row_planner(label, budget, weights)
     return run_with_journal(_episode_job, jobs(run), engine, journal, shard, encode=asdict,
                             progress=lambda key, record: progress(key.split("/")[0], record) if progress else None)
 
@@ -109,10 +114,7 @@ def assemble(run: dict, done: dict[str, dict]) -> dict:
     """The ablation's result from every episode of ``run`` (``done``: encoded records by key):
     {"rows": {label: {"planner", "summary"}}, "records": {label: [...]}, ...}."""
     keys = [key for key, _ in jobs(run)]
-    absent = missing(keys, done)
-    if absent:
-        raise JournalError(f"{len(absent)} of {len(keys)} episodes have no result (the first: {absent[0]}); "
-                           "run the missing shards or resume them")
+    require_all(keys, done)
     count = len(keys) // max(1, len(run["rows"]))
     out: dict = {key: run.get(key) for key in ("sizes", "instances_per_size", "test_seed", "budget_seconds", "budget_nodes",
                                                "planner_seed", "weights")}

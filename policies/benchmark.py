@@ -17,7 +17,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from npmo.atomic import save_new_figure
-from npmo.journal import Journal, JournalError, Shard, missing, run_with_journal
+from npmo.journal import Journal, Shard, require_all, run_with_journal
 from npmo.parallel import Engine
 from npmo.results import start_commit, wilson_interval
 
@@ -170,10 +170,7 @@ def run_benchmark(run: dict, instances: list[tuple[str, int, Problem]], engine: 
 def assemble(run: dict, done: dict[str, dict], meta: dict) -> dict:
     """``npmo bench planner``'s JSON from every episode of ``run``."""
     keys = [str(k) for k in range(run["episodes"])]
-    absent = missing(keys, done)
-    if absent:
-        raise JournalError(f"{len(absent)} of {len(keys)} episodes have no result (the first: {absent[0]}); "
-                           "run the missing shards or resume them")
+    require_all(keys, done)
     records = [EpisodeRecord(**done[key]) for key in keys]
     return to_json(records, summarize(records), run["planner"], run["seed"], meta)
 

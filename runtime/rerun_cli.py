@@ -17,6 +17,11 @@ from pathlib import Path
 CONFIG_FOLDER = "npmo-rerun-config"
 
 
+def has_display() -> bool:
+    """Whether a native viewer has a display to open on (X11 or Wayland)."""
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
 def rerun_executable() -> str | None:
     """The ``rerun`` executable installed with this Python's rerun-sdk, else one on PATH."""
     beside = Path(sys.executable).parent / "rerun"

@@ -18,7 +18,6 @@ imitation or PPO checkpoint (``init``) or fresh weights (``SCRATCH``) and resume
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -37,6 +36,7 @@ from ..planners.mcts import MCTSConfig, MCTSPlanner, NetworkPrior
 from .curves import plot_curves
 from .dataset import DISTILL_SEED_BASE, Episode, EpisodeRecorder, check_training_seed, pack_batches, worker_network
 from .imitation import ILConfig, batch_loss
+from .progress import progress_ticks
 from .ppo import SCRATCH, initial_network  # noqa: F401  (SCRATCH: the one spelling of fresh weights)
 
 VISIT_SHARE = 0.5  # of a decision's target: the rest is the played move (the incumbent plan's first, what the search chose)
@@ -145,30 +145,20 @@ def train_distill(cfg: DistillConfig, out: str | Path, *, init: str | Path | Non
     run = _start_run(cfg, init, resume, command, log)
     loss_cfg = ILConfig(data=[], gamma=cfg.gamma, value_coef=cfg.value_coef)
     buffer: list[list[Episode]] = []
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=cfg.rounds, initial=run.start, desc="distill", unit="round", file=sys.stderr, dynamic_ncols=True)
     last: dict = {}
-    try:
-        with open_session(Engine(cfg.engine, cfg.workers, cfg.ray_address)) as workers:
-            torch.set_num_threads(cfg.threads)
-            for r in range(run.start, cfg.rounds):
-                t0 = time.perf_counter()
-                episodes = _self_play(cfg, run, workers, r)
-                buffer = (buffer + [episodes])[-cfg.buffer_rounds:]
-                stats = _train(cfg, run, [e for b in buffer for e in b], loss_cfg, r)
-                last = {"round": r + 1, "self_play_success": float(np.mean([e.success for e in episodes])),
-                        "self_play_steps": float(np.mean([len(e) if e.success else 50 for e in episodes])),
-                        **stats, "frames": float(sum(len(e) for e in episodes)), "seconds": time.perf_counter() - t0}
-                _save(cfg, run, out, plot, last)
-                if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix(sr=f"{last['self_play_success']:.2f}", loss=f"{last['policy_loss']:.3f}")
-    finally:
-        if bar is not None:
-            bar.close()
+    with (progress_ticks(progress, cfg.rounds, run.start, "distill", "round") as tick,
+          open_session(Engine(cfg.engine, cfg.workers, cfg.ray_address)) as workers):
+        torch.set_num_threads(cfg.threads)
+        for r in range(run.start, cfg.rounds):
+            t0 = time.perf_counter()
+            episodes = _self_play(cfg, run, workers, r)
+            buffer = (buffer + [episodes])[-cfg.buffer_rounds:]
+            stats = _train(cfg, run, [e for b in buffer for e in b], loss_cfg, r)
+            last = {"round": r + 1, "self_play_success": float(np.mean([e.success for e in episodes])),
+                    "self_play_steps": float(np.mean([len(e) if e.success else 50 for e in episodes])),
+                    **stats, "frames": float(sum(len(e) for e in episodes)), "seconds": time.perf_counter() - t0}
+            _save(cfg, run, out, plot, last)
+            tick(sr=f"{last['self_play_success']:.2f}", loss=f"{last['policy_loss']:.3f}")
     last["wall_seconds"] = time.perf_counter() - t_start
     return last
 

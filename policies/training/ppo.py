@@ -24,7 +24,6 @@ counter and the curves.
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -41,6 +40,7 @@ from ..observation import action_mask_flat
 from ..problem import T_MAX
 from .curves import plot_curves
 from .dataset import PPO_SEED_BASE, Episode, EpisodeRecorder, check_training_seed, collate, pack_batches, pad_time, worker_network
+from .progress import progress_ticks
 
 
 SCRATCH = "scratch"  # init value: start from fresh weights instead of an imitation checkpoint
@@ -167,24 +167,13 @@ def train_ppo(cfg: PPOConfig, out: str | Path, *, init: str | Path | None = None
     run = _start_run(cfg, init, resume, command, log)
     torch.manual_seed(cfg.seed)
     objects = tuple(int(n) for n in cfg.objects)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=cfg.iterations, initial=run.start, desc="ppo", unit="it", file=sys.stderr, dynamic_ncols=True)
     last: dict = {}
-    try:
-        with open_session(_engine(cfg)) as workers:
-            torch.set_num_threads(cfg.threads)  # the update's threads (a rollout in this process uses them too)
-            for it in range(run.start, cfg.iterations):
-                last = _iteration(cfg, run, workers, it, objects)
-                _save(cfg, run, out, plot, command, objects, last)
-                if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix(ret=f"{last['mean_return']:.1f}", sr=f"{last['success_rate']:.2f}")
-    finally:
-        if bar is not None:
-            bar.close()
+    with progress_ticks(progress, cfg.iterations, run.start, "ppo", "it") as tick, open_session(_engine(cfg)) as workers:
+        torch.set_num_threads(cfg.threads)  # the update's threads (a rollout in this process uses them too)
+        for it in range(run.start, cfg.iterations):
+            last = _iteration(cfg, run, workers, it, objects)
+            _save(cfg, run, out, plot, command, objects, last)
+            tick(ret=f"{last['mean_return']:.1f}", sr=f"{last['success_rate']:.2f}")
     last["wall_seconds"] = time.perf_counter() - t_start
     return last
 

@@ -222,16 +222,23 @@ def open_journal(args: argparse.Namespace, identity: dict):
 
 def check_live_viewer(record: str | None) -> None:
     """``--viewer``: a recording to show, a display to show it on, and the viewer installed."""
-    from npmo.runtime.rerun_cli import rerun_executable
+    from npmo.runtime.rerun_cli import has_display, rerun_executable
 
     if not record:
         raise UsageError("--viewer shows the session's recording as it is written: give --record FILE.rrd too "
                          "(or drop --no-record)")
-    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    if not has_display():
         raise UsageError(f"--viewer: no display (DISPLAY and WAYLAND_DISPLAY are unset); run without it and open the "
                          f"file afterwards with npmo replay {safe_name(record, LONGEST_PATH)}")
     if rerun_executable() is None:
         raise UsageError("--viewer: no rerun viewer executable found (rerun-sdk's `rerun`)")
+
+
+def report_shard(journal, shard, done: dict) -> int:
+    """What a shard leaves (its journal only, for ``npmo bench merge``), said in one line; exit 0."""
+    print(f"shard {shard}: {len(done)} episodes in {journal.path}; when every shard is done: "
+          f"npmo bench merge --json OUT JOURNAL...")
+    return 0
 
 
 def progress_bar(total: int, desc: str):

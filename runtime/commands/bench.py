@@ -7,7 +7,7 @@ import importlib
 import os
 
 from ._common import (UsageError, add_engine_options, add_planner_options, engine_from, open_journal, planner_factory, positive_int,
-                      progress_bar, refuse_existing, seed, write_json)
+                      progress_bar, refuse_existing, report_shard, seed, write_json)
 
 # Further benchmarks, one module each under runtime/commands/, each exposing ``register(what)``
 # which adds its parser to the ``bench`` subparsers.
@@ -118,9 +118,7 @@ def run_planner(args: argparse.Namespace) -> int:
 
             done = benchmark.run_benchmark(run, instances, engine, journal, shard, progress=progress)
     if shard.count > 1:
-        print(f"shard {shard}: {len(done)} episodes in {journal.path}; when every shard is done: "
-              f"npmo bench merge --json OUT JOURNAL...")
-        return 0
+        return report_shard(journal, shard, done)
     meta = {"files": args.instances, "k": args.k, "budget_seconds": args.budget_seconds, "engine": engine.describe(),
             "resumed": args.resume, "journal": journal.path, "load_average": list(os.getloadavg())}
     _report_planner(benchmark.assemble(run, done, meta), args.json, args.plot)

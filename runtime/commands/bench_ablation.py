@@ -6,7 +6,7 @@ import argparse
 import os
 
 from ._common import (MAX_BUDGET_SECONDS, UsageError, add_engine_options, budget_seconds, engine_from, open_journal,
-                      positive_int, progress_bar, refuse_existing, seed, write_json)
+                      positive_int, progress_bar, refuse_existing, report_shard, seed, write_json)
 
 
 def register(what) -> None:
@@ -63,9 +63,7 @@ def run(args: argparse.Namespace) -> int:
             done = run_ablation(args.rows, tuple(args.objects), args.instances, args.seed, budget, engine=engine,
                                 journal=journal, shard=shard, progress=progress, weights=args.weights)
     if shard.count > 1:
-        print(f"shard {shard}: {len(done)} episodes in {journal.path}; when every shard is done: "
-              f"npmo bench merge --json OUT JOURNAL...")
-        return 0
+        return report_shard(journal, shard, done)
     result = assemble(run_id, done)
     result["engine"] = engine.describe()
     result["resumed"] = args.resume

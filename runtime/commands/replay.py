@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 
@@ -26,7 +25,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from npmo.runtime.rerun_cli import rerun_executable, verify_recording
+    from npmo.runtime.rerun_cli import has_display, rerun_executable, verify_recording
 
     try:
         if args.verify:
@@ -40,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
         check_recording(args.file)  # before a viewer is started on it
     except RecordingError as exc:
         raise UsageError(str(exc)) from None
-    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    if not has_display():
         print(f"npmo replay: no display (DISPLAY and WAYLAND_DISPLAY are unset) to open the viewer on; "
               f"use 'npmo replay {args.file} --summary' for a text report", file=sys.stderr)
         return 2

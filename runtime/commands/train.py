@@ -62,10 +62,16 @@ def _register_il(what) -> None:
     il.add_argument("--arch", help="network architecture (default paper; a resumed run keeps its checkpoint's)")
     il.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
     add_worker_options(il)
-    il.add_argument("-o", "--output", required=True, metavar="CKPT", help="checkpoint, written every epoch (an existing one is refused unless resumed)")
-    il.add_argument("--resume", metavar="CKPT", help="continue from this imitation checkpoint (default: start afresh)")
-    il.add_argument("--plot", metavar="PNG", help="training-curve plot, redrawn every epoch (default none)")
+    _add_checkpoint_options(il, "epoch", "imitation checkpoint (default: start afresh)")
     il.set_defaults(func=run_il)
+
+
+def _add_checkpoint_options(parser: argparse.ArgumentParser, unit: str, resume_what: str) -> None:
+    """A training run's ``-o`` (its checkpoint, written every ``unit``), ``--resume`` and ``--plot``."""
+    parser.add_argument("-o", "--output", required=True, metavar="CKPT",
+                        help=f"checkpoint, written every {unit} (an existing one is refused unless resumed)")
+    parser.add_argument("--resume", metavar="CKPT", help=f"continue from this {resume_what}")
+    parser.add_argument("--plot", metavar="PNG", help=f"training-curve plot, redrawn every {unit} (default none)")
 
 
 def _register_ppo(what) -> None:
@@ -86,9 +92,7 @@ def _register_ppo(what) -> None:
     pp.add_argument("--update-epochs", type=positive_int, default=4, help="passes over each iteration's batch (default 4)")
     pp.add_argument("--minibatch-frames", type=positive_int, default=128, help="decisions per minibatch, whole episodes (default 128)")
     pp.add_argument("--threads", type=positive_int, default=1, help="torch threads of the update (default 1)")
-    pp.add_argument("-o", "--output", required=True, metavar="CKPT", help="checkpoint, written every iteration (an existing one is refused unless resumed)")
-    pp.add_argument("--resume", metavar="CKPT", help="continue from this PPO checkpoint (default: start from --init)")
-    pp.add_argument("--plot", metavar="PNG", help="training-curve plot, redrawn every iteration (default none)")
+    _add_checkpoint_options(pp, "iteration", "PPO checkpoint (default: start from --init)")
     pp.set_defaults(func=run_ppo)
 
 
@@ -113,9 +117,7 @@ def _register_distill(what) -> None:
     ds.add_argument("--lr", type=float, default=2e-4, help="Adam learning rate (default 2e-4)")
     ds.add_argument("--threads", type=positive_int, default=1, help="torch threads of the update (default 1)")
     add_worker_options(ds)
-    ds.add_argument("-o", "--output", required=True, metavar="CKPT", help="checkpoint, written every round (an existing one is refused unless resumed)")
-    ds.add_argument("--resume", metavar="CKPT", help="continue from this distillation checkpoint")
-    ds.add_argument("--plot", metavar="PNG", help="curves, redrawn every round")
+    _add_checkpoint_options(ds, "round", "distillation checkpoint (default: start from --init)")
     ds.set_defaults(func=run_distill)
 
 
