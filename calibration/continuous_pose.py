@@ -50,6 +50,13 @@ def rounded(shape, pose: ContinuousPose, cell_size: float) -> Pose:
             int(round(pose.yaw_deg / BIN_DEG)) % ROTATION_BINS)
 
 
+def body_radius_m(shape, cell_size: float) -> float:
+    """The radius of the circle about the body centre that holds its bounding box."""
+    a = [c[0] for c in shape]
+    b = [c[1] for c in shape]
+    return math.hypot((max(a) - min(a) + 1) * cell_size / 2, (max(b) - min(b) + 1) * cell_size / 2)
+
+
 def symmetry_deg(shape) -> float:
     """The smallest turn (90, 180 or 360 degrees) that maps the shape's cells onto themselves about
     their bounding box's centre."""

@@ -20,7 +20,8 @@ perception:
   target_tolerance_deg: 3.0      # degrees it may be turned from its target's yaw (modulo its symmetry), in (0, 7.5)
   pose_sigma_floor_mm: 0.3       # the least one-sigma position uncertainty of a perceived pose when DONE is decided,
                                  # >= 0 (its fit's sigma leaves out perception's systematic error)
-  pose_sigma_floor_deg: 0.5      # the same for its yaw, in [0, 7.5)
+  pose_sigma_floor_deg: 0.5      # the same for its yaw, in [0, 7.5) (from home, combined with the position floor
+                                 # at the body's far end: 3.4 deg for a 1 x 2 tile)
   pipeline:                      # overrides of perception.pipeline.PerceptionConfig; null: perception's value for
                                  # the scene's heights (PerceptionConfig.for_object_height), shown for 15 mm objects
     top_fraction: null           # perception's value: 0.5; a cell is on top of something above this share of high points, in (0, 1]

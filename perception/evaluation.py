@@ -20,7 +20,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from npmo.calibration.continuous_pose import BIN_DEG, ContinuousPose, of_grid_pose, pose_error
+from npmo.calibration.continuous_pose import BIN_DEG, ContinuousPose, body_radius_m, of_grid_pose, pose_error
 from npmo.calibration.workspace import shape_centre_offset
 from npmo.policies.footprint import ROTATION_BINS, footprint_offsets_reference
 from npmo.policies.problem import Pose, Problem
@@ -184,6 +184,8 @@ class PerceptionScore:
     exact_clear: int = 0  # exact poses among the other objects (pose_exact where rounding is unambiguous)
     # per error above, the estimate's own one-sigma (m, deg); None without a sub-cell pose
     sigmas: tuple[tuple[float, float] | None, ...] = ()
+    # per error above, the body's bounding radius (m): a top's yaw error grows as it shrinks
+    radii_m: tuple[float, ...] = ()
 
     @property
     def recall(self) -> float:
@@ -223,8 +225,9 @@ def score_result(problem: Problem, result: PerceptionResult, truth_poses: Sequen
     # continuous_errors gives one error per found object, in their order
     sigmas = tuple(None if o.continuous is None else (o.continuous.sigma_xy_m, o.continuous.sigma_yaw_deg)
                    for o in objects if o.pose is not None)
+    radii = tuple(body_radius_m(problem.shapes[i], problem.cell_size) for i, o in enumerate(objects) if o.pose is not None)
     return PerceptionScore(layout, sum(o.pose is not None for o in objects), tuple(pos), tuple(yaw), no_continuous, unsure,
-                           len(near), clear, sigmas)
+                           len(near), clear, sigmas, radii)
 
 
 def beyond_two_sigmas(errors: Sequence[float], sigmas: Sequence[float | None], floor: float = 0.0) -> float | None:

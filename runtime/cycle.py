@@ -186,7 +186,7 @@ class RearrangementCycle:
         if layout is None or continuous is None:
             return None
         return check_targets(self.p.problem, layout, continuous, self.p.workspace.cell_size, self.tolerance,
-                             self.sigma_floor)
+                             self.sigma_floor, self.observer.close_looked)
 
     def _step(self) -> Next:
         phase = self.machine.phase
@@ -277,14 +277,10 @@ class RearrangementCycle:
         within the tolerance; otherwise a correction, or the end, not reached, naming each object
         that is not at its target (the planner has nothing left to do on the grid)."""
         assert check is not None, "a good look was taken"
-        doubtful = [e.index for e in check.errors if not e.within(self.tolerance)]
-        if doubtful and not check.done:
-            closer = self.observer.confirm_closer(doubtful)
-            if isinstance(closer, Refused):
-                return Next(Phase.FAULT, closer.reason, closer.failure)
-            if closer:
-                check = self._final()
-                assert check is not None
+        closer = self._confirm_closer(check)
+        if isinstance(closer, Refused):
+            return Next(Phase.FAULT, closer.reason, closer.failure)
+        check = closer
         if check.done:
             return Next(Phase.DONE, f"every object is within the tolerance of its target after {self.counts.pushes} "
                                     f"pushes ({check.worst()})")
@@ -294,6 +290,29 @@ class RearrangementCycle:
         self._not_reached = True
         return Next(Phase.FAULT, f"not reached: every object is on its target cell, but {check.shortfall()}",
                     Failure.NOT_REACHED)
+
+    def _confirm_closer(self, check: TargetCheck) -> TargetCheck | Refused:
+        """Close looks (:meth:`Observer.confirm_closer`, a few view points each) until every object
+        not within the tolerance has had one, or its view could not be taken: a correction, or the
+        end not reached, is then decided on the close look's estimate, not home's (a 4.5 mm cube's
+        yaw from home is off by up to 15 deg: a 20-object scene made eleven corrective turns of
+        bodies that lay within the tolerance). The check of the estimates then."""
+        tried: set[int] = set()
+        while not check.done:
+            doubtful = [e.index for e in check.errors if not e.within(self.tolerance)
+                        and e.index not in self.observer.close_looked and e.index not in tried]
+            if not doubtful:
+                break
+            covered = self.observer.confirm_closer(doubtful)
+            if isinstance(covered, Refused):
+                return covered
+            if not covered:  # no view above any of them could be taken
+                break
+            tried |= covered
+            final = self._final()
+            assert final is not None, "a good look was taken"
+            check = final
+        return check
 
     def _correct_sub_cell(self, off: list[TargetError]) -> Next | None:
         """A corrective push for the object furthest off among those on their target cells but off by

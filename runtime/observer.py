@@ -24,12 +24,12 @@ from typing import cast
 
 import numpy as np
 
-from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose, pose_error
+from npmo.calibration.continuous_pose import ContinuousPose, body_radius_m, of_grid_pose, pose_error
 from npmo.calibration.workspace import object_pose_in_base
 from npmo.drivers.errors import DriverError
 from npmo.drivers.types import DepthFrame, MoveResult
 from npmo.perception.result import DiagnosticKind, PerceptionResult
-from npmo.policies.footprint import ROTATION_BINS
+from npmo.policies.footprint import ROTATION_BINS, footprint_cells
 from npmo.policies.grid_world import GridWorld
 from npmo.policies.problem import ProblemError
 
@@ -37,6 +37,7 @@ from .config import RuntimeConfig
 from .cycle_parts import CycleParts
 from .mover import Mover, Refused
 from .push_path import look_above_path, look_path
+from .target_check import SigmaFloor, Tolerance, small_turn_deg, target_error
 from .session_log import CycleLog, Pose, SessionCounts
 
 BLOB_TOLERANCE_CELLS = 12  # an unexplained blob this small touching an object is that object's edge
@@ -53,6 +54,10 @@ RELOOK_CANDIDATES = 8  # viewpoints of the relook pattern offered to the path ch
 # of 20 objects has a few every push.
 NUDGE_CELLS = 0.6
 NUDGE_DEG = 9.0
+# ... or, for a body whose cells the two bins give alike (a 4.5 mm cube, a short tile at a bin's
+# edge), turned less than its small-turn tolerance (``target_check.small_turn_deg``): a cube's yaw
+# from home is uncertain by about a bin, and read as bin 23, 0, 1 of an unmoved cube in turn it
+# was a mismatch after every third push of a 20-object scene (seed 6).
 
 
 @dataclass(frozen=True)
@@ -141,6 +146,11 @@ class Observer:
         self._target_grid = world.state_from_poses(parts.problem.target).grid.copy()
         self.pushed: int | None = None  # the object the last push moved (with ``predicted``)
         self._last_read: tuple[float, int] | None = None  # the last frame's timestamp, and the moves made by then
+        self._tolerance, self._floor = Tolerance.of(config.perception), SigmaFloor.of(config.perception)
+        # objects whose continuous estimate is a close look's (:meth:`confirm_closer`), until the next
+        # look: their fit's sigma is honest as it is (``tests/bench_close_look.py``: a small tile's
+        # yaw error over its sigma, p95 1.5 at 0.15 m), a look from home's needs the body-size floor
+        self.close_looked: frozenset[int] = frozenset()
 
     def reference(self) -> list[Pose] | None:
         """Where the objects should be: the plan's prediction, else the last layout seen."""
@@ -323,43 +333,61 @@ class Observer:
                 out.append(np.asarray(xy, dtype=float))
         return out[:CLOSER_VIEWS]
 
-    def confirm_closer(self, objects: list[int]) -> bool | Refused:
+    def confirm_closer(self, objects: list[int]) -> set[int] | Refused:
         """Look at ``objects`` (each on its target cell, its estimate not confirmed within the
         tolerance: a small top's yaw is barely measurable from home) from straight above at
-        ``motion.close_look_height_m``, at most ``CLOSER_VIEWS`` views, and perceive the last look's
-        frame fused with them. When the fused look agrees with the layout (every grid pose the
-        same: nothing moved, the arm only moved in the air), its sharper continuous poses replace
-        the look's and True is returned; else nothing changes (False)."""
+        ``motion.close_look_height_m``, at most ``CLOSER_VIEWS`` views (the objects first in the
+        list first), and perceive the last look's frame fused with them. When the fused look agrees
+        with the layout (every grid pose the same, or nudged: nothing moved, the arm only moved in
+        the air), its sharper continuous poses replace the look's. Returns the objects a view was
+        taken above (whether or not the fused look agreed): the caller asks again for the others."""
         if self._frame is None or self.layout is None or self.continuous is None or not objects:
-            return False
+            return set()
         points: list[np.ndarray] = []
+        near: dict[int, int] = {}  # object -> the view point that sees it
         for i in objects:
             c = self.continuous[i]
             xy = self.expected_xy([i]) if c is None else self.p.workspace.grid_to_base(np.array([c.x_m, c.y_m, 0.0]))[:2]
-            if all(np.linalg.norm(xy - q) > SAME_VIEW_M for q in points):
+            seen_by = next((k for k, q in enumerate(points) if np.linalg.norm(xy - q) <= SAME_VIEW_M), None)
+            if seen_by is None and len(points) < CLOSER_VIEWS:
+                seen_by = len(points)
                 points.append(np.asarray(xy, dtype=float))
-        views = self._views_above(points[:CLOSER_VIEWS], self.config.motion.close_look_height_m)
-        if isinstance(views, Refused):
-            return views
+            if seen_by is not None:
+                near[i] = seen_by
+        views, taken = [], set()
+        for k, xy in enumerate(points):
+            view = self._views_above([xy], self.config.motion.close_look_height_m)
+            if isinstance(view, Refused):
+                return view
+            if view:
+                views += view
+                taken.add(k)
+        covered = {i for i, k in near.items() if k in taken}
         self.counts.close_looks += len(views)
         if not views:
-            return False
+            return covered
         t0 = time.perf_counter()
         fused = self.p.perceiver.perceive(*self._frame, prior=_prior(self.layout), extra_views=views)
         self.log.add_time("perceive", time.perf_counter() - t0)
         if fused.layout is None or not fused.ok:
-            return False
+            return covered
         poses = [pose(o.pose) for o in fused.objects]
         continuous = [o.continuous for o in fused.objects]
         order = identity_order(interchangeable_groups(fused), poses, self.layout)
         poses, continuous = [poses[j] for j in order], [continuous[j] for j in order]
+        poses = self._snapped_to_targets(poses, continuous)
         if not all(same_pose(seen, want, fused.objects[j].equivalent_rotations)
-                   for seen, want, j in zip(poses, self.layout, order)):
-            return False
+                   or self._nudged(i, seen, want, continuous[i])
+                   for i, (seen, want, j) in enumerate(zip(poses, self.layout, order))):
+            return covered
         # per object the sharper of the two estimates of one still scene (a top at a close view's
-        # edge, seen obliquely, can come out less certain than from home)
-        self.continuous = [self._sharper(old, new) for old, new in zip(self.continuous, continuous)]
-        return True
+        # edge, seen obliquely, can come out less certain than from home); only the objects a view
+        # was taken above count as close-looked (the others' fused estimates are home's)
+        sharper = [self._sharper(old, new) for old, new in zip(self.continuous, continuous)]
+        self.close_looked = self.close_looked | {i for i in covered if sharper[i] is not None
+                                                 and sharper[i] is continuous[i]}
+        self.continuous = sharper
+        return covered
 
     def _sharper(self, a: ContinuousPose | None, b: ContinuousPose | None) -> ContinuousPose | None:
         """Of two estimates of one body, the one less uncertain relative to the target tolerance."""
@@ -408,6 +436,7 @@ class Observer:
         if reference is not None:
             order = identity_order(interchangeable_groups(result), poses, reference)
             poses, continuous = [poses[j] for j in order], [continuous[j] for j in order]
+        poses = self._snapped_to_targets(poses, continuous)
         mismatch = None
         if self.predicted is not None and reference is not None:
             wrong = []
@@ -431,7 +460,7 @@ class Observer:
             self.counts.nudges += len(nudged)
             if wrong:
                 mismatch = "; ".join(wrong)
-        self.layout, self.continuous = poses, continuous
+        self.layout, self.continuous, self.close_looked = poses, continuous, frozenset()
         self.predicted, self.pushed = None, None
         return Seen(poses, mismatch, continuous)
 
@@ -443,7 +472,34 @@ class Observer:
             return False
         shape, cell = self.p.problem.shapes[i], self.p.workspace.cell_size
         distance, turn = pose_error(shape, body, of_grid_pose(shape, want, cell))
-        return distance <= NUDGE_CELLS * cell and turn <= NUDGE_DEG
+        return distance <= NUDGE_CELLS * cell and turn <= self._turn_allowance(i, seen, want)
+
+    def _turn_allowance(self, i: int, seen: Pose, want: Pose) -> float:
+        """How far object ``i`` seen at ``seen`` may be turned from ``want`` and count as nudged
+        (``NUDGE_DEG``; more for a small body whose cells the two bins give alike)."""
+        shape = self.p.problem.shapes[i]
+        if sorted(footprint_cells(shape, 0, 0, int(seen[2]))) != sorted(footprint_cells(shape, 0, 0, int(want[2]))):
+            return NUDGE_DEG
+        return max(NUDGE_DEG, small_turn_deg(body_radius_m(shape, self.p.workspace.cell_size), self._tolerance))
+
+    def _snapped_to_targets(self, poses: list[Pose], continuous: list[ContinuousPose | None]) -> list[Pose]:
+        """``poses`` with each object whose continuous estimate lies within the target tolerance of
+        its target (``TargetError.estimate_within``: confirmed, but without DONE's margin) at its
+        target's grid pose: a body there is where the task wants it, whatever bin its yaw rounds to
+        (a small body's tolerance spans more than a bin), and the grid world would otherwise spend a
+        push turning a 4.5 mm cube by one bin (four of a 20-object scene's 36 pushes). DONE still
+        asks for the margin: short of it, the object gets a corrective push from its continuous
+        pose, not a planner's turn by the bin. Unchanged when the snapped layout would not be valid."""
+        out = list(poses)
+        for i, body in enumerate(continuous):
+            want = pose(self.p.problem.target[i])
+            if body is None or out[i] == want:
+                continue
+            shape, cell = self.p.problem.shapes[i], self.p.workspace.cell_size
+            error = target_error(self.p.problem, i, out[i], self._floor.applied(body, body_radius_m(shape, cell)), cell)
+            if error.estimate_within(self._tolerance):
+                out[i] = want
+        return out if out == poses or self._valid(out) else list(poses)
 
     def _valid(self, poses: list[Pose]) -> bool:
         try:

@@ -18,6 +18,7 @@ simulator: perception itself imports none.
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Callable
@@ -43,6 +44,7 @@ from npmo.sim_backend.workcell import GroundTruth, SimWorkcell
 from .bench_views import BenchViews, Look, scaled_noise, take_look
 from .config import PerceptionSettings, SimSettings
 from .sim_session import scene_config
+from .target_check import SigmaFloor
 from .hard_layouts import KINDS, MAX_OBJECTS, MIN_OBJECTS, hard_layout
 
 SUITES = ("standard", "hard")
@@ -311,6 +313,7 @@ def run_hard_suite(layouts: int, seed: int, sweep: bool = True, progress: Progre
     sweeper = _HardSweep(HARD_NOISE_SCALES if sweep else ())
     sigmas: list[tuple[float, float] | None] = []  # per error, in KINDS order as pooled below
     by_kind_sigmas: dict[str, list[tuple[float, float] | None]] = {kind: [] for kind in KINDS}
+    by_kind_radii: dict[str, list[float]] = {kind: [] for kind in KINDS}
     cam_pose: CameraPoseFromArm | None = None
     ik: ToolDownIK | None = None
     scene_cfg, perception_cfg = table_scene(table)
@@ -337,6 +340,7 @@ def run_hard_suite(layouts: int, seed: int, sweep: bool = True, progress: Progre
         errors[layout.kind][0].extend(score.position_errors_m)
         errors[layout.kind][1].extend(score.yaw_errors_deg)
         by_kind_sigmas[layout.kind].extend(score.sigmas)
+        by_kind_radii[layout.kind].extend(score.radii_m)
         results.append(_hard_row(k, layout, look, score, truth, _settled_mm(layout, truth)))
         if progress:
             progress(results[-1])
@@ -346,7 +350,7 @@ def run_hard_suite(layouts: int, seed: int, sweep: bool = True, progress: Progre
     return {
         "suite": "hard", "table": table, "layouts": layouts, "color": color, **_pooled(results, latencies),
         "position_error_mm": spread(pos, 1e3), "yaw_error_deg": spread(yaw),
-        "sigma_calibration": sigma_calibration(pos, yaw, sigmas),
+        "sigma_calibration": sigma_calibration(pos, yaw, sigmas, [r for kind in KINDS for r in by_kind_radii[kind]]),
         "frame_latency_ms_median": float(np.median(frame_latencies)) if frame_latencies else 0.0,
         "unreachable_views": sum(r["unreachable_views"] for r in results),
         "kinds": _by_kind(results, errors), "noise_sweep": sweeper.figures(),
@@ -357,31 +361,62 @@ def run_hard_suite(layouts: int, seed: int, sweep: bool = True, progress: Progre
     }
 
 
-def sigma_calibration(pos: list[float], yaw: list[float], sigmas: list[tuple[float, float] | None]) -> dict:
+# bounding radii (mm) of the body-size classes the yaw calibration is split by: 1 x 1 to 1 x 3
+# tiles and 2 x 2 squares; up to a 4 x 8 tile; larger
+SIZE_CLASSES_MM = (("small", 0.0, 8.0), ("medium", 8.0, 20.0), ("large", 20.0, math.inf))
+
+
+def sigma_calibration(pos: list[float], yaw: list[float], sigmas: list[tuple[float, float] | None],
+                      radii_m: list[float] | None = None) -> dict:
     """How honest the estimates' sigmas are: the share of errors beyond two of them, as fitted and
     with the floor DONE takes them to have at least (``perception.pose_sigma_floor_mm``, ``_deg``:
-    the defaults)."""
-    floor = PerceptionSettings()
+    the defaults; for yaw, the floor of each body's size, ``SigmaFloor.yaw_floor_deg``); and the
+    yaw figures per body size (``SIZE_CLASSES_MM``), given the bodies' radii."""
+    settings = PerceptionSettings()
+    floor = SigmaFloor.of(settings)
     xy = [None if q is None else q[0] for q in sigmas]
     turn = [None if q is None else q[1] for q in sigmas]
+    radii = list(radii_m) if radii_m is not None and len(radii_m) == len(yaw) else [0.0] * len(yaw)
 
     def share(v: float | None) -> float | None:
         return None if v is None else round(v, 4)
 
-    return {"floor_mm": floor.pose_sigma_floor_mm, "floor_deg": floor.pose_sigma_floor_deg,
-            "position_beyond_2_sigma": share(beyond_two_sigmas(pos, xy)),
-            "position_beyond_2_sigma_with_floor": share(beyond_two_sigmas(pos, xy, floor.pose_sigma_floor_mm * 1e-3)),
-            "yaw_beyond_2_sigma": share(beyond_two_sigmas(yaw, turn)),
-            "yaw_beyond_2_sigma_with_floor": share(beyond_two_sigmas(yaw, turn, floor.pose_sigma_floor_deg))}
+    def with_size_floor(rows: list[int]) -> list[float | None]:
+        return [None if (t := turn[k]) is None else math.hypot(t, floor.yaw_floor_deg(radii[k])) for k in rows]
+
+    out: dict = {"floor_mm": settings.pose_sigma_floor_mm, "floor_deg": settings.pose_sigma_floor_deg,
+                 "position_beyond_2_sigma": share(beyond_two_sigmas(pos, xy)),
+                 "position_beyond_2_sigma_with_floor": share(beyond_two_sigmas(pos, xy, floor.position_m)),
+                 "yaw_beyond_2_sigma": share(beyond_two_sigmas(yaw, turn)),
+                 "yaw_beyond_2_sigma_with_floor": share(beyond_two_sigmas(yaw, turn, floor.yaw_deg)),
+                 "yaw_beyond_2_sigma_with_size_floor": share(beyond_two_sigmas(yaw, with_size_floor(list(range(len(yaw))))))}
+    if radii_m is not None:
+        by_size = {}
+        for name, lo, hi in SIZE_CLASSES_MM:
+            rows = [k for k, r in enumerate(radii) if lo <= r * 1e3 < hi]
+            errors = [yaw[k] for k in rows]
+            by_size[name] = {"count": len(rows), "yaw_error_deg": spread(errors),
+                             "yaw_beyond_2_sigma_with_floor": share(beyond_two_sigmas(errors, [turn[k] for k in rows],
+                                                                                      floor.yaw_deg)),
+                             "yaw_beyond_2_sigma_with_size_floor": share(beyond_two_sigmas(errors, with_size_floor(rows)))}
+        out["yaw_by_size"] = by_size
+    return out
 
 
 def _calibration_line(c: dict) -> str:
     def pct(v: float | None) -> str:
         return "-" if v is None else f"{v * 100:.1f} %"
 
-    return (f"errors beyond 2 sigma                position {pct(c['position_beyond_2_sigma'])}, yaw "
+    line = (f"errors beyond 2 sigma                position {pct(c['position_beyond_2_sigma'])}, yaw "
             f"{pct(c['yaw_beyond_2_sigma'])}; with DONE's floor ({c['floor_mm']:g} mm, {c['floor_deg']:g} deg) "
-            f"{pct(c['position_beyond_2_sigma_with_floor'])}, {pct(c['yaw_beyond_2_sigma_with_floor'])}")
+            f"{pct(c['position_beyond_2_sigma_with_floor'])}, {pct(c['yaw_beyond_2_sigma_with_floor'])}; "
+            f"yaw with the body-size floor {pct(c.get('yaw_beyond_2_sigma_with_size_floor'))}")
+    for name, row in c.get("yaw_by_size", {}).items():
+        e = row["yaw_error_deg"]
+        line += (f"\n  yaw of {name} bodies ({row['count']}): p95 {e['p95'] if e['p95'] is not None else '-'} deg, "
+                 f"beyond 2 sigma with the floor {pct(row['yaw_beyond_2_sigma_with_floor'])}, with the body-size "
+                 f"floor {pct(row['yaw_beyond_2_sigma_with_size_floor'])}")
+    return line
 
 
 # -- output ----------------------------------------------------------------------------------------------

@@ -21,11 +21,12 @@ MuJoCo's poses, :mod:`npmo.runtime.sim_session`).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
-from npmo.calibration.continuous_pose import BIN_DEG, ContinuousPose, of_grid_pose, pose_error, rounded, signed_turn_deg
+from npmo.calibration.continuous_pose import (BIN_DEG, ContinuousPose, body_radius_m, of_grid_pose, pose_error, rounded,
+                                              signed_turn_deg)
 from npmo.policies.footprint import ROTATION_BINS, footprint_cells
 from npmo.policies.problem import Problem
 
@@ -80,7 +81,7 @@ class TargetError:
         ground truth then agree)."""
         if self.radius_m <= 0:
             return tolerance.yaw_deg
-        small = math.degrees(SMALL_TURN_SHARE * tolerance.position_m / self.radius_m)
+        small = small_turn_deg(self.radius_m, tolerance)
         return max(tolerance.yaw_deg, min(small, BIN_DEG / 2) if self.bin_matters else small)
 
     @property
@@ -104,6 +105,13 @@ class TargetError:
                 and self.yaw_deg is not None
                 and self.position_m + MARGIN_SIGMAS * self.sigma_xy_m <= tolerance.position_m
                 and self.yaw_deg + MARGIN_SIGMAS * self.sigma_yaw_deg <= self.yaw_tolerance(tolerance))
+
+    def estimate_within(self, tolerance: Tolerance) -> bool:
+        """Confirmed, on the target's cell, and its estimate within both tolerances, without
+        ``within``'s margin: where the body most likely is (the planner's layout), not DONE."""
+        return (self.confirmed(tolerance) and self.on_target_cell and self.position_m is not None
+                and self.yaw_deg is not None and self.position_m <= tolerance.position_m
+                and self.yaw_deg <= self.yaw_tolerance(tolerance))
 
     def off_by(self) -> str:
         """``2.1 mm and 4.0 deg``, or ``by an unknown amount``."""
@@ -159,11 +167,10 @@ def target_error(problem: Problem, index: int, grid_pose: Sequence[int], continu
                        body_radius_m(shape, cell_size), grid_at_target=on_cell, bin_matters=bin_matters)
 
 
-def body_radius_m(shape, cell_size: float) -> float:
-    """The radius of the circle about the body centre that holds its bounding box."""
-    a = [c[0] for c in shape]
-    b = [c[1] for c in shape]
-    return math.hypot((max(a) - min(a) + 1) * cell_size / 2, (max(b) - min(b) + 1) * cell_size / 2)
+def small_turn_deg(radius_m: float, tolerance: Tolerance) -> float:
+    """The turn that moves no point of a body of bounding radius ``radius_m`` more than
+    ``SMALL_TURN_SHARE`` of the position tolerance (18 deg for a 4.5 mm cube at 2 mm)."""
+    return math.degrees(SMALL_TURN_SHARE * tolerance.position_m / radius_m)
 
 
 @dataclass(frozen=True)
@@ -226,19 +233,35 @@ class SigmaFloor:
     def of(cls, settings: PerceptionSettings) -> "SigmaFloor":
         return cls(settings.pose_sigma_floor_mm * 1e-3, settings.pose_sigma_floor_deg)
 
-    def applied(self, pose: ContinuousPose | None) -> ContinuousPose | None:
-        """``pose`` with its sigmas combined with the floor (in quadrature: independent errors)."""
+    def yaw_floor_deg(self, radius_m: float = 0.0) -> float:
+        """The yaw floor of a body of bounding radius ``radius_m``: the configured one and the
+        position floor seen at the body's far end, in quadrature (an outline misplaced by 0.3 mm
+        turns a 1 x 2 tile's fit by 3.4 deg, a 60 mm bar's by 0.3 deg: a 1 x 2 tile read 2.5 deg
+        off its target lay 9.1 deg off, a wrong DONE; MuJoCo, 20 objects, seed 6). 0: the
+        configured floor alone."""
+        if radius_m <= 0:
+            return self.yaw_deg
+        return math.hypot(self.yaw_deg, math.degrees(self.position_m / radius_m))
+
+    def applied(self, pose: ContinuousPose | None, radius_m: float = 0.0) -> ContinuousPose | None:
+        """``pose`` (of a body of bounding radius ``radius_m``) with its sigmas combined with the
+        floor (in quadrature: independent errors)."""
         if pose is None:
             return None
         return replace(pose, sigma_xy_m=math.hypot(pose.sigma_xy_m, self.position_m),
-                       sigma_yaw_deg=math.hypot(pose.sigma_yaw_deg, self.yaw_deg))
+                       sigma_yaw_deg=math.hypot(pose.sigma_yaw_deg, self.yaw_floor_deg(radius_m)))
 
 
 def check_targets(problem: Problem, layout: Sequence[Sequence[int]], continuous: Sequence[ContinuousPose | None],
-                  cell_size: float, tolerance: Tolerance, floor: SigmaFloor = SigmaFloor()) -> TargetCheck:
+                  cell_size: float, tolerance: Tolerance, floor: SigmaFloor = SigmaFloor(),
+                  close_looked: Collection[int] = ()) -> TargetCheck:
     """Each object of ``layout`` (grid poses) with its continuous pose (perceived: its uncertainty
-    at least ``floor``) against its own target."""
-    errors = tuple(target_error(problem, i, layout[i], floor.applied(continuous[i]), cell_size)
+    at least ``floor``, its yaw's at the floor of its size unless its estimate is a close look's,
+    ``close_looked``) against its own target."""
+    def radius(i: int) -> float:
+        return 0.0 if i in close_looked else body_radius_m(problem.shapes[i], cell_size)
+
+    errors = tuple(target_error(problem, i, layout[i], floor.applied(continuous[i], radius(i)), cell_size)
                    for i in range(problem.num_objects))
     return TargetCheck(errors, tolerance)
 

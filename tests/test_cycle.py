@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import pytest
 
-from npmo.calibration.continuous_pose import ContinuousPose, of_grid_pose
+from npmo.calibration.continuous_pose import ContinuousPose, body_radius_m, of_grid_pose
 from npmo.calibration.tool import CAMERA_OFFSET_XYZ_M
 from npmo.calibration.workspace import Workspace
 from npmo.drivers import ArmMode, ArmState, CameraIntrinsics, DepthFrame, MoveOutcome, MoveResult, SafetyFlags, SafetyLimits
@@ -400,6 +400,40 @@ def test_a_neighbour_nudged_less_than_a_cell_keeps_its_pose_and_is_no_mismatch(c
     assert bumped
     assert (result.mismatches == 0) is nudge, result.mismatches
     assert (cycle.counts.nudges >= 1) is nudge
+
+
+@pytest.mark.parametrize("turn_deg, nudge", [(12.0, True), (22.0, False)])
+def test_an_unmoved_cube_read_a_bin_further_on_is_a_nudge_within_its_small_turn(checker, turn_deg, nudge):
+    """A 4.5 mm cube's cells are the same at bins 0 and 1: read at bin 1 after a neighbour's push,
+    its body turned 12 deg (within the 18 deg that move none of its points 1 mm) keeps its pose,
+    no mismatch; turned 22 deg it is a mismatch (MuJoCo: 20 objects seed 6, a cube read as bins
+    23, 0, 1 in turn)."""
+    scene = Problem(shapes=[SHAPES[2], ((0, 0),)], initial=[(50, 50, 0), (20, 20, 0)], target=[(30, 40, 0), (8, 8, 0)])
+    cycle, world, arm, perceiver, _ = make_cycle(checker, problem=scene)
+
+    def turn_the_cube(push) -> bool:
+        assert push.obj == 0, "the test wants the cube unmoved by the first push"
+        world.disturb = {world.pushes: (1, 0, 0, 1)}  # read a bin further on
+        world.sub_cell[1] = (0.0, 0.0, turn_deg - 15.0)  # the body turn_deg from bin 0
+        return True
+
+    disturb_once(cycle, turn_the_cube)
+    result = cycle.run()
+    assert (result.mismatches == 0) is nudge, result.mismatches
+    assert (cycle.counts.nudges >= 1) is nudge
+
+
+def test_a_cube_within_the_tolerance_of_its_target_on_the_next_bin_is_at_its_target(checker):
+    """A cube turned 10 deg on its target cell rounds to bin 1, not its target's bin 0; within its
+    small-body tolerance (18 deg) it is at its target for the planner: no planner's push turns it by
+    the bin, and the session ends DONE (the fake world then holds it 5 deg off: within DONE's margin
+    of its uncertainty, a 4.5 mm top's yaw floor being 5.4 deg)."""
+    scene = Problem(shapes=[((0, 0),), SHAPES[2]], initial=[(8, 8, 1), (50, 50, 0)], target=[(8, 8, 0), (30, 40, 0)])
+    cycle, world, _, _, _ = make_cycle(checker, problem=scene)
+    world.sub_cell = {0: (0.0, 0.0, -5.0)}  # bin 1's 15 deg, less 5: 10 deg from its target
+    result = cycle.run()
+    assert result.outcome is Outcome.SOLVED, result.reason
+    assert not [c for c in result.cycles if c.name == "object 0" and c.primitive != "correct"]
 
 
 def test_a_press_that_lost_its_top_goes_home_looks_again_and_does_not_count_as_a_recovery(checker):
@@ -788,9 +822,11 @@ def _sharper_when_close(world, perceiver, close_sigma=(0.0002, 0.3), disagree: b
             res = original(frame, T, prior, extra_views)
         finally:
             world.sigma = home_sigma
-        if disagree:
-            x, y, r = res.objects[0].pose
-            res = replace(res, objects=(replace(res.objects[0], pose=(x + 1, y, r)),) + tuple(res.objects[1:]))
+        if disagree:  # the body a cell further on, its grid pose and its continuous one
+            o = res.objects[0]
+            x, y, r = o.pose
+            moved = None if o.continuous is None else replace(o.continuous, x_m=o.continuous.x_m + PROBLEM.cell_size)
+            res = replace(res, objects=(replace(o, pose=(x + 1, y, r), continuous=moved),) + tuple(res.objects[1:]))
         return res
 
     perceiver.perceive = perceive
@@ -809,6 +845,41 @@ def test_objects_unconfirmed_from_home_are_looked_at_from_close_above_then_done(
     assert not any(c.primitive == "correct" for c in result.cycles)  # nothing was off: only uncertain
 
 
+def test_every_object_unconfirmed_from_home_gets_a_close_look_before_any_correction(checker):
+    """Five objects far apart, each uncertain from home: more view points than one close look
+    takes (CLOSER_VIEWS), so the cycle looks closer again until each has had its view; none is
+    corrected on home's estimate, and the session ends DONE."""
+    from npmo.runtime.observer import CLOSER_VIEWS
+
+    cells = [(8, 8, 0), (8, 50, 0), (50, 8, 0), (50, 50, 0), (30, 30, 0)]
+    spread = Problem(shapes=[SHAPES[2]] * 5, initial=[(x + 2, y + 2, 0) for x, y, _ in cells], target=cells)
+    cycle, world, _, perceiver, _ = make_cycle(checker, problem=spread)
+    world.sigma = (0.0002, 4.0)
+    viewed: list[np.ndarray] = []  # the points views above were taken at, for the next fused look
+    views_above, perceive = cycle.observer._views_above, perceiver.perceive
+
+    def record_views(points, height_m=None):
+        viewed.extend(points)
+        return views_above(points, height_m)
+
+    def sharper_where_viewed(frame, T, prior=None, extra_views=()):
+        res = perceive(frame, T, prior, extra_views)
+        if not extra_views:
+            return res
+        seen = [o if o.continuous is None or min(np.linalg.norm(cycle.observer.expected_xy([i]) - q) for q in viewed) > 0.03
+                else replace(o, continuous=replace(o.continuous, sigma_xy_m=0.0002, sigma_yaw_deg=0.3))
+                for i, o in enumerate(res.objects)]
+        viewed.clear()
+        return replace(res, objects=tuple(seen))
+
+    cycle.observer._views_above, perceiver.perceive = record_views, sharper_where_viewed
+    result = cycle.run()
+    assert len(cells) > CLOSER_VIEWS
+    assert result.outcome is Outcome.SOLVED, result.reason
+    assert cycle.counts.close_looks >= len(cells)
+    assert not any(c.primitive == "correct" for c in result.cycles)
+
+
 def test_a_close_look_that_contradicts_the_layout_is_not_taken(checker):
     cycle, world, _, perceiver, _ = make_cycle(checker)
     world.sigma = (0.0002, 4.0)
@@ -817,7 +888,8 @@ def test_a_close_look_that_contradicts_the_layout_is_not_taken(checker):
     assert fused and Phase.DONE not in _phases(cycle)
     assert result.outcome is Outcome.NOT_REACHED
     # uncertain by its fit's 0.2 mm and perception's floor of 0.3 mm together
-    assert "object 0 is 0.0 mm and 0.0 deg off its target, uncertain by 0.4 mm and 4.0 deg" in result.reason
+    # (and its yaw by its fit's 4 deg and the floor of a 4 x 4 tile's size, 1.4 deg)
+    assert "object 0 is 0.0 mm and 0.0 deg off its target, uncertain by 0.4 mm and 4.3 deg" in result.reason
 
 
 def test_a_close_look_less_certain_than_the_look_leaves_the_estimates_as_they_were(checker):
@@ -828,7 +900,7 @@ def test_a_close_look_less_certain_than_the_look_leaves_the_estimates_as_they_we
     fused = _sharper_when_close(world, perceiver, close_sigma=(0.0002, 30.0))
     result = cycle.run()
     assert fused and result.outcome is Outcome.NOT_REACHED
-    assert "uncertain by 0.4 mm and 4.0 deg" in result.reason and "30.0 deg" not in result.reason
+    assert "uncertain by 0.4 mm and 4.3 deg" in result.reason and "30.0 deg" not in result.reason
 
 
 def test_a_small_body_turned_past_half_a_bin_on_its_target_cell_is_corrected_not_done(checker):
@@ -846,7 +918,7 @@ def test_a_small_body_turned_past_half_a_bin_on_its_target_cell_is_corrected_not
 
 
 def test_a_small_bodys_yaw_tolerance_stops_at_half_a_bin():
-    from npmo.runtime.target_check import Tolerance, body_radius_m, target_error
+    from npmo.runtime.target_check import Tolerance, target_error
 
     tile = Problem(shapes=[((0, 0), (1, 0)), ((0, 0),)], initial=[(10, 10, 0), (20, 20, 0)],
                    target=[(10, 10, 0), (20, 20, 0)])
@@ -874,6 +946,25 @@ def test_done_takes_a_perceived_pose_as_uncertain_by_at_least_perceptions_system
     # ground truth has no uncertainty and no floor: a body 1.9 mm off is within
     truth = ContinuousPose(at.x_m + 0.0019, at.y_m, at.yaw_deg)
     assert target_error(tile, 0, tile.target[0], truth, cell).within(tol)
+
+
+def test_a_small_tiles_yaw_from_home_is_uncertain_by_its_size_until_a_close_look():
+    """The yaw floor grows as a body shrinks (the position floor at its far end): a 1 x 2 tile read
+    2.5 deg off its target, its fit sure to 0.5 deg, is not DONE from home (MuJoCo had such a tile
+    9.1 deg off: 20 objects, seed 6); the same estimate from a close look is (its fit's sigma is
+    honest there). A 60 mm bar's floor stays near the configured 0.5 deg."""
+    from npmo.runtime.config import PerceptionSettings
+    from npmo.runtime.target_check import SigmaFloor, Tolerance, check_targets
+
+    floor = SigmaFloor.of(PerceptionSettings())
+    assert floor.yaw_floor_deg(body_radius_m(((0, 0), (0, 1)), 0.0045)) == pytest.approx(3.45, abs=0.05)
+    assert floor.yaw_floor_deg(0.03) == pytest.approx(0.76, abs=0.05)
+    tile = Problem(shapes=[((0, 0), (0, 1))], initial=[(10, 10, 0)], target=[(10, 10, 0)])
+    tol, cell = Tolerance(0.002, 3.0), 0.0045
+    at = of_grid_pose(tile.shapes[0], (10, 10, 0), cell)
+    seen = ContinuousPose(at.x_m, at.y_m, at.yaw_deg + 2.5, 0.0001, 0.5)
+    assert not check_targets(tile, tile.target, [seen], cell, tol, floor).done
+    assert check_targets(tile, tile.target, [seen], cell, tol, floor, close_looked={0}).done
 
 
 def test_a_body_perceived_within_the_tolerance_but_not_by_perceptions_error_is_corrected(checker):
