@@ -383,12 +383,15 @@ class RearrangementCycle:
         return None
 
     def _plan(self) -> Next:
-        cfg, pushes = self.config.cycle, self.counts.pushes
-        # the limits count every push, corrections and pull-backs too
+        # The episode's limit (the grid world's and the paper's T_max) counts the planner's pushes,
+        # its steps; corrective pushes and pull-backs finish those (each object's bounded by
+        # cycle.max_corrections), and the cycle limit bounds everything
+        cfg, pushes = self.config.cycle, self.counts.planner_pushes
         if self.machine.cycle > cfg.max_cycles:
             return Next(Phase.FAULT, f"reached the limit of {cfg.max_cycles} cycles", Failure.PUSH_LIMIT)
-        if pushes >= self.world.t_max:
-            return Next(Phase.FAULT, f"{pushes} pushes without finishing (the episode's limit is {self.world.t_max})",
+        if pushes >= self.world.t_max and self._correction is None:
+            return Next(Phase.FAULT, f"{pushes} planner's pushes without finishing (the episode's limit is "
+                                     f"{self.world.t_max}; {self.counts.corrections} corrective pushes besides)",
                         Failure.PUSH_LIMIT)
         if self._correction is not None:
             c = self._correction
@@ -414,7 +417,7 @@ class RearrangementCycle:
             if not c.of_last_push:
                 self._last_push = None
             try:
-                return self._push(push, checked, record, c.verify, c.name)
+                return self._push(push, checked, record, c.verify, c.name, correction=True)
             finally:
                 self._correction = None
         a = self._action
@@ -428,13 +431,14 @@ class RearrangementCycle:
         self.log.action(record, np.asarray(a.path), push.pressed_track_base)
         predicted = a.predicted.poses.copy()
         self._last_push = LastPush(a.obj, a.prim, predicted.copy(), start=tuple(int(v) for v in a.path[0]))
-        self.chooser.plan_ahead(a, self.counts.pushes + 1)  # while the arm pushes (plan_ahead)
+        self.chooser.plan_ahead(a, self.counts.planner_pushes + 1)  # while the arm pushes (plan_ahead)
         return self._push(push, checked, record, predicted, a.name)
 
     def _push(self, push: PushPath, checked: bool, record: CycleRecord, predicted: np.ndarray | None,
-              name: str) -> Next:
-        """Move along a push's path; what VERIFY will compare the next look with is ``predicted``
-        (None: nothing, the look is taken as it is)."""
+              name: str, correction: bool = False) -> Next:
+        """Move along a push's path (``correction``: a corrective push or pull-back, not the
+        planner's); what VERIFY will compare the next look with is ``predicted`` (None: nothing,
+        the look is taken as it is)."""
         t0 = time.perf_counter()
         result = self.mover.move(push.waypoints, checked=checked)
         elapsed = time.perf_counter() - t0
@@ -446,6 +450,7 @@ class RearrangementCycle:
         if result.trace is not None:
             self.log.motion(push.positions, result.trace)
         self.counts.pushes += 1
+        self.counts.corrections += int(correction)
         self.observer.predicted, self.observer.pushed = predicted, record.object
         self.log.pending = record
         if result.outcome is MoveOutcome.PRESS_LOST:  # nothing wrong with the arm: lift, look, plan again

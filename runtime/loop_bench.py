@@ -14,7 +14,8 @@ the table, whatever the cycle then said); else the cycle's own class
 (:class:`~npmo.runtime.states.Failure`: ``perception``, ``off_grid``, ``mismatch_streak``,
 ``protective_stop``, ``not_reached``, ...). Success rates come with Wilson 95 % intervals. Each scene
 gives every object's final true error (mm, deg). ``pushes_over_plan`` is the closed loop's pushes
-over the grid world's steps, over the scenes both solved; ``seconds_per_push`` the session's wall
+over the grid world's steps, over the scenes both solved (corrective pushes included;
+``corrections_per_scene`` counts those); ``seconds_per_push`` the session's wall
 time over its pushes; ``planner_wait_fraction`` the share of a session's wall time spent planning
 after its first decision that the arm waited for (with ``cycle.plan_ahead``, planning done while a
 push ran is not waited for; ``plans_ahead_used_fraction``: the share of those plans the look after
@@ -132,7 +133,8 @@ def run_scene(objects: int, seed: int, config: RuntimeConfig, record_dir: str, k
         "true_errors": [{k: e[k] for k in ("name", "position_error_mm", "yaw_error_deg", "on_table", "off_table_why",
                                      "within_tolerance")}
                         for e in truth],
-        "pushes": s.pushes, "mismatches": s.mismatches, "recoveries": s.recoveries,
+        "pushes": s.pushes, "corrections": s.counts.corrections if s.counts else 0, "mismatches": s.mismatches,
+        "recoveries": s.recoveries,
         "grid_solved": grid_solved, "grid_steps": grid_steps, "grid_seconds": round(grid_s, 3),
         "wall_seconds": round(wall, 2), "sim_seconds": round(result.sim_seconds, 2), "record_bytes": record_bytes,
         "session_seconds": round(s.wall_seconds, 2), "planner_wait_seconds": round(wait, 3),
@@ -181,7 +183,7 @@ def run_loop_bench(objects: list[int], seeds: int, config: RuntimeConfig, first_
 def summarise(results: list[dict], config: RuntimeConfig, wall: float, workers: int) -> dict:
     out: dict = {"success_rate": {}, "success_interval_95": {}, "success_rate_cell": {}, "wrong_done": {},
                  "failure_classes": {}, "success_rate_where_grid_solved": {},
-                 "pushes_over_plan": {}, "grid_success_rate": {}, "mismatches_per_scene": {},
+                 "pushes_over_plan": {}, "corrections_per_scene": {}, "grid_success_rate": {}, "mismatches_per_scene": {},
                  "seconds_per_push": {}, "planner_wait_fraction": {}, "plans_ahead_used_fraction": {},
                  "final_position_error_mm": {}, "final_yaw_error_deg": {}, "cycle_seconds": {}, "results": results}
     for n in sorted({r["objects"] for r in results}):
@@ -214,6 +216,7 @@ def summarise(results: list[dict], config: RuntimeConfig, wall: float, workers: 
         out["pushes_over_plan"][str(n)] = float(np.sum([r["pushes"] for r in both]) / np.sum([r["grid_steps"] for r in both])) \
             if both else None
         out["mismatches_per_scene"][str(n)] = float(np.mean([r["mismatches"] for r in rows]))
+        out["corrections_per_scene"][str(n)] = float(np.mean([r.get("corrections", 0) for r in rows]))
     out["wrong_done_total"] = sum(bool(r["wrong_done"]) for r in results)
     for stage in STAGES:
         values = [v for r in results for v in r["cycle_seconds"][stage]]

@@ -96,7 +96,10 @@ class Outcome(str, Enum):
 class SessionCounts:
     """The session's counters, over all its cycles."""
 
-    pushes: int = 0
+    pushes: int = 0  # every push: the planner's and the corrective ones
+    # corrective pushes and pull-backs: the low-level policy's, finishing the planner's pushes
+    # (each object's bounded by ``cycle.max_corrections``); the episode's limit counts the others
+    corrections: int = 0
     mismatches: int = 0  # pushes whose result differed from the prediction
     consecutive_mismatches: int = 0
     recoveries: int = 0
@@ -107,6 +110,11 @@ class SessionCounts:
     close_looks: int = 0  # views from close above objects unconfirmed at their targets (observer.confirm_closer)
     plans_ahead_used: int = 0  # decisions planned while the arm pushed, taken (plan_ahead)
     plans_ahead_discarded: int = 0  # ... discarded: the look after the push did not match the prediction
+
+    @property
+    def planner_pushes(self) -> int:
+        """The pushes the planner chose: the steps of the episode its limit counts."""
+        return self.pushes - self.corrections
 
 
 @dataclass
@@ -153,7 +161,8 @@ class SessionResult:
     def to_json(self) -> dict:
         return {
             "outcome": self.outcome.value, "failure": self.failure.value if self.failure else None,
-            "reason": self.reason, "pushes": self.pushes, "mismatches": self.mismatches,
+            "reason": self.reason, "pushes": self.pushes,
+            "corrections": self.counts.corrections if self.counts else 0, "mismatches": self.mismatches,
             "recoveries": self.recoveries, "wall_seconds": round(self.wall_seconds, 3),
             "perceived_poses": [list(p) for p in self.perceived_poses] if self.perceived_poses else None,
             "tolerance": self.final.tolerance.to_json() if self.final else None,
@@ -270,7 +279,7 @@ class CycleLog:
             stages = result.stage_seconds()
             self.recorder.summary({
                 "outcome": outcome.value, "failure": failure.value if failure else None, "reason": reason,
-                "pushes": counts.pushes, "cycles": machine.cycle,
+                "pushes": counts.pushes, "corrections": counts.corrections, "cycles": machine.cycle,
                 "mismatches": counts.mismatches, "recoveries": counts.recoveries,
                 "plans_ahead": {"used": counts.plans_ahead_used, "discarded": counts.plans_ahead_discarded},
                 "wall_seconds": round(result.wall_seconds, 3),

@@ -990,15 +990,24 @@ def test_a_half_cell_error_is_corrected_with_one_short_push_then_done(checker):
     assert np.linalg.norm(slide) == pytest.approx(0.0021, abs=2e-5)
 
 
-def test_a_correction_past_the_push_limit_is_not_made(checker):
-    """The episode's push limit counts corrections: a session that used its pushes on the grid ends
-    there, at the limit, rather than pushing once more to correct."""
+def test_the_episodes_limit_counts_the_planners_pushes_and_corrections_finish_them(checker):
+    """The episode's limit (T_max: the paper's and the grid world's) counts the planner's steps: a
+    session that used all of them on the grid still makes its corrective pushes (the low-level
+    policy's, bounded per object by ``cycle.max_corrections``) and ends DONE; ``pushes`` counts
+    both. One step fewer allowed, it ends at the limit, saying so."""
     cycle, world, arm, _, _ = make_cycle(checker)
     world.sub_cell = {1: (0.0, 0.0021, 0.0)}
     cycle.world.t_max = _grid_steps(PROBLEM)
     result = cycle.run()
-    assert result.outcome is Outcome.FAULT and result.failure is Failure.PUSH_LIMIT
-    assert result.pushes == _grid_steps(PROBLEM) and not [c for c in result.cycles if c.primitive == "correct"]
+    assert result.outcome is Outcome.SOLVED, result.reason
+    corrections = [c for c in result.cycles if c.primitive == "correct"]
+    assert corrections and result.pushes == _grid_steps(PROBLEM) + len(corrections)
+    assert cycle.counts.planner_pushes == _grid_steps(PROBLEM) and cycle.counts.corrections == len(corrections)
+    short, _, _, _, _ = make_cycle(checker)
+    short.world.t_max = _grid_steps(PROBLEM) - 1
+    limited = short.run()
+    assert limited.outcome is Outcome.FAULT and limited.failure is Failure.PUSH_LIMIT
+    assert f"{_grid_steps(PROBLEM) - 1} planner's pushes without finishing" in limited.reason
 
 
 def test_a_tolerance_not_below_half_a_cell_is_refused_for_the_grid():
