@@ -17,6 +17,11 @@ For search (the MCTS of another module), :class:`NetworkEvaluator` evaluates one
 ``evaluate(world, state, hidden, prev_action) -> (priors (N, 5), value, new_hidden)``.
 Checkpoints (:func:`save_checkpoint`, :func:`load_checkpoint`) hold the weights, the
 architecture's hyperparameters and a free-form ``meta`` (data, seeds, the command).
+
+The same module, with ``NetConfig.kind = "q"``, is the DQN rows' Q-network: its two heads read as
+a dueling Q-head (:mod:`npmo.policies.q_network`). The kind is part of the stored config, and
+:func:`load_checkpoint` gives a caller only the kind it asks for: a policy's logits are no
+Q-values, nor Q-values a policy.
 """
 
 from __future__ import annotations
@@ -42,6 +47,9 @@ from .grid_world import NUM_PRIMITIVES, OBJECT_BASE, WALL, GridState, GridWorld,
 from .observation import MAX_OBJECTS, action_mask_flat, num_channels
 
 CHECKPOINT_FORMAT = "npmo-policy-value-net/1"
+POLICY_VALUE = "policy-value"  # NetConfig.kind: policy logits and a value (IL, PPO, distillation)
+Q_VALUES = "q"  # NetConfig.kind: the heads read as a dueling Q-head (DQN, q_network.py)
+KIND_NAMES = {POLICY_VALUE: "policy-value network (IL, PPO, distillation)", Q_VALUES: "Q-network (DQN)"}
 
 
 @dataclass(frozen=True)
@@ -61,6 +69,7 @@ class NetConfig:
     hidden_dim: int = 256  # LSTM cell
     head_dim: int = 256  # policy / value MLP width
     value_scale: float = 50.0  # value = head output * value_scale (reward units)
+    kind: str = POLICY_VALUE  # what the heads mean: POLICY_VALUE or Q_VALUES (checkpoints before it: the former)
 
     @property
     def in_channels(self) -> int:
@@ -231,16 +240,24 @@ class PolicyValueNet(nn.Module):
         logits, value = self.heads(h, legal)
         return logits, value, (h, c)
 
-    def forward_sequence(self, grid, targets, finished, prev_action, legal=None):
+    def forward_sequence(self, grid, targets, finished, prev_action, legal=None, valid=None):
         """Episodes from their first step, in compact form: occupancy and target grids
         ``(T, B, M, M)``, finished ``(T, B, N)``, prev_action ``(T, B)``, legal ``(T, B, 5N)`` ->
         logits ``(T, B, 5N)``, values ``(T, B)``.
 
         The CNN runs on all ``T * B`` frames at once; the LSTM steps through time. Padding after an
-        episode's end is computed and should be masked out of the loss by the caller.
+        episode's end is computed and should be masked out of the loss by the caller; given
+        ``valid`` ``(T, B)``, the CNN skips the padding (its features zero), which pays where
+        episodes of very different lengths share a batch (DQN's demonstrations beside its own).
         """
         t, b = grid.shape[:2]
-        feats = self.encode_grids(grid.reshape(t * b, *grid.shape[2:]), targets.reshape(t * b, *targets.shape[2:]))
+        flat_grid, flat_targets = grid.reshape(t * b, *grid.shape[2:]), targets.reshape(t * b, *targets.shape[2:])
+        if valid is None:
+            feats = self.encode_grids(flat_grid, flat_targets)
+        else:
+            keep = valid.reshape(-1).nonzero().squeeze(1)
+            some = self.encode_grids(flat_grid[keep], flat_targets[keep])
+            feats = some.new_zeros(t * b, some.shape[1]).index_copy(0, keep, some)
         x = self.middle(feats, finished.reshape(t * b, -1), prev_action.reshape(t * b)).reshape(t, b, -1)
         h, c = self.initial_hidden(b)
         h, c = h.to(x.device), c.to(x.device)
@@ -309,9 +326,11 @@ class NetworkEvaluator:
         self.slots = net.config.slots
         self._targets: dict[int, tuple[Any, torch.Tensor]] = {}
 
+    kind = POLICY_VALUE  # the checkpoints it reads
+
     @classmethod
     def from_checkpoint(cls, path: str | Path, threads: int | None = 1) -> "NetworkEvaluator":
-        net, _ = load_checkpoint(path)
+        net, _ = load_checkpoint(path, kind=cls.kind)
         return cls(net, threads)
 
     def initial_hidden(self) -> tuple[torch.Tensor, torch.Tensor]:
@@ -329,11 +348,8 @@ class NetworkEvaluator:
         return cached[1]
 
     @torch.no_grad()
-    def evaluate(self, world: GridWorld, state: GridState, hidden=None, prev_action=None):
-        """``(priors (N, 5) float64 summing to 1 over legal actions, value float, new_hidden)``.
-
-        Where nothing is legal the priors are all zero.
-        """
+    def forward(self, world: GridWorld, state: GridState, hidden=None, prev_action=None):
+        """``(flat legal mask, masked logits (1, 5N), value (1,), new_hidden)`` of one state."""
         if hidden is None:
             hidden = self.initial_hidden()
         legal = action_mask_flat(world, state, self.slots)
@@ -343,6 +359,15 @@ class NetworkEvaluator:
             torch.from_numpy(state.grid).unsqueeze(0), self._target_tensor(world), finished, torch.tensor([prev]),
             torch.from_numpy(legal).unsqueeze(0), hidden,
         )
+        return legal, logits, value, new_hidden
+
+    @torch.no_grad()
+    def evaluate(self, world: GridWorld, state: GridState, hidden=None, prev_action=None):
+        """``(priors (N, 5) float64 summing to 1 over legal actions, value float, new_hidden)``.
+
+        Where nothing is legal the priors are all zero.
+        """
+        legal, logits, value, new_hidden = self.forward(world, state, hidden, prev_action)
         priors = np.zeros(self.slots * NUM_PRIMITIVES)
         if legal.any():
             priors = torch.softmax(logits[0].double(), dim=-1).numpy()
@@ -433,11 +458,12 @@ def _looks_pickled(path: Path) -> bool:
     return head[:4] == b"PK\x03\x04" or (head[:1] == b"\x80" and head[1:2] in (b"\x02", b"\x03", b"\x04", b"\x05"))
 
 
-def load_checkpoint(path: str | Path, *, with_extra: bool = False):
+def load_checkpoint(path: str | Path, *, with_extra: bool = False, kind: str | None = POLICY_VALUE):
     """``(net, meta)`` from ``path`` (``(net, meta, extra)`` with ``with_extra``); net in eval mode.
 
     A safetensors file: JSON and tensors, nothing unpickled. A pickle checkpoint of npmo 0.1 is
-    refused with the command that converts it; anything else is a one-line ValueError."""
+    refused with the command that converts it; a network of another ``kind`` than asked for
+    (``NetConfig.kind``; None: either) and anything else is a one-line ValueError."""
     from safetensors import SafetensorError, safe_open
 
     path = Path(path)
@@ -463,6 +489,9 @@ def load_checkpoint(path: str | Path, *, with_extra: bool = False):
     except (KeyError, TypeError, ValueError, RuntimeError, AttributeError, RecursionError) as exc:
         raise ValueError(f"{path}: a policy-value checkpoint whose contents do not fit its format "
                          f"({type(exc).__name__}: {str(exc).splitlines()[0][:120] if str(exc) else ''})") from None
+    if kind is not None and net.config.kind != kind:
+        raise ValueError(f"{path}: a {KIND_NAMES.get(net.config.kind, shown(net.config.kind))} checkpoint, "
+                         f"not a {KIND_NAMES[kind]} one")
     net.eval()
     if with_extra:
         return net, meta, extra
@@ -507,7 +536,7 @@ def convert_checkpoint(src: str | Path, dst: str | Path) -> None:
 
 def export_checkpoint(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> None:
     """Copy ``src``'s weights, architecture and meta to ``dst`` without the training state (optimizer)."""
-    net, meta = load_checkpoint(src)
+    net, meta = load_checkpoint(src, kind=None)
     save_checkpoint(dst, net, meta, overwrite=overwrite)
 
 
