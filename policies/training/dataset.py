@@ -9,9 +9,10 @@ Seeds: instance ``k`` with ``n`` objects is ``generate_problem(n, default_rng([s
 exactly instance ``k`` of ``generate_problems(n, count, seed)``. Training seeds must stay out of
 the evaluation seeds (2026 and the benchmark range 1000-1999, see :func:`check_training_seed`);
 the project's training data uses seeds from :data:`TRAINING_SEED_BASE` (10_000) up, PPO rollouts
-from :data:`PPO_SEED_BASE` (20_000) up. Attempts go round-robin over the object counts
-(attempt ``a``: ``n = objects[a % len(objects)]``, ``k = a // len(objects)``), so a dataset is
-reproducible from (planner, seed, objects, episodes).
+from :data:`PPO_SEED_BASE` (20_000) up, DQN's episodes from :data:`DQN_SEED_BASE` (40_000).
+Attempts go round-robin over the object counts (attempt ``a``: ``n = objects[a % len(objects)]``,
+``k = a // len(objects)``), so a dataset is reproducible from (planner, seed, objects, episodes).
+The trainers' own episodes come from :func:`training_world` and :func:`play_network_episode`.
 """
 
 from __future__ import annotations
@@ -27,13 +28,14 @@ import numpy as np
 from npmo.parallel import Engine, in_order, run_jobs
 
 from ..generator import generate_problem
-from ..grid_world import NUM_PRIMITIVES, GridWorld, encode_action
+from ..grid_world import NUM_PRIMITIVES, GridWorld, decode_action, encode_action
 from ..planners import DEFAULT_GREEDY_K
 from ..problem import Problem
 
 TRAINING_SEED_BASE = 10_000
 PPO_SEED_BASE = 20_000
 DISTILL_SEED_BASE = 30_000  # search distillation's self-play instances (training/distill.py)
+DQN_SEED_BASE = 40_000  # DQN's episodes (training/dqn.py)
 RESERVED_SEEDS = frozenset({2026, *range(1000, 2000)})
 
 
@@ -230,6 +232,51 @@ class EpisodeRecorder:
             np.array(self.legal[:t], dtype=bool).reshape(t, NUM_PRIMITIVES * self.slots), np.array(self.actions, dtype=np.int64),
             np.array(self.rewards, dtype=np.float32), bool(success), self.world.n,
         )
+
+
+INFEASIBLE_RETRIES = 20  # instance ids tried per episode slot before playing an infeasible one
+RETRY_ID_STRIDE = 1_000_003  # a retry's instance id offset (a prime, far beyond any slot's own ids)
+
+
+def training_world(n: int, seed: int, k: int) -> GridWorld:
+    """Instance ``k`` of ``n`` objects from ``seed`` as a world, skipping provably infeasible
+    instances (the next ids of this slot are tried, ``INFEASIBLE_RETRIES`` at most)."""
+    for attempt in range(INFEASIBLE_RETRIES):
+        world = GridWorld(generate_problem(n, np.random.default_rng([seed, n, k + attempt * RETRY_ID_STRIDE])))
+        if not world.infeasible_objects():
+            break
+    return world
+
+
+def play_network_episode(net, world: GridWorld, choose: Callable) -> Episode:
+    """One episode of ``net`` on ``world``, the LSTM carried from move to move:
+    ``choose(masked logits (5N,), value, flat legal mask) -> flat action`` decides each move (a
+    masked choice: illegal actions are never taken). The episode ends on success, at T_max, or
+    when nothing is legal (stuck: nothing can ever change)."""
+    import torch
+
+    from ..observation import action_mask_flat
+
+    slots = net.config.slots
+    state = world.initial_state()
+    rec = EpisodeRecorder(world, slots)
+    targets = torch.from_numpy(rec.targets).unsqueeze(0)
+    hidden, prev = net.initial_hidden(1), -1
+    with torch.no_grad():
+        while not state.done:
+            legal = action_mask_flat(world, state, slots)
+            if not legal.any():
+                break
+            rec.frame(state, legal, prev)
+            fin = torch.from_numpy(rec.finished[-1].astype(np.float32)).unsqueeze(0)
+            logits, value, hidden = net.forward_grids(torch.from_numpy(state.grid).unsqueeze(0), targets, fin,
+                                                      torch.tensor([prev]), torch.from_numpy(legal).unsqueeze(0), hidden)
+            action = int(choose(logits[0], value[0], legal))
+            result = world.step(state, *decode_action(action))
+            assert result.legal, "a masked choice took an illegal action"
+            rec.outcome(action, float(result.reward))
+            prev = action
+    return rec.episode(state.success)
 
 
 def replay_expert(problem: Problem, slots: int = 25) -> Episode | None:

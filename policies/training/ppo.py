@@ -33,19 +33,16 @@ import torch
 
 from npmo.parallel import Engine, Session, in_order, open_session
 
-from ..generator import generate_problem
-from ..grid_world import GridWorld, decode_action
+from ..grid_world import GridWorld
 from ..network import PolicyValueNet, load_checkpoint, make_config, masked_log_softmax, save_checkpoint
-from ..observation import action_mask_flat
 from ..problem import T_MAX
 from .curves import plot_curves
-from .dataset import PPO_SEED_BASE, Episode, EpisodeRecorder, check_training_seed, collate, pack_batches, pad_time, worker_network
+from .dataset import (PPO_SEED_BASE, Episode, check_training_seed, collate, pack_batches, pad_time, play_network_episode,
+                      training_world, worker_network)
 from .progress import progress_ticks
 
 
 SCRATCH = "scratch"  # init value: start from fresh weights instead of an imitation checkpoint
-INFEASIBLE_RETRIES = 20  # instance ids tried per episode slot before playing an infeasible one
-RETRY_ID_STRIDE = 1_000_003  # a retry's instance id offset (a prime, far beyond any slot's own ids)
 
 
 @dataclass
@@ -74,30 +71,17 @@ class PPOConfig:
 # -- rollouts (run in the workers) -------------------------------------------------------------
 def play_episode(net: PolicyValueNet, world: GridWorld, gen: torch.Generator) -> tuple[Episode, np.ndarray, np.ndarray]:
     """One episode with the sampled masked policy: the episode, the log-probabilities and the values."""
-    slots = net.config.slots
-    state = world.initial_state()
-    rec = EpisodeRecorder(world, slots)
-    targets = torch.from_numpy(rec.targets).unsqueeze(0)
-    hidden, prev = net.initial_hidden(1), -1
     logps, values = [], []
-    with torch.no_grad():
-        while not state.done:
-            legal = action_mask_flat(world, state, slots)
-            if not legal.any():
-                break  # stuck: nothing can ever change
-            rec.frame(state, legal, prev)
-            fin = torch.from_numpy(rec.finished[-1].astype(np.float32)).unsqueeze(0)
-            logits, value, hidden = net.forward_grids(torch.from_numpy(state.grid).unsqueeze(0), targets, fin,
-                                                      torch.tensor([prev]), torch.from_numpy(legal).unsqueeze(0), hidden)
-            probs = torch.softmax(logits[0], -1)
-            action = int(torch.multinomial(probs, 1, generator=gen))
-            result = world.step(state, *decode_action(action))
-            assert result.legal, "a masked policy sampled an illegal action"
-            logps.append(float(torch.log(probs[action])))
-            values.append(float(value[0]))
-            rec.outcome(action, float(result.reward))
-            prev = action
-    return rec.episode(state.success), np.array(logps, dtype=np.float32), np.array(values, dtype=np.float32)
+
+    def sample(logits: torch.Tensor, value: torch.Tensor, legal: np.ndarray) -> int:
+        probs = torch.softmax(logits, -1)
+        action = int(torch.multinomial(probs, 1, generator=gen))
+        logps.append(float(torch.log(probs[action])))
+        values.append(float(value))
+        return action
+
+    episode = play_network_episode(net, world, sample)
+    return episode, np.array(logps, dtype=np.float32), np.array(values, dtype=np.float32)
 
 
 def collect(job: tuple) -> list[dict]:
@@ -110,13 +94,7 @@ def collect(job: tuple) -> list[dict]:
     out = []
     for j, k in ids:
         n = objects[j % len(objects)]
-        # skip provably infeasible instances: try the next instance ids of this slot
-        for attempt in range(INFEASIBLE_RETRIES):
-            problem = generate_problem(n, np.random.default_rng([seed, n, k + attempt * RETRY_ID_STRIDE]))
-            world = GridWorld(problem)
-            if not world.infeasible_objects():
-                break
-        episode, logps, values = play_episode(net, world, gen)
+        episode, logps, values = play_episode(net, training_world(n, seed, k), gen)
         if len(episode):
             out.append({"episode": episode, "logp": logps, "value": values, "objects": n})
     return out

@@ -1,5 +1,6 @@
-"""``npmo train {dataset,il,ppo,export,convert}``: expert data, imitation, PPO, a weights-only copy, and
-the conversion of npmo 0.1's pickle checkpoints to safetensors."""
+"""``npmo train {dataset,il,ppo,distill,dqn,export,convert}``: expert data, imitation, PPO, search
+distillation, DQN (the Q-network of the paper's DQN rows), a weights-only copy, and the conversion
+of npmo 0.1's pickle checkpoints to safetensors."""
 
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ import sys
 
 from npmo.quoting import shown
 
-from ._common import UsageError, add_worker_options, engine_from, positive_int, progress_bar, refuse_existing, seed
+from ._common import (UsageError, add_worker_options, engine_from, positive_float, positive_int, progress_bar,
+                      refuse_existing, seed)
 
 
 def _command_line() -> str:
@@ -18,14 +20,16 @@ def _command_line() -> str:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("train", help="train the policy-value network: expert data, imitation, PPO",
-                       description="Train the paper's policy-value network: expert data, imitation (IL), then PPO.")
+    p = sub.add_parser("train", help="train the networks: expert data, imitation, PPO, distillation, DQN",
+                       description="Train the paper's policy-value network (expert data, imitation (IL), then PPO; "
+                                   "search distillation) and the DQN rows' Q-network.")
     what = p.add_subparsers(dest="what", metavar="WHAT")
     what.required = True
     _register_dataset(what)
     _register_il(what)
     _register_ppo(what)
     _register_distill(what)
+    _register_dqn(what)
     _register_export(what)
 
 
@@ -134,6 +138,92 @@ def run_distill(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fraction(text: str) -> float:
+    """A number from 0 to 1 (a probability or a share)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number from 0 to 1, got {shown(text)}") from None
+    if not 0.0 <= value <= 1.0:  # nan fails this too
+        raise argparse.ArgumentTypeError(f"expected a number from 0 to 1, got {shown(text)}")
+    return value
+
+
+def _count(text: str) -> int:
+    """A whole number, 0 or more."""
+    return 0 if text.strip() == "0" else positive_int(text)
+
+
+def _register_dqn(what) -> None:
+    from npmo.policies.training.dataset import DQN_SEED_BASE
+
+    dq = what.add_parser("dqn", help="DQN: the Q-network of the paper's DQN and MCTS+DQN rows (SceneMover's)",
+                         description="Double DQN with n-step targets on generated instances: epsilon-greedy episodes over "
+                                     "the legal actions on the engine's workers, a replay buffer of whole episodes (the "
+                                     "LSTM runs from each first frame), a target network, optional expert "
+                                     "demonstrations kept in the buffer (policies/training/dqn.py).")
+    # the defaults are DQNConfig's (not imported here: it brings torch into every command's start)
+    dq.add_argument("--arch", help="architecture of the fresh Q-network (default paper; a resumed run keeps its checkpoint's)")
+    dq.add_argument("--iterations", type=positive_int, default=100,
+                    help="iterations in total, counting resumed ones (default 100)")
+    dq.add_argument("--episodes", type=positive_int, default=4,
+                    help="epsilon-greedy episodes per iteration over all workers (default 4)")
+    dq.add_argument("--eval-episodes", type=_count, metavar="N", default=8,
+                    help="greedy episodes per iteration on fixed instances, for the curve (default 8; 0: none)")
+    dq.add_argument("--updates", type=positive_int, default=8, help="gradient steps per iteration (default 8)")
+    dq.add_argument("--batch-frames", type=positive_int, default=128,
+                    help="decisions per batch, whole episodes (default 128)")
+    dq.add_argument("--buffer-episodes", type=positive_int, default=400,
+                    help="replay buffer: the last this many episodes (default 400)")
+    dq.add_argument("--demos", nargs="+", default=[], metavar="FILE",
+                    help="expert data (SceneMover pickles with actions, from npmo train dataset) kept in the buffer for "
+                         "good: a warm start (default none)")
+    dq.add_argument("--demo-fraction", type=_fraction, default=0.25,
+                    help="share of each batch from the demonstrations (default 0.25)")
+    dq.add_argument("--lr", type=positive_float, default=1e-4, help="Adam learning rate (default 1e-4)")
+    dq.add_argument("--n-step", type=positive_int, default=3, help="steps of reward before the bootstrap (default 3)")
+    dq.add_argument("--target-every", type=positive_int, default=50,
+                    help="updates between copies into the target network (default 50)")
+    dq.add_argument("--epsilon-start", type=_fraction, default=1.0, help="first exploration rate (default 1.0)")
+    dq.add_argument("--epsilon-end", type=_fraction, default=0.05, help="last exploration rate (default 0.05)")
+    dq.add_argument("--exploration-fraction", type=_fraction, default=0.5,
+                    help="share of the iterations over which epsilon falls (default 0.5)")
+    dq.add_argument("--objects", type=positive_int, nargs="+", default=[5, 10],
+                    help="object counts, round-robin (default 5 10)")
+    dq.add_argument("--seed", type=seed, default=DQN_SEED_BASE,
+                    help=f"instance, exploration and initial-weight seed (default {DQN_SEED_BASE})")
+    dq.add_argument("--threads", type=positive_int, default=1, help="torch threads of the update (default 1)")
+    add_worker_options(dq)
+    _add_checkpoint_options(dq, "iteration", "DQN checkpoint (default: fresh weights)")
+    dq.set_defaults(func=run_dqn)
+
+
+def run_dqn(args: argparse.Namespace) -> int:
+    from npmo.policies.network import Q_VALUES
+    from npmo.policies.training.dataset import check_training_seed
+    from npmo.policies.training.dqn import DQNConfig, train_dqn
+
+    try:
+        check_training_seed(args.seed)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    for f in args.demos:
+        _need_file(f, "data file")
+    _check_arch(args)
+    _check_resume(args, "dqn", "iteration", kind=Q_VALUES)
+    cfg = DQNConfig(iterations=args.iterations, episodes=args.episodes, eval_episodes=args.eval_episodes,
+                    updates=args.updates, batch_frames=args.batch_frames, buffer_episodes=args.buffer_episodes,
+                    demos=list(args.demos), demo_fraction=args.demo_fraction, lr=args.lr, n_step=args.n_step,
+                    target_every=args.target_every, epsilon_start=args.epsilon_start, epsilon_end=args.epsilon_end,
+                    exploration_fraction=args.exploration_fraction, objects=tuple(args.objects), seed=args.seed,
+                    arch=args.arch or DEFAULT_ARCH, threads=args.threads, **_engine_fields(args))
+    r = train_dqn(cfg, args.output, resume=args.resume, plot=args.plot, command=_command_line())
+    print(f"iteration {r['iteration']}: mean return {r['mean_return']:.1f}, success rate {r['success_rate']:.2f} "
+          f"(epsilon {r['epsilon']:.2f}); greedy: success {r['greedy_success']:.2f}, return {r['greedy_return']:.1f}; "
+          f"{r['wall_seconds']:.0f} s -> {args.output}")
+    return 0
+
+
 def _register_export(what) -> None:
     ex = what.add_parser("export", help="copy a checkpoint without its training state (weights, architecture, meta)",
                          description="Write a weights-only checkpoint (no optimizer state), e.g. to ship.")
@@ -154,12 +244,16 @@ def _need_file(path: str | None, what: str) -> None:
         raise UsageError(f"{what} {path} " + ("is not a regular file" if os.path.exists(path) else "does not exist"))
 
 
-def _load_checked(path: str):
+POLICY_VALUE = "policy-value"  # npmo.policies.network.POLICY_VALUE (not imported here: it brings torch)
+
+
+def _load_checked(path: str, kind: str | None = POLICY_VALUE):
+    """``(net, meta, extra)`` of a checkpoint of ``kind`` (``NetConfig.kind``; None: either), or a one-line UsageError."""
     from npmo.policies.network import load_checkpoint
 
     _need_file(path, "checkpoint")
     try:
-        return load_checkpoint(path, with_extra=True)
+        return load_checkpoint(path, with_extra=True, kind=kind)
     except ValueError as exc:  # the reader's own one line, naming the file (and how to convert an old one)
         raise UsageError(str(exc)) from None
     except Exception as exc:  # a user's file: one line, exit 2
@@ -202,20 +296,20 @@ def _check_start(args, stage: str, counter: str, init_what: str, resume_what: st
     _check_resume(args, stage, counter)
 
 
-def _check_resume(args, stage: str, counter: str) -> None:
+def _check_resume(args, stage: str, counter: str, kind: str = POLICY_VALUE) -> None:
     _checkpoint_output(args.output)
     if args.resume is None:
         refuse_existing(args.output)
         if args.plot:
             refuse_existing(args.plot, "plot file")
         return
-    net, meta, extra = _load_checked(args.resume)
+    net, meta, extra = _load_checked(args.resume, kind)
     if meta.get("stage") != stage or counter not in extra:
         raise UsageError(f"{args.resume} is not a resumable {stage} checkpoint")
     if getattr(args, "arch", None) is not None:  # a network's shape is its checkpoint's: never silently another
         from npmo.policies.network import make_config
 
-        if make_config(args.arch) != net.config:
+        if make_config(args.arch, kind=kind) != net.config:
             raise UsageError(f"{args.resume} holds a network of another shape than --arch {args.arch} "
                              f"({meta.get('config', {}).get('arch', 'its own')}); resume without --arch, or start a new run")
     if os.path.abspath(args.resume) != os.path.abspath(args.output):
@@ -278,7 +372,7 @@ def run_export(args: argparse.Namespace) -> int:
     from npmo.policies.network import export_checkpoint
 
     _checkpoint_output(args.output)
-    _load_checked(args.checkpoint)
+    _load_checked(args.checkpoint, kind=None)  # a policy-value network or a Q-network alike
     refuse_existing(args.output)
     export_checkpoint(args.checkpoint, args.output)
     print(f"{args.checkpoint} -> {args.output} ({os.path.getsize(args.output) / 1e6:.1f} MB, weights only)")
