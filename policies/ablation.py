@@ -1,10 +1,12 @@
 """The ablation benchmark: the paper's Table II rows, with our implementations, on fixed test sets.
 
-Rows (paper name -> planner): PPO -> ``net-ppo``, IL -> ``net-il``, PPO+IL -> ``net-ppo-il`` (the
-policy network alone, argmax per decision), MCTS+Random -> ``mcts-random``, MCTS+PPO ->
+Rows (paper name -> planner), in the paper's order: PPO -> ``net-ppo``, DQN -> ``net-dqn`` (the
+Q-network alone: SceneMover's DQN, argmax of the legal Q-values), IL -> ``net-il``, PPO+IL ->
+``net-ppo-il`` (the policy network alone, argmax per decision), MCTS+Random -> ``mcts-random``,
+MCTS+DQN -> ``mcts-dqn`` (the search with the Q-network's softmax as its prior), MCTS+PPO ->
 ``mcts-ppo``, MCTS+PPO+IL -> ``mcts``; and the baselines ``greedy``, ``greedy-k`` and
 ``mcts-heuristic``. Test sets: ``generate_problems(n, instances, seed)`` per object count, seed
-2026 by default (never used in training: the dataset and PPO refuse it). Each row runs
+2026 by default (never used in training: the dataset, PPO and DQN refuse it). Each row runs
 ``benchmark.run_benchmark`` on the same instances with the same episode seeds.
 """
 
@@ -25,28 +27,33 @@ from .generator import generate_problems
 from .planners import Budget, make_planner
 from .problem import Problem
 
-# The paper's Table II (SR in %, steps; 10 random instances per size, 50-step cap).
+# The paper's Table II (SR in %, steps; 10 random instances per size, 50-step cap), every column.
 PAPER_TABLE = {
     "PPO": {5: (80, 34.0), 10: (0, 50.0), 15: (0, 50.0), 20: (0, 50.0)},
+    "DQN": {5: (80, 14.0), 10: (20, 42.0), 15: (0, 50.0), 20: (0, 50.0)},
     "IL": {5: (100, 14.2), 10: (50, 34.9), 15: (0, 50.0), 20: (20, 47.4)},
     "PPO+IL": {5: (100, 6.4), 10: (70, 26.3), 15: (20, 44.9), 20: (0, 50.0)},
     "MCTS+Random": {5: (20, 47.9), 10: (0, 50.0), 15: (0, 50.0), 20: (0, 50.0)},
+    "MCTS+DQN": {5: (100, 6.2), 10: (60, 26.7), 15: (30, 40.6), 20: (0, 50.0)},
     "MCTS+PPO": {5: (100, 8.4), 10: (80, 31.3), 15: (50, 40.7), 20: (30, 46.6)},
     "MCTS+PPO+IL": {5: (100, 5.0), 10: (70, 22.1), 15: (90, 29.9), 20: (60, 43.4)},
 }
-ROWS = {  # row label -> planner name
+ROWS = {  # row label -> planner name, the paper's columns in its order, then the baselines
     "PPO": "net-ppo",
+    "DQN": "net-dqn",
     "IL": "net-il",
     "PPO+IL": "net-ppo-il",
     "MCTS+Random": "mcts-random",
+    "MCTS+DQN": "mcts-dqn",
     "MCTS+PPO": "mcts-ppo",
     "MCTS+PPO+IL": "mcts",
     "greedy": "greedy",
     "greedy-k": "greedy-k",
     "mcts-heuristic": "mcts-heuristic",
 }
-SEARCH_PLANNERS = {"mcts", "mcts-ppo", "mcts-random", "mcts-heuristic", "greedy-k"}
-NETWORK_PLANNERS = {"net-ppo", "net-il", "net-ppo-il", "mcts", "mcts-ppo"}  # rows whose network ``weights`` replaces
+SEARCH_PLANNERS = {"mcts", "mcts-ppo", "mcts-dqn", "mcts-random", "mcts-heuristic", "greedy-k"}
+NETWORK_PLANNERS = {"net-ppo", "net-il", "net-ppo-il", "mcts", "mcts-ppo"}  # rows whose policy network ``weights`` replaces
+Q_NETWORK_PLANNERS = {"net-dqn", "mcts-dqn"}  # rows whose Q-network ``dqn_weights`` replaces
 
 
 def test_sets(sizes: tuple[int, ...], instances: int, seed: int) -> list[tuple[str, int, Problem]]:
@@ -60,26 +67,39 @@ def test_sets(sizes: tuple[int, ...], instances: int, seed: int) -> list[tuple[s
 
 def _episode_job(job: tuple) -> benchmark.EpisodeRecord:
     """One (row, instance) episode; module level so that workers can run it."""
-    label, file, index, problem, budget, episode_seed, weights = job
-    planner = _row_planner(label, budget, weights)
+    label, file, index, problem, budget, episode_seed, weights, dqn_weights = job
+    planner = _row_planner(label, budget, weights, dqn_weights)
     return benchmark.run_episode(problem, planner, episode_seed, file=file, index=index)
 
 
-def _row_planner(label: str, budget: Budget, weights: str | None):
-    """The planner of an ablation row: the search budget where it searches, ``weights`` where it has a network."""
+def _row_planner(label: str, budget: Budget, weights: str | None, dqn_weights: str | None = None):
+    """The planner of an ablation row: the search budget where it searches, ``weights`` where it
+    has a policy network, ``dqn_weights`` where it has a Q-network."""
     name = ROWS[label]
-    options = {"weights": weights} if weights and name in NETWORK_PLANNERS else {}
+    options = {}
+    if weights and name in NETWORK_PLANNERS:
+        options["weights"] = weights
+    if dqn_weights and name in Q_NETWORK_PLANNERS:
+        options["weights"] = dqn_weights
     return make_planner(name, budget if name in SEARCH_PLANNERS else Budget(), **options)
 
 
+def _weights_entry(path: str | None) -> dict | None:
+    return None if path is None else {"path": path, "sha256": benchmark.file_digest(path)}
+
+
 def identity(rows: list[str], sizes: tuple[int, ...], instances: int, seed: int, budget: Budget, planner_seed: int = 0,
-             weights: str | None = None) -> dict:
+             weights: str | None = None, dqn_weights: str | None = None) -> dict:
     """Everything that decides the ablation's results (a journal resumes or merges only the same run).
-    ``weights``: a checkpoint that replaces the shipped network of every network row."""
-    return {"benchmark": "ablation", "rows": list(rows), "sizes": list(sizes), "instances_per_size": instances,
-            "test_seed": seed, "budget_seconds": budget.seconds, "budget_nodes": budget.nodes,
-            "planner_seed": planner_seed, "commit": start_commit(),
-            "weights": None if weights is None else {"path": weights, "sha256": benchmark.file_digest(weights)}}
+    ``weights``: a checkpoint that replaces the shipped network of every policy-network row;
+    ``dqn_weights``: one that replaces the shipped Q-network of the DQN rows (named only where given,
+    so that the journals of runs before it still resume)."""
+    run = {"benchmark": "ablation", "rows": list(rows), "sizes": list(sizes), "instances_per_size": instances,
+           "test_seed": seed, "budget_seconds": budget.seconds, "budget_nodes": budget.nodes,
+           "planner_seed": planner_seed, "commit": start_commit(), "weights": _weights_entry(weights)}
+    if dqn_weights is not None:
+        run["dqn_weights"] = _weights_entry(dqn_weights)
+    return run
 
 
 def episode_seeds(count: int, planner_seed: int) -> list[int]:
@@ -93,19 +113,21 @@ def jobs(run: dict) -> list[tuple[str, tuple]]:
     sets = test_sets(tuple(run["sizes"]), run["instances_per_size"], run["test_seed"])
     seeds = episode_seeds(len(sets), run["planner_seed"])
     weights = run["weights"]["path"] if run.get("weights") else None
-    return [(f"{label}/{k}", (label, f, i, p, budget, seeds[k], weights))
+    dqn_weights = run["dqn_weights"]["path"] if run.get("dqn_weights") else None
+    return [(f"{label}/{k}", (label, f, i, p, budget, seeds[k], weights, dqn_weights))
             for label in run["rows"] for k, (f, i, p) in enumerate(sets)]
 
 
 def run_ablation(rows: list[str], sizes: tuple[int, ...], instances: int, seed: int, budget: Budget, planner_seed: int = 0,
                  engine: Engine = Engine(workers=1), journal: Journal | None = None, shard: Shard = Shard(),
-                 progress: Callable[[str, benchmark.EpisodeRecord], None] | None = None, weights: str | None = None) -> dict:
+                 progress: Callable[[str, benchmark.EpisodeRecord], None] | None = None, weights: str | None = None,
+                 dqn_weights: str | None = None) -> dict:
     """Every row on the same test sets with the same episode seeds, run on ``engine`` (each planner
     on one thread); finished episodes go to ``journal`` as they arrive (a resumed journal's are not
     run again). Returns the encoded episodes by key (``assemble`` builds the result from them)."""
-    run = identity(rows, sizes, instances, seed, budget, planner_seed, weights)
-    for label in rows:  # fail before any episode if a row's weights are missing
-        _row_planner(label, budget, weights)
+    run = identity(rows, sizes, instances, seed, budget, planner_seed, weights, dqn_weights)
+    for label in rows:  # fail before any episode if a row's weights are missing or of the other kind
+        _row_planner(label, budget, weights, dqn_weights)
     return run_with_journal(_episode_job, jobs(run), engine, journal, shard, encode=asdict,
                             progress=lambda key, record: progress(key.split("/")[0], record) if progress else None)
 
@@ -117,7 +139,7 @@ def assemble(run: dict, done: dict[str, dict]) -> dict:
     require_all(keys, done)
     count = len(keys) // max(1, len(run["rows"]))
     out: dict = {key: run.get(key) for key in ("sizes", "instances_per_size", "test_seed", "budget_seconds", "budget_nodes",
-                                               "planner_seed", "weights")}
+                                               "planner_seed", "weights", "dqn_weights")}
     out.update({"rows": {}, "records": {}})
     for label in run["rows"]:
         encoded = [done[f"{label}/{k}"] for k in range(count)]

@@ -15,7 +15,7 @@ from npmo.runtime.cli import main
 
 
 def test_every_paper_row_has_a_planner_and_the_paper_numbers():
-    for label in ("PPO", "IL", "PPO+IL", "MCTS+Random", "MCTS+PPO", "MCTS+PPO+IL"):
+    for label in ("PPO", "DQN", "IL", "PPO+IL", "MCTS+Random", "MCTS+DQN", "MCTS+PPO", "MCTS+PPO+IL"):
         assert ablation.ROWS[label] in PLANNERS
         assert set(ablation.PAPER_TABLE[label]) == {5, 10, 15, 20}
     assert ablation.PAPER_TABLE["MCTS+PPO+IL"][20] == (60, 43.4)

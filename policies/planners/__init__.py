@@ -30,17 +30,19 @@ def _stage(factory, stage: str):
     return make
 
 
-# The paper's Table II rows by our names: PPO, IL, PPO+IL (network alone), MCTS+Random,
-# MCTS+PPO, MCTS+PPO+IL (``mcts``, the default), and the baselines.
+# The paper's Table II rows by our names: PPO, IL, PPO+IL, DQN (network alone), MCTS+Random,
+# MCTS+DQN, MCTS+PPO, MCTS+PPO+IL (``mcts``, the default), and the baselines.
 PLANNERS: dict[str, Callable[..., Planner]] = {
     "random": RandomPlanner,
     "greedy": GreedyPlanner,
     "greedy-k": GreedyKPlanner,
     "mcts": network_mcts,
     "mcts-ppo": _stage(network_mcts, "ppo"),
+    "mcts-dqn": _stage(network_mcts, "dqn"),
     "net-il": _stage(network_policy, "il"),
     "net-ppo": _stage(network_policy, "ppo"),
     "net-ppo-il": _stage(network_policy, "ppo-il"),
+    "net-dqn": _stage(network_policy, "dqn"),
     "mcts-heuristic": _mcts_heuristic,
     "mcts-random": _mcts_random,
 }

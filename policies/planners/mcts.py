@@ -460,7 +460,8 @@ class NetworkPrior:
 
 def network_mcts(weights: str | None = None, budget: Budget = Budget(), stage: str = "ppo-il", **options) -> "MCTSPlanner":
     """MCTS guided by a policy network: the shipped ``stage`` checkpoint ("ppo-il", the paper's
-    MCTS+PPO+IL, by default; "ppo" for MCTS+PPO) or the given ``weights``."""
+    MCTS+PPO+IL, by default; "ppo" for MCTS+PPO; "dqn" for MCTS+DQN, the Q-network's softmax as
+    the prior) or the given ``weights``."""
     from .network_policy import load_evaluator
 
     config = MCTSConfig(prior="network", **options)

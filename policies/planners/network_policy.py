@@ -1,4 +1,5 @@
-"""The policy network alone as a planner (the paper's PPO, IL and PPO+IL rows: no search).
+"""The policy network alone as a planner (the paper's PPO, IL and PPO+IL rows: no search), and the
+Q-network alone (its DQN row: the masked argmax of Q, ``q_network.QEvaluator``'s priors).
 
 Each decision takes the most probable legal action under the network's masked policy; the LSTM
 state carries the episode's history from one decision to the next. When the state is not the one
@@ -18,11 +19,13 @@ from .base import Budget, SeededPlanner
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 # Shipped checkpoints by training stage (policies/weights/MODEL_CARD.md).
-SHIPPED_WEIGHTS = {"il": "il.safetensors", "ppo": "ppo.safetensors", "ppo-il": "ppo_il.safetensors"}
+SHIPPED_WEIGHTS = {"il": "il.safetensors", "ppo": "ppo.safetensors", "ppo-il": "ppo_il.safetensors",
+                   "dqn": "dqn.safetensors"}
+Q_STAGES = frozenset({"dqn"})  # stages whose checkpoint is a Q-network (NetConfig.kind "q")
 
 
 def shipped_weights(stage: str) -> Path:
-    """Path of the shipped checkpoint of ``stage`` ("il", "ppo" or "ppo-il")."""
+    """Path of the shipped checkpoint of ``stage`` ("il", "ppo", "ppo-il" or "dqn")."""
     path = WEIGHTS_DIR / SHIPPED_WEIGHTS[stage]
     if not path.is_file():
         raise FileNotFoundError(f"no shipped {stage} network weights at {path}")
@@ -30,13 +33,15 @@ def shipped_weights(stage: str) -> Path:
 
 
 def load_evaluator(weights: str | Path | None, stage: str):
-    """A NetworkEvaluator on ``weights`` or, when None, on the shipped checkpoint of ``stage``."""
+    """A NetworkEvaluator (a QEvaluator for a Q-network stage) on ``weights`` or, when None, on the
+    shipped checkpoint of ``stage``; a checkpoint of the other kind is a one-line ValueError."""
     from ..network import NetworkEvaluator
+    from ..q_network import QEvaluator
 
     path = Path(weights) if weights else shipped_weights(stage)
     if not path.is_file():
         raise FileNotFoundError(f"no network weights at {path}")
-    return NetworkEvaluator.from_checkpoint(path)
+    return (QEvaluator if stage in Q_STAGES else NetworkEvaluator).from_checkpoint(path)
 
 
 class NetworkPolicyPlanner(SeededPlanner):

@@ -12,7 +12,7 @@ from ._common import (MAX_BUDGET_SECONDS, UsageError, add_engine_options, budget
 def register(what) -> None:
     from npmo.policies.ablation import ROWS
 
-    p = what.add_parser("ablation", help="the paper's Table II rows (PPO, IL, PPO+IL, MCTS+...) and the baselines",
+    p = what.add_parser("ablation", help="the paper's Table II rows (PPO, DQN, IL, PPO+IL, MCTS+...) and the baselines",
                         description="Every row on the same generated test sets (seeds never used in training); "
                                     "prints the table beside the paper's numbers and plots it.")
     p.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS), metavar="ROW",
@@ -27,8 +27,11 @@ def register(what) -> None:
                    help="stop each decision of the search rows after this many simulations: alone, a budget that "
                         "gives the same results on any machine, whatever its speed or load")
     p.add_argument("--weights", metavar="CKPT",
-                   help="a checkpoint that replaces the shipped network of every network row (PPO, IL, PPO+IL, MCTS+PPO, "
-                        "MCTS+PPO+IL): trained weights against the same test sets")
+                   help="a policy-value checkpoint that replaces the shipped network of every policy-network row (PPO, "
+                        "IL, PPO+IL, MCTS+PPO, MCTS+PPO+IL): trained weights against the same test sets")
+    p.add_argument("--dqn-weights", metavar="CKPT",
+                   help="a Q-network checkpoint (npmo train dqn) that replaces the shipped one of the DQN rows (DQN, "
+                        "MCTS+DQN)")
     add_engine_options(p)
     p.add_argument("--json", metavar="OUT", required=True,
                    help="tables and per-episode records (never overwritten); episodes stream to OUT.episodes.jsonl "
@@ -47,9 +50,9 @@ def run(args: argparse.Namespace) -> int:
     # --budget-nodes alone: the clock's limit is the longest budget a decision may have, so that simulations decide
     seconds = args.budget_seconds if args.budget_seconds is not None else (MAX_BUDGET_SECONDS if args.budget_nodes else 1.0)
     budget = Budget(seconds=seconds, nodes=args.budget_nodes)
-    if args.weights is not None and not os.path.isfile(args.weights):
-        raise UsageError(f"--weights {args.weights}: no such file")
-    run_id = identity(args.rows, tuple(args.objects), args.instances, args.seed, budget, weights=args.weights)
+    _check_weights(args.weights, args.dqn_weights)
+    run_id = identity(args.rows, tuple(args.objects), args.instances, args.seed, budget, weights=args.weights,
+                      dqn_weights=args.dqn_weights)
     journal, shard = open_journal(args, run_id)
     with journal:
         total = -(-len(args.rows) * len(args.objects) * args.instances // shard.count)
@@ -61,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
                 bar.update(1)
 
             done = run_ablation(args.rows, tuple(args.objects), args.instances, args.seed, budget, engine=engine,
-                                journal=journal, shard=shard, progress=progress, weights=args.weights)
+                                journal=journal, shard=shard, progress=progress, weights=args.weights,
+                                dqn_weights=args.dqn_weights)
     if shard.count > 1:
         return report_shard(journal, shard, done)
     result = assemble(run_id, done)
@@ -71,6 +75,24 @@ def run(args: argparse.Namespace) -> int:
     result["load_average"] = list(os.getloadavg())
     report(result, args.json, args.plot)
     return 0
+
+
+def _check_weights(weights: str | None, dqn_weights: str | None) -> None:
+    """Each option's checkpoint exists and holds its kind of network: a policy's logits are no
+    Q-values (nor the reverse), so the other kind is refused in one line, naming the right option."""
+    from npmo.policies.network import POLICY_VALUE, Q_VALUES, load_checkpoint
+
+    for option, path, kind, other in (("--weights", weights, POLICY_VALUE, "--dqn-weights"),
+                                      ("--dqn-weights", dqn_weights, Q_VALUES, "--weights")):
+        if path is None:
+            continue
+        if not os.path.isfile(path):
+            raise UsageError(f"{option} {path}: no such file")
+        try:
+            load_checkpoint(path, kind=kind)
+        except ValueError as exc:
+            hint = f" (give it as {other})" if "checkpoint, not a" in str(exc) else ""
+            raise UsageError(f"{option} {exc}{hint}") from None
 
 
 def report(result: dict, json_path: str, plot: str | None) -> None:
