@@ -151,7 +151,13 @@ def _fraction(text: str) -> float:
 
 def _count(text: str) -> int:
     """A whole number, 0 or more."""
-    return 0 if text.strip() == "0" else positive_int(text)
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, 0 or more, got {shown(text)}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number, 0 or more, got {value}")
+    return value
 
 
 def _register_dqn(what) -> None:
