@@ -383,22 +383,29 @@ class Observer:
         # per object the sharper of the two estimates of one still scene (a top at a close view's
         # edge, seen obliquely, can come out less certain than from home); only the objects a view
         # was taken above count as close-looked (the others' fused estimates are home's)
-        sharper = [self._sharper(old, new) for old, new in zip(self.continuous, continuous)]
+        sharper = [self._sharper(i, old, new) for i, (old, new) in enumerate(zip(self.continuous, continuous))]
         self.close_looked = self.close_looked | {i for i in covered if sharper[i] is not None
                                                  and sharper[i] is continuous[i]}
         self.continuous = sharper
         return covered
 
-    def _sharper(self, a: ContinuousPose | None, b: ContinuousPose | None) -> ContinuousPose | None:
-        """Of two estimates of one body, the one less uncertain relative to the target tolerance."""
+    def _sharper(self, i: int, a: ContinuousPose | None, b: ContinuousPose | None) -> ContinuousPose | None:
+        """Of two estimates of body ``i``, the look's ``a`` and a close look's ``b``, the one less
+        uncertain relative to the target tolerance, each as DONE takes it: with the floor of its
+        size from home (unless ``a`` is a close look's too), the configured floor from close (a
+        1 x 2 tile's fit from home, sure to 0.5 deg, beat its close look's 1.4 deg, and then DONE
+        took it as uncertain by 3.6 deg: not reached, the tile 1.3 deg off; 10 objects, seed 14)."""
         if a is None or b is None:
             return a or b
         p = self.config.perception
+        home_radius = 0.0 if i in self.close_looked else body_radius_m(self.p.problem.shapes[i], self.p.workspace.cell_size)
 
-        def doubt(c: ContinuousPose) -> float:
-            return max(c.sigma_xy_m * 1e3 / p.target_tolerance_mm, c.sigma_yaw_deg / p.target_tolerance_deg)
+        def doubt(c: ContinuousPose, radius_m: float) -> float:
+            floored = self._floor.applied(c, radius_m)
+            assert floored is not None
+            return max(floored.sigma_xy_m * 1e3 / p.target_tolerance_mm, floored.sigma_yaw_deg / p.target_tolerance_deg)
 
-        return b if doubt(b) <= doubt(a) else a
+        return b if doubt(b, 0.0) <= doubt(a, home_radius) else a
 
     def _settle_doubts(self, result: PerceptionResult, reference: list[Pose] | None) -> PerceptionResult:
         """Blocking doubts the cycle can settle itself, when the layout is otherwise complete:

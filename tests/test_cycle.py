@@ -880,6 +880,22 @@ def test_every_object_unconfirmed_from_home_gets_a_close_look_before_any_correct
     assert not any(c.primitive == "correct" for c in result.cycles)
 
 
+def test_a_close_look_beats_a_look_from_home_that_is_only_sure_of_itself():
+    """A 1 x 2 tile's fit from home is sure of its yaw to 0.5 deg, a close look's to 1.4 deg: as
+    DONE takes them (home's with the 3.4 deg floor of the tile's size), the close look is the
+    sharper, and the tile 2.5 deg off is DONE without a correction (10 objects, seed 14: not reached,
+    the tile 1.3 deg off)."""
+    tile = Problem(shapes=[((0, 0), (0, 1)), SHAPES[2]], initial=[(10, 10, 0), (50, 50, 0)],
+                   target=[(30, 40, 0), (20, 20, 0)])
+    cycle, world, _, perceiver, _ = make_cycle(PathChecker(SafetyLimits()), problem=tile)
+    world.sigma = (0.0001, 0.5)
+    world.sub_cell = {0: (0.0, 0.0, 2.5)}
+    _sharper_when_close(world, perceiver, close_sigma=(0.0002, 1.4))
+    result = cycle.run()
+    assert result.outcome is Outcome.SOLVED, result.reason
+    assert not any(c.primitive == "correct" for c in result.cycles)
+
+
 def test_a_close_look_that_contradicts_the_layout_is_not_taken(checker):
     cycle, world, _, perceiver, _ = make_cycle(checker)
     world.sigma = (0.0002, 4.0)
