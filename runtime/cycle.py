@@ -390,8 +390,9 @@ class RearrangementCycle:
         if self.machine.cycle > cfg.max_cycles:
             return Next(Phase.FAULT, f"reached the limit of {cfg.max_cycles} cycles", Failure.PUSH_LIMIT)
         if pushes >= self.world.t_max and self._correction is None:
+            n = self.counts.corrections
             return Next(Phase.FAULT, f"{pushes} planner's pushes without finishing (the episode's limit is "
-                                     f"{self.world.t_max}; {self.counts.corrections} corrective pushes besides)",
+                                     f"{self.world.t_max}; {n} corrective push{'' if n == 1 else 'es'} besides)",
                         Failure.PUSH_LIMIT)
         if self._correction is not None:
             c = self._correction
