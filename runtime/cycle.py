@@ -186,7 +186,7 @@ class RearrangementCycle:
         if layout is None or continuous is None:
             return None
         return check_targets(self.p.problem, layout, continuous, self.p.workspace.cell_size, self.tolerance,
-                             self.sigma_floor, self.observer.close_looked)
+                             self.sigma_floor)
 
     def _step(self) -> Next:
         phase = self.machine.phase

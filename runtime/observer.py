@@ -148,8 +148,10 @@ class Observer:
         self._last_read: tuple[float, int] | None = None  # the last frame's timestamp, and the moves made by then
         self._tolerance, self._floor = Tolerance.of(config.perception), SigmaFloor.of(config.perception)
         # objects whose continuous estimate is a close look's (:meth:`confirm_closer`), until the next
-        # look: their fit's sigma is honest as it is (``tests/bench_close_look.py``: a small tile's
-        # yaw error over its sigma, p95 1.5 at 0.15 m), a look from home's needs the body-size floor
+        # look: the cycle looks closer at each doubtful object once. Their estimates keep the floor
+        # of their size: measured on isolated small tiles a close look's fit sigma was honest
+        # (``tests/bench_close_look.py``), but in clutter a close look put a 5 x 3 tile at 0.6 deg
+        # that lay 4.7 deg off, and DONE without the floor was wrong (loop bench, 20 objects seed 16)
         self.close_looked: frozenset[int] = frozenset()
 
     def reference(self) -> list[Pose] | None:
@@ -390,22 +392,19 @@ class Observer:
         return covered
 
     def _sharper(self, i: int, a: ContinuousPose | None, b: ContinuousPose | None) -> ContinuousPose | None:
-        """Of two estimates of body ``i``, the look's ``a`` and a close look's ``b``, the one less
-        uncertain relative to the target tolerance, each as DONE takes it: with the floor of its
-        size from home (unless ``a`` is a close look's too), the configured floor from close (a
-        1 x 2 tile's fit from home, sure to 0.5 deg, beat its close look's 1.4 deg, and then DONE
-        took it as uncertain by 3.6 deg: not reached, the tile 1.3 deg off; 10 objects, seed 14)."""
+        """Of two estimates of body ``i``, the one less uncertain relative to the target tolerance,
+        each as DONE takes it (with the floor of the body's size)."""
         if a is None or b is None:
             return a or b
         p = self.config.perception
-        home_radius = 0.0 if i in self.close_looked else body_radius_m(self.p.problem.shapes[i], self.p.workspace.cell_size)
+        radius = body_radius_m(self.p.problem.shapes[i], self.p.workspace.cell_size)
 
-        def doubt(c: ContinuousPose, radius_m: float) -> float:
-            floored = self._floor.applied(c, radius_m)
+        def doubt(c: ContinuousPose) -> float:
+            floored = self._floor.applied(c, radius)
             assert floored is not None
             return max(floored.sigma_xy_m * 1e3 / p.target_tolerance_mm, floored.sigma_yaw_deg / p.target_tolerance_deg)
 
-        return b if doubt(b, 0.0) <= doubt(a, home_radius) else a
+        return b if doubt(b) <= doubt(a) else a
 
     def _settle_doubts(self, result: PerceptionResult, reference: list[Pose] | None) -> PerceptionResult:
         """Blocking doubts the cycle can settle itself, when the layout is otherwise complete:

@@ -21,7 +21,7 @@ MuJoCo's poses, :mod:`npmo.runtime.sim_session`).
 from __future__ import annotations
 
 import math
-from collections.abc import Collection, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -253,16 +253,11 @@ class SigmaFloor:
 
 
 def check_targets(problem: Problem, layout: Sequence[Sequence[int]], continuous: Sequence[ContinuousPose | None],
-                  cell_size: float, tolerance: Tolerance, floor: SigmaFloor = SigmaFloor(),
-                  close_looked: Collection[int] = ()) -> TargetCheck:
+                  cell_size: float, tolerance: Tolerance, floor: SigmaFloor = SigmaFloor()) -> TargetCheck:
     """Each object of ``layout`` (grid poses) with its continuous pose (perceived: its uncertainty
-    at least ``floor``, its yaw's at the floor of its size unless its estimate is a close look's,
-    ``close_looked``) against its own target."""
-    def radius(i: int) -> float:
-        return 0.0 if i in close_looked else body_radius_m(problem.shapes[i], cell_size)
-
-    errors = tuple(target_error(problem, i, layout[i], floor.applied(continuous[i], radius(i)), cell_size)
-                   for i in range(problem.num_objects))
+    at least ``floor``, its yaw's at the floor of its size) against its own target."""
+    errors = tuple(target_error(problem, i, layout[i], floor.applied(continuous[i], body_radius_m(problem.shapes[i], cell_size)),
+                                cell_size) for i in range(problem.num_objects))
     return TargetCheck(errors, tolerance)
 
 

@@ -880,22 +880,6 @@ def test_every_object_unconfirmed_from_home_gets_a_close_look_before_any_correct
     assert not any(c.primitive == "correct" for c in result.cycles)
 
 
-def test_a_close_look_beats_a_look_from_home_that_is_only_sure_of_itself():
-    """A 1 x 2 tile's fit from home is sure of its yaw to 0.5 deg, a close look's to 1.4 deg: as
-    DONE takes them (home's with the 3.4 deg floor of the tile's size), the close look is the
-    sharper, and the tile 2.5 deg off is DONE without a correction (10 objects, seed 14: not reached,
-    the tile 1.3 deg off)."""
-    tile = Problem(shapes=[((0, 0), (0, 1)), SHAPES[2]], initial=[(10, 10, 0), (50, 50, 0)],
-                   target=[(30, 40, 0), (20, 20, 0)])
-    cycle, world, _, perceiver, _ = make_cycle(PathChecker(SafetyLimits()), problem=tile)
-    world.sigma = (0.0001, 0.5)
-    world.sub_cell = {0: (0.0, 0.0, 2.5)}
-    _sharper_when_close(world, perceiver, close_sigma=(0.0002, 1.4))
-    result = cycle.run()
-    assert result.outcome is Outcome.SOLVED, result.reason
-    assert not any(c.primitive == "correct" for c in result.cycles)
-
-
 def test_a_close_look_that_contradicts_the_layout_is_not_taken(checker):
     cycle, world, _, perceiver, _ = make_cycle(checker)
     world.sigma = (0.0002, 4.0)
@@ -964,11 +948,11 @@ def test_done_takes_a_perceived_pose_as_uncertain_by_at_least_perceptions_system
     assert target_error(tile, 0, tile.target[0], truth, cell).within(tol)
 
 
-def test_a_small_tiles_yaw_from_home_is_uncertain_by_its_size_until_a_close_look():
+def test_a_small_tiles_yaw_is_uncertain_by_at_least_the_floor_of_its_size():
     """The yaw floor grows as a body shrinks (the position floor at its far end): a 1 x 2 tile read
-    2.5 deg off its target, its fit sure to 0.5 deg, is not DONE from home (MuJoCo had such a tile
-    9.1 deg off: 20 objects, seed 6); the same estimate from a close look is (its fit's sigma is
-    honest there). A 60 mm bar's floor stays near the configured 0.5 deg."""
+    2.5 deg off its target, its fit sure to 0.5 deg, is not DONE (MuJoCo had such a tile 9.1 deg off:
+    20 objects, seed 6), nor read 1 deg off; read 0.3 deg off it is. A 60 mm bar's floor stays near
+    the configured 0.5 deg."""
     from npmo.runtime.config import PerceptionSettings
     from npmo.runtime.target_check import SigmaFloor, Tolerance, check_targets
 
@@ -978,9 +962,12 @@ def test_a_small_tiles_yaw_from_home_is_uncertain_by_its_size_until_a_close_look
     tile = Problem(shapes=[((0, 0), (0, 1))], initial=[(10, 10, 0)], target=[(10, 10, 0)])
     tol, cell = Tolerance(0.002, 3.0), 0.0045
     at = of_grid_pose(tile.shapes[0], (10, 10, 0), cell)
-    seen = ContinuousPose(at.x_m, at.y_m, at.yaw_deg + 2.5, 0.0001, 0.5)
-    assert not check_targets(tile, tile.target, [seen], cell, tol, floor).done
-    assert check_targets(tile, tile.target, [seen], cell, tol, floor, close_looked={0}).done
+
+    def done(yaw_off: float) -> bool:
+        seen = ContinuousPose(at.x_m, at.y_m, at.yaw_deg + yaw_off, 0.0001, 0.5)
+        return check_targets(tile, tile.target, [seen], cell, tol, floor).done
+
+    assert not done(2.5) and not done(1.0) and done(0.3)
 
 
 def test_a_body_perceived_within_the_tolerance_but_not_by_perceptions_error_is_corrected(checker):
