@@ -58,14 +58,24 @@ def write_json(path: str, data, indent: int = 1) -> None:
     write_new_text(path, json.dumps(strict_json(data), indent=indent, allow_nan=False))
 
 
-def positive_int(text: str) -> int:
+def _int_at_least(text: str, minimum: int, what: str) -> int:
+    """``text`` as an integer of at least ``minimum``; else one line, ``expected {what}, got ...``."""
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {shown(text)}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+        raise argparse.ArgumentTypeError(f"expected {what}, got {shown(text)}") from None
+    if value < minimum:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {value}")
     return value
+
+
+def positive_int(text: str) -> int:
+    return _int_at_least(text, 1, "a positive integer")
+
+
+def nonnegative_int(text: str) -> int:
+    """A whole number, 0 or more (a count that may be none)."""
+    return _int_at_least(text, 0, "a whole number, 0 or more")
 
 
 MAX_SEED = 2**63 - 1  # torch, numpy and numba all take a seed this large

@@ -11,7 +11,7 @@ import sys
 
 from npmo.quoting import shown
 
-from ._common import (UsageError, add_worker_options, engine_from, positive_float, positive_int, progress_bar,
+from ._common import (UsageError, add_worker_options, engine_from, nonnegative_int, positive_float, positive_int, progress_bar,
                       refuse_existing, seed)
 
 
@@ -149,17 +149,6 @@ def _fraction(text: str) -> float:
     return value
 
 
-def _count(text: str) -> int:
-    """A whole number, 0 or more."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, 0 or more, got {shown(text)}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number, 0 or more, got {value}")
-    return value
-
-
 def _register_dqn(what) -> None:
     from npmo.policies.training.dataset import DQN_SEED_BASE
 
@@ -174,7 +163,7 @@ def _register_dqn(what) -> None:
                     help="iterations in total, counting resumed ones (default 100)")
     dq.add_argument("--episodes", type=positive_int, default=4,
                     help="epsilon-greedy episodes per iteration over all workers (default 4)")
-    dq.add_argument("--eval-episodes", type=_count, metavar="N", default=8,
+    dq.add_argument("--eval-episodes", type=nonnegative_int, metavar="N", default=8,
                     help="greedy episodes per iteration on fixed instances, for the curve (default 8; 0: none)")
     dq.add_argument("--updates", type=positive_int, default=8, help="gradient steps per iteration (default 8)")
     dq.add_argument("--batch-frames", type=positive_int, default=128,
